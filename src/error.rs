@@ -1,0 +1,99 @@
+//! The library's error type. Every variant names the problem in words a user can act on.
+
+use thiserror::Error;
+
+/// Errors raised by scene loading, validation, simulation and output.
+#[derive(Debug, Error)]
+pub enum Error {
+    /// The scene file is not valid TOML or does not match the schema (unknown key, wrong
+    /// type). The message carries the line and column from the TOML parser.
+    #[error("scene {source_name}: {message}")]
+    SceneParse {
+        /// Where the scene came from (a path, or `<default>`).
+        source_name: String,
+        /// The parser's message, including line and column.
+        message: String,
+    },
+
+    /// The scene parsed but a value is not acceptable (non-positive mass, NaN, ...).
+    #[error("invalid scene: {field}: {message}")]
+    Invalid {
+        /// The offending key, as a dotted path (`object.mass`, `tool[0].keyframes`).
+        field: String,
+        /// What is wrong with it and what is allowed.
+        message: String,
+    },
+
+    /// The lattice would need more memory than the stated budget.
+    #[error(
+        "lattice too large: {nodes} nodes and {links} links need about {needed_mib:.1} MiB, \
+         over the memory budget of {budget_mib:.1} MiB (set simulation.memory_budget in bytes \
+         to raise it, or use fewer divisions)"
+    )]
+    TooLarge {
+        /// Number of mass points.
+        nodes: u64,
+        /// Number of links.
+        links: u64,
+        /// Estimated memory, MiB.
+        needed_mib: f64,
+        /// Allowed memory, MiB.
+        budget_mib: f64,
+    },
+
+    /// The time integration blew up; nothing past the last good sample was written.
+    #[error(
+        "simulation diverged at step {step} (t = {time_s:.6} s): {what}. \
+         Try a smaller dt (now {dt_s:e} s) or more substeps (simulation.substeps)"
+    )]
+    Diverged {
+        /// Step counter (0-based) at which divergence was detected.
+        step: u64,
+        /// Simulated time at detection, s.
+        time_s: f64,
+        /// What was detected (NaN, runaway displacement ...).
+        what: String,
+        /// The integration step in use, s.
+        dt_s: f64,
+    },
+
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file concerned.
+        path: String,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// Writing an output (CSV, VTK, plot) failed for a reason other than plain I/O.
+    #[error("output {path}: {message}")]
+    Output {
+        /// The file concerned.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Shorthand result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// An [`Error::Invalid`] for `field`.
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// An [`Error::Io`] for `path`.
+    pub fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.as_ref().display().to_string(),
+            source,
+        }
+    }
+}

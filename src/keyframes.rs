@@ -1,0 +1,78 @@
+//! Piecewise-linear keyframe tracks: `[t, x, y, z]` rows, strictly increasing in `t`.
+//! Before the first key the first value holds; after the last key the last value holds.
+
+/// A validated piecewise-linear track of 3-vectors over time (s).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    times_s: Vec<f64>,
+    values: Vec<[f64; 3]>,
+}
+
+impl Track {
+    /// Builds a track from `[t, x, y, z]` rows. The caller has validated that the rows are
+    /// non-empty, finite and strictly increasing in time (see `scene::validate`).
+    pub fn new(rows: &[[f64; 4]]) -> Self {
+        Track {
+            times_s: rows.iter().map(|r| r[0]).collect(),
+            values: rows.iter().map(|r| [r[1], r[2], r[3]]).collect(),
+        }
+    }
+
+    /// A track that holds one value for all time.
+    pub fn constant(v: [f64; 3]) -> Self {
+        Track {
+            times_s: vec![0.0],
+            values: vec![v],
+        }
+    }
+
+    /// The value at time `t_s` (s), linearly interpolated.
+    pub fn at(&self, t_s: f64) -> [f64; 3] {
+        let n = self.times_s.len();
+        if t_s <= self.times_s[0] {
+            return self.values[0];
+        }
+        if t_s >= self.times_s[n - 1] {
+            return self.values[n - 1];
+        }
+        // First key strictly after t.
+        let j = self.times_s.partition_point(|&k| k <= t_s);
+        let (t0, t1) = (self.times_s[j - 1], self.times_s[j]);
+        let w = (t_s - t0) / (t1 - t0);
+        let (a, b) = (self.values[j - 1], self.values[j]);
+        [
+            a[0] + w * (b[0] - a[0]),
+            a[1] + w * (b[1] - a[1]),
+            a[2] + w * (b[2] - a[2]),
+        ]
+    }
+
+    /// The mean velocity (units/s) over `[t_s, t_s + h_s]`: the chord slope. For a
+    /// piecewise-linear track sampled on steps that land on its keys, this is exact.
+    pub fn chord_velocity(&self, t_s: f64, h_s: f64) -> [f64; 3] {
+        let a = self.at(t_s);
+        let b = self.at(t_s + h_s);
+        [(b[0] - a[0]) / h_s, (b[1] - a[1]) / h_s, (b[2] - a[2]) / h_s]
+    }
+
+    /// Time of the last key, s.
+    pub fn end_time_s(&self) -> f64 {
+        *self.times_s.last().expect("track is never empty")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolates_and_holds() {
+        let t = Track::new(&[[1.0, 0.0, 0.0, 0.0], [2.0, 2.0, -2.0, 4.0]]);
+        assert_eq!(t.at(0.0), [0.0, 0.0, 0.0]);
+        assert_eq!(t.at(1.5), [1.0, -1.0, 2.0]);
+        assert_eq!(t.at(9.0), [2.0, -2.0, 4.0]);
+        let v = t.chord_velocity(1.25, 0.5);
+        assert!((v[0] - 2.0).abs() < 1e-12 && (v[2] - 4.0).abs() < 1e-12);
+        assert_eq!(t.chord_velocity(5.0, 0.1), [0.0, 0.0, 0.0]);
+    }
+}

@@ -1,0 +1,220 @@
+//! The `rheotouch` command line.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+
+use rheotouch::output::{ForceCsv, csv_out, plot, vtk};
+use rheotouch::run::run_scene;
+use rheotouch::scene::DEFAULT_SCENE_TOML;
+use rheotouch::{CpuStepper, Model, Scene, Stepper};
+
+/// Simulate soft rheological objects (dough, clay) pressed by rigid tools. With no
+/// command, runs the embedded default scene (the paper's compression experiment).
+#[derive(Parser, Debug)]
+#[command(name = "rheotouch", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a scene (the embedded default when none is given) and report its forces.
+    Run(RunArgs),
+    /// Print the default scene as commented TOML, a starting point for your own.
+    Scene,
+}
+
+#[derive(Args, Debug, Default)]
+struct RunArgs {
+    /// Scene file (TOML). Default: the embedded paper experiment.
+    scene: Option<PathBuf>,
+    /// Write the force record as CSV (t, then <name>_fx,_fy,_fz[,_pen] in N and m).
+    #[arg(long, value_name = "FILE.csv")]
+    out: Option<PathBuf>,
+    /// Write lattice snapshots as VTK files into this folder (created if missing).
+    #[arg(long, value_name = "DIR")]
+    vtk: Option<PathBuf>,
+    /// Simulated time between VTK snapshots, s.
+    #[arg(long, value_name = "S", default_value_t = 0.1)]
+    vtk_every: f64,
+    /// Draw the force waveform into an SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+    /// Print only the summary line.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => run(RunArgs {
+            vtk_every: 0.1,
+            ..RunArgs::default()
+        }),
+        Some(Command::Run(args)) => run(args),
+        Some(Command::Scene) => {
+            print!("{DEFAULT_SCENE_TOML}");
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: RunArgs) -> Result<()> {
+    let (scene, name) = match &args.scene {
+        Some(p) => (Scene::from_path(p)?, p.display().to_string()),
+        None => (Scene::default_scene(), "<default: paper experiment>".to_string()),
+    };
+    if !(args.vtk_every > 0.0 && args.vtk_every.is_finite()) {
+        anyhow::bail!("--vtk-every must be a positive number of seconds");
+    }
+    let model = Model::from_scene(&scene)?;
+    let (nodes, links) = (model.lattice.node_count(), model.lattice.link_count());
+    let rest = model.lattice.rest_m.clone();
+    let mut stepper = CpuStepper::new(model);
+    println!(
+        "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
+        scene.object.neighbours,
+        scene.step_s(),
+        scene.simulation.duration
+    );
+    println!("backend: {}", stepper.backend_name());
+
+    let mut csv = match &args.out {
+        Some(p) => Some(ForceCsv::create(p, &scene)?),
+        None => None,
+    };
+    if let Some(dir) = &args.vtk {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the VTK folder {}", dir.display()))?;
+    }
+    let columns = csv_out::header(&scene);
+    let mut record: Vec<Vec<f64>> = Vec::new();
+    let mut next_vtk = 0.0f64;
+    let mut vtk_index = 0u32;
+    let points = scene.points_per_axis();
+    let progress = std::io::stderr().is_terminal() && !args.quiet;
+
+    let outcome = run_scene(&scene, &mut stepper, progress, |s, st| {
+        if let Some(c) = csv.as_mut() {
+            c.write(s)?;
+        }
+        record.push(csv_out::row(s));
+        if let Some(dir) = &args.vtk
+            && s.time_s + 1e-12 >= next_vtk
+        {
+            let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
+            vtk::write_snapshot(&path, s.time_s, points, &st.positions_m(), &rest, &st.velocities_m_s())?;
+            vtk_index += 1;
+            next_vtk += args.vtk_every;
+        }
+        Ok(())
+    });
+    if let Some(c) = csv.as_mut() {
+        c.flush()?;
+    }
+    let summary = match outcome {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(p) = &args.out {
+                eprintln!(
+                    "note: the {} rows computed before the error are kept in {}",
+                    record.len(),
+                    p.display()
+                );
+            }
+            return Err(e.into());
+        }
+    };
+
+    println!(
+        "steps {}, wall {:.3} s, {:.0} steps/s ({:.1} M link-updates/s), peak force {:.4} N at t = {:.3} s",
+        summary.steps,
+        summary.wall_s,
+        summary.steps_per_s(),
+        summary.steps_per_s() * links as f64 / 1e6,
+        summary.peak_force_n,
+        summary.peak_time_s
+    );
+    if !args.quiet {
+        print_table(&columns, &record, 0.5);
+    }
+    if let Some(p) = &args.out {
+        println!("wrote {} rows to {}", record.len(), p.display());
+    } else if !args.quiet {
+        println!("(use `rheotouch run --out FILE.csv` to save the whole force record)");
+    }
+    if let Some(dir) = &args.vtk {
+        println!("wrote {vtk_index} VTK snapshots to {}", dir.display());
+    }
+    if let Some(p) = &args.plot {
+        write_plot(p, &name, &columns, &record)?;
+        println!("wrote plot {}", p.display());
+    }
+    Ok(())
+}
+
+/// Prints the magnitude of each tool and constraint force every `every_s` seconds.
+fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) {
+    let groups: Vec<(String, usize)> = columns
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.strip_suffix("_fx").map(|n| (n.to_string(), i)))
+        .collect();
+    if groups.is_empty() {
+        return;
+    }
+    let mut line = format!("{:>8}", "t (s)");
+    for (n, _) in &groups {
+        line += &format!(" {:>16}", format!("|{n}| (N)"));
+    }
+    println!("{line}");
+    let mut next = 0.0;
+    for r in record {
+        if r[0] + 1e-9 < next {
+            continue;
+        }
+        next += every_s;
+        let mut line = format!("{:>8.3}", r[0]);
+        for &(_, i) in &groups {
+            let m = (r[i] * r[i] + r[i + 1] * r[i + 1] + r[i + 2] * r[i + 2]).sqrt();
+            line += &format!(" {m:>16.5}");
+        }
+        println!("{line}");
+    }
+}
+
+fn write_plot(path: &Path, name: &str, columns: &[String], record: &[Vec<f64>]) -> Result<()> {
+    let force_cols: Vec<usize> = columns
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.ends_with("_fx") || c.ends_with("_fy") || c.ends_with("_fz"))
+        .map(|(i, _)| i)
+        .collect();
+    let peak = |i: usize| record.iter().map(|r| r[i].abs()).fold(0.0, f64::max);
+    let global = force_cols.iter().map(|&i| peak(i)).fold(0.0, f64::max);
+    let series: Vec<(String, Vec<(f64, f64)>)> = force_cols
+        .into_iter()
+        .filter(|&i| peak(i) > 1e-6 * global && global > 0.0)
+        .map(|i| {
+            (
+                columns[i].clone(),
+                record.iter().map(|r| (r[0], r[i])).collect(),
+            )
+        })
+        .collect();
+    plot::force_plot(path, &format!("rheotouch: {name}"), &series)?;
+    Ok(())
+}

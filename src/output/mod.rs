@@ -1,0 +1,7 @@
+//! Outputs: the force record as CSV, lattice snapshots as VTK, the waveform as SVG.
+
+pub mod csv_out;
+pub mod plot;
+pub mod vtk;
+
+pub use csv_out::ForceCsv;

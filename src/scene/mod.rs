@@ -1,0 +1,623 @@
+//! Scene files: the TOML schema (serde), its validation and the embedded default scene.
+//!
+//! The key names and meanings documented in README.md are a stable contract with users'
+//! files: keys may be added, never renamed. Unknown keys are an error that names the key
+//! and its line.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The embedded default scene (the paper's compression experiment), with comments.
+pub const DEFAULT_SCENE_TOML: &str = include_str!("../../scenes/default.toml");
+
+/// Default memory budget for a lattice's simulation state, bytes (4 GiB).
+pub const DEFAULT_MEMORY_BUDGET_BYTES: f64 = 4.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// A whole scene, as read from TOML.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// The deformable box object.
+    pub object: ObjectSpec,
+    /// Its three-element link material.
+    pub material: MaterialSpec,
+    /// Constraints on node sets (`[[constraint]]` tables).
+    #[serde(default, rename = "constraint", skip_serializing_if = "Vec::is_empty")]
+    pub constraints: Vec<ConstraintSpec>,
+    /// Kinematic rigid tools (`[[tool]]` tables).
+    #[serde(default, rename = "tool", skip_serializing_if = "Vec::is_empty")]
+    pub tools: Vec<ToolSpec>,
+    /// An optional rigid floor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floor: Option<FloorSpec>,
+    /// Time stepping.
+    pub simulation: SimulationSpec,
+    /// Output sampling.
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+/// `[object]`: a box from the origin to `size`, split into `divisions` intervals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// Edge lengths along x, y, z, m. Ignored along an axis with 0 divisions.
+    pub size: [f64; 3],
+    /// Intervals per axis; 0 makes the lattice flat (2D) or a line (1D) along that axis.
+    pub divisions: [u64; 3],
+    /// Total mass of the object, kg.
+    pub mass: f64,
+    /// Which adjacent points are linked.
+    #[serde(default)]
+    pub neighbours: Neighbourhood,
+    /// How the mass is shared over the points.
+    #[serde(default)]
+    pub mass_distribution: MassDistribution,
+}
+
+/// Which lattice neighbours a point is linked to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Neighbourhood {
+    /// The 6 axis neighbours (no shear resistance).
+    Axis,
+    /// Axis plus the 12 in-plane (face) diagonals: 18 neighbours.
+    Face,
+    /// Face plus the 8 body diagonals: 26 neighbours.
+    #[default]
+    Full,
+}
+
+/// How the object's mass is shared over its points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MassDistribution {
+    /// Every point gets `mass / points` (the paper's choice).
+    #[default]
+    Equal,
+    /// Every point gets the mass of the volume it represents: along each axis with
+    /// divisions, end points weigh half of interior points (so a corner of a 3D lattice
+    /// holds 1/8 of an interior point). Refines consistently.
+    Volume,
+}
+
+/// `[material]`: either per-link `k`, `c1`, `c2`, or moduli `young`, `eta1`, `eta2`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSpec {
+    /// Voigt spring per link, N/m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k: Option<f64>,
+    /// Voigt (parallel) damper per link, N*s/m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c1: Option<f64>,
+    /// Series damper per link, N*s/m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c2: Option<f64>,
+    /// Young's modulus of the Voigt spring, Pa (resolution-independent form of `k`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub young: Option<f64>,
+    /// Viscosity of the Voigt damper, Pa*s (resolution-independent form of `c1`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta1: Option<f64>,
+    /// Viscosity of the series damper, Pa*s (resolution-independent form of `c2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta2: Option<f64>,
+}
+
+/// A set of lattice nodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(
+    untagged,
+    expecting = "a face (\"-x\", \"+x\", \"-y\", \"+y\", \"-z\", \"+z\"), \"all\", or a list of node indices"
+)]
+pub enum NodeSelector {
+    /// `"-x"` ... `"+z"` (the nodes on that face of the box) or `"all"`.
+    Named(String),
+    /// Explicit node indices, `i = ix + (nx+1) * (iy + (ny+1) * iz)`.
+    Indices(Vec<u64>),
+}
+
+/// What a constraint does to its nodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConstraintKind {
+    /// Nodes held at their rest positions.
+    Fixed,
+    /// Nodes displaced from rest along the keyframed displacement.
+    Moving,
+}
+
+/// `[[constraint]]`: a kinematic condition on a node set; its reaction force is reported.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintSpec {
+    /// Unique name; CSV columns are `<name>_fx` etc.
+    pub name: String,
+    /// Which nodes.
+    pub nodes: NodeSelector,
+    /// Fixed or moving.
+    pub kind: ConstraintKind,
+    /// For `moving`: `[t s, dx m, dy m, dz m]` displacement from rest, piecewise linear.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframes: Option<Vec<[f64; 4]>>,
+}
+
+/// A tool's rigid shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ShapeSpec {
+    /// An infinite flat plate through the keyframed point. `normal` points from the plate
+    /// into the object: the direction in which the plate pushes.
+    Plate {
+        /// Plate normal (any length but zero; normalised on load).
+        normal: [f64; 3],
+    },
+}
+
+/// How a tool's contact force is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PenaltyKind {
+    /// Node-wise: each surface node past the tool gets `lambda * depth + mu * speed`.
+    Nodes,
+}
+
+/// `[[tool]]`: a kinematic rigid tool.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToolSpec {
+    /// Unique name; CSV columns are `<name>_fx`, ..., `<name>_pen`.
+    pub name: String,
+    /// The tool's shape.
+    pub shape: ShapeSpec,
+    /// `[t s, x m, y m, z m]` rows: the tool's reference point, piecewise linear.
+    pub keyframes: Vec<[f64; 4]>,
+    /// Penalty method.
+    pub penalty: PenaltyKind,
+    /// Penalty stiffness, N/m (per node for `nodes`).
+    pub lambda: f64,
+    /// Penalty damping, N*s/m (per node for `nodes`).
+    pub mu: f64,
+}
+
+/// `[floor]`: a rigid plane with penalty contact and friction-free sliding.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FloorSpec {
+    /// A point on the floor plane, m.
+    #[serde(default)]
+    pub point: [f64; 3],
+    /// Upward normal (towards the object side); default +z.
+    #[serde(default = "default_floor_normal")]
+    pub normal: [f64; 3],
+    /// Penalty stiffness per node, N/m.
+    pub lambda: f64,
+    /// Penalty damping per node, N*s/m.
+    pub mu: f64,
+}
+
+fn default_floor_normal() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+
+/// Gravity: `false`/`true` (true is `[0, 0, -9.81]`) or an acceleration vector, m/s^2.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(
+    untagged,
+    expecting = "false, true (standard gravity along -z) or an acceleration [gx, gy, gz] in m/s^2"
+)]
+pub enum Gravity {
+    /// Off, or standard gravity along -z.
+    Switch(bool),
+    /// An acceleration vector, m/s^2.
+    Vector([f64; 3]),
+}
+
+impl Default for Gravity {
+    fn default() -> Self {
+        Gravity::Switch(false)
+    }
+}
+
+impl Gravity {
+    /// The acceleration, m/s^2, or `None` when off (or exactly zero).
+    pub fn acceleration(&self) -> Option<[f64; 3]> {
+        match *self {
+            Gravity::Switch(false) => None,
+            Gravity::Switch(true) => Some([0.0, 0.0, -9.81]),
+            Gravity::Vector(g) if g == [0.0; 3] => None,
+            Gravity::Vector(g) => Some(g),
+        }
+    }
+}
+
+/// `[simulation]`: time stepping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSpec {
+    /// Integration step, s.
+    pub dt: f64,
+    /// Each `dt` is split into this many equal substeps (the integrator's step is
+    /// `dt / substeps`). Default 1.
+    #[serde(default = "one")]
+    pub substeps: u64,
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Gravity, off by default.
+    #[serde(default)]
+    pub gravity: Gravity,
+    /// Upper bound on the simulation state's memory, bytes. Default 4 GiB.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory_budget: Option<f64>,
+}
+
+fn one() -> u64 {
+    1
+}
+
+/// `[output]`: sampling of the force record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Time between output samples, s; a whole number of `dt`. Default: every `dt`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub every: Option<f64>,
+}
+
+impl Scene {
+    /// Parses and validates a scene. `source_name` (a path or `<default>`) goes into
+    /// error messages.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Scene> {
+        let scene: Scene = toml::from_str(text).map_err(|e| Error::SceneParse {
+            source_name: source_name.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Reads, parses and validates a scene file.
+    pub fn from_path(path: &std::path::Path) -> Result<Scene> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Scene::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The embedded default scene.
+    pub fn default_scene() -> Scene {
+        Scene::from_toml_str(DEFAULT_SCENE_TOML, "<default>")
+            .expect("the embedded default scene is valid (checked by tests)")
+    }
+
+    /// Serialises the scene back to TOML (comments are not kept).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a scene always serialises")
+    }
+
+    /// Number of points along each axis (`divisions + 1`).
+    pub fn points_per_axis(&self) -> [u64; 3] {
+        self.object.divisions.map(|d| d.saturating_add(1))
+    }
+
+    /// Number of mass points, saturating (validation refuses absurd sizes).
+    pub fn node_count(&self) -> u64 {
+        let p = self.points_per_axis();
+        p[0].saturating_mul(p[1]).saturating_mul(p[2])
+    }
+
+    /// Output sample interval, s.
+    pub fn sample_interval_s(&self) -> f64 {
+        self.output.every.unwrap_or(self.simulation.dt)
+    }
+
+    /// Integration steps per output sample (validated to be a whole number >= 1).
+    pub fn steps_per_sample(&self) -> u64 {
+        let ratio = self.sample_interval_s() / self.simulation.dt;
+        (ratio.round() as u64).max(1) * self.simulation.substeps
+    }
+
+    /// The integrator's step, s: `dt / substeps`.
+    pub fn step_s(&self) -> f64 {
+        self.simulation.dt / self.simulation.substeps as f64
+    }
+
+    /// Number of output samples after t = 0 (the record has this many rows plus one).
+    pub fn sample_count(&self) -> u64 {
+        (self.simulation.duration / self.sample_interval_s() - 1e-9).ceil() as u64
+    }
+
+    /// Memory budget, bytes.
+    pub fn memory_budget_bytes(&self) -> f64 {
+        self.simulation
+            .memory_budget
+            .unwrap_or(DEFAULT_MEMORY_BUDGET_BYTES)
+    }
+
+    /// Checks every value, returning the first problem found with the key that has it.
+    pub fn validate(&self) -> Result<()> {
+        let o = &self.object;
+        for a in 0..3 {
+            let axis = ["x", "y", "z"][a];
+            finite(&format!("object.size ({axis})"), o.size[a])?;
+            if o.divisions[a] > 0 && o.size[a] <= 0.0 {
+                return Err(Error::invalid(
+                    "object.size",
+                    format!(
+                        "the {axis} edge is {} m but must be positive (it has {} divisions)",
+                        o.size[a], o.divisions[a]
+                    ),
+                ));
+            }
+            if o.divisions[a] > u32::MAX as u64 {
+                return Err(Error::invalid(
+                    "object.divisions",
+                    format!("{} intervals along {axis} is beyond any lattice this program can hold", o.divisions[a]),
+                ));
+            }
+        }
+        positive("object.mass", o.mass, "kg")?;
+
+        self.validate_material()?;
+
+        let mut names: Vec<&str> = Vec::new();
+        let nodes = self.node_count();
+        for (i, c) in self.constraints.iter().enumerate() {
+            let field = format!("constraint[{i}] ({})", c.name);
+            unique_name(&mut names, &c.name, &field)?;
+            validate_selector(&c.nodes, nodes, &format!("{field}.nodes"))?;
+            match (c.kind, &c.keyframes) {
+                (ConstraintKind::Moving, None) => {
+                    return Err(Error::invalid(
+                        format!("{field}.keyframes"),
+                        "a moving constraint needs keyframes [[t, dx, dy, dz], ...]",
+                    ));
+                }
+                (ConstraintKind::Fixed, Some(_)) => {
+                    return Err(Error::invalid(
+                        format!("{field}.keyframes"),
+                        "a fixed constraint takes no keyframes (use kind = \"moving\")",
+                    ));
+                }
+                (_, Some(k)) => keyframes(&format!("{field}.keyframes"), k)?,
+                (ConstraintKind::Fixed, None) => {}
+            }
+        }
+        for (i, t) in self.tools.iter().enumerate() {
+            let field = format!("tool[{i}] ({})", t.name);
+            unique_name(&mut names, &t.name, &field)?;
+            keyframes(&format!("{field}.keyframes"), &t.keyframes)?;
+            match &t.shape {
+                ShapeSpec::Plate { normal } => {
+                    unit_normal(&format!("{field}.shape.normal"), *normal)?;
+                }
+            }
+            non_negative(&format!("{field}.lambda"), t.lambda, "N/m")?;
+            non_negative(&format!("{field}.mu"), t.mu, "N*s/m")?;
+        }
+        if let Some(f) = &self.floor {
+            for (a, v) in f.point.iter().enumerate() {
+                finite(&format!("floor.point[{a}]"), *v)?;
+            }
+            unit_normal("floor.normal", f.normal)?;
+            non_negative("floor.lambda", f.lambda, "N/m")?;
+            non_negative("floor.mu", f.mu, "N*s/m")?;
+        }
+
+        let s = &self.simulation;
+        positive("simulation.dt", s.dt, "s")?;
+        positive("simulation.duration", s.duration, "s")?;
+        if s.substeps == 0 {
+            return Err(Error::invalid(
+                "simulation.substeps",
+                "must be at least 1",
+            ));
+        }
+        if let Gravity::Vector(g) = s.gravity {
+            for (a, v) in g.iter().enumerate() {
+                finite(&format!("simulation.gravity[{a}]"), *v)?;
+            }
+        }
+        if let Some(b) = s.memory_budget {
+            positive("simulation.memory_budget", b, "bytes")?;
+        }
+        if let Some(e) = self.output.every {
+            positive("output.every", e, "s")?;
+            let ratio = e / s.dt;
+            if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0) {
+                return Err(Error::invalid(
+                    "output.every",
+                    format!(
+                        "{e} s is not a whole number of dt = {} s (ratio {ratio:.6})",
+                        s.dt
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_material(&self) -> Result<()> {
+        let m = &self.material;
+        let per_link = [m.k, m.c1, m.c2];
+        let moduli = [m.young, m.eta1, m.eta2];
+        let any_link = per_link.iter().any(Option::is_some);
+        let any_mod = moduli.iter().any(Option::is_some);
+        let (names, values, units) = match (any_link, any_mod) {
+            (true, true) => {
+                return Err(Error::invalid(
+                    "material",
+                    "give either per-link k, c1, c2 or moduli young, eta1, eta2, not both",
+                ));
+            }
+            (false, false) => {
+                return Err(Error::invalid(
+                    "material",
+                    "no parameters: give k, c1, c2 (per link) or young, eta1, eta2 (moduli)",
+                ));
+            }
+            (true, false) => (["k", "c1", "c2"], per_link, ["N/m", "N*s/m", "N*s/m"]),
+            (false, true) => (
+                ["young", "eta1", "eta2"],
+                moduli,
+                ["Pa", "Pa*s", "Pa*s"],
+            ),
+        };
+        let mut vals = [0.0; 3];
+        for i in 0..3 {
+            let field = format!("material.{}", names[i]);
+            let v = values[i].ok_or_else(|| {
+                Error::invalid(&field, format!("missing (the material needs all of {names:?})"))
+            })?;
+            non_negative(&field, v, units[i])?;
+            vals[i] = v;
+        }
+        if vals[1] + vals[2] <= 0.0 {
+            return Err(Error::invalid(
+                format!("material.{} + material.{}", names[1], names[2]),
+                "must be positive: equation (3) divides by c1 + c2",
+            ));
+        }
+        if any_mod && self.object.divisions.contains(&0) {
+            return Err(Error::invalid(
+                "material.young",
+                "moduli need a 3D lattice (every axis with divisions > 0); give per-link \
+                 k, c1, c2 for a flat or line lattice",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn finite(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, format!("{v} is not a finite number")))
+    }
+}
+
+fn positive(field: &str, v: f64, unit: &str) -> Result<()> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("{v} {unit} is not allowed: must be positive"),
+        ))
+    }
+}
+
+fn non_negative(field: &str, v: f64, unit: &str) -> Result<()> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("{v} {unit} is negative: must be zero or positive"),
+        ))
+    }
+}
+
+fn unit_normal(field: &str, n: [f64; 3]) -> Result<()> {
+    for v in n {
+        finite(field, v)?;
+    }
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if len < 1e-12 {
+        return Err(Error::invalid(field, "the normal has zero length"));
+    }
+    Ok(())
+}
+
+fn unique_name<'a>(names: &mut Vec<&'a str>, name: &'a str, field: &str) -> Result<()> {
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(Error::invalid(
+            format!("{field}.name"),
+            format!("{name:?}: names must be non-empty and use only letters, digits, _ and -"),
+        ));
+    }
+    if names.contains(&name) {
+        return Err(Error::invalid(
+            format!("{field}.name"),
+            format!("{name:?} is used twice (tool and constraint names must be unique)"),
+        ));
+    }
+    names.push(name);
+    Ok(())
+}
+
+fn validate_selector(sel: &NodeSelector, nodes: u64, field: &str) -> Result<()> {
+    match sel {
+        NodeSelector::Named(s) => {
+            if !matches!(s.as_str(), "all" | "-x" | "+x" | "-y" | "+y" | "-z" | "+z") {
+                return Err(Error::invalid(
+                    field,
+                    format!("{s:?} is not a node set: use \"-x\", \"+x\", \"-y\", \"+y\", \"-z\", \"+z\", \"all\" or a list of indices"),
+                ));
+            }
+        }
+        NodeSelector::Indices(ix) => {
+            if ix.is_empty() {
+                return Err(Error::invalid(field, "the list of node indices is empty"));
+            }
+            if let Some(bad) = ix.iter().find(|&&i| i >= nodes) {
+                return Err(Error::invalid(
+                    field,
+                    format!("node index {bad} is out of range: the lattice has {nodes} nodes (0..{})", nodes - 1),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn keyframes(field: &str, rows: &[[f64; 4]]) -> Result<()> {
+    if rows.is_empty() {
+        return Err(Error::invalid(field, "needs at least one keyframe [t, x, y, z]"));
+    }
+    for (i, r) in rows.iter().enumerate() {
+        for v in r {
+            finite(&format!("{field}[{i}]"), *v)?;
+        }
+        if r[0] < 0.0 {
+            return Err(Error::invalid(
+                format!("{field}[{i}]"),
+                format!("time {} s is negative", r[0]),
+            ));
+        }
+        if i > 0 && r[0] <= rows[i - 1][0] {
+            return Err(Error::invalid(
+                format!("{field}[{i}]"),
+                format!(
+                    "keyframes out of order: t = {} s does not come after t = {} s",
+                    r[0],
+                    rows[i - 1][0]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_scene_is_valid_and_round_trips() {
+        let s = Scene::default_scene();
+        assert_eq!(s.object.divisions, [10, 5, 7]);
+        assert_eq!(s.tools.len(), 2);
+        let again = Scene::from_toml_str(&s.to_toml(), "roundtrip").unwrap();
+        assert_eq!(s, again);
+        assert_eq!(s.steps_per_sample(), 10);
+        assert_eq!(s.sample_count(), 5000);
+    }
+}

@@ -1,0 +1,36 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use rheotouch::{CpuStepper, Model, Scene};
+
+/// Parses and validates a scene, panicking with the error on failure.
+pub fn scene(toml: &str) -> Scene {
+    Scene::from_toml_str(toml, "test").unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A stepper for a scene.
+pub fn stepper(scene: &Scene) -> CpuStepper {
+    CpuStepper::new(Model::from_scene(scene).unwrap_or_else(|e| panic!("{e}")))
+}
+
+/// The default scene with its duration shortened to `duration_s`.
+pub fn default_scene_until(duration_s: f64) -> Scene {
+    let mut s = Scene::default_scene();
+    s.simulation.duration = duration_s;
+    s
+}
+
+/// A small deterministic PRNG (SplitMix64) for reproducible initial conditions.
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    /// Next value uniform in [-1, 1).
+    pub fn next_signed(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
