@@ -52,7 +52,11 @@ impl Track {
     pub fn chord_velocity(&self, t_s: f64, h_s: f64) -> [f64; 3] {
         let a = self.at(t_s);
         let b = self.at(t_s + h_s);
-        [(b[0] - a[0]) / h_s, (b[1] - a[1]) / h_s, (b[2] - a[2]) / h_s]
+        [
+            (b[0] - a[0]) / h_s,
+            (b[1] - a[1]) / h_s,
+            (b[2] - a[2]) / h_s,
+        ]
     }
 
     /// Time of the last key, s.

@@ -75,7 +75,10 @@ fn main() -> ExitCode {
 fn run(args: RunArgs) -> Result<()> {
     let (scene, name) = match &args.scene {
         Some(p) => (Scene::from_path(p)?, p.display().to_string()),
-        None => (Scene::default_scene(), "<default: paper experiment>".to_string()),
+        None => (
+            Scene::default_scene(),
+            "<default: paper experiment>".to_string(),
+        ),
     };
     if !(args.vtk_every > 0.0 && args.vtk_every.is_finite()) {
         anyhow::bail!("--vtk-every must be a positive number of seconds");
@@ -116,7 +119,14 @@ fn run(args: RunArgs) -> Result<()> {
             && s.time_s + 1e-12 >= next_vtk
         {
             let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
-            vtk::write_snapshot(&path, s.time_s, points, &st.positions_m(), &rest, &st.velocities_m_s())?;
+            vtk::write_snapshot(
+                &path,
+                s.time_s,
+                points,
+                &st.positions_m(),
+                &rest,
+                &st.velocities_m_s(),
+            )?;
             vtk_index += 1;
             next_vtk += args.vtk_every;
         }

@@ -46,8 +46,10 @@ pub fn run_scene(
     let bar = if progress && n > 100 {
         let b = ProgressBar::new(n);
         b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} elapsed, ETA {eta} {msg}")
-                .expect("static template"),
+            ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} samples, {elapsed} elapsed, ETA {eta} {msg}",
+            )
+            .expect("static template"),
         );
         b
     } else {

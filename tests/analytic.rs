@@ -60,9 +60,16 @@ fn ramp_hold_matches_closed_form_to_1e9() {
         let anchor = smp.constraint_force_n[0][0];
         let rel = ((grip + tension).abs()).max((anchor - tension).abs()) / tension.abs();
         worst = worst.max(rel);
-        assert!(rel < 1e-9, "t = {t}: force {grip} vs exact {}, relative error {rel:e}", -tension);
+        assert!(
+            rel < 1e-9,
+            "t = {t}: force {grip} vs exact {}, relative error {rel:e}",
+            -tension
+        );
         let lv = st.voigt_extensions_m()[0];
-        assert!((lv - x).abs() <= 1e-9 * x.abs().max(1e-12), "t = {t}: l_v - L = {lv} vs {x}");
+        assert!(
+            (lv - x).abs() <= 1e-9 * x.abs().max(1e-12),
+            "t = {t}: l_v - L = {lv} vs {x}"
+        );
         if k < 300 {
             st.advance(10).unwrap();
         }
@@ -73,7 +80,11 @@ fn ramp_hold_matches_closed_form_to_1e9() {
 /// 3x3 matrix exponential by scaling and squaring with a 30-term Taylor series: accurate
 /// to rounding for the small, well-conditioned matrices here.
 fn expm(a: [[f64; 3]; 3], t: f64) -> [[f64; 3]; 3] {
-    let norm: f64 = a.iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max) * t;
+    let norm: f64 = a
+        .iter()
+        .map(|r| r.iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+        * t;
     let squarings = (norm.max(1.0).log2().ceil() as i32 + 4).max(0);
     let scale = t / 2f64.powi(squarings);
     let m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| a[i][j] * scale));
@@ -154,6 +165,9 @@ fn released_link_matches_exact_solution_at_first_order() {
     // ...and first order: halving dt halves the error.
     for w in errs.windows(2) {
         let order = (w[0] / w[1]).log2();
-        assert!((0.85..1.15).contains(&order), "observed order {order:.3} from {errs:?}");
+        assert!(
+            (0.85..1.15).contains(&order),
+            "observed order {order:.3} from {errs:?}"
+        );
     }
 }

@@ -46,12 +46,32 @@ mod tests {
     #[test]
     fn plane_pushes_only_when_penetrated() {
         let n = [1.0, 0.0, 0.0];
-        assert!(plane_penalty(n, [0.0; 3], [0.0; 3], [0.1, 0.0, 0.0], [0.0; 3], 10.0, 1.0).is_none());
-        let (f, d) = plane_penalty(n, [0.01, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0; 3], [0.0; 3], 100.0, 5.0).unwrap();
+        assert!(
+            plane_penalty(n, [0.0; 3], [0.0; 3], [0.1, 0.0, 0.0], [0.0; 3], 10.0, 1.0).is_none()
+        );
+        let (f, d) = plane_penalty(
+            n,
+            [0.01, 0.0, 0.0],
+            [0.02, 0.0, 0.0],
+            [0.0; 3],
+            [0.0; 3],
+            100.0,
+            5.0,
+        )
+        .unwrap();
         assert!((d - 0.01).abs() < 1e-15);
         assert!((f[0] - (1.0 + 0.1)).abs() < 1e-12 && f[1] == 0.0);
         // Receding fast: clamped, never pulls.
-        let (f, _) = plane_penalty(n, [0.01, 0.0, 0.0], [-10.0, 0.0, 0.0], [0.0; 3], [0.0; 3], 100.0, 5.0).unwrap();
+        let (f, _) = plane_penalty(
+            n,
+            [0.01, 0.0, 0.0],
+            [-10.0, 0.0, 0.0],
+            [0.0; 3],
+            [0.0; 3],
+            100.0,
+            5.0,
+        )
+        .unwrap();
         assert_eq!(f[0], 0.0);
     }
 }

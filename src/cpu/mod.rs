@@ -23,6 +23,8 @@ use crate::model::lattice::INCIDENCE_B_BIT;
 use crate::model::{LinkCoeffs, Model};
 use crate::stepper::{Sample, Stepper, ToolState};
 
+type Vec3 = [f64; 3];
+
 /// Elements per parallel work item.
 const CHUNK: usize = 2048;
 /// Kernels over fewer elements than this run on the calling thread: below it, rayon's
@@ -82,7 +84,11 @@ impl CpuStepper {
             voigt_ext_m: vec![0.0; l],
             voigt_ext_next_m: vec![0.0; l],
             link_force_n: vec![[0.0; 3]; l],
-            contact_n: if uses_contact { vec![[0.0; 3]; n] } else { Vec::new() },
+            contact_n: if uses_contact {
+                vec![[0.0; 3]; n]
+            } else {
+                Vec::new()
+            },
             inv_mass_per_kg,
             tool_pos_m: vec![[0.0; 3]; tools],
             tool_vel_m_s: vec![[0.0; 3]; tools],
@@ -258,7 +264,10 @@ impl CpuStepper {
                 let mut f = [0.0; 3];
                 for &n in &c.nodes {
                     let i = n as usize;
-                    f = add(f, node_force(&self.model, &self.link_force_n, &self.contact_n, g, i));
+                    f = add(
+                        f,
+                        node_force(&self.model, &self.link_force_n, &self.contact_n, g, i),
+                    );
                 }
                 f
             })
@@ -300,7 +309,9 @@ impl CpuStepper {
             let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
             let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
             if !u2.is_finite() || !v2.is_finite() {
-                return Err(bad(format!("node {i} has a non-finite position or velocity")));
+                return Err(bad(format!(
+                    "node {i} has a non-finite position or velocity"
+                )));
             }
             if u2.sqrt() > self.runaway_disp_m {
                 return Err(bad(format!(
@@ -333,7 +344,7 @@ fn link_kernel(
 ) {
     let lat = &model.lattice;
     let p = model.coeffs;
-    let body = |(base, (ext_next, force)): (usize, (&mut [f64], &mut [[f64; 3]]))| {
+    let body = |(base, (ext_next, force)): (usize, (&mut [f64], &mut [Vec3]))| {
         for j in 0..ext_next.len() {
             let li = base + j;
             let (f, x) = link_update(
@@ -389,7 +400,10 @@ fn link_update(
     let (va, vb) = (vel[a as usize], vel[b as usize]);
     let ldot = (vb[0] - va[0]) * dir[0] + (vb[1] - va[1]) * dir[1] + (vb[2] - va[2]) * dir[2];
     let (tension, x_next) = p.step(x, ldot);
-    ([tension * dir[0], tension * dir[1], tension * dir[2]], x_next)
+    (
+        [tension * dir[0], tension * dir[1], tension * dir[2]],
+        x_next,
+    )
 }
 
 /// Total force on node `i` (N): its links in ascending order, contact, gravity.
@@ -432,7 +446,7 @@ fn node_kernel(
 ) {
     let h = model.h_s;
     let g = model.gravity;
-    let body = |(base, (disp, vel)): (usize, (&mut [[f64; 3]], &mut [[f64; 3]]))| {
+    let body = |(base, (disp, vel)): (usize, (&mut [Vec3], &mut [Vec3]))| {
         for j in 0..disp.len() {
             let i = base + j;
             if model.node_constraint[i] != 0 {

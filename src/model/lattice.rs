@@ -107,8 +107,13 @@ impl Lattice {
         distribution: MassDistribution,
     ) -> Lattice {
         let p = divisions.map(|d| d as usize + 1);
-        let spacing_m: [f64; 3] =
-            std::array::from_fn(|a| if divisions[a] > 0 { size_m[a] / divisions[a] as f64 } else { 0.0 });
+        let spacing_m: [f64; 3] = std::array::from_fn(|a| {
+            if divisions[a] > 0 {
+                size_m[a] / divisions[a] as f64
+            } else {
+                0.0
+            }
+        });
         let count = p[0] * p[1] * p[2];
         let mut rest_m = Vec::with_capacity(count);
         for iz in 0..p[2] {
@@ -130,7 +135,13 @@ impl Lattice {
                     let a = (ix + p[0] as i64 * (iy + p[1] as i64 * iz)) as u32;
                     for d in &offsets {
                         let (jx, jy, jz) = (ix + d[0], iy + d[1], iz + d[2]);
-                        if jx < 0 || jy < 0 || jz < 0 || jx >= p[0] as i64 || jy >= p[1] as i64 || jz >= p[2] as i64 {
+                        if jx < 0
+                            || jy < 0
+                            || jz < 0
+                            || jx >= p[0] as i64
+                            || jy >= p[1] as i64
+                            || jz >= p[2] as i64
+                        {
                             continue;
                         }
                         let b = (jx + p[0] as i64 * (jy + p[1] as i64 * jz)) as u32;
@@ -233,7 +244,12 @@ impl Lattice {
     /// Geometric mean of the spacings along axes with divisions, m (used to derive
     /// per-link parameters from moduli).
     pub fn mean_spacing_m(&self) -> f64 {
-        let s: Vec<f64> = self.spacing_m.iter().copied().filter(|&h| h > 0.0).collect();
+        let s: Vec<f64> = self
+            .spacing_m
+            .iter()
+            .copied()
+            .filter(|&h| h > 0.0)
+            .collect();
         if s.is_empty() {
             return 0.0;
         }
@@ -257,22 +273,46 @@ mod tests {
         assert_eq!(forward_offsets(Neighbourhood::Face).len(), 9);
         assert_eq!(forward_offsets(Neighbourhood::Full).len(), 13);
         // An interior node of a full lattice has 26 links.
-        let l = Lattice::new([1.0; 3], [2, 2, 2], Neighbourhood::Full, 1.0, MassDistribution::Equal);
+        let l = Lattice::new(
+            [1.0; 3],
+            [2, 2, 2],
+            Neighbourhood::Full,
+            1.0,
+            MassDistribution::Equal,
+        );
         let centre = 13;
         let o = &l.incidence.offsets;
         assert_eq!(o[centre + 1] - o[centre], 26);
-        assert_eq!(counts([2, 2, 2], Neighbourhood::Full).1 as usize, l.link_count());
+        assert_eq!(
+            counts([2, 2, 2], Neighbourhood::Full).1 as usize,
+            l.link_count()
+        );
         assert_eq!(l.surface.len(), 26);
     }
 
     #[test]
     fn single_link_and_flat_lattices() {
-        let l = Lattice::new([0.1, 5.0, 5.0], [1, 0, 0], Neighbourhood::Full, 2.0, MassDistribution::Equal);
+        let l = Lattice::new(
+            [0.1, 5.0, 5.0],
+            [1, 0, 0],
+            Neighbourhood::Full,
+            2.0,
+            MassDistribution::Equal,
+        );
         assert_eq!(l.links, vec![[0, 1]]);
         assert_eq!(l.link_rest_len_m, vec![0.1]);
         assert_eq!(l.mass_kg, vec![1.0, 1.0]);
-        let flat = Lattice::new([1.0, 1.0, 0.0], [3, 2, 0], Neighbourhood::Face, 1.0, MassDistribution::Volume);
-        assert_eq!(counts([3, 2, 0], Neighbourhood::Face).1 as usize, flat.link_count());
+        let flat = Lattice::new(
+            [1.0, 1.0, 0.0],
+            [3, 2, 0],
+            Neighbourhood::Face,
+            1.0,
+            MassDistribution::Volume,
+        );
+        assert_eq!(
+            counts([3, 2, 0], Neighbourhood::Face).1 as usize,
+            flat.link_count()
+        );
         // 3*3 + 4*2 axis links + 2 * 3 * 2 diagonals.
         assert_eq!(flat.link_count(), 9 + 8 + 12);
         let total: f64 = flat.mass_kg.iter().sum();

@@ -57,7 +57,11 @@ impl LinkCoeffs {
     pub fn new(p: &LinkParams, h_s: f64) -> LinkCoeffs {
         let inv = 1.0 / (p.c1 + p.c2);
         let a = p.k * inv;
-        let phi = if a > 0.0 { -(-a * h_s).exp_m1() / a } else { h_s };
+        let phi = if a > 0.0 {
+            -(-a * h_s).exp_m1() / a
+        } else {
+            h_s
+        };
         LinkCoeffs {
             t_rate: p.c1 * p.c2 * inv,
             t_ext: p.c2 * p.k * inv,

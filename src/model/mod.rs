@@ -100,7 +100,13 @@ impl Model {
                 budget_mib: budget / 1048576.0,
             });
         }
-        let lattice = Lattice::new(o.size, o.divisions, o.neighbours, o.mass, o.mass_distribution);
+        let lattice = Lattice::new(
+            o.size,
+            o.divisions,
+            o.neighbours,
+            o.mass,
+            o.mass_distribution,
+        );
         let m = &scene.material;
         let params = match (m.k, m.c1, m.c2) {
             (Some(k), Some(c1), Some(c2)) => LinkParams { k, c1, c2 },
@@ -126,7 +132,9 @@ impl Model {
                     let other = &scene.constraints[*slot as usize - 1].name;
                     return Err(Error::invalid(
                         format!("constraint[{ci}] ({}).nodes", c.name),
-                        format!("node {n} is already constrained by {other:?}; a node may belong to one constraint only"),
+                        format!(
+                            "node {n} is already constrained by {other:?}; a node may belong to one constraint only"
+                        ),
                     ));
                 }
                 *slot = ci as u32 + 1;

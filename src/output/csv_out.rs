@@ -49,7 +49,9 @@ impl ForceCsv {
     pub fn create(path: &Path, scene: &Scene) -> Result<ForceCsv> {
         let file = File::create(path).map_err(|e| Error::io(path, e))?;
         let mut writer = csv::Writer::from_writer(BufWriter::new(file));
-        writer.write_record(header(scene)).map_err(|e| csv_err(path, e))?;
+        writer
+            .write_record(header(scene))
+            .map_err(|e| csv_err(path, e))?;
         Ok(ForceCsv {
             path: path.to_path_buf(),
             writer,
@@ -60,7 +62,7 @@ impl ForceCsv {
     pub fn write(&mut self, sample: &Sample) -> Result<()> {
         let r = row(sample);
         self.writer
-            .write_record(r.iter().map(|v| format!("{v:e}")))
+            .write_record(r.iter().map(|v| format!("{:e}", v + 0.0)))
             .map_err(|e| csv_err(&self.path, e))
     }
 

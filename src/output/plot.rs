@@ -14,7 +14,11 @@ pub fn force_plot(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]
     };
     match path.extension().and_then(|e| e.to_str()) {
         Some(e) if e.eq_ignore_ascii_case("svg") => {}
-        _ => return Err(err("plots are written as SVG: give a file name ending in .svg".into())),
+        _ => {
+            return Err(err(
+                "plots are written as SVG: give a file name ending in .svg".into(),
+            ));
+        }
     }
     let (mut t0, mut t1, mut f0, mut f1) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
     for (_, pts) in series {

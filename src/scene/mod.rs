@@ -352,7 +352,10 @@ impl Scene {
             if o.divisions[a] > u32::MAX as u64 {
                 return Err(Error::invalid(
                     "object.divisions",
-                    format!("{} intervals along {axis} is beyond any lattice this program can hold", o.divisions[a]),
+                    format!(
+                        "{} intervals along {axis} is beyond any lattice this program can hold",
+                        o.divisions[a]
+                    ),
                 ));
             }
         }
@@ -408,10 +411,7 @@ impl Scene {
         positive("simulation.dt", s.dt, "s")?;
         positive("simulation.duration", s.duration, "s")?;
         if s.substeps == 0 {
-            return Err(Error::invalid(
-                "simulation.substeps",
-                "must be at least 1",
-            ));
+            return Err(Error::invalid("simulation.substeps", "must be at least 1"));
         }
         if let Gravity::Vector(g) = s.gravity {
             for (a, v) in g.iter().enumerate() {
@@ -457,17 +457,16 @@ impl Scene {
                 ));
             }
             (true, false) => (["k", "c1", "c2"], per_link, ["N/m", "N*s/m", "N*s/m"]),
-            (false, true) => (
-                ["young", "eta1", "eta2"],
-                moduli,
-                ["Pa", "Pa*s", "Pa*s"],
-            ),
+            (false, true) => (["young", "eta1", "eta2"], moduli, ["Pa", "Pa*s", "Pa*s"]),
         };
         let mut vals = [0.0; 3];
         for i in 0..3 {
             let field = format!("material.{}", names[i]);
             let v = values[i].ok_or_else(|| {
-                Error::invalid(&field, format!("missing (the material needs all of {names:?})"))
+                Error::invalid(
+                    &field,
+                    format!("missing (the material needs all of {names:?})"),
+                )
             })?;
             non_negative(&field, v, units[i])?;
             vals[i] = v;
@@ -559,7 +558,9 @@ fn validate_selector(sel: &NodeSelector, nodes: u64, field: &str) -> Result<()> 
             if !matches!(s.as_str(), "all" | "-x" | "+x" | "-y" | "+y" | "-z" | "+z") {
                 return Err(Error::invalid(
                     field,
-                    format!("{s:?} is not a node set: use \"-x\", \"+x\", \"-y\", \"+y\", \"-z\", \"+z\", \"all\" or a list of indices"),
+                    format!(
+                        "{s:?} is not a node set: use \"-x\", \"+x\", \"-y\", \"+y\", \"-z\", \"+z\", \"all\" or a list of indices"
+                    ),
                 ));
             }
         }
@@ -570,7 +571,10 @@ fn validate_selector(sel: &NodeSelector, nodes: u64, field: &str) -> Result<()> 
             if let Some(bad) = ix.iter().find(|&&i| i >= nodes) {
                 return Err(Error::invalid(
                     field,
-                    format!("node index {bad} is out of range: the lattice has {nodes} nodes (0..{})", nodes - 1),
+                    format!(
+                        "node index {bad} is out of range: the lattice has {nodes} nodes (0..{})",
+                        nodes - 1
+                    ),
                 ));
             }
         }
@@ -580,7 +584,10 @@ fn validate_selector(sel: &NodeSelector, nodes: u64, field: &str) -> Result<()> 
 
 fn keyframes(field: &str, rows: &[[f64; 4]]) -> Result<()> {
     if rows.is_empty() {
-        return Err(Error::invalid(field, "needs at least one keyframe [t, x, y, z]"));
+        return Err(Error::invalid(
+            field,
+            "needs at least one keyframe [t, x, y, z]",
+        ));
     }
     for (i, r) in rows.iter().enumerate() {
         for v in r {

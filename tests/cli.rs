@@ -1,0 +1,159 @@
+//! The `rheotouch` binary end to end.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rheotouch"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rheotouch-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn short_default(dir: &std::path::Path, duration: f64) -> PathBuf {
+    let out = bin().arg("scene").output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("PLACEHOLDERS"),
+        "the default scene says its parameters are placeholders"
+    );
+    let text = text.replace("duration = 5.0", &format!("duration = {duration}"));
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn run_writes_csv_vtk_and_plot() {
+    let d = tmp("run");
+    let scene = short_default(&d, 0.2);
+    let csv = d.join("f.csv");
+    let out = bin()
+        .args(["run"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&csv)
+        .arg("--vtk")
+        .arg(d.join("vtk"))
+        .arg("--plot")
+        .arg(d.join("f.svg"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("steps 2000")
+            && stdout.contains("steps/s")
+            && stdout.contains("peak force"),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,plate_left_fx,plate_left_fy,plate_left_fz,plate_left_pen,plate_right_fx,plate_right_fy,plate_right_fz,plate_right_pen"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 201);
+    assert!((rows[200][0] - 0.2).abs() < 1e-12);
+    assert!(
+        rows[200][1] < 0.0 && rows[200][5] > 0.0,
+        "plates pushed apart: {:?}",
+        rows[200]
+    );
+    let vtk = std::fs::read_dir(d.join("vtk")).unwrap().count();
+    assert_eq!(vtk, 3, "snapshots at 0, 0.1, 0.2 s");
+    let first = std::fs::read_to_string(d.join("vtk/lattice_00000.vtk")).unwrap();
+    assert!(first.contains("DIMENSIONS 11 6 8") && first.contains("POINTS 528 double"));
+    let svg = std::fs::read_to_string(d.join("f.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("plate_left_fx") && svg.contains("polyline"));
+}
+
+#[test]
+fn bad_scene_is_a_clear_error_not_a_panic() {
+    let d = tmp("bad");
+    let p = d.join("bad.toml");
+    let text = rheotouch::scene::DEFAULT_SCENE_TOML.replace("mass = 0.510", "mass = -0.510");
+    std::fs::write(&p, text).unwrap();
+    let out = bin().arg("run").arg(&p).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr.starts_with("error: invalid scene: object.mass"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"));
+
+    let out = bin()
+        .arg("run")
+        .arg(d.join("missing.toml"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr.contains("missing.toml") && stderr.contains("No such file"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn divergence_stops_with_advice_and_keeps_good_rows() {
+    let d = tmp("diverge");
+    let p = d.join("stiff.toml");
+    // Explicit damping far beyond the stable step: c_eff * links / m >> 2 / dt.
+    let text = rheotouch::scene::DEFAULT_SCENE_TOML
+        .replace("c1 = 0.2 ", "c1 = 50.0 ")
+        .replace("duration = 5.0", "duration = 0.5");
+    std::fs::write(&p, text).unwrap();
+    let csv = d.join("f.csv");
+    let out = bin()
+        .arg("run")
+        .arg(&p)
+        .arg("--out")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("diverged at step") && stderr.contains("smaller dt"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("rows computed before the error are kept"),
+        "{stderr}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert!(!rows.is_empty());
+    for r in rows {
+        for v in r.split(',') {
+            let x: f64 = v.parse().unwrap();
+            assert!(x.is_finite(), "garbage written: {r}");
+        }
+    }
+}
+
+#[test]
+fn no_command_runs_the_default_scene() {
+    let d = tmp("plain");
+    let out = bin().current_dir(&d).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    assert!(
+        stdout.contains("paper experiment") && stdout.contains("steps 50000"),
+        "{stdout}"
+    );
+}

@@ -1,0 +1,244 @@
+//! Every validation error has a clear message naming the problem.
+
+use rheotouch::{Error, Model, Scene};
+
+const BASE: &str = r#"
+[object]
+size = [0.10, 0.05, 0.07]
+divisions = [4, 2, 3]
+mass = 0.5
+[material]
+k = 40.0
+c1 = 2.0
+c2 = 30.0
+[[constraint]]
+name = "left"
+nodes = "-x"
+kind = "fixed"
+[[tool]]
+name = "plate"
+shape = { kind = "plate", normal = [-1.0, 0.0, 0.0] }
+keyframes = [[0.0, 0.1, 0.0, 0.0], [1.0, 0.09, 0.0, 0.0]]
+penalty = "nodes"
+lambda = 100.0
+mu = 1.0
+[simulation]
+dt = 1e-4
+duration = 1.0
+[output]
+every = 1e-3
+"#;
+
+fn err_of(toml: &str) -> String {
+    match Scene::from_toml_str(toml, "test.toml").and_then(|s| Model::from_scene(&s).map(|_| s)) {
+        Ok(_) => panic!("expected an error for:\n{toml}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn with(from: &str, to: &str) -> String {
+    assert!(BASE.contains(from), "{from} not in the base scene");
+    BASE.replacen(from, to, 1)
+}
+
+fn expect(toml: &str, parts: &[&str]) {
+    let msg = err_of(toml);
+    for p in parts {
+        assert!(msg.contains(p), "message {msg:?} lacks {p:?}");
+    }
+}
+
+#[test]
+fn base_scene_is_valid() {
+    let s = Scene::from_toml_str(BASE, "base").unwrap();
+    Model::from_scene(&s).unwrap();
+}
+
+#[test]
+fn non_positive_mass_size_dt() {
+    expect(
+        &with("mass = 0.5", "mass = -0.5"),
+        &["object.mass", "-0.5", "positive"],
+    );
+    expect(
+        &with("mass = 0.5", "mass = 0.0"),
+        &["object.mass", "positive"],
+    );
+    expect(
+        &with("size = [0.10,", "size = [0.0,"),
+        &["object.size", "x edge", "positive"],
+    );
+    expect(
+        &with("dt = 1e-4", "dt = -1e-4"),
+        &["simulation.dt", "positive"],
+    );
+    expect(
+        &with("duration = 1.0", "duration = 0.0"),
+        &["simulation.duration", "positive"],
+    );
+}
+
+#[test]
+fn size_is_ignored_on_an_axis_without_divisions() {
+    let s = with("divisions = [4, 2, 3]", "divisions = [4, 2, 0]")
+        .replace("size = [0.10, 0.05, 0.07]", "size = [0.10, 0.05, 0.0]");
+    Scene::from_toml_str(&s, "flat").unwrap();
+}
+
+#[test]
+fn negative_material_and_zero_dampers() {
+    expect(&with("k = 40.0", "k = -40.0"), &["material.k", "negative"]);
+    expect(&with("c1 = 2.0", "c1 = -2.0"), &["material.c1", "negative"]);
+    expect(
+        &with("c2 = 30.0", "c2 = -1.0"),
+        &["material.c2", "negative"],
+    );
+    expect(
+        &with("c1 = 2.0\nc2 = 30.0", "c1 = 0.0\nc2 = 0.0"),
+        &["c1 + material.c2", "positive"],
+    );
+    expect(
+        &with("k = 40.0", "young = 40.0"),
+        &["either per-link", "not both"],
+    );
+    expect(&with("c2 = 30.0", ""), &["material.c2", "missing"]);
+}
+
+#[test]
+fn keyframes_out_of_order() {
+    expect(
+        &with(
+            "[[0.0, 0.1, 0.0, 0.0], [1.0, 0.09",
+            "[[1.0, 0.1, 0.0, 0.0], [0.5, 0.09",
+        ),
+        &["tool[0] (plate).keyframes[1]", "out of order", "0.5"],
+    );
+    expect(
+        &with(
+            "[[0.0, 0.1, 0.0, 0.0], [1.0, 0.09",
+            "[[0.0, 0.1, 0.0, 0.0], [0.0, 0.09",
+        ),
+        &["out of order"],
+    );
+}
+
+#[test]
+fn nan_anywhere() {
+    expect(
+        &with("mass = 0.5", "mass = nan"),
+        &["object.mass", "not a finite number"],
+    );
+    expect(
+        &with("k = 40.0", "k = nan"),
+        &["material.k", "not a finite"],
+    );
+    expect(
+        &with("lambda = 100.0", "lambda = nan"),
+        &["tool[0] (plate).lambda", "not a finite"],
+    );
+    expect(
+        &with("[1.0, 0.09, 0.0, 0.0]", "[1.0, nan, 0.0, 0.0]"),
+        &["keyframes[1]", "not a finite"],
+    );
+    expect(
+        &with("size = [0.10,", "size = [inf,"),
+        &["object.size", "not a finite"],
+    );
+    expect(
+        &with("dt = 1e-4", "dt = 1e-4\ngravity = [0.0, nan, -9.8]"),
+        &["simulation.gravity[1]", "not a finite"],
+    );
+}
+
+#[test]
+fn lattice_over_the_memory_budget() {
+    expect(
+        &with("divisions = [4, 2, 3]", "divisions = [400, 200, 300]"),
+        &[
+            "lattice too large",
+            "24260901 nodes",
+            "memory budget of 4096.0 MiB",
+            "memory_budget",
+        ],
+    );
+    expect(
+        &with("dt = 1e-4", "dt = 1e-4\nmemory_budget = 1000.0"),
+        &["lattice too large", "60 nodes"],
+    );
+    // Sizes whose node count overflows are refused, not allocated.
+    expect(
+        &with(
+            "divisions = [4, 2, 3]",
+            "divisions = [4000000, 4000000, 4000000]",
+        ),
+        &["lattice too large"],
+    );
+}
+
+#[test]
+fn unknown_keys_name_the_key_and_line() {
+    let msg = err_of(&with("mass = 0.5", "mass = 0.5\nmas = 0.4"));
+    assert!(msg.contains("unknown field `mas`"), "{msg}");
+    assert!(msg.contains("line 6"), "{msg}");
+    assert!(msg.contains("test.toml"), "{msg}");
+    let msg = err_of(&with("lambda = 100.0", "lambda = 100.0\nradius = 3.0"));
+    assert!(
+        msg.contains("unknown field `radius`") && msg.contains("line 20"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn other_mistakes() {
+    expect(
+        &with("nodes = \"-x\"", "nodes = \"left\""),
+        &["constraint[0] (left).nodes", "not a node set"],
+    );
+    expect(
+        &with("nodes = \"-x\"", "nodes = [0, 999]"),
+        &["node index 999 is out of range", "60 nodes"],
+    );
+    expect(
+        &with("kind = \"fixed\"", "kind = \"moving\""),
+        &["keyframes", "moving constraint needs"],
+    );
+    expect(
+        &with("name = \"plate\"", "name = \"left\""),
+        &["\"left\" is used twice"],
+    );
+    expect(
+        &with("normal = [-1.0, 0.0, 0.0]", "normal = [0.0, 0.0, 0.0]"),
+        &["shape.normal", "zero length"],
+    );
+    expect(
+        &with("every = 1e-3", "every = 1.5e-4"),
+        &["output.every", "whole number of dt"],
+    );
+    expect(
+        &with("mu = 1.0", "mu = -1.0"),
+        &["tool[0] (plate).mu", "negative"],
+    );
+    expect(
+        &with("dt = 1e-4", "dt = 1e-4\nsubsteps = 0"),
+        &["simulation.substeps"],
+    );
+    expect(
+        &with("dt = 1e-4", "dt = 1e-4\ngravity = \"down\""),
+        &["gravity", "false, true"],
+    );
+    let overlap =
+        format!("{BASE}\n[[constraint]]\nname = \"again\"\nnodes = \"-z\"\nkind = \"fixed\"\n");
+    expect(&overlap, &["already constrained by \"left\""]);
+    let moduli = with(
+        "k = 40.0\nc1 = 2.0\nc2 = 30.0",
+        "young = 4000.0\neta1 = 20.0\neta2 = 300.0",
+    )
+    .replace("divisions = [4, 2, 3]", "divisions = [4, 2, 0]");
+    expect(&moduli, &["moduli need a 3D lattice"]);
+}
+
+#[test]
+fn errors_are_the_library_enum() {
+    let e = Scene::from_toml_str("[object]\n", "x").unwrap_err();
+    assert!(matches!(e, Error::SceneParse { .. }));
+}
