@@ -37,7 +37,7 @@ fn lattice(points_per_axis: u64) -> CpuStepper {
     let vel: Vec<[f64; 3]> = (0..n)
         .map(|_| [1e-3 * next(), 1e-3 * next(), 1e-3 * next()])
         .collect();
-    let ext = vec![0.0; st.model().lattice.link_count()];
+    let ext = vec![0.0; st.model().lattice.slot_count()];
     st.set_state(&vec![[0.0; 3]; n], &vel, &ext);
     st
 }

@@ -45,7 +45,7 @@ fn free_lattice_conserves_momentum_and_dissipates_energy() {
     let n = st.model().lattice.node_count();
     let m = st.model().lattice.mass_kg[0];
     let v0 = random_velocities(n, 0.01, 7);
-    let ext0 = vec![0.0; st.model().lattice.link_count()];
+    let ext0 = vec![0.0; st.model().lattice.slot_count()];
     st.set_state(&vec![[0.0; 3]; n], &v0, &ext0);
     let p0 = st.momentum_kg_m_s();
     let scale: f64 = v0

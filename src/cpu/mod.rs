@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use crate::contact::plane_penalty;
 use crate::error::{Error, Result};
-use crate::model::lattice::INCIDENCE_B_BIT;
+use crate::model::lattice::SURFACE_BIT;
 use crate::model::{LinkCoeffs, Model};
 use crate::stepper::{Sample, Stepper, ToolState};
 
@@ -41,14 +41,12 @@ pub struct CpuStepper {
     disp_m: Vec<[f64; 3]>,
     /// Velocity of each node, m/s.
     vel_m_s: Vec<[f64; 3]>,
-    /// Voigt extension `l_v - L` of each link at the current time, m.
+    /// Voigt extension `l_v - L` of each link slot at the current time, m.
     voigt_ext_m: Vec<f64>,
     /// Voigt extension after the step being computed, m (double buffer).
     voigt_ext_next_m: Vec<f64>,
-    /// Force of each link on its end `a`, N (end `b` gets the opposite).
+    /// Force of each link slot on its end `a`, N (end `b` gets the opposite).
     link_force_n: Vec<[f64; 3]>,
-    /// Contact force on each node, N; empty when the scene has no tools and no floor.
-    contact_n: Vec<[f64; 3]>,
     inv_mass_per_kg: Vec<f64>,
     tool_pos_m: Vec<[f64; 3]>,
     tool_vel_m_s: Vec<[f64; 3]>,
@@ -66,8 +64,7 @@ impl CpuStepper {
     /// A stepper at rest at t = 0.
     pub fn new(model: Model) -> CpuStepper {
         let n = model.lattice.node_count();
-        let l = model.lattice.link_count();
-        let uses_contact = !model.plates.is_empty() || model.floor.is_some();
+        let l = model.lattice.slot_count();
         let tools = model.plates.len();
         let extent = model
             .lattice
@@ -84,11 +81,6 @@ impl CpuStepper {
             voigt_ext_m: vec![0.0; l],
             voigt_ext_next_m: vec![0.0; l],
             link_force_n: vec![[0.0; 3]; l],
-            contact_n: if uses_contact {
-                vec![[0.0; 3]; n]
-            } else {
-                Vec::new()
-            },
             inv_mass_per_kg,
             tool_pos_m: vec![[0.0; 3]; tools],
             tool_vel_m_s: vec![[0.0; 3]; tools],
@@ -115,12 +107,13 @@ impl CpuStepper {
         &self.disp_m
     }
 
-    /// Per-link Voigt extensions `l_v - L`, m.
+    /// Per-slot Voigt extensions `l_v - L`, m (slot `a * F + o`; empty slots are 0).
     pub fn voigt_extensions_m(&self) -> &[f64] {
         &self.voigt_ext_m
     }
 
-    /// Sets the full state: displacements (m), velocities (m/s) and Voigt extensions (m).
+    /// Sets the full state: displacements (m), velocities (m/s) and Voigt extensions (m,
+    /// one per link slot, see [`crate::model::Lattice`]).
     /// Used for initial conditions (random velocities, a pre-stretched link).
     pub fn set_state(&mut self, disp_m: &[[f64; 3]], vel_m_s: &[[f64; 3]], voigt_ext_m: &[f64]) {
         self.disp_m.copy_from_slice(disp_m);
@@ -186,18 +179,14 @@ impl CpuStepper {
         }
     }
 
-    /// Kernel 3: penalty forces on surface nodes; fills the tool part of `current`.
-    fn contact(&mut self) {
+    /// Kernel 3 (sample only): the force on each tool, summed over the surface nodes in
+    /// ascending order, and its penetration measure. The nodes' own contact forces are
+    /// computed inside the node kernel.
+    fn tool_sample(&mut self) {
         let tools = self.model.plates.len();
         self.current.tool_force_n = vec![[0.0; 3]; tools];
         self.current.tool_penetration = vec![0.0; tools];
-        if self.contact_n.is_empty() {
-            return;
-        }
         let lat = &self.model.lattice;
-        for &n in &lat.surface {
-            self.contact_n[n as usize] = [0.0; 3];
-        }
         for (ti, p) in self.model.plates.iter().enumerate() {
             let mut total = [0.0; 3];
             let mut deepest = 0.0f64;
@@ -213,30 +202,12 @@ impl CpuStepper {
                     p.lambda,
                     p.mu,
                 ) {
-                    self.contact_n[i] = add(self.contact_n[i], f);
                     total = add(total, f);
                     deepest = deepest.max(depth);
                 }
             }
             self.current.tool_force_n[ti] = [-total[0], -total[1], -total[2]];
             self.current.tool_penetration[ti] = deepest;
-        }
-        if let Some(fl) = &self.model.floor {
-            for &n in &lat.surface {
-                let i = n as usize;
-                let pos = add(lat.rest_m[i], self.disp_m[i]);
-                if let Some((f, _)) = plane_penalty(
-                    fl.normal,
-                    fl.point,
-                    [0.0; 3],
-                    pos,
-                    self.vel_m_s[i],
-                    fl.lambda,
-                    fl.mu,
-                ) {
-                    self.contact_n[i] = add(self.contact_n[i], f);
-                }
-            }
         }
     }
 
@@ -254,8 +225,11 @@ impl CpuStepper {
             &mut self.voigt_ext_next_m,
             &mut self.link_force_n,
         );
-        self.contact();
-        let g = self.model.gravity;
+        self.tool_sample();
+        let tools = ToolPoses {
+            pos: &self.tool_pos_m,
+            vel: &self.tool_vel_m_s,
+        };
         self.current.constraint_force_n = self
             .model
             .constraints
@@ -264,9 +238,10 @@ impl CpuStepper {
                 let mut f = [0.0; 3];
                 for &n in &c.nodes {
                     let i = n as usize;
+                    let (u, v) = (self.disp_m[i], self.vel_m_s[i]);
                     f = add(
                         f,
-                        node_force(&self.model, &self.link_force_n, &self.contact_n, g, i),
+                        node_force(&self.model, &self.link_force_n, &tools, u, v, i),
                     );
                 }
                 f
@@ -280,10 +255,14 @@ impl CpuStepper {
     /// One full step.
     fn step_once(&mut self) {
         self.compute_forces();
+        let tools = ToolPoses {
+            pos: &self.tool_pos_m,
+            vel: &self.tool_vel_m_s,
+        };
         node_kernel(
             &self.model,
             &self.link_force_n,
-            &self.contact_n,
+            &tools,
             &self.inv_mass_per_kg,
             &mut self.disp_m,
             &mut self.vel_m_s,
@@ -333,58 +312,77 @@ impl CpuStepper {
     }
 }
 
-/// Kernel 2, per link: tension at the current time and the exact Voigt update.
+/// Kernel 2, per link slot: tension at the current time and the exact Voigt update.
+/// Runs over nodes in chunks; each node owns its `F` forward slots.
 fn link_kernel(
     model: &Model,
-    disp: &[[f64; 3]],
-    vel: &[[f64; 3]],
+    disp: &[Vec3],
+    vel: &[Vec3],
     ext: &[f64],
     ext_next: &mut [f64],
-    force: &mut [[f64; 3]],
+    force: &mut [Vec3],
 ) {
     let lat = &model.lattice;
+    let f = lat.slots_per_node();
+    if f == 0 {
+        return;
+    }
     let p = model.coeffs;
-    let body = |(base, (ext_next, force)): (usize, (&mut [f64], &mut [Vec3]))| {
-        for j in 0..ext_next.len() {
-            let li = base + j;
-            let (f, x) = link_update(
-                &p,
-                lat.link_rest_vec_m[li],
-                lat.link_rest_len_m[li],
-                lat.links[li],
-                disp,
-                vel,
-                ext[li],
-            );
-            force[j] = f;
-            ext_next[j] = x;
+    let body = |(first_node, (ext_next, force)): (usize, (&mut [f64], &mut [Vec3]))| {
+        for j in 0..ext_next.len() / f {
+            let a = first_node + j;
+            let mask = lat.node_mask[a];
+            for o in 0..f {
+                let s = j * f + o;
+                if mask & (1 << o) == 0 {
+                    force[s] = [0.0; 3];
+                    ext_next[s] = 0.0;
+                    continue;
+                }
+                let b = (a as i64 + lat.offset_delta[o]) as usize;
+                let (fa, x) = link_update(
+                    &p,
+                    lat.offset_rest_vec_m[o],
+                    lat.offset_rest_len_m[o],
+                    disp[a],
+                    disp[b],
+                    vel[a],
+                    vel[b],
+                    ext[a * f + o],
+                );
+                force[s] = fa;
+                ext_next[s] = x;
+            }
         }
     };
-    if ext_next.len() < PAR_MIN {
+    let nodes = lat.node_count();
+    if nodes * f < PAR_MIN {
         body((0, (ext_next, force)));
     } else {
+        let chunk = CHUNK.div_ceil(f) * f;
         ext_next
-            .par_chunks_mut(CHUNK)
-            .zip(force.par_chunks_mut(CHUNK))
+            .par_chunks_mut(chunk)
+            .zip(force.par_chunks_mut(chunk))
             .enumerate()
-            .map(|(c, pair)| (c * CHUNK, pair))
+            .map(|(c, pair)| (c * (chunk / f), pair))
             .for_each(body);
     }
 }
 
-/// One link: returns the force on end `a` (N) and the next Voigt extension (m).
+/// One link from `a` to `b`: returns the force on end `a` (N) and the next Voigt
+/// extension (m). The link vector is the rest vector plus the displacement difference.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn link_update(
     p: &LinkCoeffs,
-    rest_vec: [f64; 3],
+    rest_vec: Vec3,
     rest_len: f64,
-    [a, b]: [u32; 2],
-    disp: &[[f64; 3]],
-    vel: &[[f64; 3]],
+    ua: Vec3,
+    ub: Vec3,
+    va: Vec3,
+    vb: Vec3,
     x: f64,
-) -> ([f64; 3], f64) {
-    let (ua, ub) = (disp[a as usize], disp[b as usize]);
+) -> (Vec3, f64) {
     let d = [
         rest_vec[0] + (ub[0] - ua[0]),
         rest_vec[1] + (ub[1] - ua[1]),
@@ -392,12 +390,12 @@ fn link_update(
     ];
     let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
     // A link collapsed to (almost) zero length has no direction: it carries no force.
-    let dir = if len > 1e-12 * rest_len {
-        [d[0] / len, d[1] / len, d[2] / len]
+    let inv_len = if len > 1e-12 * rest_len {
+        1.0 / len
     } else {
-        [0.0; 3]
+        0.0
     };
-    let (va, vb) = (vel[a as usize], vel[b as usize]);
+    let dir = [d[0] * inv_len, d[1] * inv_len, d[2] * inv_len];
     let ldot = (vb[0] - va[0]) * dir[0] + (vb[1] - va[1]) * dir[1] + (vb[2] - va[2]) * dir[2];
     let (tension, x_next) = p.step(x, ldot);
     (
@@ -406,31 +404,73 @@ fn link_update(
     )
 }
 
-/// Total force on node `i` (N): its links in ascending order, contact, gravity.
+/// Tool poses at the current time, as the node kernel sees them.
+struct ToolPoses<'a> {
+    pos: &'a [Vec3],
+    vel: &'a [Vec3],
+}
+
+/// Contact force on surface node `i` (N) from every plate and the floor.
+#[inline]
+fn contact_force(model: &Model, tools: &ToolPoses, pos: Vec3, vel: Vec3) -> Vec3 {
+    let mut f = [0.0; 3];
+    for (t, p) in model.plates.iter().enumerate() {
+        if let Some((fp, _)) = plane_penalty(
+            p.normal,
+            tools.pos[t],
+            tools.vel[t],
+            pos,
+            vel,
+            p.lambda,
+            p.mu,
+        ) {
+            f = add(f, fp);
+        }
+    }
+    if let Some(fl) = &model.floor
+        && let Some((fp, _)) =
+            plane_penalty(fl.normal, fl.point, [0.0; 3], pos, vel, fl.lambda, fl.mu)
+    {
+        f = add(f, fp);
+    }
+    f
+}
+
+/// Total force on node `i` (N): its links (backward links by offset, then forward links
+/// by offset), contact when it is a surface node, gravity.
 #[inline]
 fn node_force(
     model: &Model,
-    link_force: &[[f64; 3]],
-    contact: &[[f64; 3]],
-    gravity: Option<[f64; 3]>,
+    link_force: &[Vec3],
+    tools: &ToolPoses,
+    disp: Vec3,
+    vel: Vec3,
     i: usize,
-) -> [f64; 3] {
-    let inc = &model.lattice.incidence;
+) -> Vec3 {
+    let lat = &model.lattice;
+    let nf = lat.slots_per_node();
+    let mask = lat.node_mask[i];
     let mut f = [0.0; 3];
-    for &e in &inc.entries[inc.offsets[i] as usize..inc.offsets[i + 1] as usize] {
-        let lf = link_force[(e & !INCIDENCE_B_BIT) as usize];
-        if e & INCIDENCE_B_BIT != 0 {
+    for o in 0..nf {
+        if mask & (1 << (nf + o)) != 0 {
+            let lf = link_force[(i as i64 - lat.offset_delta[o]) as usize * nf + o];
             f = [f[0] - lf[0], f[1] - lf[1], f[2] - lf[2]];
-        } else {
-            f = add(f, lf);
         }
     }
-    if !contact.is_empty() {
-        f = add(f, contact[i]);
+    for o in 0..nf {
+        if mask & (1 << o) != 0 {
+            f = add(f, link_force[i * nf + o]);
+        }
     }
-    if let Some(g) = gravity {
-        let m = model.lattice.mass_kg[i];
-        f = add(f, [m * g[0], m * g[1], m * g[2]]);
+    if mask & SURFACE_BIT != 0 && model.has_contact() {
+        f = add(
+            f,
+            contact_force(model, tools, add(lat.rest_m[i], disp), vel),
+        );
+    }
+    if let Some(gr) = model.gravity {
+        let m = lat.mass_kg[i];
+        f = add(f, [m * gr[0], m * gr[1], m * gr[2]]);
     }
     f
 }
@@ -438,21 +478,20 @@ fn node_force(
 /// Kernel 4, per free node: gather and symplectic Euler.
 fn node_kernel(
     model: &Model,
-    link_force: &[[f64; 3]],
-    contact: &[[f64; 3]],
+    link_force: &[Vec3],
+    tools: &ToolPoses,
     inv_mass: &[f64],
-    disp: &mut [[f64; 3]],
-    vel: &mut [[f64; 3]],
+    disp: &mut [Vec3],
+    vel: &mut [Vec3],
 ) {
     let h = model.h_s;
-    let g = model.gravity;
     let body = |(base, (disp, vel)): (usize, (&mut [Vec3], &mut [Vec3]))| {
         for j in 0..disp.len() {
             let i = base + j;
             if model.node_constraint[i] != 0 {
                 continue;
             }
-            let f = node_force(model, link_force, contact, g, i);
+            let f = node_force(model, link_force, tools, disp[j], vel[j], i);
             let w = h * inv_mass[i];
             let v = &mut vel[j];
             *v = [v[0] + w * f[0], v[1] + w * f[1], v[2] + w * f[2]];
@@ -460,13 +499,14 @@ fn node_kernel(
             *u = [u[0] + h * v[0], u[1] + h * v[1], u[2] + h * v[2]];
         }
     };
-    if disp.len() < PAR_MIN {
+    if disp.len() * model.lattice.slots_per_node().max(1) < PAR_MIN {
         body((0, (disp, vel)));
     } else {
-        disp.par_chunks_mut(CHUNK)
-            .zip(vel.par_chunks_mut(CHUNK))
+        let chunk = (CHUNK / model.lattice.slots_per_node().max(1)).max(64);
+        disp.par_chunks_mut(chunk)
+            .zip(vel.par_chunks_mut(chunk))
             .enumerate()
-            .map(|(c, pair)| (c * CHUNK, pair))
+            .map(|(c, pair)| (c * chunk, pair))
             .for_each(body);
     }
 }

@@ -1,16 +1,19 @@
-//! Lattice geometry: points, neighbourhoods, links, incidence and masses.
+//! Lattice geometry: points, neighbourhoods, link slots and masses.
 //!
-//! Node index `i = ix + (nx+1) * (iy + (ny+1) * iz)`. Links are listed node-major: for each
-//! node in index order, for each "forward" offset (first non-zero component positive) in a
-//! fixed order, a link to that neighbour when it exists. Each node's incident links are
-//! kept in ascending link order, which makes every gather deterministic.
+//! Node index `i = ix + (nx+1) * (iy + (ny+1) * iz)`. The lattice is regular, so links are
+//! not listed: link *slot* `s = a * F + o` is the link from node `a` along its `o`-th
+//! forward offset (first non-zero component positive), `F` being the number of forward
+//! offsets the lattice has (3, 9 or 13 for a 3D lattice, fewer for flat and line lattices,
+//! which drop the offsets that leave their plane or line). A slot is a link when the
+//! neighbour `a + offset` lies inside the lattice; the other slots (on the boundary) stay
+//! empty. A node gathers its links in a fixed order (backward links by offset, then
+//! forward links by offset), which makes every sum deterministic; the GPU kernels use the
+//! same layout and order.
 
 use crate::scene::{MassDistribution, Neighbourhood};
 
-/// Bit set in a [`LinkIncidence`] entry when the node is the link's second end (`b`).
-pub const INCIDENCE_B_BIT: u32 = 1 << 31;
-
-/// The forward neighbour offsets of a neighbourhood (3, 9 or 13 of them).
+/// The forward neighbour offsets of a neighbourhood (3, 9 or 13 of them): axis links
+/// first, then face diagonals, then body diagonals.
 pub fn forward_offsets(n: Neighbourhood) -> Vec<[i64; 3]> {
     let mut out = Vec::new();
     for dz in -1i64..=1 {
@@ -30,16 +33,25 @@ pub fn forward_offsets(n: Neighbourhood) -> Vec<[i64; 3]> {
             }
         }
     }
-    // Axis links first, then face diagonals, then body diagonals.
     out.sort_by_key(|d| d.iter().filter(|&&c| c != 0).count());
     out
 }
 
-/// `(nodes, links)` for a lattice, without building it (saturating on absurd sizes).
-pub fn counts(divisions: [u64; 3], n: Neighbourhood) -> (u64, u64) {
+/// The forward offsets that can form a link in a lattice of `divisions` (an offset that
+/// moves along an axis without divisions never does).
+pub fn lattice_offsets(divisions: [u64; 3], n: Neighbourhood) -> Vec<[i64; 3]> {
+    forward_offsets(n)
+        .into_iter()
+        .filter(|d| (0..3).all(|a| d[a] == 0 || divisions[a] > 0))
+        .collect()
+}
+
+/// `(nodes, links, slots)` for a lattice, without building it (saturating on absurd sizes).
+pub fn counts(divisions: [u64; 3], n: Neighbourhood) -> (u64, u64, u64) {
     let p = divisions.map(|d| d.saturating_add(1));
     let nodes = p[0].saturating_mul(p[1]).saturating_mul(p[2]);
-    let links = forward_offsets(n)
+    let offsets = lattice_offsets(divisions, n);
+    let links = offsets
         .iter()
         .map(|d| {
             (0..3)
@@ -47,31 +59,20 @@ pub fn counts(divisions: [u64; 3], n: Neighbourhood) -> (u64, u64) {
                 .fold(1u64, |acc, v| acc.saturating_mul(v))
         })
         .fold(0u64, |acc, v| acc.saturating_add(v));
-    (nodes, links)
+    (nodes, links, nodes.saturating_mul(offsets.len() as u64))
 }
 
 /// Bytes of simulation state per node in the CPU reference stepper (f64): rest position,
-/// displacement, velocity, external force (4 x 24), inverse mass and mass (16), incidence
-/// offset (4), constraint slot (4).
-pub const BYTES_PER_NODE: f64 = 4.0 * 24.0 + 16.0 + 4.0 + 4.0;
-/// Bytes per link in the CPU reference stepper: end indices (8), rest vector (24), rest
-/// length (8), Voigt extension current and next (16), force on end a (24), two incidence
-/// entries (8).
-pub const BYTES_PER_LINK: f64 = 8.0 + 24.0 + 8.0 + 16.0 + 24.0 + 8.0;
+/// displacement, velocity (3 x 24), mass and inverse mass (16), constraint slot and
+/// neighbour mask (8).
+pub const CPU_BYTES_PER_NODE: f64 = 3.0 * 24.0 + 16.0 + 8.0;
+/// Bytes per link slot in the CPU reference stepper: Voigt extension current and next
+/// (16), force on end a (24).
+pub const CPU_BYTES_PER_SLOT: f64 = 16.0 + 24.0;
 
-/// Estimated memory of a lattice's simulation state, bytes.
-pub fn memory_estimate_bytes(nodes: u64, links: u64) -> f64 {
-    nodes as f64 * BYTES_PER_NODE + links as f64 * BYTES_PER_LINK
-}
-
-/// Node incidence in CSR form: node `i`'s entries are `entries[offsets[i]..offsets[i+1]]`,
-/// each a link index, with [`INCIDENCE_B_BIT`] set when `i` is that link's `b` end.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LinkIncidence {
-    /// `node_count + 1` offsets into `entries`.
-    pub offsets: Vec<u32>,
-    /// Link indices, ascending per node, tagged with the end bit.
-    pub entries: Vec<u32>,
+/// Estimated memory of a lattice's CPU simulation state, bytes.
+pub fn memory_estimate_bytes(nodes: u64, slots: u64) -> f64 {
+    nodes as f64 * CPU_BYTES_PER_NODE + slots as f64 * CPU_BYTES_PER_SLOT
 }
 
 /// A built lattice.
@@ -79,23 +80,33 @@ pub struct LinkIncidence {
 pub struct Lattice {
     /// Intervals per axis.
     pub divisions: [u64; 3],
+    /// Points per axis (`divisions + 1`).
+    pub points: [u32; 3],
     /// Spacing per axis, m (0 along an axis with no divisions).
     pub spacing_m: [f64; 3],
     /// Rest position of each node, m.
     pub rest_m: Vec<[f64; 3]>,
-    /// Link ends `(a, b)`.
-    pub links: Vec<[u32; 2]>,
-    /// `rest[b] - rest[a]` per link, m.
-    pub link_rest_vec_m: Vec<[f64; 3]>,
-    /// Natural length `L` per link, m.
-    pub link_rest_len_m: Vec<f64>,
-    /// Links incident to each node.
-    pub incidence: LinkIncidence,
+    /// The forward offsets of this lattice; `F = offsets.len()` slots per node.
+    pub offsets: Vec<[i64; 3]>,
+    /// Node-index difference of each offset: `dx + px (dy + py dz)`.
+    pub offset_delta: Vec<i64>,
+    /// Rest vector of each offset, m.
+    pub offset_rest_vec_m: Vec<[f64; 3]>,
+    /// Rest (natural) length `L` of each offset's links, m.
+    pub offset_rest_len_m: Vec<f64>,
+    /// Number of links (filled slots).
+    pub link_count: usize,
     /// Mass of each node, kg.
     pub mass_kg: Vec<f64>,
     /// Nodes on the boundary of the box, ascending (all nodes of a flat or line lattice).
     pub surface: Vec<u32>,
+    /// Per node: bit `o` set when the forward slot `o` holds a link, bit `F + o` when the
+    /// backward neighbour along offset `o` exists, bit [`SURFACE_BIT`] on surface nodes.
+    pub node_mask: Vec<u32>,
 }
+
+/// The bit of [`Lattice::node_mask`] that marks a surface node.
+pub const SURFACE_BIT: u32 = 1 << 31;
 
 impl Lattice {
     /// Builds the lattice of a box `size_m` split into `divisions` intervals.
@@ -106,7 +117,7 @@ impl Lattice {
         mass_kg: f64,
         distribution: MassDistribution,
     ) -> Lattice {
-        let p = divisions.map(|d| d as usize + 1);
+        let points = divisions.map(|d| d as u32 + 1);
         let spacing_m: [f64; 3] = std::array::from_fn(|a| {
             if divisions[a] > 0 {
                 size_m[a] / divisions[a] as f64
@@ -114,80 +125,34 @@ impl Lattice {
                 0.0
             }
         });
-        let count = p[0] * p[1] * p[2];
-        let mut rest_m = Vec::with_capacity(count);
-        for iz in 0..p[2] {
-            for iy in 0..p[1] {
-                for ix in 0..p[0] {
-                    rest_m.push([
-                        ix as f64 * spacing_m[0],
-                        iy as f64 * spacing_m[1],
-                        iz as f64 * spacing_m[2],
-                    ]);
-                }
-            }
-        }
-        let offsets = forward_offsets(neighbours);
-        let mut links = Vec::new();
-        for iz in 0..p[2] as i64 {
-            for iy in 0..p[1] as i64 {
-                for ix in 0..p[0] as i64 {
-                    let a = (ix + p[0] as i64 * (iy + p[1] as i64 * iz)) as u32;
-                    for d in &offsets {
-                        let (jx, jy, jz) = (ix + d[0], iy + d[1], iz + d[2]);
-                        if jx < 0
-                            || jy < 0
-                            || jz < 0
-                            || jx >= p[0] as i64
-                            || jy >= p[1] as i64
-                            || jz >= p[2] as i64
-                        {
-                            continue;
-                        }
-                        let b = (jx + p[0] as i64 * (jy + p[1] as i64 * jz)) as u32;
-                        links.push([a, b]);
-                    }
-                }
-            }
-        }
-        let link_rest_vec_m: Vec<[f64; 3]> = links
-            .iter()
-            .map(|&[a, b]| {
-                let (ra, rb) = (rest_m[a as usize], rest_m[b as usize]);
-                [rb[0] - ra[0], rb[1] - ra[1], rb[2] - ra[2]]
+        let count = points.iter().map(|&p| p as usize).product::<usize>();
+        let rest_m = (0..count as u32)
+            .map(|i| {
+                let g = grid_index_of(i, points);
+                std::array::from_fn(|a| g[a] as f64 * spacing_m[a])
             })
             .collect();
-        let link_rest_len_m = link_rest_vec_m
+        let offsets = lattice_offsets(divisions, neighbours);
+        let (px, py) = (points[0] as i64, points[1] as i64);
+        let offset_delta = offsets
+            .iter()
+            .map(|d| d[0] + px * (d[1] + py * d[2]))
+            .collect();
+        let offset_rest_vec_m: Vec<[f64; 3]> = offsets
+            .iter()
+            .map(|d| std::array::from_fn(|a| d[a] as f64 * spacing_m[a]))
+            .collect();
+        let offset_rest_len_m = offset_rest_vec_m
             .iter()
             .map(|d| (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
             .collect();
-
-        // CSR incidence, ascending link index per node (links are generated in order).
-        let mut degree = vec![0u32; count];
-        for &[a, b] in &links {
-            degree[a as usize] += 1;
-            degree[b as usize] += 1;
-        }
-        let mut csr_offsets = Vec::with_capacity(count + 1);
-        csr_offsets.push(0u32);
-        for d in &degree {
-            let last = *csr_offsets.last().unwrap();
-            csr_offsets.push(last + d);
-        }
-        let mut fill = csr_offsets[..count].to_vec();
-        let mut entries = vec![0u32; *csr_offsets.last().unwrap() as usize];
-        for (li, &[a, b]) in links.iter().enumerate() {
-            entries[fill[a as usize] as usize] = li as u32;
-            fill[a as usize] += 1;
-            entries[fill[b as usize] as usize] = li as u32 | INCIDENCE_B_BIT;
-            fill[b as usize] += 1;
-        }
+        let link_count = counts(divisions, neighbours).1 as usize;
 
         let weights: Vec<f64> = match distribution {
             MassDistribution::Equal => vec![1.0; count],
             MassDistribution::Volume => (0..count)
                 .map(|i| {
-                    let g = grid_index_of(i as u32, divisions);
+                    let g = grid_index_of(i as u32, points);
                     (0..3)
                         .map(|a| {
                             if divisions[a] > 0 && (g[a] == 0 || g[a] as u64 == divisions[a]) {
@@ -203,27 +168,40 @@ impl Lattice {
         let total: f64 = weights.iter().sum();
         let mass_kg = weights.iter().map(|w| mass_kg * w / total).collect();
 
-        let surface = (0..count as u32)
-            .filter(|&i| {
-                let g = grid_index_of(i, divisions);
-                (0..3).any(|a| divisions[a] == 0 || g[a] == 0 || g[a] as u64 == divisions[a])
-            })
-            .collect();
-
-        Lattice {
+        let mut lattice = Lattice {
             divisions,
+            points,
             spacing_m,
             rest_m,
-            links,
-            link_rest_vec_m,
-            link_rest_len_m,
-            incidence: LinkIncidence {
-                offsets: csr_offsets,
-                entries,
-            },
+            offsets,
+            offset_delta,
+            offset_rest_vec_m,
+            offset_rest_len_m,
+            link_count,
             mass_kg,
-            surface,
-        }
+            surface: Vec::new(),
+            node_mask: Vec::new(),
+        };
+        lattice.surface = (0..count as u32)
+            .filter(|&i| lattice.is_surface(i))
+            .collect();
+        let f = lattice.slots_per_node();
+        lattice.node_mask = (0..count as u32)
+            .map(|i| {
+                let g = lattice.grid_index(i);
+                let mut m = if lattice.is_surface(i) {
+                    SURFACE_BIT
+                } else {
+                    0
+                };
+                for o in 0..f {
+                    m |= (lattice.has_neighbour(g, o, 1) as u32) << o;
+                    m |= (lattice.has_neighbour(g, o, -1) as u32) << (f + o);
+                }
+                m
+            })
+            .collect();
+        lattice
     }
 
     /// Number of mass points.
@@ -233,12 +211,53 @@ impl Lattice {
 
     /// Number of links.
     pub fn link_count(&self) -> usize {
-        self.links.len()
+        self.link_count
+    }
+
+    /// Forward offsets (link slots) per node.
+    pub fn slots_per_node(&self) -> usize {
+        self.offsets.len()
+    }
+
+    /// Number of link slots (`nodes * slots_per_node`).
+    pub fn slot_count(&self) -> usize {
+        self.node_count() * self.slots_per_node()
     }
 
     /// `[ix, iy, iz]` of a node.
     pub fn grid_index(&self, i: u32) -> [u32; 3] {
-        grid_index_of(i, self.divisions)
+        grid_index_of(i, self.points)
+    }
+
+    /// Whether the neighbour of the node at grid index `g` along `sign * offsets[o]`
+    /// lies inside the lattice.
+    #[inline]
+    pub fn has_neighbour(&self, g: [u32; 3], o: usize, sign: i64) -> bool {
+        let d = self.offsets[o];
+        (0..3).all(|a| {
+            let j = g[a] as i64 + sign * d[a];
+            j >= 0 && j < self.points[a] as i64
+        })
+    }
+
+    /// Whether a node is on the boundary of the box (every node of a flat or line lattice).
+    pub fn is_surface(&self, i: u32) -> bool {
+        let g = self.grid_index(i);
+        (0..3).any(|a| self.divisions[a] == 0 || g[a] == 0 || g[a] as u64 == self.divisions[a])
+    }
+
+    /// The links as `(a, b)` node pairs, in slot order (for inspection and tests).
+    pub fn links(&self) -> Vec<[u32; 2]> {
+        let mut out = Vec::with_capacity(self.link_count);
+        for a in 0..self.node_count() as u32 {
+            let g = self.grid_index(a);
+            for o in 0..self.slots_per_node() {
+                if self.has_neighbour(g, o, 1) {
+                    out.push([a, (a as i64 + self.offset_delta[o]) as u32]);
+                }
+            }
+        }
+        out
     }
 
     /// Geometric mean of the spacings along axes with divisions, m (used to derive
@@ -257,10 +276,12 @@ impl Lattice {
     }
 }
 
-fn grid_index_of(i: u32, divisions: [u64; 3]) -> [u32; 3] {
-    let px = divisions[0] as u32 + 1;
-    let py = divisions[1] as u32 + 1;
-    [i % px, (i / px) % py, i / (px * py)]
+fn grid_index_of(i: u32, points: [u32; 3]) -> [u32; 3] {
+    [
+        i % points[0],
+        (i / points[0]) % points[1],
+        i / (points[0] * points[1]),
+    ]
 }
 
 #[cfg(test)]
@@ -280,13 +301,14 @@ mod tests {
             1.0,
             MassDistribution::Equal,
         );
-        let centre = 13;
-        let o = &l.incidence.offsets;
-        assert_eq!(o[centre + 1] - o[centre], 26);
-        assert_eq!(
-            counts([2, 2, 2], Neighbourhood::Full).1 as usize,
-            l.link_count()
-        );
+        let centre = l.grid_index(13);
+        let n: usize = (0..13)
+            .map(|o| {
+                l.has_neighbour(centre, o, 1) as usize + l.has_neighbour(centre, o, -1) as usize
+            })
+            .sum();
+        assert_eq!(n, 26);
+        assert_eq!(l.links().len(), l.link_count());
         assert_eq!(l.surface.len(), 26);
     }
 
@@ -299,8 +321,9 @@ mod tests {
             2.0,
             MassDistribution::Equal,
         );
-        assert_eq!(l.links, vec![[0, 1]]);
-        assert_eq!(l.link_rest_len_m, vec![0.1]);
+        assert_eq!(l.links(), vec![[0, 1]]);
+        assert_eq!(l.slots_per_node(), 1);
+        assert_eq!(l.offset_rest_len_m, vec![0.1]);
         assert_eq!(l.mass_kg, vec![1.0, 1.0]);
         let flat = Lattice::new(
             [1.0, 1.0, 0.0],
@@ -309,10 +332,8 @@ mod tests {
             1.0,
             MassDistribution::Volume,
         );
-        assert_eq!(
-            counts([3, 2, 0], Neighbourhood::Face).1 as usize,
-            flat.link_count()
-        );
+        assert_eq!(flat.slots_per_node(), 4);
+        assert_eq!(flat.links().len(), flat.link_count());
         // 3*3 + 4*2 axis links + 2 * 3 * 2 diagonals.
         assert_eq!(flat.link_count(), 9 + 8 + 12);
         let total: f64 = flat.mass_kg.iter().sum();

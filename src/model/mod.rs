@@ -4,7 +4,7 @@
 pub mod lattice;
 pub mod link;
 
-pub use lattice::{Lattice, LinkIncidence};
+pub use lattice::Lattice;
 pub use link::{LinkCoeffs, LinkParams, three_element_step};
 
 use crate::error::{Error, Result};
@@ -90,9 +90,9 @@ impl Model {
     pub fn from_scene(scene: &Scene) -> Result<Model> {
         let o = &scene.object;
         let counts = lattice::counts(o.divisions, o.neighbours);
-        let needed = lattice::memory_estimate_bytes(counts.0, counts.1);
+        let needed = lattice::memory_estimate_bytes(counts.0, counts.2);
         let budget = scene.memory_budget_bytes();
-        if needed > budget || counts.0 >= u32::MAX as u64 || counts.1 >= (1 << 31) {
+        if needed > budget || counts.0 >= u32::MAX as u64 || counts.2 >= u32::MAX as u64 {
             return Err(Error::TooLarge {
                 nodes: counts.0,
                 links: counts.1,
@@ -180,6 +180,13 @@ impl Model {
             h_s: scene.step_s(),
             node_constraint,
         })
+    }
+}
+
+impl Model {
+    /// Whether any contact (a tool or the floor) acts on the surface nodes.
+    pub fn has_contact(&self) -> bool {
+        !self.plates.is_empty() || self.floor.is_some()
     }
 }
 
