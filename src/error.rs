@@ -57,6 +57,31 @@ pub enum Error {
         dt_s: f64,
     },
 
+    /// No GPU adapter matched the request (none at all, or none with the name asked for).
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+
+    /// The lattice does not fit the GPU adapter's limits.
+    #[error(
+        "lattice too large for the GPU adapter {adapter}: {what}. The largest lattice that \
+         fits has about {max_nodes} nodes (a cube of {max_cube_divisions} divisions per axis \
+         with this neighbourhood); use fewer divisions or --backend cpu"
+    )]
+    TooLargeForGpu {
+        /// The adapter's name.
+        adapter: String,
+        /// Which limit is exceeded, with the numbers.
+        what: String,
+        /// Largest node count that fits.
+        max_nodes: u64,
+        /// Divisions per axis of the largest cube that fits.
+        max_cube_divisions: u64,
+    },
+
+    /// The GPU reported an error (validation, out of memory, device lost).
+    #[error("GPU error: {0}")]
+    Gpu(String),
+
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

@@ -105,33 +105,39 @@ fn run(args: RunArgs) -> Result<()> {
     }
     let columns = csv_out::header(&scene);
     let mut record: Vec<Vec<f64>> = Vec::new();
-    let mut next_vtk = 0.0f64;
     let mut vtk_index = 0u32;
     let points = scene.points_per_axis();
     let progress = std::io::stderr().is_terminal() && !args.quiet;
 
-    let outcome = run_scene(&scene, &mut stepper, progress, |s, st| {
-        if let Some(c) = csv.as_mut() {
-            c.write(s)?;
-        }
-        record.push(csv_out::row(s));
-        if let Some(dir) = &args.vtk
-            && s.time_s + 1e-12 >= next_vtk
-        {
-            let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
-            vtk::write_snapshot(
-                &path,
-                s.time_s,
-                points,
-                &st.positions_m(),
-                &rest,
-                &st.velocities_m_s(),
-            )?;
-            vtk_index += 1;
-            next_vtk += args.vtk_every;
-        }
-        Ok(())
-    });
+    let vtk_dir = args.vtk.clone();
+    let outcome = run_scene(
+        &scene,
+        &mut stepper,
+        progress,
+        vtk_dir.as_ref().map(|_| args.vtk_every),
+        |t, st| {
+            if let Some(dir) = &vtk_dir {
+                let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
+                vtk::write_snapshot(
+                    &path,
+                    t,
+                    points,
+                    &st.positions_m(),
+                    &rest,
+                    &st.velocities_m_s(),
+                )?;
+                vtk_index += 1;
+            }
+            Ok(())
+        },
+        |s| {
+            if let Some(c) = csv.as_mut() {
+                c.write(s)?;
+            }
+            record.push(csv_out::row(s));
+            Ok(())
+        },
+    );
     if let Some(c) = csv.as_mut() {
         c.flush()?;
     }

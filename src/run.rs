@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
 
@@ -30,15 +30,21 @@ impl RunSummary {
     }
 }
 
-/// Runs `scene` on `stepper` from its current state to the scene's duration. `on_sample`
-/// sees every sample (t = 0, then every `output.every`) before the run goes on; a sample
-/// that is not finite stops the run with [`Error::Diverged`] before it reaches
-/// `on_sample`. `progress` shows a bar on a terminal for runs longer than a moment.
+/// Runs `scene` on `stepper` from its current state to the scene's duration.
+///
+/// `on_sample` sees every sample (t = 0, then every `output.every`) in order; samples
+/// arrive as the backend finishes them (a GPU runs ahead of its samples). A diverged state
+/// stops the run with [`Error::Diverged`] after every good sample before it was handed
+/// over. When `snapshot_every_s` is given, `on_state` is called with the stepper at the
+/// first sample time at or after each multiple of it (for VTK snapshots). `progress` shows
+/// a bar on a terminal for runs longer than a moment.
 pub fn run_scene(
     scene: &Scene,
     stepper: &mut dyn Stepper,
     progress: bool,
-    mut on_sample: impl FnMut(&Sample, &mut dyn Stepper) -> Result<()>,
+    snapshot_every_s: Option<f64>,
+    mut on_state: impl FnMut(f64, &mut dyn Stepper) -> Result<()>,
+    mut on_sample: impl FnMut(&Sample) -> Result<()>,
 ) -> Result<RunSummary> {
     let start = Instant::now();
     let n = scene.sample_count();
@@ -62,29 +68,39 @@ pub fn run_scene(
         peak_force_n: 0.0,
         peak_time_s: 0.0,
     };
+    let mut deliver = |samples: Vec<Sample>, summary: &mut RunSummary| -> Result<()> {
+        for s in samples {
+            let peak = s.peak_force_n();
+            if peak > summary.peak_force_n {
+                summary.peak_force_n = peak;
+                summary.peak_time_s = s.time_s;
+            }
+            on_sample(&s)?;
+            summary.samples += 1;
+        }
+        Ok(())
+    };
     let first_step = stepper.step_count();
+    let mut next_snapshot = 0.0f64;
     for k in 0..=n {
-        let s = stepper.sample();
-        if !s.is_finite() {
-            return Err(Error::Diverged {
-                step: s.step,
-                time_s: s.time_s,
-                what: "a force became non-finite".into(),
-                dt_s: stepper.step_s(),
-            });
+        if let Some(every) = snapshot_every_s {
+            let t = stepper.time_s();
+            if t + 1e-9 * every >= next_snapshot {
+                on_state(t, stepper)?;
+                while next_snapshot <= t + 1e-9 * every {
+                    next_snapshot += every;
+                }
+            }
         }
-        let peak = s.peak_force_n();
-        if peak > summary.peak_force_n {
-            summary.peak_force_n = peak;
-            summary.peak_time_s = s.time_s;
-        }
-        on_sample(&s, stepper)?;
-        summary.samples += 1;
-        if k < n {
-            stepper.advance(per)?;
-            bar.inc(1);
-        }
+        let steps = if k < n { per } else { 0 };
+        let queued = stepper.advance_sampled(steps);
+        deliver(stepper.poll_samples(), &mut summary)?;
+        queued?;
+        bar.inc(1);
     }
+    let finished = stepper.finish();
+    deliver(stepper.poll_samples(), &mut summary)?;
+    finished?;
     bar.finish_and_clear();
     summary.steps = stepper.step_count() - first_step;
     summary.wall_s = start.elapsed().as_secs_f64();

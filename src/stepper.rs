@@ -1,7 +1,7 @@
 //! The one interface every backend implements: advance a scene, accept tool poses without
-//! blocking, and hand out samples of the contact and reaction forces.
+//! blocking, and hand out samples of the contact and reaction forces without blocking.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 /// Forces at one instant, in the scene's tool and constraint order.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -17,6 +17,11 @@ pub struct Sample {
     /// Force the object exerts on each constraint's support, N: the sum over the
     /// constrained nodes of every force acting on them (links, tools, floor, gravity).
     pub constraint_force_n: Vec<[f64; 3]>,
+    /// Largest node displacement from rest, m (a health measure; infinite if any is not
+    /// finite).
+    pub max_displacement_m: f64,
+    /// Largest node speed, m/s (infinite if any is not finite).
+    pub max_speed_m_s: f64,
 }
 
 impl Sample {
@@ -29,7 +34,7 @@ impl Sample {
             .fold(0.0, f64::max)
     }
 
-    /// True when every number in the sample is finite.
+    /// True when every force and penetration in the sample is finite.
     pub fn is_finite(&self) -> bool {
         self.tool_force_n
             .iter()
@@ -37,6 +42,60 @@ impl Sample {
             .flatten()
             .chain(&self.tool_penetration)
             .all(|v| v.is_finite())
+    }
+}
+
+/// Bounds past which a state counts as diverged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HealthLimits {
+    /// Largest sane displacement, m (100 object sizes).
+    pub max_displacement_m: f64,
+    /// Largest sane distance a node moves in one step, m (the object's size).
+    pub max_step_travel_m: f64,
+    /// The integrator step, s.
+    pub step_s: f64,
+}
+
+impl HealthLimits {
+    /// Limits for an object whose largest extent is `extent_m` (m), stepped at `step_s` (s).
+    pub fn new(extent_m: f64, step_s: f64) -> Self {
+        let e = extent_m.max(1e-3);
+        HealthLimits {
+            max_displacement_m: 100.0 * e,
+            max_step_travel_m: e,
+            step_s,
+        }
+    }
+
+    /// [`Error::Diverged`] when the sample's forces or state are not finite or bounded.
+    pub fn check(&self, s: &Sample) -> Result<()> {
+        let bad = |what: String| {
+            Err(Error::Diverged {
+                step: s.step,
+                time_s: s.time_s,
+                what,
+                dt_s: self.step_s,
+            })
+        };
+        if !s.max_displacement_m.is_finite() || !s.max_speed_m_s.is_finite() {
+            return bad("a node position or velocity became non-finite".into());
+        }
+        if !s.is_finite() {
+            return bad("a force became non-finite".into());
+        }
+        if s.max_displacement_m > self.max_displacement_m {
+            return bad(format!(
+                "a node is displaced {:.3e} m, over 100 object sizes (runaway)",
+                s.max_displacement_m
+            ));
+        }
+        if s.max_speed_m_s * self.step_s > self.max_step_travel_m {
+            return bad(format!(
+                "a node moves {:.3e} m per step, more than the object's size (runaway energy)",
+                s.max_speed_m_s * self.step_s
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -49,28 +108,45 @@ pub struct ToolState {
     pub velocity_m_s: [f64; 3],
 }
 
-/// A time stepper for one scene. Implemented by the CPU reference path (and the GPU path).
+/// A time stepper for one scene, implemented by the CPU reference path and the GPU path.
+///
+/// Samples are queued by [`Stepper::advance_sampled`] and come back, in order, from
+/// [`Stepper::poll_samples`] (never blocks) or after [`Stepper::finish`] (blocks until
+/// every queued sample is done). A sample that shows divergence is not handed out: the
+/// error comes from the next `advance*` or `finish` call instead.
 pub trait Stepper: Send {
     /// Short name of the backend, e.g. `cpu (f64, 2 threads)`.
     fn backend_name(&self) -> String;
-    /// Simulated time, s.
+    /// Simulated time, s, of the state the next step starts from.
     fn time_s(&self) -> f64;
-    /// Steps taken so far.
+    /// Steps taken (or queued) so far.
     fn step_count(&self) -> u64;
     /// The integrator step, s.
     fn step_s(&self) -> f64;
-    /// Advances `steps` integration steps. Fails with [`crate::Error::Diverged`] when the
-    /// state stops being finite or bounded; the state is then not to be used.
+    /// Advances `steps` integration steps without sampling.
     fn advance(&mut self, steps: u64) -> Result<()>;
-    /// The forces at the current time (computed if not yet known).
-    fn sample(&mut self) -> Sample;
+    /// Queues a sample of the forces at the current time, then advances `steps` steps.
+    fn advance_sampled(&mut self, steps: u64) -> Result<()>;
+    /// The samples finished since the last call, in order, without blocking.
+    fn poll_samples(&mut self) -> Vec<Sample>;
+    /// Blocks until every queued sample is finished (see [`Stepper::poll_samples`]).
+    fn finish(&mut self) -> Result<()>;
     /// The newest finished sample, if any, without blocking.
-    fn latest_sample(&self) -> Option<Sample>;
+    fn latest_sample(&mut self) -> Option<Sample>;
     /// Overrides tool `tool`'s keyframes with an externally driven pose (`None` returns the
-    /// tool to its keyframes). Never blocks.
+    /// tool to its keyframes). Never blocks; takes effect from the next step queued.
     fn set_tool_state(&mut self, tool: usize, state: Option<ToolState>);
-    /// Current node positions, m (rest position plus displacement).
+    /// Current node positions, m (rest position plus displacement). May block.
     fn positions_m(&mut self) -> Vec<[f64; 3]>;
-    /// Current node velocities, m/s.
+    /// Current node velocities, m/s. May block.
     fn velocities_m_s(&mut self) -> Vec<[f64; 3]>;
+
+    /// The forces at the current time, blocking until they are known.
+    fn sample(&mut self) -> Result<Sample> {
+        self.advance_sampled(0)?;
+        self.finish()?;
+        self.poll_samples()
+            .pop()
+            .ok_or_else(|| Error::Gpu("a queued sample did not come back".into()))
+    }
 }

@@ -54,7 +54,7 @@ fn ramp_hold_matches_closed_form_to_1e9() {
             (0.0, x1 * (-a * (t - 1.0)).exp())
         };
         let tension = (C1 * C2 * ldot + C2 * K * x) / (C1 + C2);
-        let smp = st.sample();
+        let smp = st.sample().unwrap();
         // The object pulls the grip back (-x) and the anchor forward (+x).
         let grip = smp.constraint_force_n[1][0];
         let anchor = smp.constraint_force_n[0][0];

@@ -128,7 +128,7 @@ fn lattice_at_rest_stays_at_rest() {
             worst <= 1e-15,
             "{neighbours}: the lattice moved by {worst:e}"
         );
-        let smp = st.sample();
+        let smp = st.sample().unwrap();
         assert!(smp.constraint_force_n[0].iter().all(|f| f.abs() <= 1e-12));
     }
 }
@@ -172,10 +172,17 @@ fn run_big(threads: usize) -> (Vec<Vec<f64>>, Vec<[f64; 3]>) {
         let mut st = stepper(&s);
         assert!(st.model().lattice.node_count() >= 16384);
         let mut rows = Vec::new();
-        rheotouch::run::run_scene(&s, &mut st, false, |smp, _| {
-            rows.push(rheotouch::output::csv_out::row(smp));
-            Ok(())
-        })
+        rheotouch::run::run_scene(
+            &s,
+            &mut st,
+            false,
+            None,
+            |_, _| Ok(()),
+            |smp| {
+                rows.push(rheotouch::output::csv_out::row(smp));
+                Ok(())
+            },
+        )
         .unwrap();
         (rows, st.positions_m())
     })

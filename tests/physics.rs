@@ -112,7 +112,7 @@ fn plate_penalty_on_a_held_point() {
     );
     let mut st = stepper(&s);
     st.advance(1000).unwrap();
-    let smp = st.sample();
+    let smp = st.sample().unwrap();
     assert!((smp.tool_penetration[0] - 0.002).abs() < 1e-12);
     // Plate at rest after t = 1: only the spring part; it is pushed back up (+z).
     assert!(
@@ -124,7 +124,7 @@ fn plate_penalty_on_a_held_point() {
     // While moving at 12 mm/s the damper adds mu * v.
     let mut st = stepper(&s);
     st.advance(900).unwrap();
-    let smp = st.sample();
+    let smp = st.sample().unwrap();
     let depth = 0.012 * 0.9 - 0.01;
     let expected = 300.0 * depth + 2.0 * 0.012;
     assert!(
@@ -168,7 +168,7 @@ fn stretch_reaction(n: u64, moduli: bool) -> f64 {
     ));
     let mut st = stepper(&s);
     st.advance(20_000).unwrap();
-    -st.sample().constraint_force_n[1][0]
+    -st.sample().unwrap().constraint_force_n[1][0]
 }
 
 #[test]

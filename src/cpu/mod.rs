@@ -21,7 +21,9 @@ use crate::contact::plane_penalty;
 use crate::error::{Error, Result};
 use crate::model::lattice::SURFACE_BIT;
 use crate::model::{LinkCoeffs, Model};
-use crate::stepper::{Sample, Stepper, ToolState};
+use std::collections::VecDeque;
+
+use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
 type Vec3 = [f64; 3];
 
@@ -55,9 +57,8 @@ pub struct CpuStepper {
     forces_valid: bool,
     current: Sample,
     latest: Option<Sample>,
-    /// Largest sane displacement, m, and largest sane distance per step, m.
-    runaway_disp_m: f64,
-    runaway_step_m: f64,
+    pending: VecDeque<Sample>,
+    limits: HealthLimits,
 }
 
 impl CpuStepper {
@@ -72,8 +73,7 @@ impl CpuStepper {
             .last()
             .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
             .unwrap_or(0.0)
-            .max(model.lattice.spacing_m.iter().cloned().fold(0.0, f64::max))
-            .max(1e-3);
+            .max(model.lattice.spacing_m.iter().cloned().fold(0.0, f64::max));
         let inv_mass_per_kg = model.lattice.mass_kg.iter().map(|m| 1.0 / m).collect();
         let mut s = CpuStepper {
             disp_m: vec![[0.0; 3]; n],
@@ -89,8 +89,8 @@ impl CpuStepper {
             forces_valid: false,
             current: Sample::default(),
             latest: None,
-            runaway_disp_m: 100.0 * extent,
-            runaway_step_m: extent,
+            pending: VecDeque::new(),
+            limits: HealthLimits::new(extent, model.h_s),
             model,
         };
         s.kinematics();
@@ -268,45 +268,43 @@ impl CpuStepper {
             &mut self.vel_m_s,
         );
         std::mem::swap(&mut self.voigt_ext_m, &mut self.voigt_ext_next_m);
-        self.latest = Some(self.current.clone());
         self.step += 1;
         self.forces_valid = false;
         // Constrained nodes are not integrated: put them where they belong at the new time.
         self.kinematics();
     }
 
-    /// Checks that the state is finite and bounded.
-    fn check(&self) -> Result<()> {
-        let h = self.model.h_s;
-        let bad = |what: String| Error::Diverged {
-            step: self.step,
-            time_s: self.time_s(),
-            what,
-            dt_s: h,
-        };
-        for (i, (u, v)) in self.disp_m.iter().zip(&self.vel_m_s).enumerate() {
+    /// Largest displacement (m) and speed (m/s) over the nodes; infinite if any is not
+    /// finite.
+    fn health(&self) -> (f64, f64) {
+        let mut worst = (0.0f64, 0.0f64);
+        for (u, v) in self.disp_m.iter().zip(&self.vel_m_s) {
             let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
             let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-            if !u2.is_finite() || !v2.is_finite() {
-                return Err(bad(format!(
-                    "node {i} has a non-finite position or velocity"
-                )));
-            }
-            if u2.sqrt() > self.runaway_disp_m {
-                return Err(bad(format!(
-                    "node {i} is displaced {:.3e} m, over 100 object sizes (runaway)",
-                    u2.sqrt()
-                )));
-            }
-            if v2.sqrt() * h > self.runaway_step_m {
-                return Err(bad(format!(
-                    "node {i} moves {:.3e} m per step, more than the object's size (runaway energy)",
-                    v2.sqrt() * h
-                )));
-            }
+            let fin = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
+            worst = (worst.0.max(fin(u2)), worst.1.max(fin(v2)));
         }
+        (worst.0.sqrt(), worst.1.sqrt())
+    }
+
+    /// Checks that the state is finite and bounded.
+    fn check(&self) -> Result<()> {
+        let (d, v) = self.health();
+        let probe = Sample {
+            time_s: self.time_s(),
+            step: self.step,
+            max_displacement_m: d,
+            max_speed_m_s: v,
+            ..Sample::default()
+        };
+        self.limits.check(&probe)?;
         if let Some(x) = self.voigt_ext_m.iter().position(|x| !x.is_finite()) {
-            return Err(bad(format!("link {x} has a non-finite internal state")));
+            return Err(Error::Diverged {
+                step: self.step,
+                time_s: self.time_s(),
+                what: format!("link slot {x} has a non-finite internal state"),
+                dt_s: self.model.h_s,
+            });
         }
         Ok(())
     }
@@ -543,12 +541,25 @@ impl Stepper for CpuStepper {
         Ok(())
     }
 
-    fn sample(&mut self) -> Sample {
+    fn advance_sampled(&mut self, steps: u64) -> Result<()> {
         self.compute_forces();
-        self.current.clone()
+        let mut s = self.current.clone();
+        (s.max_displacement_m, s.max_speed_m_s) = self.health();
+        self.limits.check(&s)?;
+        self.latest = Some(s.clone());
+        self.pending.push_back(s);
+        self.advance(steps)
     }
 
-    fn latest_sample(&self) -> Option<Sample> {
+    fn poll_samples(&mut self) -> Vec<Sample> {
+        self.pending.drain(..).collect()
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        Ok(())
+    }
+
+    fn latest_sample(&mut self) -> Option<Sample> {
         self.latest.clone()
     }
 

@@ -1,0 +1,136 @@
+// Shared structs, bindings and functions of every rheotouch kernel. Each kernel file is
+// appended to this one; the Rust mirrors of these structs live in src/gpu/layout.rs.
+//
+// Units: SI (m, s, N, kg). Nodes store their displacement from the rest position (f32
+// keeps its precision for the small numbers that matter), the rest position being
+// `grid index * spacing`. Link slot `s = a * F + o` is node `a`'s link along its forward
+// offset `o` (see src/model/lattice.rs).
+
+const WG: u32 = 64u;
+const MAX_OFFSETS: u32 = 13u;
+const MAX_PLATES: u32 = 16u;
+const SURFACE_BIT: u32 = 0x80000000u;
+
+struct Plate {
+    // xyz: unit normal pointing into the object; w: lambda (N/m).
+    normal_lambda: vec4<f32>,
+    // x: mu (N*s/m).
+    mu: vec4<f32>,
+}
+
+struct Params {
+    // px, py, pz points per axis; w: node count.
+    points: vec4<u32>,
+    // x: slots per node F; y: plates; z: constraints; w: kinematics stride (vec4 per step).
+    counts: vec4<u32>,
+    // x: gravity on; y: floor on; z: sample entry count; w: health partials base.
+    flags: vec4<u32>,
+    // xyz: lattice spacing (m); w: step h (s).
+    spacing_h: vec4<f32>,
+    // Link-law coefficients (LinkCoeffs): t_rate N*s/m, t_ext N/m, x_rate s, x_keep 1.
+    coeffs: vec4<f32>,
+    // xyz: gravity (m/s^2).
+    gravity: vec4<f32>,
+    // xyz: a point on the floor (m); w: lambda (N/m).
+    floor_point: vec4<f32>,
+    // xyz: floor normal; w: mu (N*s/m).
+    floor_normal: vec4<f32>,
+    // Per forward offset: xyz grid offset, w: node-index difference.
+    offsets: array<vec4<i32>, 13>,
+    // Per forward offset: xyz rest vector (m), w: rest length L (m).
+    offset_rest: array<vec4<f32>, 13>,
+    plates: array<Plate, 16>,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+// Displacement from rest (m) in xyz; w: inverse mass (1/kg), constant.
+@group(0) @binding(1) var<storage, read_write> disp: array<vec4<f32>>;
+// Velocity (m/s) in xyz.
+@group(0) @binding(2) var<storage, read_write> vel: array<vec4<f32>>;
+// Per link slot: force on end a (N) in xyz (end b gets the opposite).
+@group(0) @binding(3) var<storage, read_write> link_force: array<vec4<f32>>;
+// Per link slot: Voigt extension l_v - L (m).
+@group(0) @binding(4) var<storage, read_write> link_ext: array<f32>;
+// Per node: x: neighbour mask (bit o: forward slot o is a link; bit F + o: backward
+// neighbour along o exists; SURFACE_BIT); y: 0 when free, 1 + constraint index.
+@group(0) @binding(5) var<storage, read> node_info: array<vec2<u32>>;
+
+struct StepInfo {
+    // Index of this step's first vec4 in `kin`.
+    kin_base: u32,
+    // Step counter within the submission.
+    step: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Per step: per plate its position (m) and velocity (m/s) at the step's start; then per
+// constraint its displacement (m) and velocity (m/s) at the step's end.
+@group(1) @binding(0) var<storage, read> kin: array<vec4<f32>>;
+// One StepInfo per step, bound at a dynamic offset.
+@group(1) @binding(1) var<uniform> step_info: StepInfo;
+// Sample entries (node, code): code < plates is that plate's penalty on a surface node,
+// otherwise the node's total force (a constrained node's reaction).
+@group(1) @binding(2) var<storage, read> entries: array<vec2<u32>>;
+// Per entry (then per health workgroup): a contribution to one output slot.
+@group(1) @binding(3) var<storage, read_write> contrib: array<vec4<f32>>;
+
+// Thread index over a 2D grid of workgroups (dispatches wider than the per-dimension
+// limit wrap into y).
+fn linear_id(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
+    return (wid.y * nwg.x + wid.x) * WG + lid;
+}
+
+fn rest_position(i: u32) -> vec3<f32> {
+    let px = params.points.x;
+    let py = params.points.y;
+    let g = vec3<u32>(i % px, (i / px) % py, i / (px * py));
+    return vec3<f32>(g) * params.spacing_h.xyz;
+}
+
+// Penalty of a plane on a node (PlanePenalty in src/contact): xyz force on the node (N),
+// w depth (m, > 0 only when in contact). Pushes only.
+fn plane_penalty(normal: vec3<f32>, point: vec3<f32>, plane_vel: vec3<f32>, pos: vec3<f32>,
+                 v: vec3<f32>, lambda: f32, mu: f32) -> vec4<f32> {
+    let depth = dot(point - pos, normal);
+    if (depth <= 0.0) {
+        return vec4<f32>(0.0);
+    }
+    let closing = dot(plane_vel - v, normal);
+    let mag = max(lambda * depth + mu * closing, 0.0);
+    return vec4<f32>(normal * mag, depth);
+}
+
+// One link (link_update in src/cpu): xyz force on end a (N), w the next Voigt extension.
+fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32>, x: f32) -> vec4<f32> {
+    let rest = params.offset_rest[o];
+    let d = rest.xyz + (ub - ua);
+    let len = length(d);
+    var inv_len = 0.0;
+    if (len > 1e-6 * rest.w) {
+        inv_len = 1.0 / len;
+    }
+    let dir = d * inv_len;
+    let ldot = dot(vb - va, dir);
+    let c = params.coeffs;
+    let tension = c.x * ldot + c.y * x;
+    return vec4<f32>(dir * tension, c.w * x + c.z * ldot);
+}
+
+// Sum of the link forces on node i (N): backward links by offset, then forward links.
+fn gather_links(i: u32, mask: u32) -> vec3<f32> {
+    let nf = params.counts.x;
+    var f = vec3<f32>(0.0);
+    for (var o = 0u; o < nf; o++) {
+        if ((mask & (1u << (nf + o))) != 0u) {
+            let j = u32(i32(i) - params.offsets[o].w);
+            f -= link_force[j * nf + o].xyz;
+        }
+    }
+    for (var o = 0u; o < nf; o++) {
+        if ((mask & (1u << o)) != 0u) {
+            f += link_force[i * nf + o].xyz;
+        }
+    }
+    return f;
+}

@@ -1,0 +1,22 @@
+// Kernel: the three-element link update, one thread per link slot. Writes the tension at
+// the step's start (as a force on end a) and advances the Voigt extension exactly
+// (equation 3 with dl/dt constant over the step). Mirrors link_kernel in src/cpu.
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let s = linear_id(wid, nwg, lid);
+    let nf = params.counts.x;
+    if (s >= params.points.w * nf) {
+        return;
+    }
+    let a = s / nf;
+    let o = s % nf;
+    if ((node_info[a].x & (1u << o)) == 0u) {
+        return;
+    }
+    let b = u32(i32(a) + params.offsets[o].w);
+    let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s]);
+    link_force[s] = vec4<f32>(r.xyz, 0.0);
+    link_ext[s] = r.w;
+}

@@ -1,0 +1,50 @@
+// Kernel: per node, gather the link forces, add contact (surface nodes) and gravity, and
+// integrate by symplectic Euler; constrained nodes take their prescribed displacement and
+// velocity for the next step instead. Mirrors node_kernel in src/cpu.
+
+fn contact_force(pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
+    var f = vec3<f32>(0.0);
+    let base = step_info.kin_base;
+    for (var t = 0u; t < params.counts.y; t++) {
+        let p = params.plates[t];
+        let pen = plane_penalty(p.normal_lambda.xyz, kin[base + 2u * t].xyz, kin[base + 2u * t + 1u].xyz,
+                                pos, v, p.normal_lambda.w, p.mu.x);
+        f += pen.xyz;
+    }
+    if (params.flags.y != 0u) {
+        let pen = plane_penalty(params.floor_normal.xyz, params.floor_point.xyz, vec3<f32>(0.0), pos, v,
+                                params.floor_point.w, params.floor_normal.w);
+        f += pen.xyz;
+    }
+    return f;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = linear_id(wid, nwg, lid);
+    if (i >= params.points.w) {
+        return;
+    }
+    let info = node_info[i];
+    if (info.y != 0u) {
+        let k = step_info.kin_base + 2u * params.counts.y + 2u * (info.y - 1u);
+        disp[i] = vec4<f32>(kin[k].xyz, disp[i].w);
+        vel[i] = vec4<f32>(kin[k + 1u].xyz, 0.0);
+        return;
+    }
+    let u = disp[i];
+    var v = vel[i].xyz;
+    var f = gather_links(i, info.x);
+    if ((info.x & SURFACE_BIT) != 0u) {
+        f += contact_force(rest_position(i) + u.xyz, v);
+    }
+    let inv_m = u.w;
+    if (params.flags.x != 0u) {
+        f += params.gravity.xyz / inv_m;
+    }
+    let h = params.spacing_h.w;
+    v += (h * inv_m) * f;
+    disp[i] = vec4<f32>(u.xyz + h * v, inv_m);
+    vel[i] = vec4<f32>(v, 0.0);
+}

@@ -1,0 +1,46 @@
+// Kernel (sample steps only): one thread per sample entry. An entry (node, code) is either
+// the penalty of plate `code` on a surface node (code < plates), or the total force on a
+// constrained node (links, contact, gravity: its reaction). Runs between the links and
+// nodes kernels of a sample's first step, so it sees the state at the sample time.
+// Mirrors tool_sample and the reactions in src/cpu.
+
+fn plate_on(t: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
+    let p = params.plates[t];
+    let base = step_info.kin_base;
+    return plane_penalty(p.normal_lambda.xyz, kin[base + 2u * t].xyz, kin[base + 2u * t + 1u].xyz,
+                         pos, v, p.normal_lambda.w, p.mu.x);
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let e = linear_id(wid, nwg, lid);
+    if (e >= params.flags.z) {
+        return;
+    }
+    let entry = entries[e];
+    let i = entry.x;
+    let u = disp[i];
+    let v = vel[i].xyz;
+    let pos = rest_position(i) + u.xyz;
+    let plates = params.counts.y;
+    if (entry.y < plates) {
+        contrib[e] = plate_on(entry.y, pos, v);
+        return;
+    }
+    let info = node_info[i];
+    var f = gather_links(i, info.x);
+    if ((info.x & SURFACE_BIT) != 0u) {
+        for (var t = 0u; t < plates; t++) {
+            f += plate_on(t, pos, v).xyz;
+        }
+        if (params.flags.y != 0u) {
+            f += plane_penalty(params.floor_normal.xyz, params.floor_point.xyz, vec3<f32>(0.0), pos, v,
+                               params.floor_point.w, params.floor_normal.w).xyz;
+        }
+    }
+    if (params.flags.x != 0u) {
+        f += params.gravity.xyz / u.w;
+    }
+    contrib[e] = vec4<f32>(f, 0.0);
+}
