@@ -60,8 +60,9 @@ struct StepInfo {
     kin_base: u32,
     // Step counter within the submission.
     step: u32,
-    _pad0: u32,
-    _pad1: u32,
+    // 1 when the link state advances (0 only for a sample taken without a step).
+    commit: u32,
+    _pad: u32,
 }
 
 // Per step: per plate its position (m) and velocity (m/s) at the step's start; then per

@@ -18,5 +18,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let b = u32(i32(a) + params.offsets[o].w);
     let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s]);
     link_force[s] = vec4<f32>(r.xyz, 0.0);
-    link_ext[s] = r.w;
+    if (step_info.commit != 0u) {
+        link_ext[s] = r.w;
+    }
 }

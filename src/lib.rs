@@ -11,6 +11,7 @@
 pub mod contact;
 pub mod cpu;
 pub mod error;
+pub mod gpu;
 pub mod keyframes;
 pub mod model;
 pub mod output;

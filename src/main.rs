@@ -5,12 +5,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 
+use rheotouch::gpu::{GpuContext, GpuStepper};
 use rheotouch::output::{ForceCsv, csv_out, plot, vtk};
 use rheotouch::run::run_scene;
 use rheotouch::scene::DEFAULT_SCENE_TOML;
 use rheotouch::{CpuStepper, Model, Scene, Stepper};
+use std::sync::Arc;
 
 /// Simulate soft rheological objects (dough, clay) pressed by rigid tools. With no
 /// command, runs the embedded default scene (the paper's compression experiment).
@@ -48,6 +50,40 @@ struct RunArgs {
     /// Print only the summary line.
     #[arg(long, short)]
     quiet: bool,
+    /// Which stepper: the GPU when an adapter exists (auto), the GPU or fail (gpu), or the
+    /// f64 CPU reference (cpu).
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+}
+
+/// Stepper backends.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ValueEnum)]
+enum Backend {
+    /// GPU when an adapter exists, else CPU with a notice.
+    #[default]
+    Auto,
+    /// GPU (f32, wgpu); fails when there is no adapter.
+    Gpu,
+    /// CPU reference (f64, rayon).
+    Cpu,
+}
+
+/// Builds the stepper for `backend`, printing the adapter chosen or the fallback notice.
+fn make_stepper(backend: Backend, model: Model) -> Result<Box<dyn Stepper>> {
+    if backend == Backend::Cpu {
+        return Ok(Box::new(CpuStepper::new(model)));
+    }
+    match GpuContext::new() {
+        Ok(ctx) => {
+            eprintln!("GPU adapter: {}", ctx.describe());
+            Ok(Box::new(GpuStepper::new(Arc::new(ctx), model)?))
+        }
+        Err(e) if backend == Backend::Auto => {
+            eprintln!("notice: {e}; running on the CPU backend instead");
+            Ok(Box::new(CpuStepper::new(model)))
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 fn main() -> ExitCode {
@@ -86,7 +122,7 @@ fn run(args: RunArgs) -> Result<()> {
     let model = Model::from_scene(&scene)?;
     let (nodes, links) = (model.lattice.node_count(), model.lattice.link_count());
     let rest = model.lattice.rest_m.clone();
-    let mut stepper = CpuStepper::new(model);
+    let mut stepper = make_stepper(args.backend, model)?;
     println!(
         "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
         scene.object.neighbours,
@@ -112,7 +148,7 @@ fn run(args: RunArgs) -> Result<()> {
     let vtk_dir = args.vtk.clone();
     let outcome = run_scene(
         &scene,
-        &mut stepper,
+        stepper.as_mut(),
         progress,
         vtk_dir.as_ref().map(|_| args.vtk_every),
         |t, st| {

@@ -1,0 +1,84 @@
+//! `#[repr(C)]` host mirrors of the WGSL structs in `shaders/common.wgsl`, with explicit
+//! padding and size assertions (checked against naga's layout in the shader tests).
+
+use bytemuck::{Pod, Zeroable};
+
+/// Most forward offsets per node (the full neighbourhood).
+pub const MAX_OFFSETS: usize = 13;
+/// Most plate tools a GPU scene may have.
+pub const MAX_PLATES: usize = 16;
+/// Threads per workgroup of every kernel.
+pub const WORKGROUP: u32 = 64;
+
+/// Mirror of WGSL `Plate`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuPlate {
+    /// xyz unit normal into the object; w lambda, N/m.
+    pub normal_lambda: [f32; 4],
+    /// x mu, N*s/m; yzw padding.
+    pub mu: [f32; 4],
+}
+
+/// Mirror of WGSL `Params`: the scene's constants, one uniform buffer.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct GpuParams {
+    /// px, py, pz points per axis; w node count.
+    pub points: [u32; 4],
+    /// x slots per node; y plates; z constraints; w kinematics stride (vec4 per step).
+    pub counts: [u32; 4],
+    /// x gravity on; y floor on; z sample entry count; w health partials base.
+    pub flags: [u32; 4],
+    /// xyz lattice spacing, m; w the step h, s.
+    pub spacing_h: [f32; 4],
+    /// t_rate N*s/m, t_ext N/m, x_rate s, x_keep.
+    pub coeffs: [f32; 4],
+    /// xyz gravity, m/s^2.
+    pub gravity: [f32; 4],
+    /// xyz a point on the floor, m; w lambda, N/m.
+    pub floor_point: [f32; 4],
+    /// xyz floor normal; w mu, N*s/m.
+    pub floor_normal: [f32; 4],
+    /// Per forward offset: grid offset xyz, w node-index difference.
+    pub offsets: [[i32; 4]; MAX_OFFSETS],
+    /// Per forward offset: rest vector xyz, m; w rest length, m.
+    pub offset_rest: [[f32; 4]; MAX_OFFSETS],
+    /// The plate tools.
+    pub plates: [GpuPlate; MAX_PLATES],
+}
+
+const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 8 * 16 + 2 * 13 * 16 + 16 * 32);
+
+/// Mirror of WGSL `StepInfo`; the host spaces them by the uniform offset alignment.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuStepInfo {
+    /// Index of this step's first vec4 in the kinematics buffer.
+    pub kin_base: u32,
+    /// Step counter within the submission.
+    pub step: u32,
+    /// 1 when the link state advances (0 for a sample taken without a step).
+    pub commit: u32,
+    /// Padding.
+    pub pad: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<GpuStepInfo>() == 16);
+
+/// Mirror of WGSL `Range` in `reduce.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuRange {
+    /// First contribution.
+    pub start: u32,
+    /// One past the last.
+    pub end: u32,
+    /// 0: sum xyz, max w; 1: max of all.
+    pub mode: u32,
+    /// Padding.
+    pub pad: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<GpuRange>() == 16);

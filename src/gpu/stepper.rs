@@ -1,0 +1,1045 @@
+//! The GPU stepper: pipelines (stateless, built once per device), state (one scene's
+//! buffers and bind groups) and the [`Stepper`] implementation.
+//!
+//! One submission encodes a batch of steps (one output sample's worth) into one command
+//! buffer; nothing is read back per step. A sampled batch runs, at its first step, the
+//! `links` kernel, then `sample_nodes`, `health` and `reduce` (which see the state at the
+//! sample time), then `nodes`; the small sample buffer is copied into a ring of staging
+//! buffers that are mapped asynchronously. [`Stepper::poll_samples`] takes the finished
+//! ones without waiting; [`Stepper::finish`] waits.
+
+use std::collections::VecDeque;
+use std::num::NonZeroU64;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+use wgpu::BufferUsages as U;
+
+use super::GpuContext;
+use super::buffer::GpuBuffer;
+use super::layout::{
+    GpuParams, GpuPlate, GpuRange, GpuStepInfo, MAX_OFFSETS, MAX_PLATES, WORKGROUP,
+};
+use super::shaders;
+use crate::error::{Error, Result};
+use crate::model::Model;
+use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
+
+/// Steps per submission at most; longer advances are split.
+pub const MAX_BATCH: usize = 512;
+/// Staging buffers in the readback ring.
+pub const RING: usize = 8;
+/// Bytes of GPU state per node: displacement and inverse mass (16), velocity (16), neighbour
+/// mask and constraint slot (8).
+pub const GPU_BYTES_PER_NODE: u64 = 40;
+/// Bytes of GPU state per link slot: force on end a (16), Voigt extension (4).
+pub const GPU_BYTES_PER_SLOT: u64 = 20;
+
+/// The compute pipelines and bind group layouts; independent of any scene.
+#[derive(Debug)]
+pub struct GpuPipelines {
+    links: wgpu::ComputePipeline,
+    nodes: wgpu::ComputePipeline,
+    sample_nodes: wgpu::ComputePipeline,
+    health: wgpu::ComputePipeline,
+    reduce: wgpu::ComputePipeline,
+    lattice_layout: wgpu::BindGroupLayout,
+    step_layout: wgpu::BindGroupLayout,
+    reduce_layout: wgpu::BindGroupLayout,
+}
+
+fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn uniform(binding: u32, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: dynamic,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+impl GpuPipelines {
+    /// Compiles every kernel for `ctx`'s device.
+    pub fn new(ctx: &GpuContext) -> Result<GpuPipelines> {
+        let d = &ctx.device;
+        let lattice_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("lattice state layout"),
+            entries: &[
+                uniform(0, false),
+                storage(1, false),
+                storage(2, false),
+                storage(3, false),
+                storage(4, false),
+                storage(5, true),
+            ],
+        });
+        let step_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("per-step kinematics and sample layout"),
+            entries: &[
+                storage(0, true),
+                uniform(1, true),
+                storage(2, true),
+                storage(3, false),
+            ],
+        });
+        let reduce_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("sample reduction layout"),
+            entries: &[storage(0, true), storage(1, true), storage(2, false)],
+        });
+        let lattice_pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("lattice kernels"),
+            bind_group_layouts: &[Some(&lattice_layout), Some(&step_layout)],
+            immediate_size: 0,
+        });
+        let reduce_pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("reduce kernel"),
+            bind_group_layouts: &[Some(&reduce_layout)],
+            immediate_size: 0,
+        });
+        let build = |k: &shaders::Kernel, layout: &wgpu::PipelineLayout| {
+            let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(k.name),
+                source: wgpu::ShaderSource::Wgsl(k.module_source().into()),
+            });
+            d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(k.name),
+                layout: Some(layout),
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let p = GpuPipelines {
+            links: build(&shaders::LINKS, &lattice_pl),
+            nodes: build(&shaders::NODES, &lattice_pl),
+            sample_nodes: build(&shaders::SAMPLE_NODES, &lattice_pl),
+            health: build(&shaders::HEALTH, &lattice_pl),
+            reduce: build(&shaders::REDUCE, &reduce_pl),
+            lattice_layout,
+            step_layout,
+            reduce_layout,
+        };
+        ctx.take_error()?;
+        Ok(p)
+    }
+
+    /// Encodes `steps` steps starting at batch-local kinematics slot 0; when `sample` is
+    /// set, the forces at the first step's start are reduced into the sample buffer (with
+    /// `steps == 0`, using the reserved no-commit step slot).
+    fn encode(
+        &self,
+        state: &GpuState,
+        encoder: &mut wgpu::CommandEncoder,
+        steps: usize,
+        sample: bool,
+    ) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(if sample {
+                "sampled step batch"
+            } else {
+                "step batch"
+            }),
+            timestamp_writes: None,
+        });
+        pass.set_bind_group(0, &state.lattice_bg, &[]);
+        let runs = steps.max(sample as usize);
+        for j in 0..runs {
+            let slot = if steps == 0 { MAX_BATCH } else { j };
+            let offset = (slot as u64 * state.step_stride) as u32;
+            pass.set_bind_group(1, &state.step_bg, &[offset]);
+            if state.slot_groups.0 > 0 {
+                pass.set_pipeline(&self.links);
+                pass.dispatch_workgroups(state.slot_groups.0, state.slot_groups.1, 1);
+            }
+            if sample && j == 0 {
+                if state.entry_groups.0 > 0 {
+                    pass.set_pipeline(&self.sample_nodes);
+                    pass.dispatch_workgroups(state.entry_groups.0, state.entry_groups.1, 1);
+                }
+                pass.set_pipeline(&self.health);
+                pass.dispatch_workgroups(state.node_groups.0, state.node_groups.1, 1);
+                pass.set_pipeline(&self.reduce);
+                pass.set_bind_group(0, &state.reduce_bg, &[]);
+                pass.dispatch_workgroups(state.out_slots as u32, 1, 1);
+                pass.set_bind_group(0, &state.lattice_bg, &[]);
+            }
+            if steps > 0 {
+                pass.set_pipeline(&self.nodes);
+                pass.dispatch_workgroups(state.node_groups.0, state.node_groups.1, 1);
+            }
+        }
+    }
+}
+
+/// Workgroup counts `(x, y)` covering `threads` within the per-dimension limit.
+fn groups_2d(threads: u64, max_dim: u32) -> Option<(u32, u32)> {
+    let groups = threads.div_ceil(WORKGROUP as u64);
+    if groups == 0 {
+        return Some((0, 0));
+    }
+    let x = groups.min(max_dim as u64);
+    let y = groups.div_ceil(x);
+    (y <= max_dim as u64).then_some((x as u32, y as u32))
+}
+
+/// One staging buffer of the readback ring.
+#[derive(Debug)]
+struct Staging {
+    buffer: wgpu::Buffer,
+    /// 0 pending, 1 mapped, 2 failed.
+    status: Arc<AtomicU8>,
+    step: u64,
+}
+
+/// One scene's GPU buffers and bind groups.
+#[derive(Debug)]
+pub struct GpuState {
+    params: GpuBuffer<GpuParams>,
+    disp: GpuBuffer<[f32; 4]>,
+    vel: GpuBuffer<[f32; 4]>,
+    link_force: GpuBuffer<[f32; 4]>,
+    link_ext: GpuBuffer<f32>,
+    node_info: GpuBuffer<[u32; 2]>,
+    kin: GpuBuffer<[f32; 4]>,
+    step_info: wgpu::Buffer,
+    entries: GpuBuffer<[u32; 2]>,
+    contrib: GpuBuffer<[f32; 4]>,
+    ranges: GpuBuffer<GpuRange>,
+    sample_out: GpuBuffer<[f32; 4]>,
+    lattice_bg: wgpu::BindGroup,
+    step_bg: wgpu::BindGroup,
+    reduce_bg: wgpu::BindGroup,
+    ring: Vec<Staging>,
+    step_stride: u64,
+    kin_stride: usize,
+    slot_groups: (u32, u32),
+    node_groups: (u32, u32),
+    entry_groups: (u32, u32),
+    out_slots: usize,
+}
+
+impl GpuState {
+    /// GPU memory this state holds, bytes.
+    pub fn memory_bytes(&self) -> u64 {
+        [
+            self.params.size_bytes(),
+            self.disp.size_bytes(),
+            self.vel.size_bytes(),
+            self.link_force.size_bytes(),
+            self.link_ext.size_bytes(),
+            self.node_info.size_bytes(),
+            self.kin.size_bytes(),
+            self.step_info.size(),
+            self.entries.size_bytes(),
+            self.contrib.size_bytes(),
+            self.ranges.size_bytes(),
+            self.sample_out.size_bytes(),
+        ]
+        .iter()
+        .sum::<u64>()
+            + self.ring.iter().map(|s| s.buffer.size()).sum::<u64>()
+    }
+}
+
+/// Checks a model against the adapter's limits before anything is allocated.
+pub fn check_limits(ctx: &GpuContext, model: &Model) -> Result<()> {
+    let lim = &ctx.limits;
+    let lat = &model.lattice;
+    let f = lat.slots_per_node().max(1) as u64;
+    let nodes = lat.node_count() as u64;
+    let slots = nodes * f;
+    let binding = lim.max_storage_buffer_binding_size.min(lim.max_buffer_size);
+    let max_slots_mem = binding / 16;
+    let max_dim = lim.max_compute_workgroups_per_dimension as u64;
+    let max_threads = max_dim * max_dim * WORKGROUP as u64;
+    let max_slots = max_slots_mem.min(max_threads);
+    let max_nodes = (max_slots / f).min(u32::MAX as u64);
+    let cube = ((max_nodes as f64).cbrt().floor() as u64).saturating_sub(1);
+    let refuse = |what: String| {
+        Err(Error::TooLargeForGpu {
+            adapter: ctx.info.name.clone(),
+            what,
+            max_nodes,
+            max_cube_divisions: cube,
+        })
+    };
+    if slots * 16 > binding {
+        return refuse(format!(
+            "its {slots} link slots need a {} MiB buffer, over the adapter's largest storage binding of {} MiB",
+            slots * 16 / 1048576,
+            binding / 1048576
+        ));
+    }
+    if groups_2d(slots, lim.max_compute_workgroups_per_dimension).is_none() {
+        return refuse(format!(
+            "its {slots} link slots need more workgroups than the adapter can dispatch"
+        ));
+    }
+    if model.plates.len() > MAX_PLATES {
+        return Err(Error::invalid(
+            "tool",
+            format!(
+                "the GPU backend takes at most {MAX_PLATES} tools, the scene has {}",
+                model.plates.len()
+            ),
+        ));
+    }
+    if lat.slots_per_node() > MAX_OFFSETS {
+        return Err(Error::invalid(
+            "object.neighbours",
+            "too many offsets for the GPU layout",
+        ));
+    }
+    Ok(())
+}
+
+/// The GPU implementation of [`Stepper`].
+pub struct GpuStepper {
+    ctx: Arc<GpuContext>,
+    pipelines: Arc<GpuPipelines>,
+    state: GpuState,
+    model: Model,
+    step: u64,
+    tool_override: Vec<Option<ToolState>>,
+    in_flight: VecDeque<usize>,
+    free: Vec<usize>,
+    finished: VecDeque<Sample>,
+    latest: Option<Sample>,
+    failed: Option<Error>,
+    limits: HealthLimits,
+    kin_host: Vec<[f32; 4]>,
+}
+
+impl std::fmt::Debug for GpuStepper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "GpuStepper({:?}, step {})", self.ctx, self.step)
+    }
+}
+
+impl GpuStepper {
+    /// Builds pipelines and state for `model` on `ctx`'s device, refusing (before any
+    /// allocation) a lattice that does not fit the adapter's limits.
+    pub fn new(ctx: Arc<GpuContext>, model: Model) -> Result<GpuStepper> {
+        check_limits(&ctx, &model)?;
+        let pipelines = Arc::new(GpuPipelines::new(&ctx)?);
+        GpuStepper::with_pipelines(ctx, pipelines, model)
+    }
+
+    /// As [`GpuStepper::new`], reusing pipelines built for the same device.
+    pub fn with_pipelines(
+        ctx: Arc<GpuContext>,
+        pipelines: Arc<GpuPipelines>,
+        model: Model,
+    ) -> Result<GpuStepper> {
+        check_limits(&ctx, &model)?;
+        let state = build_state(&ctx, &pipelines, &model);
+        ctx.take_error()?;
+        let extent = model
+            .lattice
+            .rest_m
+            .last()
+            .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
+            .unwrap_or(0.0);
+        let tools = model.plates.len();
+        let mut s = GpuStepper {
+            limits: HealthLimits::new(extent, model.h_s),
+            free: (0..RING).rev().collect(),
+            ctx,
+            pipelines,
+            state,
+            model,
+            step: 0,
+            tool_override: vec![None; tools],
+            in_flight: VecDeque::new(),
+            finished: VecDeque::new(),
+            latest: None,
+            failed: None,
+            kin_host: Vec::new(),
+        };
+        s.write_initial_kinematics();
+        Ok(s)
+    }
+
+    /// The adapter in use.
+    pub fn context(&self) -> &GpuContext {
+        &self.ctx
+    }
+
+    /// The model being stepped.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// GPU memory held by this scene, bytes.
+    pub fn memory_bytes(&self) -> u64 {
+        self.state.memory_bytes()
+    }
+
+    /// Sets the full state (f64 in, stored as f32): displacements (m), velocities (m/s)
+    /// and Voigt extensions (m, one per link slot). Waits for queued work first.
+    pub fn set_state(
+        &mut self,
+        disp_m: &[[f64; 3]],
+        vel_m_s: &[[f64; 3]],
+        voigt_ext_m: &[f64],
+    ) -> Result<()> {
+        self.finish()?;
+        let d: Vec<[f32; 4]> = disp_m
+            .iter()
+            .zip(&self.model.lattice.mass_kg)
+            .map(|(u, m)| [u[0] as f32, u[1] as f32, u[2] as f32, (1.0 / m) as f32])
+            .collect();
+        let v: Vec<[f32; 4]> = vel_m_s
+            .iter()
+            .map(|v| [v[0] as f32, v[1] as f32, v[2] as f32, 0.0])
+            .collect();
+        let x: Vec<f32> = voigt_ext_m.iter().map(|&x| x as f32).collect();
+        let q = &self.ctx.queue;
+        self.state.disp.write(q, 0, &d);
+        self.state.vel.write(q, 0, &v);
+        if !x.is_empty() {
+            self.state.link_ext.write(q, 0, &x);
+        }
+        self.write_initial_kinematics();
+        Ok(())
+    }
+
+    /// Per-slot Voigt extensions, m (blocking readback).
+    pub fn voigt_extensions_m(&mut self) -> Vec<f64> {
+        self.read_back(
+            self.state.link_ext.raw(),
+            self.model.lattice.slot_count() * 4,
+        )
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
+        .collect()
+    }
+
+    /// Puts constrained nodes at their prescribed state for the current time.
+    fn write_initial_kinematics(&mut self) {
+        let t = self.time_s();
+        let h = self.model.h_s;
+        let q = &self.ctx.queue;
+        for c in &self.model.constraints {
+            let d = c.track.at(t);
+            let v = c.track.chord_velocity(t, h);
+            for &n in &c.nodes {
+                let m = self.model.lattice.mass_kg[n as usize];
+                self.state.disp.write(
+                    q,
+                    n as usize,
+                    &[[d[0] as f32, d[1] as f32, d[2] as f32, (1.0 / m) as f32]],
+                );
+                self.state.vel.write(
+                    q,
+                    n as usize,
+                    &[[v[0] as f32, v[1] as f32, v[2] as f32, 0.0]],
+                );
+            }
+        }
+    }
+
+    /// Fills the host kinematics for `steps` steps from the current one into slot 0..,
+    /// or (for `steps == 0`) the reserved sample slot, and uploads them.
+    fn upload_kinematics(&mut self, steps: usize) {
+        let stride = self.state.kin_stride;
+        let h = self.model.h_s;
+        let runs = steps.max(1);
+        self.kin_host.clear();
+        self.kin_host.reserve(runs * stride);
+        for j in 0..runs {
+            let t = (self.step + j as u64) as f64 * h;
+            for (i, p) in self.model.plates.iter().enumerate() {
+                let (pos, vel) = match self.tool_override[i] {
+                    Some(s) => (s.position_m, s.velocity_m_s),
+                    None => (p.track.at(t), p.track.chord_velocity(t, h)),
+                };
+                self.kin_host.push(v4(pos));
+                self.kin_host.push(v4(vel));
+            }
+            for c in &self.model.constraints {
+                self.kin_host.push(v4(c.track.at(t + h)));
+                self.kin_host.push(v4(c.track.chord_velocity(t + h, h)));
+            }
+            while self.kin_host.len() < (j + 1) * stride {
+                self.kin_host.push([0.0; 4]);
+            }
+        }
+        let first = if steps == 0 { MAX_BATCH * stride } else { 0 };
+        self.state.kin.write(&self.ctx.queue, first, &self.kin_host);
+    }
+
+    /// Submits one batch of at most [`MAX_BATCH`] steps.
+    fn submit(&mut self, steps: usize, sample: bool) -> Result<()> {
+        let staging = if sample {
+            Some(self.take_staging()?)
+        } else {
+            None
+        };
+        self.upload_kinematics(steps);
+        let mut encoder = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("step batch"),
+            });
+        self.pipelines
+            .encode(&self.state, &mut encoder, steps, sample);
+        if let Some(k) = staging {
+            let size = self.state.sample_out.size_bytes();
+            encoder.copy_buffer_to_buffer(
+                self.state.sample_out.raw(),
+                0,
+                &self.state.ring[k].buffer,
+                0,
+                size,
+            );
+        }
+        self.ctx.queue.submit([encoder.finish()]);
+        if let Some(k) = staging {
+            let s = &mut self.state.ring[k];
+            s.step = self.step;
+            s.status.store(0, Ordering::Release);
+            let flag = s.status.clone();
+            s.buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+                flag.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release);
+            });
+            self.in_flight.push_back(k);
+        }
+        self.step += steps as u64;
+        self.ctx.take_error()
+    }
+
+    /// A free staging buffer, waiting for the oldest in flight when all are busy.
+    fn take_staging(&mut self) -> Result<usize> {
+        if let Some(k) = self.free.pop() {
+            return Ok(k);
+        }
+        self.collect(true)?;
+        self.free
+            .pop()
+            .ok_or_else(|| Error::Gpu("no staging buffer came back".into()))
+    }
+
+    /// Moves finished samples from the ring to `finished`; with `block`, waits for at
+    /// least the oldest one.
+    fn collect(&mut self, block: bool) -> Result<()> {
+        let poll = if block {
+            wgpu::PollType::wait_indefinitely()
+        } else {
+            wgpu::PollType::Poll
+        };
+        self.ctx
+            .device
+            .poll(poll)
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        while let Some(&k) = self.in_flight.front() {
+            match self.state.ring[k].status.load(Ordering::Acquire) {
+                0 => break,
+                2 => return Err(Error::Gpu("mapping a sample buffer failed".into())),
+                _ => {}
+            }
+            self.in_flight.pop_front();
+            let values: Vec<f32> = {
+                let view = self.state.ring[k]
+                    .buffer
+                    .get_mapped_range(..)
+                    .map_err(|e| Error::Gpu(format!("reading a sample: {e}")))?;
+                bytemuck::cast_slice::<u8, f32>(&view).to_vec()
+            };
+            self.state.ring[k].buffer.unmap();
+            self.free.push(k);
+            let s = self.decode(&values, self.state.ring[k].step);
+            if self.failed.is_some() {
+                continue;
+            }
+            match self.limits.check(&s) {
+                Ok(()) => {
+                    self.latest = Some(s.clone());
+                    self.finished.push_back(s);
+                }
+                Err(e) => self.failed = Some(e),
+            }
+        }
+        self.ctx.take_error()
+    }
+
+    fn decode(&self, v: &[f32], step: u64) -> Sample {
+        let nt = self.model.plates.len();
+        let nc = self.model.constraints.len();
+        let at = |slot: usize, c: usize| v[slot * 4 + c] as f64;
+        let big = |x: f64| if x >= 3.0e38 { f64::INFINITY } else { x };
+        let health = nt + nc;
+        Sample {
+            time_s: step as f64 * self.model.h_s,
+            step,
+            tool_force_n: (0..nt).map(|t| [-at(t, 0), -at(t, 1), -at(t, 2)]).collect(),
+            tool_penetration: (0..nt).map(|t| at(t, 3)).collect(),
+            constraint_force_n: (0..nc)
+                .map(|c| [at(nt + c, 0), at(nt + c, 1), at(nt + c, 2)])
+                .collect(),
+            max_displacement_m: big(at(health, 0)).sqrt(),
+            max_speed_m_s: big(at(health, 1)).sqrt(),
+        }
+    }
+
+    fn fail_check(&mut self) -> Result<()> {
+        match self.failed.take() {
+            Some(e) => {
+                let again = clone_diverged(&e);
+                self.failed = again;
+                Err(e)
+            }
+            None => Ok(()),
+        }
+    }
+
+    /// Blocking copy of `bytes` bytes of a state buffer.
+    fn read_back(&self, src: &wgpu::Buffer, bytes: usize) -> Vec<u8> {
+        let bytes = (bytes.max(4) as u64).div_ceil(4) * 4;
+        let dst = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("state readback"),
+            size: bytes,
+            usage: U::MAP_READ | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("state readback"),
+            });
+        enc.copy_buffer_to_buffer(src, 0, &dst, 0, bytes);
+        self.ctx.queue.submit([enc.finish()]);
+        dst.map_async(wgpu::MapMode::Read, .., |_| {});
+        let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
+        let out = match dst.get_mapped_range(..) {
+            Ok(view) => view.to_vec(),
+            Err(_) => vec![0u8; bytes as usize],
+        };
+        dst.unmap();
+        out
+    }
+
+    fn read_vec4(&self, buf: &GpuBuffer<[f32; 4]>) -> Vec<[f64; 3]> {
+        let n = self.model.lattice.node_count();
+        let raw = self.read_back(buf.raw(), n * 16);
+        bytemuck::cast_slice::<u8, [f32; 4]>(&raw)
+            .iter()
+            .take(n)
+            .map(|v| [v[0] as f64, v[1] as f64, v[2] as f64])
+            .collect()
+    }
+}
+
+/// Diverged errors stay pending for later calls; other errors are reported once.
+fn clone_diverged(e: &Error) -> Option<Error> {
+    match e {
+        Error::Diverged {
+            step,
+            time_s,
+            what,
+            dt_s,
+        } => Some(Error::Diverged {
+            step: *step,
+            time_s: *time_s,
+            what: what.clone(),
+            dt_s: *dt_s,
+        }),
+        _ => None,
+    }
+}
+
+fn entire(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
+    b.as_entire_binding()
+}
+
+fn v4(v: [f64; 3]) -> [f32; 4] {
+    [v[0] as f32, v[1] as f32, v[2] as f32, 0.0]
+}
+
+fn build_state(ctx: &GpuContext, pipes: &GpuPipelines, model: &Model) -> GpuState {
+    let d = &ctx.device;
+    let lat = &model.lattice;
+    let n = lat.node_count();
+    let f = lat.slots_per_node();
+    let nt = model.plates.len();
+    let nc = model.constraints.len();
+    let max_dim = ctx.limits.max_compute_workgroups_per_dimension;
+
+    // Sample entries: per plate its surface nodes, then per constraint its nodes.
+    let mut entries: Vec<[u32; 2]> = Vec::new();
+    let mut ranges: Vec<GpuRange> = Vec::new();
+    for t in 0..nt {
+        let start = entries.len() as u32;
+        entries.extend(lat.surface.iter().map(|&i| [i, t as u32]));
+        ranges.push(GpuRange {
+            start,
+            end: entries.len() as u32,
+            mode: 0,
+            pad: 0,
+        });
+    }
+    for (c, con) in model.constraints.iter().enumerate() {
+        let start = entries.len() as u32;
+        entries.extend(con.nodes.iter().map(|&i| [i, (nt + c) as u32]));
+        ranges.push(GpuRange {
+            start,
+            end: entries.len() as u32,
+            mode: 0,
+            pad: 0,
+        });
+    }
+    let node_groups = groups_2d(n as u64, max_dim).expect("checked by check_limits");
+    let health_partials = node_groups.0 as usize * node_groups.1.max(1) as usize;
+    ranges.push(GpuRange {
+        start: entries.len() as u32,
+        end: (entries.len() + health_partials) as u32,
+        mode: 1,
+        pad: 0,
+    });
+    let out_slots = ranges.len();
+    let kin_stride = (2 * (nt + nc)).max(1);
+
+    let mut params = GpuParams {
+        points: [lat.points[0], lat.points[1], lat.points[2], n as u32],
+        counts: [f as u32, nt as u32, nc as u32, kin_stride as u32],
+        flags: [
+            model.gravity.is_some() as u32,
+            model.floor.is_some() as u32,
+            entries.len() as u32,
+            entries.len() as u32,
+        ],
+        spacing_h: [
+            lat.spacing_m[0] as f32,
+            lat.spacing_m[1] as f32,
+            lat.spacing_m[2] as f32,
+            model.h_s as f32,
+        ],
+        coeffs: [
+            model.coeffs.t_rate as f32,
+            model.coeffs.t_ext as f32,
+            model.coeffs.x_rate as f32,
+            model.coeffs.x_keep as f32,
+        ],
+        gravity: v4(model.gravity.unwrap_or([0.0; 3])),
+        floor_point: [0.0; 4],
+        floor_normal: [0.0; 4],
+        offsets: [[0; 4]; MAX_OFFSETS],
+        offset_rest: [[0.0; 4]; MAX_OFFSETS],
+        plates: [GpuPlate::default(); MAX_PLATES],
+    };
+    if let Some(fl) = &model.floor {
+        params.floor_point = [
+            fl.point[0] as f32,
+            fl.point[1] as f32,
+            fl.point[2] as f32,
+            fl.lambda as f32,
+        ];
+        params.floor_normal = [
+            fl.normal[0] as f32,
+            fl.normal[1] as f32,
+            fl.normal[2] as f32,
+            fl.mu as f32,
+        ];
+    }
+    for o in 0..f {
+        let dd = lat.offsets[o];
+        params.offsets[o] = [
+            dd[0] as i32,
+            dd[1] as i32,
+            dd[2] as i32,
+            lat.offset_delta[o] as i32,
+        ];
+        let r = lat.offset_rest_vec_m[o];
+        params.offset_rest[o] = [
+            r[0] as f32,
+            r[1] as f32,
+            r[2] as f32,
+            lat.offset_rest_len_m[o] as f32,
+        ];
+    }
+    for (t, p) in model.plates.iter().enumerate() {
+        params.plates[t] = GpuPlate {
+            normal_lambda: [
+                p.normal[0] as f32,
+                p.normal[1] as f32,
+                p.normal[2] as f32,
+                p.lambda as f32,
+            ],
+            mu: [p.mu as f32, 0.0, 0.0, 0.0],
+        };
+    }
+
+    let disp_init: Vec<[f32; 4]> = lat
+        .mass_kg
+        .iter()
+        .map(|m| [0.0, 0.0, 0.0, (1.0 / m) as f32])
+        .collect();
+    let info: Vec<[u32; 2]> = lat
+        .node_mask
+        .iter()
+        .zip(&model.node_constraint)
+        .map(|(&m, &c)| [m, c])
+        .collect();
+
+    let state_usage = U::STORAGE | U::COPY_DST | U::COPY_SRC;
+    let params_buf =
+        GpuBuffer::from_slice(d, "scene constants", &[params], U::UNIFORM | U::COPY_DST);
+    let disp = GpuBuffer::from_slice(
+        d,
+        "node displacement and inverse mass",
+        &disp_init,
+        state_usage,
+    );
+    let vel = GpuBuffer::zeroed(d, "node velocity", n, state_usage);
+    let link_force = GpuBuffer::zeroed(d, "link force on end a", n * f, U::STORAGE);
+    let link_ext = GpuBuffer::zeroed(d, "link Voigt extension", n * f, state_usage);
+    let node_info =
+        GpuBuffer::from_slice(d, "node neighbour mask and constraint", &info, U::STORAGE);
+    let kin = GpuBuffer::zeroed(
+        d,
+        "per-step tool and constraint kinematics",
+        (MAX_BATCH + 1) * kin_stride,
+        U::STORAGE | U::COPY_DST,
+    );
+    let align = ctx.limits.min_uniform_buffer_offset_alignment.max(16) as u64;
+    let mut step_bytes = vec![0u8; ((MAX_BATCH + 1) as u64 * align) as usize];
+    for j in 0..=MAX_BATCH {
+        let info = GpuStepInfo {
+            kin_base: (j * kin_stride) as u32,
+            step: j as u32,
+            // Link state advances except in the reserved no-step sample slot.
+            commit: (j < MAX_BATCH) as u32,
+            pad: 0,
+        };
+        let at = (j as u64 * align) as usize;
+        step_bytes[at..at + 16].copy_from_slice(bytemuck::bytes_of(&info));
+    }
+    let step_info = wgpu::util::DeviceExt::create_buffer_init(
+        d,
+        &wgpu::util::BufferInitDescriptor {
+            label: Some("per-step info"),
+            contents: &step_bytes,
+            usage: U::UNIFORM,
+        },
+    );
+    let entries_buf = GpuBuffer::from_slice(d, "sample entries", &entries, U::STORAGE);
+    let contrib = GpuBuffer::zeroed(
+        d,
+        "sample contributions",
+        entries.len() + health_partials,
+        U::STORAGE,
+    );
+    let ranges_buf = GpuBuffer::from_slice(d, "sample slot ranges", &ranges, U::STORAGE);
+    let sample_out = GpuBuffer::zeroed(d, "sample forces", out_slots, U::STORAGE | U::COPY_SRC);
+    let ring = (0..RING)
+        .map(|k| Staging {
+            buffer: d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&format!("sample staging {k}")),
+                size: sample_out.size_bytes(),
+                usage: U::MAP_READ | U::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            status: Arc::new(AtomicU8::new(0)),
+            step: 0,
+        })
+        .collect();
+
+    let lattice_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("lattice state"),
+        layout: &pipes.lattice_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: entire(params_buf.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: entire(disp.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: entire(vel.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: entire(link_force.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 4,
+                resource: entire(link_ext.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 5,
+                resource: entire(node_info.raw()),
+            },
+        ],
+    });
+    let step_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("per-step kinematics and sample"),
+        layout: &pipes.step_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: entire(kin.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &step_info,
+                    offset: 0,
+                    size: NonZeroU64::new(16),
+                }),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: entire(entries_buf.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: entire(contrib.raw()),
+            },
+        ],
+    });
+    let reduce_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("sample reduction"),
+        layout: &pipes.reduce_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: entire(ranges_buf.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: entire(contrib.raw()),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: entire(sample_out.raw()),
+            },
+        ],
+    });
+    GpuState {
+        slot_groups: groups_2d((n * f) as u64, max_dim).expect("checked by check_limits"),
+        node_groups,
+        entry_groups: groups_2d(entries.len() as u64, max_dim).expect("checked by check_limits"),
+        params: params_buf,
+        disp,
+        vel,
+        link_force,
+        link_ext,
+        node_info,
+        kin,
+        step_info,
+        entries: entries_buf,
+        contrib,
+        ranges: ranges_buf,
+        sample_out,
+        lattice_bg,
+        step_bg,
+        reduce_bg,
+        ring,
+        step_stride: align,
+        kin_stride,
+        out_slots,
+    }
+}
+
+impl Stepper for GpuStepper {
+    fn backend_name(&self) -> String {
+        format!("gpu (f32, {})", self.ctx.describe())
+    }
+
+    fn time_s(&self) -> f64 {
+        self.step as f64 * self.model.h_s
+    }
+
+    fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    fn step_s(&self) -> f64 {
+        self.model.h_s
+    }
+
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        self.fail_check()?;
+        let mut left = steps as usize;
+        while left > 0 {
+            let n = left.min(MAX_BATCH);
+            self.submit(n, false)?;
+            left -= n;
+        }
+        self.collect(false)?;
+        self.fail_check()
+    }
+
+    fn advance_sampled(&mut self, steps: u64) -> Result<()> {
+        self.fail_check()?;
+        let first = (steps as usize).min(MAX_BATCH);
+        self.submit(first, true)?;
+        let rest = steps - first as u64;
+        if rest > 0 {
+            self.advance(rest)?;
+        }
+        self.collect(false)?;
+        self.fail_check()
+    }
+
+    fn poll_samples(&mut self) -> Vec<Sample> {
+        let _ = self.collect(false);
+        self.finished.drain(..).collect()
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        while !self.in_flight.is_empty() {
+            self.collect(true)?;
+        }
+        self.ctx.take_error()?;
+        self.fail_check()
+    }
+
+    fn latest_sample(&mut self) -> Option<Sample> {
+        let _ = self.collect(false);
+        self.latest.clone()
+    }
+
+    fn set_tool_state(&mut self, tool: usize, state: Option<ToolState>) {
+        if let Some(slot) = self.tool_override.get_mut(tool) {
+            *slot = state;
+        }
+    }
+
+    fn positions_m(&mut self) -> Vec<[f64; 3]> {
+        let disp = self.read_vec4(&self.state.disp);
+        self.model
+            .lattice
+            .rest_m
+            .iter()
+            .zip(disp)
+            .map(|(r, u)| [r[0] + u[0], r[1] + u[1], r[2] + u[2]])
+            .collect()
+    }
+
+    fn velocities_m_s(&mut self) -> Vec<[f64; 3]> {
+        self.read_vec4(&self.state.vel)
+    }
+}
