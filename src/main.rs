@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
-use rheotouch::gpu::{GpuContext, GpuStepper};
+use rheotouch::gpu::{GpuContext, GpuStepper, check_scene};
 use rheotouch::output::{ForceCsv, csv_out, plot, vtk};
 use rheotouch::run::run_scene;
 use rheotouch::scene::DEFAULT_SCENE_TOML;
@@ -69,18 +69,20 @@ enum Backend {
 }
 
 /// Builds the stepper for `backend`, printing the adapter chosen or the fallback notice.
-fn make_stepper(backend: Backend, model: Model) -> Result<Box<dyn Stepper>> {
+/// A lattice too large for the adapter is refused before its model is built.
+fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
     if backend == Backend::Cpu {
-        return Ok(Box::new(CpuStepper::new(model)));
+        return Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)));
     }
     match GpuContext::new() {
         Ok(ctx) => {
             eprintln!("GPU adapter: {}", ctx.describe());
-            Ok(Box::new(GpuStepper::new(Arc::new(ctx), model)?))
+            check_scene(&ctx, scene)?;
+            Ok(Box::new(GpuStepper::new(Arc::new(ctx), Model::from_scene(scene)?)?))
         }
         Err(e) if backend == Backend::Auto => {
             eprintln!("notice: {e}; running on the CPU backend instead");
-            Ok(Box::new(CpuStepper::new(model)))
+            Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)))
         }
         Err(e) => Err(e.into()),
     }
@@ -119,10 +121,11 @@ fn run(args: RunArgs) -> Result<()> {
     if !(args.vtk_every > 0.0 && args.vtk_every.is_finite()) {
         anyhow::bail!("--vtk-every must be a positive number of seconds");
     }
-    let model = Model::from_scene(&scene)?;
-    let (nodes, links) = (model.lattice.node_count(), model.lattice.link_count());
-    let rest = model.lattice.rest_m.clone();
-    let mut stepper = make_stepper(args.backend, model)?;
+    let stepper_result = make_stepper(args.backend, &scene);
+    let mut stepper = stepper_result?;
+    let lattice = &stepper.model().lattice;
+    let (nodes, links) = (lattice.node_count(), lattice.link_count());
+    let rest = lattice.rest_m.clone();
     println!(
         "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
         scene.object.neighbours,

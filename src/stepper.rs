@@ -117,6 +117,8 @@ pub struct ToolState {
 pub trait Stepper: Send {
     /// Short name of the backend, e.g. `cpu (f64, 2 threads)`.
     fn backend_name(&self) -> String;
+    /// The model being stepped.
+    fn model(&self) -> &crate::Model;
     /// Simulated time, s, of the state the next step starts from.
     fn time_s(&self) -> f64;
     /// Steps taken (or queued) so far.

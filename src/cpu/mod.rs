@@ -97,11 +97,6 @@ impl CpuStepper {
         s
     }
 
-    /// The model being stepped.
-    pub fn model(&self) -> &Model {
-        &self.model
-    }
-
     /// Node displacements from rest, m.
     pub fn displacements_m(&self) -> &[[f64; 3]] {
         &self.disp_m
@@ -517,6 +512,10 @@ fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 impl Stepper for CpuStepper {
     fn backend_name(&self) -> String {
         format!("cpu (f64, {} threads)", rayon::current_num_threads())
+    }
+
+    fn model(&self) -> &Model {
+        &self.model
     }
 
     fn time_s(&self) -> f64 {

@@ -14,7 +14,7 @@ mod stepper;
 pub use buffer::GpuBuffer;
 pub use stepper::{
     GPU_BYTES_PER_NODE, GPU_BYTES_PER_SLOT, GpuPipelines, GpuState, GpuStepper, MAX_BATCH,
-    check_limits,
+    check_fits, check_scene,
 };
 
 use std::sync::{Arc, Mutex};

@@ -258,18 +258,17 @@ impl GpuState {
     }
 }
 
-/// Checks a model against the adapter's limits before anything is allocated.
-pub fn check_limits(ctx: &GpuContext, model: &Model) -> Result<()> {
+/// Checks a lattice of `nodes` points with `slots_per_node` link slots and `plates` tools
+/// against the adapter's limits, before anything is allocated. The refusal names the limit
+/// and the largest lattice that fits.
+pub fn check_fits(ctx: &GpuContext, nodes: u64, slots_per_node: u64, plates: usize) -> Result<()> {
     let lim = &ctx.limits;
-    let lat = &model.lattice;
-    let f = lat.slots_per_node().max(1) as u64;
-    let nodes = lat.node_count() as u64;
-    let slots = nodes * f;
+    let f = slots_per_node.max(1);
+    let slots = nodes.saturating_mul(f);
     let binding = lim.max_storage_buffer_binding_size.min(lim.max_buffer_size);
-    let max_slots_mem = binding / 16;
     let max_dim = lim.max_compute_workgroups_per_dimension as u64;
     let max_threads = max_dim * max_dim * WORKGROUP as u64;
-    let max_slots = max_slots_mem.min(max_threads);
+    let max_slots = (binding / 16).min(max_threads);
     let max_nodes = (max_slots / f).min(u32::MAX as u64);
     let cube = ((max_nodes as f64).cbrt().floor() as u64).saturating_sub(1);
     let refuse = |what: String| {
@@ -280,34 +279,47 @@ pub fn check_limits(ctx: &GpuContext, model: &Model) -> Result<()> {
             max_cube_divisions: cube,
         })
     };
-    if slots * 16 > binding {
+    if slots.saturating_mul(16) > binding {
         return refuse(format!(
-            "its {slots} link slots need a {} MiB buffer, over the adapter's largest storage binding of {} MiB",
-            slots * 16 / 1048576,
+            "its {slots} link slots need a {} MiB buffer, over the adapter's largest storage \
+             binding of {} MiB",
+            slots.saturating_mul(16) / 1048576,
             binding / 1048576
         ));
     }
-    if groups_2d(slots, lim.max_compute_workgroups_per_dimension).is_none() {
+    if groups_2d(slots, lim.max_compute_workgroups_per_dimension).is_none()
+        || nodes > u32::MAX as u64
+    {
         return refuse(format!(
             "its {slots} link slots need more workgroups than the adapter can dispatch"
         ));
     }
-    if model.plates.len() > MAX_PLATES {
+    if plates > MAX_PLATES {
         return Err(Error::invalid(
             "tool",
-            format!(
-                "the GPU backend takes at most {MAX_PLATES} tools, the scene has {}",
-                model.plates.len()
-            ),
-        ));
-    }
-    if lat.slots_per_node() > MAX_OFFSETS {
-        return Err(Error::invalid(
-            "object.neighbours",
-            "too many offsets for the GPU layout",
+            format!("the GPU backend takes at most {MAX_PLATES} tools, the scene has {plates}"),
         ));
     }
     Ok(())
+}
+
+/// [`check_fits`] for a scene, without building its model.
+pub fn check_scene(ctx: &GpuContext, scene: &crate::Scene) -> Result<()> {
+    let o = &scene.object;
+    let (nodes, _, slots) = crate::model::lattice::counts(o.divisions, o.neighbours);
+    let per = if nodes > 0 { slots / nodes } else { 0 };
+    check_fits(ctx, nodes, per, scene.tools.len())
+}
+
+fn check_model(ctx: &GpuContext, model: &Model) -> Result<()> {
+    let lat = &model.lattice;
+    debug_assert!(lat.slots_per_node() <= MAX_OFFSETS);
+    check_fits(
+        ctx,
+        lat.node_count() as u64,
+        lat.slots_per_node() as u64,
+        model.plates.len(),
+    )
 }
 
 /// The GPU implementation of [`Stepper`].
@@ -337,19 +349,29 @@ impl GpuStepper {
     /// Builds pipelines and state for `model` on `ctx`'s device, refusing (before any
     /// allocation) a lattice that does not fit the adapter's limits.
     pub fn new(ctx: Arc<GpuContext>, model: Model) -> Result<GpuStepper> {
-        check_limits(&ctx, &model)?;
+        check_model(&ctx, &model)?;
         let pipelines = Arc::new(GpuPipelines::new(&ctx)?);
-        GpuStepper::with_pipelines(ctx, pipelines, model)
+        GpuStepper::with_pipelines(ctx, pipelines, model, None)
     }
 
-    /// As [`GpuStepper::new`], reusing pipelines built for the same device.
+    /// As [`GpuStepper::new`], reusing pipelines built for the same device. `max_groups`
+    /// lowers the workgroups per dispatch dimension below the adapter's limit (a test hook
+    /// for the wrapped 2D dispatch that very large lattices use).
     pub fn with_pipelines(
         ctx: Arc<GpuContext>,
         pipelines: Arc<GpuPipelines>,
         model: Model,
+        max_groups: Option<u32>,
     ) -> Result<GpuStepper> {
-        check_limits(&ctx, &model)?;
-        let state = build_state(&ctx, &pipelines, &model);
+        check_model(&ctx, &model)?;
+        let max_dim = max_groups
+            .unwrap_or(u32::MAX)
+            .clamp(1, ctx.limits.max_compute_workgroups_per_dimension);
+        let state = build_state(&ctx, &pipelines, &model, max_dim).ok_or_else(|| {
+            Error::Gpu(format!(
+                "the dispatch limit {max_dim} is too small for this lattice"
+            ))
+        })?;
         ctx.take_error()?;
         let extent = model
             .lattice
@@ -380,11 +402,6 @@ impl GpuStepper {
     /// The adapter in use.
     pub fn context(&self) -> &GpuContext {
         &self.ctx
-    }
-
-    /// The model being stepped.
-    pub fn model(&self) -> &Model {
-        &self.model
     }
 
     /// GPU memory held by this scene, bytes.
@@ -675,14 +692,18 @@ fn v4(v: [f64; 3]) -> [f32; 4] {
     [v[0] as f32, v[1] as f32, v[2] as f32, 0.0]
 }
 
-fn build_state(ctx: &GpuContext, pipes: &GpuPipelines, model: &Model) -> GpuState {
+fn build_state(
+    ctx: &GpuContext,
+    pipes: &GpuPipelines,
+    model: &Model,
+    max_dim: u32,
+) -> Option<GpuState> {
     let d = &ctx.device;
     let lat = &model.lattice;
     let n = lat.node_count();
     let f = lat.slots_per_node();
     let nt = model.plates.len();
     let nc = model.constraints.len();
-    let max_dim = ctx.limits.max_compute_workgroups_per_dimension;
 
     // Sample entries: per plate its surface nodes, then per constraint its nodes.
     let mut entries: Vec<[u32; 2]> = Vec::new();
@@ -707,7 +728,7 @@ fn build_state(ctx: &GpuContext, pipes: &GpuPipelines, model: &Model) -> GpuStat
             pad: 0,
         });
     }
-    let node_groups = groups_2d(n as u64, max_dim).expect("checked by check_limits");
+    let node_groups = groups_2d(n as u64, max_dim)?;
     let health_partials = node_groups.0 as usize * node_groups.1.max(1) as usize;
     ranges.push(GpuRange {
         start: entries.len() as u32,
@@ -937,10 +958,10 @@ fn build_state(ctx: &GpuContext, pipes: &GpuPipelines, model: &Model) -> GpuStat
             },
         ],
     });
-    GpuState {
-        slot_groups: groups_2d((n * f) as u64, max_dim).expect("checked by check_limits"),
+    Some(GpuState {
+        slot_groups: groups_2d((n * f) as u64, max_dim)?,
         node_groups,
-        entry_groups: groups_2d(entries.len() as u64, max_dim).expect("checked by check_limits"),
+        entry_groups: groups_2d(entries.len() as u64, max_dim)?,
         params: params_buf,
         disp,
         vel,
@@ -960,12 +981,16 @@ fn build_state(ctx: &GpuContext, pipes: &GpuPipelines, model: &Model) -> GpuStat
         step_stride: align,
         kin_stride,
         out_slots,
-    }
+    })
 }
 
 impl Stepper for GpuStepper {
     fn backend_name(&self) -> String {
         format!("gpu (f32, {})", self.ctx.describe())
+    }
+
+    fn model(&self) -> &Model {
+        &self.model
     }
 
     fn time_s(&self) -> f64 {

@@ -1,0 +1,248 @@
+//! GPU (f32) against the CPU reference (f64). In CI (the `CI` variable set) these tests
+//! fail when no adapter is found; elsewhere they skip with a message.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{SplitMix, scene};
+use rheotouch::gpu::{GpuContext, GpuPipelines, GpuStepper};
+use rheotouch::{CpuStepper, Error, Model, Scene, Stepper};
+
+fn gpu() -> Option<Arc<GpuContext>> {
+    match GpuContext::new() {
+        Ok(c) => Some(Arc::new(c)),
+        Err(e) => {
+            if std::env::var_os("CI").is_some() {
+                panic!("CI must have a GPU adapter (lavapipe: apt-get install mesa-vulkan-drivers): {e}");
+            }
+            eprintln!("skipping GPU test: {e}");
+            None
+        }
+    }
+}
+
+/// f32 unit roundoff.
+const U32: f64 = 5.960_464_477_539_063e-8;
+
+/// Position tolerance (m) after `steps` steps of the random lattices (spacing 1 cm, so
+/// links at most L = 1.7 cm long). Each step rounds every link vector (the rest vector plus
+/// a displacement difference, |.| <= L) at u = 2^-24, and the gather and the update add a
+/// few more roundings: c = 8 of size u L per step. The system is damped, so the errors do
+/// not grow; independent roundings add up like a random walk, sqrt(N) c u L.
+fn position_tolerance(steps: u64) -> f64 {
+    (steps as f64).sqrt() * 8.0 * U32 * 0.01 * 3f64.sqrt()
+}
+
+/// Runs the same scene and initial state on both backends, sampling every `every` steps.
+/// Returns (max position difference m, max force difference N, peak force N, samples).
+fn compare(
+    ctx: &Arc<GpuContext>,
+    s: &Scene,
+    steps: u64,
+    every: u64,
+    init: Option<(&[[f64; 3]], &[[f64; 3]])>,
+    max_groups: Option<u32>,
+) -> (f64, f64, f64, usize) {
+    let model = Model::from_scene(s).unwrap();
+    let mut cpu = CpuStepper::new(model.clone());
+    let pipes = Arc::new(GpuPipelines::new(ctx).unwrap());
+    let mut gpu = GpuStepper::with_pipelines(ctx.clone(), pipes, model, max_groups).unwrap();
+    if let Some((d, v)) = init {
+        let ext = vec![0.0; cpu.model().lattice.slot_count()];
+        cpu.set_state(d, v, &ext);
+        gpu.set_state(d, v, &ext).unwrap();
+    }
+    for _ in 0..steps / every {
+        cpu.advance_sampled(every).unwrap();
+        gpu.advance_sampled(every).unwrap();
+    }
+    gpu.finish().unwrap();
+    let (a, b) = (cpu.poll_samples(), gpu.poll_samples());
+    assert_eq!(a.len(), b.len());
+    let mut df = 0.0f64;
+    let mut peak = 0.0f64;
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.step, y.step);
+        peak = peak.max(x.peak_force_n());
+        for (p, q) in x
+            .tool_force_n
+            .iter()
+            .chain(&x.constraint_force_n)
+            .zip(y.tool_force_n.iter().chain(&y.constraint_force_n))
+        {
+            for k in 0..3 {
+                df = df.max((p[k] - q[k]).abs());
+            }
+        }
+    }
+    let (pc, pg) = (cpu.positions_m(), gpu.positions_m());
+    let dp = pc
+        .iter()
+        .zip(&pg)
+        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    (dp, df, peak, a.len())
+}
+
+fn random_scene(seed: u64, divisions: [u64; 3], neighbours: &str) -> (Scene, Vec<[f64; 3]>) {
+    let mut r = SplitMix(seed);
+    let mut uni = |lo: f64, hi: f64| lo + (hi - lo) * 0.5 * (r.next_signed() + 1.0);
+    let (k, c1, c2) = (uni(20.0, 200.0), uni(0.01, 0.1), uni(1.0, 50.0));
+    let nodes: u64 = divisions.iter().map(|d| d + 1).product();
+    let s = scene(&format!(
+        r#"
+        [object]
+        size = [{sx}, {sy}, {sz}]
+        divisions = [{}, {}, {}]
+        mass = {mass}
+        neighbours = "{neighbours}"
+        [material]
+        k = {k}
+        c1 = {c1}
+        c2 = {c2}
+        [[constraint]]
+        name = "base"
+        nodes = [0]
+        kind = "fixed"
+        [simulation]
+        dt = 2e-5
+        duration = 1.0
+        "#,
+        divisions[0],
+        divisions[1],
+        divisions[2],
+        sx = 0.01 * divisions[0] as f64,
+        sy = 0.01 * divisions[1] as f64,
+        sz = 0.01 * divisions[2] as f64,
+        mass = 2e-3 * nodes as f64,
+    ));
+    let v = (0..nodes)
+        .map(|_| [0.05 * uni(-1.0, 1.0), 0.05 * uni(-1.0, 1.0), 0.05 * uni(-1.0, 1.0)])
+        .collect();
+    (s, v)
+}
+
+#[test]
+fn random_lattices_agree_with_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let cases: [(u64, [u64; 3], &str); 6] = [
+        (1, [40, 0, 0], "full"),
+        (2, [12, 9, 0], "face"),
+        (3, [5, 4, 3], "axis"),
+        (4, [6, 5, 4], "face"),
+        (5, [7, 6, 5], "full"),
+        // 9261 nodes: 145 workgroups of 64, the last one partly filled.
+        (6, [20, 20, 20], "full"),
+    ];
+    let steps = 400;
+    for (seed, div, nb) in cases {
+        let (s, v) = random_scene(seed, div, nb);
+        let n = v.len();
+        let zero = vec![[0.0; 3]; n];
+        let (dp, df, peak, samples) = compare(&ctx, &s, steps, 20, Some((&zero, &v)), None);
+        let tol = position_tolerance(steps);
+        eprintln!("{div:?} {nb}: max |dx| {dp:.3e} m (tol {tol:.3e}), max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples");
+        assert!(dp <= tol, "{div:?} {nb}: positions differ by {dp:e} m > {tol:e}");
+        assert!(df <= 1e-4 * peak, "{div:?} {nb}: reaction differs by {df:e} N, peak {peak:e} N");
+    }
+}
+
+#[test]
+fn wrapped_dispatch_agrees_with_cpu() {
+    let Some(ctx) = gpu() else { return };
+    // At most 16 workgroups per dimension: the 1210 nodes need 19 workgroups (16 x 2) and
+    // the 15 730 link slots 246 (16 x 16), so both kernels wrap into y.
+    let (s, v) = random_scene(9, [10, 10, 9], "full");
+    let zero = vec![[0.0; 3]; v.len()];
+    let (dp, df, peak, _) = compare(&ctx, &s, 200, 20, Some((&zero, &v)), Some(16));
+    let tol = position_tolerance(200);
+    assert!(dp <= tol && df <= 1e-4 * peak, "wrapped dispatch: {dp:e} m, {df:e} N");
+}
+
+#[test]
+fn default_scene_agrees_with_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let s = common::default_scene_until(1.5);
+    let (dp, df, peak, samples) = compare(&ctx, &s, 15_000, 100, None, None);
+    eprintln!("default scene 1.5 s: max |dx| {dp:.3e} m, max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples");
+    // Forces: the plates' penalty reads absolute positions (rest + displacement) of about
+    // 0.02-0.08 m, rounded in f32 at u * 0.1 m = 6e-9 m; lambda (2000 N/m) times that over
+    // the 48 nodes of a face is 6e-4 N if the roundings align, 1e-4 of the 7 N peak.
+    // Positions: the same rounding, accumulated as a random walk over the 15 000 steps of
+    // the stiff plate contact (sqrt(N) * 8 u * 0.1 m = 5e-6 m).
+    assert!(df <= 2e-4 * peak, "plate forces differ by {df:e} N, peak {peak:e} N");
+    assert!(dp <= 15_000f64.sqrt() * 8.0 * U32 * 0.1, "positions differ by {dp:e} m");
+}
+
+#[test]
+fn gpu_is_identical_run_to_run() {
+    let Some(ctx) = gpu() else { return };
+    let s = common::default_scene_until(0.3);
+    let run = || {
+        let mut g = GpuStepper::new(ctx.clone(), Model::from_scene(&s).unwrap()).unwrap();
+        let mut rows = Vec::new();
+        rheotouch::run::run_scene(&s, &mut g, false, None, |_, _| Ok(()), |smp| {
+            rows.push(rheotouch::output::csv_out::row(smp));
+            Ok(())
+        })
+        .unwrap();
+        (rows, g.positions_m())
+    };
+    let (r1, p1) = run();
+    let (r2, p2) = run();
+    assert!(r1.last().unwrap()[1] != 0.0);
+    assert_eq!(r1.len(), 301);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (a, b) in r1.iter().zip(&r2) {
+        assert_eq!(bits(a), bits(b));
+    }
+    for (a, b) in p1.iter().zip(&p2) {
+        assert_eq!(bits(a), bits(b));
+    }
+}
+
+#[test]
+fn lattice_over_the_adapter_limits_is_refused() {
+    let Some(ctx) = gpu() else { return };
+    // Pick a cube whose link-force buffer exceeds the adapter's storage binding limit.
+    let binding = ctx.limits.max_storage_buffer_binding_size.min(ctx.limits.max_buffer_size);
+    let n = (((binding / 16 / 13) as f64).cbrt() * 1.3).ceil() as u64;
+    let s = scene(&format!(
+        r#"
+        [object]
+        size = [1.0, 1.0, 1.0]
+        divisions = [{n}, {n}, {n}]
+        mass = 1.0
+        [material]
+        k = 1.0
+        c1 = 1.0
+        c2 = 1.0
+        [simulation]
+        dt = 1e-4
+        duration = 1.0
+        memory_budget = 1e15
+        "#
+    ));
+    let err = rheotouch::gpu::check_scene(&ctx, &s).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, Error::TooLargeForGpu { .. }), "{msg}");
+    assert!(msg.contains("largest lattice that fits") && msg.contains(&ctx.info.name), "{msg}");
+}
+
+#[test]
+fn divergence_is_caught_on_the_gpu() {
+    let Some(ctx) = gpu() else { return };
+    let mut s = common::default_scene_until(0.5);
+    s.material.c1 = Some(50.0);
+    let mut g = GpuStepper::new(ctx, Model::from_scene(&s).unwrap()).unwrap();
+    let mut good = 0usize;
+    let err = rheotouch::run::run_scene(&s, &mut g, false, None, |_, _| Ok(()), |smp| {
+        assert!(smp.is_finite());
+        good += 1;
+        Ok(())
+    })
+    .unwrap_err();
+    assert!(matches!(err, Error::Diverged { .. }), "{err}");
+    assert!(good > 0 && good < 500, "{good} good samples");
+}

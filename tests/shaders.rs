@@ -1,0 +1,73 @@
+//! Every WGSL kernel parses and validates with naga, and the host mirrors of its structs
+//! have the layout naga computes. Needs no GPU.
+
+use rheotouch::gpu::layout::{GpuParams, GpuPlate, GpuRange, GpuStepInfo};
+use rheotouch::gpu::shaders::{self, ALL};
+
+fn struct_span(module: &naga::Module, name: &str) -> Option<u32> {
+    module
+        .types
+        .iter()
+        .find_map(|(_, ty)| match (&ty.name, &ty.inner) {
+            (Some(n), naga::TypeInner::Struct { span, .. }) if n == name => Some(*span),
+            _ => None,
+        })
+}
+
+#[test]
+fn every_kernel_validates() {
+    for k in ALL {
+        let module = shaders::validate(&k).unwrap_or_else(|e| panic!("{}: {e}", k.name));
+        assert!(
+            module
+                .entry_points
+                .iter()
+                .any(|e| e.name == "main" && e.stage == naga::ShaderStage::Compute),
+            "{} has no compute entry point `main`",
+            k.name
+        );
+    }
+    // Every file in shaders/ is one of the kernels (or the common file).
+    let mut files: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    let mut known: Vec<String> = ALL.iter().map(|k| format!("{}.wgsl", k.name)).collect();
+    known.push("common.wgsl".into());
+    known.sort();
+    assert_eq!(files, known, "a shader file is not validated by this test");
+}
+
+#[test]
+fn host_structs_match_wgsl_layout() {
+    let module = shaders::validate(&shaders::LINKS).unwrap();
+    assert_eq!(
+        struct_span(&module, "Params"),
+        Some(std::mem::size_of::<GpuParams>() as u32)
+    );
+    assert_eq!(
+        struct_span(&module, "Plate"),
+        Some(std::mem::size_of::<GpuPlate>() as u32)
+    );
+    assert_eq!(
+        struct_span(&module, "StepInfo"),
+        Some(std::mem::size_of::<GpuStepInfo>() as u32)
+    );
+    let reduce = shaders::validate(&shaders::REDUCE).unwrap();
+    assert_eq!(
+        struct_span(&reduce, "Range"),
+        Some(std::mem::size_of::<GpuRange>() as u32)
+    );
+}
+
+#[test]
+fn a_broken_shader_is_reported_with_its_line() {
+    let broken = shaders::Kernel {
+        name: "broken",
+        source: "@compute @workgroup_size(64)\nfn main() { let x: f32 = 1u; }\n",
+        uses_common: false,
+    };
+    let err = shaders::validate(&broken).unwrap_err();
+    assert!(err.contains("2:") || err.contains("main"), "{err}");
+}
