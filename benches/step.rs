@@ -1,53 +1,26 @@
-//! Step throughput of the CPU reference path, in links per second.
+//! Step throughput of both backends, in link updates per second.
 //!
-//! The lattices start with small random velocities (not from rest under gravity), so no
-//! denormal numbers appear in the wave fronts and slow the arithmetic.
+//! Lattices start with small random velocities (see `rheotouch::bench`), not from rest
+//! under gravity, so no denormals slow the arithmetic. GPU iterations submit 16 steps and
+//! wait for them, so the figure includes submission overhead but not per-step waits.
+
+use std::sync::Arc;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use rheotouch::{CpuStepper, Model, Scene, Stepper};
+use rheotouch::Stepper;
+use rheotouch::bench::{bench_scene, cpu_bench_stepper, gpu_bench_stepper};
+use rheotouch::gpu::GpuContext;
+use rheotouch::scene::Neighbourhood;
 
-fn lattice(points_per_axis: u64) -> CpuStepper {
-    let d = points_per_axis - 1;
-    let toml = format!(
-        r#"
-        [object]
-        size = [0.1, 0.1, 0.1]
-        divisions = [{d}, {d}, {d}]
-        mass = 1.0
-        neighbours = "full"
-        [material]
-        k = 40.0
-        c1 = 0.2
-        c2 = 30.0
-        [simulation]
-        dt = 1e-5
-        duration = 1.0
-        "#
-    );
-    let scene = Scene::from_toml_str(&toml, "bench").expect("bench scene");
-    let mut st = CpuStepper::new(Model::from_scene(&scene).expect("bench model"));
-    let n = st.model().lattice.node_count();
-    let mut seed = 0x2545_F491_4F6C_DD1Du64;
-    let mut next = || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
-    let vel: Vec<[f64; 3]> = (0..n)
-        .map(|_| [1e-3 * next(), 1e-3 * next(), 1e-3 * next()])
-        .collect();
-    let ext = vec![0.0; st.model().lattice.slot_count()];
-    st.set_state(&vec![[0.0; 3]; n], &vel, &ext);
-    st
-}
+const SIZES: [u64; 3] = [16, 32, 64];
 
 fn cpu_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("cpu_step");
-    for p in [16u64, 32] {
-        let mut st = lattice(p);
-        let links = st.model().lattice.link_count() as u64;
-        g.throughput(Throughput::Elements(links));
+    g.sample_size(10);
+    for p in SIZES {
+        let scene = bench_scene([p - 1; 3], Neighbourhood::Full).expect("bench scene");
+        let mut st = cpu_bench_stepper(&scene).expect("bench stepper");
+        g.throughput(Throughput::Elements(st.model().lattice.link_count() as u64));
         g.bench_with_input(BenchmarkId::from_parameter(format!("{p}^3")), &p, |b, _| {
             b.iter(|| st.advance(1).expect("bench lattice stays bounded"))
         });
@@ -55,5 +28,37 @@ fn cpu_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cpu_step);
+fn gpu_step(c: &mut Criterion) {
+    let ctx = match GpuContext::new() {
+        Ok(ctx) => Arc::new(ctx),
+        Err(e) => {
+            eprintln!("gpu_step skipped: {e}");
+            return;
+        }
+    };
+    let mut g = c.benchmark_group(format!("gpu_step ({})", ctx.info.name));
+    g.sample_size(10);
+    for p in SIZES {
+        let scene = bench_scene([p - 1; 3], Neighbourhood::Full).expect("bench scene");
+        let mut st = match gpu_bench_stepper(ctx.clone(), &scene) {
+            Ok(st) => st,
+            Err(e) => {
+                eprintln!("gpu_step {p}^3 skipped: {e}");
+                continue;
+            }
+        };
+        g.throughput(Throughput::Elements(
+            16 * st.model().lattice.link_count() as u64,
+        ));
+        g.bench_with_input(BenchmarkId::from_parameter(format!("{p}^3")), &p, |b, _| {
+            b.iter(|| {
+                st.advance(16).expect("bench lattice stays bounded");
+                st.finish().expect("GPU finishes")
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cpu_step, gpu_step);
 criterion_main!(benches);

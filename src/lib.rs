@@ -8,6 +8,8 @@
 //! Data flows one way: [`scene`] (TOML) -> [`model`] (lattice, links) -> a [`Stepper`]
 //! ([`cpu::CpuStepper`]) -> [`Sample`]s -> [`output`].
 
+pub mod bench;
+pub mod check;
 pub mod contact;
 pub mod cpu;
 pub mod error;

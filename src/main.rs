@@ -29,6 +29,53 @@ enum Command {
     Run(RunArgs),
     /// Print the default scene as commented TOML, a starting point for your own.
     Scene,
+    /// Step bench lattices on each backend and print throughput.
+    Bench(BenchArgs),
+    /// Run a scene on both backends and compare positions and forces against tolerances.
+    Check(CheckArgs),
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// Lattice divisions as NX,NY,NZ (repeatable). Default: 15,15,15, 31,31,31 and
+    /// 63,63,63 (16^3, 32^3 and 64^3 points).
+    #[arg(long, value_name = "NX,NY,NZ")]
+    divisions: Vec<String>,
+    /// Neighbourhood of the bench lattices.
+    #[arg(long, value_enum, default_value_t = NeighboursArg::Full)]
+    neighbours: NeighboursArg,
+    /// Which backends to time.
+    #[arg(long, value_enum, default_value_t = BenchBackend::Both)]
+    backend: BenchBackend,
+    /// Least wall time per row, s.
+    #[arg(long, default_value_t = 1.0)]
+    min_time: f64,
+    /// Print one JSON object per row instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum NeighboursArg {
+    Axis,
+    Face,
+    Full,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum BenchBackend {
+    Both,
+    Cpu,
+    Gpu,
+}
+
+#[derive(Args, Debug)]
+struct CheckArgs {
+    /// Scene file (TOML). Default: the embedded paper experiment.
+    scene: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug, Default)]
@@ -78,7 +125,10 @@ fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
         Ok(ctx) => {
             eprintln!("GPU adapter: {}", ctx.describe());
             check_scene(&ctx, scene)?;
-            Ok(Box::new(GpuStepper::new(Arc::new(ctx), Model::from_scene(scene)?)?))
+            Ok(Box::new(GpuStepper::new(
+                Arc::new(ctx),
+                Model::from_scene(scene)?,
+            )?))
         }
         Err(e) if backend == Backend::Auto => {
             eprintln!("notice: {e}; running on the CPU backend instead");
@@ -100,6 +150,8 @@ fn main() -> ExitCode {
             print!("{DEFAULT_SCENE_TOML}");
             Ok(())
         }
+        Some(Command::Bench(args)) => bench(args),
+        Some(Command::Check(args)) => check(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -219,6 +271,138 @@ fn run(args: RunArgs) -> Result<()> {
         println!("wrote plot {}", p.display());
     }
     Ok(())
+}
+
+fn parse_divisions(s: &str) -> Result<[u64; 3]> {
+    let v: Vec<u64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<u64>())
+        .collect::<std::result::Result<_, _>>()
+        .with_context(|| format!("--divisions {s:?}: expected three integers NX,NY,NZ"))?;
+    match v.as_slice() {
+        [a, b, c] => Ok([*a, *b, *c]),
+        _ => anyhow::bail!("--divisions {s:?}: expected three integers NX,NY,NZ"),
+    }
+}
+
+fn bench(args: BenchArgs) -> Result<()> {
+    use rheotouch::bench::{
+        BenchRow, bench_scene, cpu_bench_stepper, gpu_bench_stepper, row, time_steps,
+    };
+    if !(args.min_time > 0.0 && args.min_time.is_finite()) {
+        anyhow::bail!("--min-time must be a positive number of seconds");
+    }
+    let sizes: Vec<[u64; 3]> = if args.divisions.is_empty() {
+        vec![[15; 3], [31; 3], [63; 3]]
+    } else {
+        args.divisions
+            .iter()
+            .map(|s| parse_divisions(s))
+            .collect::<Result<_>>()?
+    };
+    let neighbours = match args.neighbours {
+        NeighboursArg::Axis => rheotouch::scene::Neighbourhood::Axis,
+        NeighboursArg::Face => rheotouch::scene::Neighbourhood::Face,
+        NeighboursArg::Full => rheotouch::scene::Neighbourhood::Full,
+    };
+    let ctx = if args.backend != BenchBackend::Cpu {
+        match GpuContext::new() {
+            Ok(c) => Some(Arc::new(c)),
+            Err(e) if args.backend == BenchBackend::Both => {
+                eprintln!("notice: {e}; timing the CPU backend only");
+                None
+            }
+            Err(e) => return Err(e.into()),
+        }
+    } else {
+        None
+    };
+    if !args.json {
+        println!(
+            "{:>14} {:>9} {:>10}  {:<44} {:>9} {:>11} {:>8} {:>7} {:>7} {:>8}",
+            "divisions",
+            "nodes",
+            "links",
+            "backend",
+            "steps/s",
+            "Mlinks/s",
+            "ns/link",
+            "B/node",
+            "B/link",
+            "GB/s"
+        );
+    }
+    let print = |r: &BenchRow| -> Result<()> {
+        if args.json {
+            println!("{}", serde_json::to_string(r)?);
+        } else {
+            let d = r.divisions;
+            println!(
+                "{:>14} {:>9} {:>10}  {:<44} {:>9.1} {:>11.2} {:>8.2} {:>7.0} {:>7.1} {:>8.2}",
+                format!("{}x{}x{}", d[0], d[1], d[2]),
+                r.nodes,
+                r.links,
+                r.backend.chars().take(44).collect::<String>(),
+                r.steps_per_s,
+                r.link_updates_per_s / 1e6,
+                r.ns_per_link,
+                r.bytes_per_node,
+                r.bytes_per_link,
+                r.bandwidth_gb_s
+            );
+        }
+        Ok(())
+    };
+    for div in sizes {
+        let scene = bench_scene(div, neighbours)?;
+        if args.backend != BenchBackend::Gpu {
+            let mut st = cpu_bench_stepper(&scene)?;
+            let (steps, wall) = time_steps(&mut st, 10, args.min_time)?;
+            print(&row(&scene, st.backend_name(), false, steps, wall))?;
+        }
+        if let Some(ctx) = &ctx {
+            match gpu_bench_stepper(ctx.clone(), &scene) {
+                Ok(mut st) => {
+                    let (steps, wall) = time_steps(&mut st, 10, args.min_time)?;
+                    print(&row(&scene, st.backend_name(), true, steps, wall))?;
+                }
+                Err(e @ rheotouch::Error::TooLargeForGpu { .. }) => eprintln!("gpu: {e}"),
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check(args: CheckArgs) -> Result<()> {
+    let (scene, name) = match &args.scene {
+        Some(p) => (Scene::from_path(p)?, p.display().to_string()),
+        None => (
+            Scene::default_scene(),
+            "<default: paper experiment>".to_string(),
+        ),
+    };
+    let ctx = Arc::new(GpuContext::new()?);
+    let r = rheotouch::check::compare_backends(&scene, ctx)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("check {name} on {} ({} steps)", r.adapter, r.steps);
+        println!(
+            "  node positions: max deviation {:.3e} m, tolerance {:.3e} m",
+            r.max_position_dev_m, r.position_tol_m
+        );
+        println!(
+            "  forces: max deviation {:.3e} N, tolerance {:.3e} N (1e-3 of the {:.4} N peak, plus two contact flips)",
+            r.max_force_dev_n, r.force_tol_n, r.peak_force_n
+        );
+        println!("  {}", if r.pass() { "PASS" } else { "FAIL" });
+    }
+    if r.pass() {
+        Ok(())
+    } else {
+        anyhow::bail!("GPU and CPU results differ beyond the tolerances")
+    }
 }
 
 /// Prints the magnitude of each tool and constraint force every `every_s` seconds.

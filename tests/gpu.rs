@@ -14,13 +14,18 @@ fn gpu() -> Option<Arc<GpuContext>> {
         Ok(c) => Some(Arc::new(c)),
         Err(e) => {
             if std::env::var_os("CI").is_some() {
-                panic!("CI must have a GPU adapter (lavapipe: apt-get install mesa-vulkan-drivers): {e}");
+                panic!(
+                    "CI must have a GPU adapter (lavapipe: apt-get install mesa-vulkan-drivers): {e}"
+                );
             }
             eprintln!("skipping GPU test: {e}");
             None
         }
     }
 }
+
+/// Initial displacements (m) and velocities (m/s).
+type InitialState<'a> = (&'a [[f64; 3]], &'a [[f64; 3]]);
 
 /// f32 unit roundoff.
 const U32: f64 = 5.960_464_477_539_063e-8;
@@ -41,7 +46,7 @@ fn compare(
     s: &Scene,
     steps: u64,
     every: u64,
-    init: Option<(&[[f64; 3]], &[[f64; 3]])>,
+    init: Option<InitialState>,
     max_groups: Option<u32>,
 ) -> (f64, f64, f64, usize) {
     let model = Model::from_scene(s).unwrap();
@@ -118,7 +123,13 @@ fn random_scene(seed: u64, divisions: [u64; 3], neighbours: &str) -> (Scene, Vec
         mass = 2e-3 * nodes as f64,
     ));
     let v = (0..nodes)
-        .map(|_| [0.05 * uni(-1.0, 1.0), 0.05 * uni(-1.0, 1.0), 0.05 * uni(-1.0, 1.0)])
+        .map(|_| {
+            [
+                0.05 * uni(-1.0, 1.0),
+                0.05 * uni(-1.0, 1.0),
+                0.05 * uni(-1.0, 1.0),
+            ]
+        })
         .collect();
     (s, v)
 }
@@ -142,9 +153,17 @@ fn random_lattices_agree_with_cpu() {
         let zero = vec![[0.0; 3]; n];
         let (dp, df, peak, samples) = compare(&ctx, &s, steps, 20, Some((&zero, &v)), None);
         let tol = position_tolerance(steps);
-        eprintln!("{div:?} {nb}: max |dx| {dp:.3e} m (tol {tol:.3e}), max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples");
-        assert!(dp <= tol, "{div:?} {nb}: positions differ by {dp:e} m > {tol:e}");
-        assert!(df <= 1e-4 * peak, "{div:?} {nb}: reaction differs by {df:e} N, peak {peak:e} N");
+        eprintln!(
+            "{div:?} {nb}: max |dx| {dp:.3e} m (tol {tol:.3e}), max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples"
+        );
+        assert!(
+            dp <= tol,
+            "{div:?} {nb}: positions differ by {dp:e} m > {tol:e}"
+        );
+        assert!(
+            df <= 1e-4 * peak,
+            "{div:?} {nb}: reaction differs by {df:e} N, peak {peak:e} N"
+        );
     }
 }
 
@@ -157,7 +176,10 @@ fn wrapped_dispatch_agrees_with_cpu() {
     let zero = vec![[0.0; 3]; v.len()];
     let (dp, df, peak, _) = compare(&ctx, &s, 200, 20, Some((&zero, &v)), Some(16));
     let tol = position_tolerance(200);
-    assert!(dp <= tol && df <= 1e-4 * peak, "wrapped dispatch: {dp:e} m, {df:e} N");
+    assert!(
+        dp <= tol && df <= 1e-4 * peak,
+        "wrapped dispatch: {dp:e} m, {df:e} N"
+    );
 }
 
 #[test]
@@ -165,14 +187,22 @@ fn default_scene_agrees_with_cpu() {
     let Some(ctx) = gpu() else { return };
     let s = common::default_scene_until(1.5);
     let (dp, df, peak, samples) = compare(&ctx, &s, 15_000, 100, None, None);
-    eprintln!("default scene 1.5 s: max |dx| {dp:.3e} m, max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples");
+    eprintln!(
+        "default scene 1.5 s: max |dx| {dp:.3e} m, max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples"
+    );
     // Forces: the plates' penalty reads absolute positions (rest + displacement) of about
     // 0.02-0.08 m, rounded in f32 at u * 0.1 m = 6e-9 m; lambda (2000 N/m) times that over
     // the 48 nodes of a face is 6e-4 N if the roundings align, 1e-4 of the 7 N peak.
     // Positions: the same rounding, accumulated as a random walk over the 15 000 steps of
     // the stiff plate contact (sqrt(N) * 8 u * 0.1 m = 5e-6 m).
-    assert!(df <= 2e-4 * peak, "plate forces differ by {df:e} N, peak {peak:e} N");
-    assert!(dp <= 15_000f64.sqrt() * 8.0 * U32 * 0.1, "positions differ by {dp:e} m");
+    assert!(
+        df <= 2e-4 * peak,
+        "plate forces differ by {df:e} N, peak {peak:e} N"
+    );
+    assert!(
+        dp <= 15_000f64.sqrt() * 8.0 * U32 * 0.1,
+        "positions differ by {dp:e} m"
+    );
 }
 
 #[test]
@@ -182,10 +212,17 @@ fn gpu_is_identical_run_to_run() {
     let run = || {
         let mut g = GpuStepper::new(ctx.clone(), Model::from_scene(&s).unwrap()).unwrap();
         let mut rows = Vec::new();
-        rheotouch::run::run_scene(&s, &mut g, false, None, |_, _| Ok(()), |smp| {
-            rows.push(rheotouch::output::csv_out::row(smp));
-            Ok(())
-        })
+        rheotouch::run::run_scene(
+            &s,
+            &mut g,
+            false,
+            None,
+            |_, _| Ok(()),
+            |smp| {
+                rows.push(rheotouch::output::csv_out::row(smp));
+                Ok(())
+            },
+        )
         .unwrap();
         (rows, g.positions_m())
     };
@@ -206,7 +243,10 @@ fn gpu_is_identical_run_to_run() {
 fn lattice_over_the_adapter_limits_is_refused() {
     let Some(ctx) = gpu() else { return };
     // Pick a cube whose link-force buffer exceeds the adapter's storage binding limit.
-    let binding = ctx.limits.max_storage_buffer_binding_size.min(ctx.limits.max_buffer_size);
+    let binding = ctx
+        .limits
+        .max_storage_buffer_binding_size
+        .min(ctx.limits.max_buffer_size);
     let n = (((binding / 16 / 13) as f64).cbrt() * 1.3).ceil() as u64;
     let s = scene(&format!(
         r#"
@@ -227,7 +267,10 @@ fn lattice_over_the_adapter_limits_is_refused() {
     let err = rheotouch::gpu::check_scene(&ctx, &s).unwrap_err();
     let msg = err.to_string();
     assert!(matches!(err, Error::TooLargeForGpu { .. }), "{msg}");
-    assert!(msg.contains("largest lattice that fits") && msg.contains(&ctx.info.name), "{msg}");
+    assert!(
+        msg.contains("largest lattice that fits") && msg.contains(&ctx.info.name),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -237,11 +280,18 @@ fn divergence_is_caught_on_the_gpu() {
     s.material.c1 = Some(50.0);
     let mut g = GpuStepper::new(ctx, Model::from_scene(&s).unwrap()).unwrap();
     let mut good = 0usize;
-    let err = rheotouch::run::run_scene(&s, &mut g, false, None, |_, _| Ok(()), |smp| {
-        assert!(smp.is_finite());
-        good += 1;
-        Ok(())
-    })
+    let err = rheotouch::run::run_scene(
+        &s,
+        &mut g,
+        false,
+        None,
+        |_, _| Ok(()),
+        |smp| {
+            assert!(smp.is_finite());
+            good += 1;
+            Ok(())
+        },
+    )
     .unwrap_err();
     assert!(matches!(err, Error::Diverged { .. }), "{err}");
     assert!(good > 0 && good < 500, "{good} good samples");

@@ -307,7 +307,7 @@ pub fn check_fits(ctx: &GpuContext, nodes: u64, slots_per_node: u64, plates: usi
 pub fn check_scene(ctx: &GpuContext, scene: &crate::Scene) -> Result<()> {
     let o = &scene.object;
     let (nodes, _, slots) = crate::model::lattice::counts(o.divisions, o.neighbours);
-    let per = if nodes > 0 { slots / nodes } else { 0 };
+    let per = slots.checked_div(nodes).unwrap_or(0);
     check_fits(ctx, nodes, per, scene.tools.len())
 }
 

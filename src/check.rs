@@ -1,0 +1,126 @@
+//! `rheotouch check`: one scene through both backends, deviations against tolerances.
+
+use std::sync::Arc;
+
+use crate::cpu::CpuStepper;
+use crate::error::Result;
+use crate::gpu::{GpuContext, GpuStepper};
+use crate::model::Model;
+use crate::run::run_scene;
+use crate::scene::Scene;
+use crate::stepper::{Sample, Stepper};
+
+/// f32 unit roundoff, 2^-24.
+pub const F32_ROUNDOFF: f64 = 5.960_464_477_539_063e-8;
+
+/// The outcome of a CPU/GPU comparison.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CheckReport {
+    /// The GPU adapter.
+    pub adapter: String,
+    /// Steps run on each backend.
+    pub steps: u64,
+    /// Largest node position deviation at the end, m.
+    pub max_position_dev_m: f64,
+    /// Its tolerance: `sqrt(steps) * 8 * u * D`, the random-walk accumulation of a few f32
+    /// roundings (u = 2^-24) of quantities up to the object's diagonal D per step.
+    pub position_tol_m: f64,
+    /// Largest force deviation over all samples, tools and constraints, N.
+    pub max_force_dev_n: f64,
+    /// Peak force magnitude of the CPU run, N.
+    pub peak_force_n: f64,
+    /// Force tolerance: 1e-3 of the peak, plus what two nodes changing contact state
+    /// can contribute: the paper's penalty `lambda p + mu v` jumps by `mu v` when a node
+    /// crosses a tool surface with closing speed `v`, and f32 and f64 may put a node that
+    /// sits on the surface on different sides. `v` is bounded by the fastest tool plus the
+    /// fastest node.
+    pub force_tol_n: f64,
+}
+
+impl CheckReport {
+    /// Whether both deviations are within tolerance.
+    pub fn pass(&self) -> bool {
+        self.max_position_dev_m <= self.position_tol_m && self.max_force_dev_n <= self.force_tol_n
+    }
+}
+
+/// Runs `scene` on the CPU reference and on the GPU, comparing every sample and the final
+/// node positions.
+pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckReport> {
+    crate::gpu::check_scene(&ctx, scene)?;
+    let model = Model::from_scene(scene)?;
+    let diag = {
+        let r = model.lattice.rest_m.last().copied().unwrap_or([0.0; 3]);
+        (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt().max(1e-3)
+    };
+    let adapter = ctx.describe();
+    let mut cpu = CpuStepper::new(model.clone());
+    let mut gpu = GpuStepper::new(ctx, model)?;
+    let mut a: Vec<Sample> = Vec::new();
+    let mut b: Vec<Sample> = Vec::new();
+    let sa = run_scene(
+        scene,
+        &mut cpu,
+        false,
+        None,
+        |_, _| Ok(()),
+        |s| {
+            a.push(s.clone());
+            Ok(())
+        },
+    )?;
+    run_scene(
+        scene,
+        &mut gpu,
+        false,
+        None,
+        |_, _| Ok(()),
+        |s| {
+            b.push(s.clone());
+            Ok(())
+        },
+    )?;
+    let mut df = 0.0f64;
+    for (x, y) in a.iter().zip(&b) {
+        for (p, q) in x
+            .tool_force_n
+            .iter()
+            .chain(&x.constraint_force_n)
+            .zip(y.tool_force_n.iter().chain(&y.constraint_force_n))
+        {
+            for k in 0..3 {
+                df = df.max((p[k] - q[k]).abs());
+            }
+        }
+    }
+    let max_mu = scene.tools.iter().map(|t| t.mu).fold(0.0, f64::max);
+    let node_speed = a.iter().map(|s| s.max_speed_m_s).fold(0.0, f64::max);
+    let tool_speed = scene
+        .tools
+        .iter()
+        .flat_map(|t| t.keyframes.windows(2))
+        .map(|w| {
+            let d: f64 = (1..4)
+                .map(|k| (w[1][k] - w[0][k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            d / (w[1][0] - w[0][0])
+        })
+        .fold(0.0, f64::max);
+    let contact_jump = 2.0 * max_mu * (node_speed + tool_speed);
+    let (pc, pg) = (cpu.positions_m(), gpu.positions_m());
+    let dp = pc
+        .iter()
+        .zip(&pg)
+        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    Ok(CheckReport {
+        adapter,
+        steps: sa.steps,
+        max_position_dev_m: dp,
+        position_tol_m: (sa.steps as f64).sqrt() * 8.0 * F32_ROUNDOFF * diag,
+        max_force_dev_n: df,
+        peak_force_n: sa.peak_force_n,
+        force_tol_n: 1e-3 * sa.peak_force_n + contact_jump,
+    })
+}
