@@ -97,8 +97,9 @@ struct RunArgs {
     /// Print only the summary line.
     #[arg(long, short)]
     quiet: bool,
-    /// Which stepper: the GPU when an adapter exists (auto), the GPU or fail (gpu), or the
-    /// f64 CPU reference (cpu).
+    /// Which stepper: the GPU when a hardware adapter exists, else the CPU with a notice
+    /// (auto); the GPU or fail, software adapters included (gpu); the f64 CPU reference
+    /// (cpu).
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
 }
@@ -122,6 +123,14 @@ fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
         return Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)));
     }
     match GpuContext::new() {
+        Ok(ctx) if backend == Backend::Auto && ctx.info.device_type == wgpu::DeviceType::Cpu => {
+            eprintln!(
+                "notice: only a software GPU adapter was found ({}); running on the CPU backend, \
+                 which is faster there (--backend gpu uses it anyway)",
+                ctx.describe()
+            );
+            Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)))
+        }
         Ok(ctx) => {
             eprintln!("GPU adapter: {}", ctx.describe());
             check_scene(&ctx, scene)?;

@@ -157,3 +157,142 @@ fn no_command_runs_the_default_scene() {
         "{stdout}"
     );
 }
+
+fn have_gpu() -> bool {
+    match rheotouch::gpu::GpuContext::new() {
+        Ok(_) => true,
+        Err(e) => {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI must have a GPU adapter: {e}"
+            );
+            eprintln!("skipping: {e}");
+            false
+        }
+    }
+}
+
+#[test]
+fn auto_backend_falls_back_to_cpu_without_an_adapter() {
+    let d = tmp("fallback");
+    let scene = short_default(&d, 0.05);
+    // No Metal adapter exists on Linux: the search finds nothing.
+    let out = bin()
+        .env("WGPU_BACKEND", "metal")
+        .arg("run")
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("notice: no GPU adapter") && stderr.contains("CPU backend"),
+        "{stderr}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("backend: cpu"));
+
+    let out = bin()
+        .env("WGPU_BACKEND", "metal")
+        .args(["run", "--backend", "gpu"])
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("error: no GPU adapter"), "{stderr}");
+    assert!(!stderr.contains("panicked"));
+}
+
+#[test]
+fn unknown_adapter_name_is_a_clear_error() {
+    if !have_gpu() {
+        return;
+    }
+    let d = tmp("adaptername");
+    let scene = short_default(&d, 0.05);
+    let out = bin()
+        .env("WGPU_ADAPTER_NAME", "no-such-gpu-9000")
+        .args(["run", "--backend", "gpu"])
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("no-such-gpu-9000") && stderr.contains("matches none"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"));
+}
+
+#[test]
+fn check_and_bench_run_on_both_backends() {
+    if !have_gpu() {
+        return;
+    }
+    let d = tmp("check");
+    let scene = short_default(&d, 0.3);
+    let out = bin().arg("check").arg(&scene).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("PASS")
+            && stdout.contains("node positions")
+            && stdout.contains("tolerance"),
+        "{stdout}"
+    );
+
+    let csv = d.join("gpu.csv");
+    let out = bin()
+        .args(["run", "--backend", "gpu", "--vtk-every", "0.1", "--out"])
+        .arg(&csv)
+        .arg("--vtk")
+        .arg(d.join("vtk"))
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("backend: gpu (f32") && stdout.contains("wrote 301 rows"),
+        "{stdout}"
+    );
+    assert_eq!(std::fs::read_dir(d.join("vtk")).unwrap().count(), 4);
+
+    let out = bin()
+        .args([
+            "bench",
+            "--divisions",
+            "3,4,5",
+            "--min-time",
+            "0.05",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    for r in &rows {
+        assert_eq!(r["nodes"], 120);
+        assert!(r["steps_per_s"].as_f64().unwrap() > 0.0);
+        assert!(r["bandwidth_gb_s"].as_f64().unwrap() > 0.0);
+    }
+    assert!(rows[1]["backend"].as_str().unwrap().starts_with("gpu"));
+}
