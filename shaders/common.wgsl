@@ -118,20 +118,22 @@ fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32
     return vec4<f32>(dir * tension, c.w * x + c.z * ldot);
 }
 
-// Sum of the link forces on node i (N): backward links by offset, then forward links.
+// Sum of the link forces on node i (N): per offset, the forward link's force minus the
+// backward one's (node_force in src/cpu, same order).
 fn gather_links(i: u32, mask: u32) -> vec3<f32> {
     let nf = params.counts.x;
     var f = vec3<f32>(0.0);
     for (var o = 0u; o < nf; o++) {
+        var fw = vec3<f32>(0.0);
+        var bw = vec3<f32>(0.0);
+        if ((mask & (1u << o)) != 0u) {
+            fw = link_force[i * nf + o].xyz;
+        }
         if ((mask & (1u << (nf + o))) != 0u) {
             let j = u32(i32(i) - params.offsets[o].w);
-            f -= link_force[j * nf + o].xyz;
+            bw = link_force[j * nf + o].xyz;
         }
-    }
-    for (var o = 0u; o < nf; o++) {
-        if ((mask & (1u << o)) != 0u) {
-            f += link_force[i * nf + o].xyz;
-        }
+        f += fw - bw;
     }
     return f;
 }

@@ -1,19 +1,26 @@
 //! The CPU reference stepper: f64, multi-threaded with rayon, deterministic.
 //!
-//! One step from `t_n` to `t_n + h` runs these kernels, each a function over independent
-//! elements (the GPU shaders mirror them one for one):
+//! One step from `t_n` to `t_n + h` runs the same kernels, in the same order, as the GPU
+//! path (`shaders/`):
 //!
-//! 1. [`CpuStepper::kinematics`]: constrained nodes and tools take their prescribed
-//!    displacement at `t_n` and the chord velocity over the coming step.
-//! 2. [`link_kernel`]: per link, the length rate `dl/dt` from the end velocities, the
-//!    tension at `t_n` and the exact update of the Voigt extension (equation 3).
-//! 3. [`CpuStepper::contact`]: per surface node, the plate and floor penalties.
-//! 4. [`node_kernel`]: per free node, gather the incident links' forces (in ascending link
-//!    order), add contact and gravity, then symplectic Euler:
-//!    `v += h F / m; u += h v`.
+//! 1. [`links_plane`] (`links.wgsl`): per link slot, the length rate `dl/dt` from the end
+//!    velocities, the tension at `t_n` (stored as the force on end `a`) and the exact
+//!    update of the Voigt extension (equation 3), in place.
+//! 2. On a sampled step, [`CpuStepper::sample_now`] (`sample_nodes.wgsl`, `health.wgsl`,
+//!    `reduce.wgsl`): tool forces, constraint reactions and health at `t_n`.
+//! 3. [`nodes_chunk`] (`nodes.wgsl`): per node, gather the incident links (backward links
+//!    by offset, then forward links by offset), add contact on surface nodes and gravity,
+//!    then symplectic Euler `v += h F / m; u += h v`; then constrained nodes take their
+//!    prescribed state for `t_n + h`.
 //!
-//! Every sum has a fixed order, so the result is bit-identical whatever the thread count.
-//! Nodes store their displacement `u` from the rest position, as the f32 GPU path does.
+//! Layout (structure of arrays, for SIMD): displacements and velocities are one plane per
+//! component; link state is one plane per forward offset `o` (node-major within it), with
+//! `pad` zeros in front so that backward reads never leave the plane. Slots without a link
+//! keep a zero force forever, so the gather needs no masks. Every sum has a fixed order, so
+//! the result is bit-identical whatever the thread count. Nodes store their displacement
+//! from the rest position, as the f32 GPU path does.
+
+use std::collections::VecDeque;
 
 use rayon::prelude::*;
 
@@ -21,41 +28,76 @@ use crate::contact::plane_penalty;
 use crate::error::{Error, Result};
 use crate::model::lattice::SURFACE_BIT;
 use crate::model::{LinkCoeffs, Model};
-use std::collections::VecDeque;
-
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
 type Vec3 = [f64; 3];
 
-/// Elements per parallel work item.
-const CHUNK: usize = 2048;
-/// Kernels over fewer elements than this run on the calling thread: below it, rayon's
-/// fork-join costs more than it saves (measured on the default scene's 5192 links).
+/// Nodes per work item of the node kernel (and rows are grouped to about this many
+/// slots per work item in the link kernel).
+const CHUNK: usize = 1024;
+/// Lattices with fewer link slots than this run on the calling thread: below it rayon's
+/// fork-join costs more than it saves.
 const PAR_MIN: usize = 16384;
 /// Steps between divergence checks inside [`Stepper::advance`].
 const CHECK_EVERY: u64 = 16;
+
+/// Three planes of f64, one per component.
+#[derive(Debug, Clone, PartialEq)]
+struct Planes3 {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl Planes3 {
+    fn zeros(n: usize) -> Self {
+        Planes3 {
+            x: vec![0.0; n],
+            y: vec![0.0; n],
+            z: vec![0.0; n],
+        }
+    }
+
+    #[inline]
+    fn get(&self, i: usize) -> Vec3 {
+        [self.x[i], self.y[i], self.z[i]]
+    }
+
+    #[inline]
+    fn set(&mut self, i: usize, v: Vec3) {
+        self.x[i] = v[0];
+        self.y[i] = v[1];
+        self.z[i] = v[2];
+    }
+}
 
 /// The CPU reference stepper.
 #[derive(Debug, Clone)]
 pub struct CpuStepper {
     model: Model,
     /// Displacement of each node from its rest position, m.
-    disp_m: Vec<[f64; 3]>,
+    disp: Planes3,
     /// Velocity of each node, m/s.
-    vel_m_s: Vec<[f64; 3]>,
-    /// Voigt extension `l_v - L` of each link slot at the current time, m.
-    voigt_ext_m: Vec<f64>,
-    /// Voigt extension after the step being computed, m (double buffer).
-    voigt_ext_next_m: Vec<f64>,
-    /// Force of each link slot on its end `a`, N (end `b` gets the opposite).
-    link_force_n: Vec<[f64; 3]>,
-    inv_mass_per_kg: Vec<f64>,
-    tool_pos_m: Vec<[f64; 3]>,
-    tool_vel_m_s: Vec<[f64; 3]>,
+    vel: Planes3,
+    /// Voigt extension `l_v - L` per link slot, m; plane `o` starts at `o * stride`.
+    ext: Vec<f64>,
+    /// Force of each link slot on its end `a`, N (end `b` gets the opposite); same layout.
+    force: Planes3,
+    /// Distance between link planes: `pad + nodes + pad`.
+    stride: usize,
+    /// Zero slots on each side of a plane: the largest offset's node-index difference
+    /// (positive or negative), so that backward reads stay inside the plane.
+    pad: usize,
+    /// Per offset, the nodes inside its run whose slot holds no link.
+    not_links: Vec<Vec<u32>>,
+    /// Node mass, kg.
+    mass_kg: Vec<f64>,
+    tool_pos_m: Vec<Vec3>,
+    tool_vel_m_s: Vec<Vec3>,
     tool_override: Vec<Option<ToolState>>,
     step: u64,
-    forces_valid: bool,
-    current: Sample,
+    /// Link forces hold the forces at the current time (computed without committing).
+    forces_current: bool,
     latest: Option<Sample>,
     pending: VecDeque<Sample>,
     limits: HealthLimits,
@@ -65,7 +107,15 @@ impl CpuStepper {
     /// A stepper at rest at t = 0.
     pub fn new(model: Model) -> CpuStepper {
         let n = model.lattice.node_count();
-        let l = model.lattice.slot_count();
+        let f = model.lattice.slots_per_node();
+        let pad = model
+            .lattice
+            .offset_delta
+            .iter()
+            .map(|&d| d.unsigned_abs() as usize)
+            .max()
+            .unwrap_or(0);
+        let stride = pad + n + pad;
         let tools = model.plates.len();
         let extent = model
             .lattice
@@ -74,59 +124,88 @@ impl CpuStepper {
             .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
             .unwrap_or(0.0)
             .max(model.lattice.spacing_m.iter().cloned().fold(0.0, f64::max));
-        let inv_mass_per_kg = model.lattice.mass_kg.iter().map(|m| 1.0 / m).collect();
+        let lat = &model.lattice;
+        let not_links = (0..f)
+            .map(|o| {
+                let (lo, hi) = run_range(n, lat.offset_delta[o]);
+                (lo..hi)
+                    .filter(|&a| lat.node_mask[a] & (1 << o) == 0)
+                    .map(|a| a as u32)
+                    .collect()
+            })
+            .collect();
         let mut s = CpuStepper {
-            disp_m: vec![[0.0; 3]; n],
-            vel_m_s: vec![[0.0; 3]; n],
-            voigt_ext_m: vec![0.0; l],
-            voigt_ext_next_m: vec![0.0; l],
-            link_force_n: vec![[0.0; 3]; l],
-            inv_mass_per_kg,
+            not_links,
+            disp: Planes3::zeros(n),
+            vel: Planes3::zeros(n),
+            ext: vec![0.0; f * stride],
+            force: Planes3::zeros(f * stride),
+            stride,
+            pad,
+            mass_kg: model.lattice.mass_kg.clone(),
             tool_pos_m: vec![[0.0; 3]; tools],
             tool_vel_m_s: vec![[0.0; 3]; tools],
             tool_override: vec![None; tools],
             step: 0,
-            forces_valid: false,
-            current: Sample::default(),
+            forces_current: false,
             latest: None,
             pending: VecDeque::new(),
             limits: HealthLimits::new(extent, model.h_s),
             model,
         };
-        s.kinematics();
+        s.constraint_kinematics();
         s
     }
 
-    /// Node displacements from rest, m.
-    pub fn displacements_m(&self) -> &[[f64; 3]] {
-        &self.disp_m
+    /// Index of slot `(a, o)` in the link planes.
+    #[inline]
+    fn slot(&self, a: usize, o: usize) -> usize {
+        o * self.stride + self.pad + a
     }
 
-    /// Per-slot Voigt extensions `l_v - L`, m (slot `a * F + o`; empty slots are 0).
-    pub fn voigt_extensions_m(&self) -> &[f64] {
-        &self.voigt_ext_m
+    /// Node displacements from rest, m.
+    pub fn displacements_m(&self) -> Vec<Vec3> {
+        (0..self.model.lattice.node_count())
+            .map(|i| self.disp.get(i))
+            .collect()
+    }
+
+    /// Voigt extensions `l_v - L` in slot order `a * F + o` (see
+    /// [`crate::model::Lattice`]), m; empty slots are 0.
+    pub fn voigt_extensions_m(&self) -> Vec<f64> {
+        let f = self.model.lattice.slots_per_node();
+        (0..self.model.lattice.node_count() * f)
+            .map(|s| self.ext[self.slot(s / f.max(1), s % f.max(1))])
+            .collect()
     }
 
     /// Sets the full state: displacements (m), velocities (m/s) and Voigt extensions (m,
-    /// one per link slot, see [`crate::model::Lattice`]).
-    /// Used for initial conditions (random velocities, a pre-stretched link).
-    pub fn set_state(&mut self, disp_m: &[[f64; 3]], vel_m_s: &[[f64; 3]], voigt_ext_m: &[f64]) {
-        self.disp_m.copy_from_slice(disp_m);
-        self.vel_m_s.copy_from_slice(vel_m_s);
-        self.voigt_ext_m.copy_from_slice(voigt_ext_m);
-        self.forces_valid = false;
+    /// one per link slot in slot order `a * F + o`). Constrained nodes keep their
+    /// prescribed state.
+    pub fn set_state(&mut self, disp_m: &[Vec3], vel_m_s: &[Vec3], voigt_ext_m: &[f64]) {
+        let f = self.model.lattice.slots_per_node();
+        for i in 0..self.model.lattice.node_count() {
+            self.disp.set(i, disp_m[i]);
+            self.vel.set(i, vel_m_s[i]);
+            for o in 0..f {
+                let s = self.slot(i, o);
+                self.ext[s] = voigt_ext_m[i * f + o];
+            }
+        }
+        self.constraint_kinematics();
+        self.forces_current = false;
     }
 
     /// Kinetic energy plus the energy stored in the Voigt springs, J.
     pub fn mechanical_energy_j(&self) -> f64 {
-        let ke: f64 = self
-            .vel_m_s
-            .iter()
-            .zip(&self.model.lattice.mass_kg)
-            .map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+        let ke: f64 = (0..self.mass_kg.len())
+            .map(|i| {
+                let v = self.vel.get(i);
+                0.5 * self.mass_kg[i] * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            })
             .sum();
         let pe: f64 = self
-            .voigt_ext_m
+            .ext
             .iter()
             .map(|x| 0.5 * self.model.params.k * x * x)
             .sum();
@@ -134,66 +213,188 @@ impl CpuStepper {
     }
 
     /// Total linear momentum, kg*m/s.
-    pub fn momentum_kg_m_s(&self) -> [f64; 3] {
+    pub fn momentum_kg_m_s(&self) -> Vec3 {
         let mut p = [0.0; 3];
-        for (v, m) in self.vel_m_s.iter().zip(&self.model.lattice.mass_kg) {
+        for i in 0..self.mass_kg.len() {
+            let v = self.vel.get(i);
             for a in 0..3 {
-                p[a] += m * v[a];
+                p[a] += self.mass_kg[i] * v[a];
             }
         }
         p
     }
 
-    fn time_at(&self, step: u64) -> f64 {
-        step as f64 * self.model.h_s
-    }
-
-    /// Kernel 1: prescribed displacements and velocities of constrained nodes and tools.
-    fn kinematics(&mut self) {
+    /// Constrained nodes take their prescribed displacement at the current time and the
+    /// chord velocity over the coming step.
+    fn constraint_kinematics(&mut self) {
         let t = self.time_s();
         let h = self.model.h_s;
         for c in &self.model.constraints {
             let d = c.track.at(t);
             let v = c.track.chord_velocity(t, h);
             for &n in &c.nodes {
-                self.disp_m[n as usize] = d;
-                self.vel_m_s[n as usize] = v;
-            }
-        }
-        for (i, p) in self.model.plates.iter().enumerate() {
-            match self.tool_override[i] {
-                Some(s) => {
-                    self.tool_pos_m[i] = s.position_m;
-                    self.tool_vel_m_s[i] = s.velocity_m_s;
-                }
-                None => {
-                    self.tool_pos_m[i] = p.track.at(t);
-                    self.tool_vel_m_s[i] = p.track.chord_velocity(t, h);
-                }
+                self.disp.set(n as usize, d);
+                self.vel.set(n as usize, v);
             }
         }
     }
 
-    /// Kernel 3 (sample only): the force on each tool, summed over the surface nodes in
-    /// ascending order, and its penetration measure. The nodes' own contact forces are
-    /// computed inside the node kernel.
-    fn tool_sample(&mut self) {
-        let tools = self.model.plates.len();
-        self.current.tool_force_n = vec![[0.0; 3]; tools];
-        self.current.tool_penetration = vec![0.0; tools];
+    /// Tools take their pose at the current time (or the externally set one).
+    fn tool_kinematics(&mut self) {
+        let t = self.time_s();
+        let h = self.model.h_s;
+        for (i, p) in self.model.plates.iter().enumerate() {
+            let (pos, vel) = match self.tool_override[i] {
+                Some(s) => (s.position_m, s.velocity_m_s),
+                None => (p.track.at(t), p.track.chord_velocity(t, h)),
+            };
+            self.tool_pos_m[i] = pos;
+            self.tool_vel_m_s[i] = vel;
+        }
+    }
+
+    /// Kernel 1 over every link plane; `commit` advances the Voigt extensions.
+    ///
+    /// Plane `o` is processed as one contiguous run over every node `a` whose `a + delta`
+    /// is a node index (long runs vectorise); the few slots in it that are not links
+    /// (wrapping around a row or layer) are zeroed afterwards.
+    fn links(&mut self, commit: bool) {
         let lat = &self.model.lattice;
+        let f = lat.slots_per_node();
+        if f == 0 {
+            return;
+        }
+        let n = lat.node_count();
+        let ctx = LinkCtx {
+            model: &self.model,
+            disp: &self.disp,
+            vel: &self.vel,
+        };
+        let (stride, pad) = (self.stride, self.pad);
+        // Work items: (offset, first node, the item's slices of the ext and force planes).
+        let mut items = Vec::new();
+        let planes = self
+            .ext
+            .chunks_mut(stride)
+            .zip(self.force.x.chunks_mut(stride))
+            .zip(self.force.y.chunks_mut(stride))
+            .zip(self.force.z.chunks_mut(stride));
+        for (o, (((e, fx), fy), fz)) in planes.enumerate() {
+            let (lo, hi) = run_range(n, lat.offset_delta[o]);
+            let r = pad + lo..pad + hi;
+            let body = e[r.clone()]
+                .chunks_mut(CHUNK)
+                .zip(fx[r.clone()].chunks_mut(CHUNK))
+                .zip(fy[r.clone()].chunks_mut(CHUNK))
+                .zip(fz[r].chunks_mut(CHUNK));
+            for (k, (((e, fx), fy), fz)) in body.enumerate() {
+                items.push((o, lo + k * CHUNK, LinkOut { ext: e, fx, fy, fz }));
+            }
+        }
+        let not_links = &self.not_links;
+        let run = |(o, a0, out): (usize, usize, LinkOut)| {
+            let len = out.ext.len();
+            ctx.run(
+                o,
+                a0,
+                commit,
+                LinkOut {
+                    ext: &mut *out.ext,
+                    fx: &mut *out.fx,
+                    fy: &mut *out.fy,
+                    fz: &mut *out.fz,
+                },
+            );
+            // Zero the slots of this item that are not links, while they are in cache.
+            let list = &not_links[o];
+            let first = list.partition_point(|&a| (a as usize) < a0);
+            for &a in list[first..]
+                .iter()
+                .take_while(|&&a| (a as usize) < a0 + len)
+            {
+                let j = a as usize - a0;
+                out.ext[j] = 0.0;
+                out.fx[j] = 0.0;
+                out.fy[j] = 0.0;
+                out.fz[j] = 0.0;
+            }
+        };
+        if n * f < PAR_MIN {
+            items.into_iter().for_each(run);
+        } else {
+            items.into_par_iter().for_each(run);
+        }
+    }
+
+    /// Kernel 3 over every node, then the constrained nodes' kinematics for the new time.
+    fn nodes(&mut self) {
+        let n = self.model.lattice.node_count();
+        let ctx = NodeCtx {
+            model: &self.model,
+            force: &self.force,
+            stride: self.stride,
+            pad: self.pad,
+            mass: &self.mass_kg,
+            tool_pos: &self.tool_pos_m,
+            tool_vel: &self.tool_vel_m_s,
+        };
+        let d = &mut self.disp;
+        let v = &mut self.vel;
+        let chunks =
+            d.x.chunks_mut(CHUNK)
+                .zip(d.y.chunks_mut(CHUNK))
+                .zip(d.z.chunks_mut(CHUNK))
+                .zip(v.x.chunks_mut(CHUNK))
+                .zip(v.y.chunks_mut(CHUNK))
+                .zip(v.z.chunks_mut(CHUNK))
+                .enumerate()
+                .map(|(k, (((((ux, uy), uz), vx), vy), vz))| (k * CHUNK, [ux, uy, uz, vx, vy, vz]));
+        if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
+            chunks.for_each(|(i0, s)| nodes_chunk(&ctx, i0, s));
+        } else {
+            chunks
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .for_each(|(i0, s)| nodes_chunk(&ctx, i0, s));
+        }
+    }
+
+    /// One full step; with `sample`, the forces at the step's start are queued.
+    fn step_once(&mut self, sample: bool) -> Result<()> {
+        self.tool_kinematics();
+        self.links(true);
+        if sample {
+            self.sample_now()?;
+        }
+        self.nodes();
+        self.step += 1;
+        self.forces_current = false;
+        self.constraint_kinematics();
+        Ok(())
+    }
+
+    /// Kernel 2 (sampled steps): tool forces summed over the surface nodes in ascending
+    /// order, constraint reactions summed over their nodes, and health; the link planes
+    /// must hold the forces at the current time.
+    fn sample_now(&mut self) -> Result<()> {
+        let lat = &self.model.lattice;
+        let mut s = Sample {
+            time_s: self.time_s(),
+            step: self.step,
+            ..Sample::default()
+        };
         for (ti, p) in self.model.plates.iter().enumerate() {
             let mut total = [0.0; 3];
             let mut deepest = 0.0f64;
             for &n in &lat.surface {
                 let i = n as usize;
-                let pos = add(lat.rest_m[i], self.disp_m[i]);
+                let pos = add(lat.rest_m[i], self.disp.get(i));
                 if let Some((f, depth)) = plane_penalty(
                     p.normal,
                     self.tool_pos_m[ti],
                     self.tool_vel_m_s[ti],
                     pos,
-                    self.vel_m_s[i],
+                    self.vel.get(i),
                     p.lambda,
                     p.mu,
                 ) {
@@ -201,82 +402,42 @@ impl CpuStepper {
                     deepest = deepest.max(depth);
                 }
             }
-            self.current.tool_force_n[ti] = [-total[0], -total[1], -total[2]];
-            self.current.tool_penetration[ti] = deepest;
+            s.tool_force_n.push([-total[0], -total[1], -total[2]]);
+            s.tool_penetration.push(deepest);
         }
-    }
-
-    /// Computes every force at the current time (kernels 1-3 and the reactions), once.
-    fn compute_forces(&mut self) {
-        if self.forces_valid {
-            return;
+        let ctx = NodeCtx {
+            model: &self.model,
+            force: &self.force,
+            stride: self.stride,
+            pad: self.pad,
+            mass: &self.mass_kg,
+            tool_pos: &self.tool_pos_m,
+            tool_vel: &self.tool_vel_m_s,
+        };
+        for c in &self.model.constraints {
+            let mut f = [0.0; 3];
+            for &n in &c.nodes {
+                let i = n as usize;
+                f = add(f, ctx.node_force(i, self.disp.get(i), self.vel.get(i)));
+            }
+            s.constraint_force_n.push(f);
         }
-        self.kinematics();
-        link_kernel(
-            &self.model,
-            &self.disp_m,
-            &self.vel_m_s,
-            &self.voigt_ext_m,
-            &mut self.voigt_ext_next_m,
-            &mut self.link_force_n,
-        );
-        self.tool_sample();
-        let tools = ToolPoses {
-            pos: &self.tool_pos_m,
-            vel: &self.tool_vel_m_s,
-        };
-        self.current.constraint_force_n = self
-            .model
-            .constraints
-            .iter()
-            .map(|c| {
-                let mut f = [0.0; 3];
-                for &n in &c.nodes {
-                    let i = n as usize;
-                    let (u, v) = (self.disp_m[i], self.vel_m_s[i]);
-                    f = add(
-                        f,
-                        node_force(&self.model, &self.link_force_n, &tools, u, v, i),
-                    );
-                }
-                f
-            })
-            .collect();
-        self.current.time_s = self.time_s();
-        self.current.step = self.step;
-        self.forces_valid = true;
-    }
-
-    /// One full step.
-    fn step_once(&mut self) {
-        self.compute_forces();
-        let tools = ToolPoses {
-            pos: &self.tool_pos_m,
-            vel: &self.tool_vel_m_s,
-        };
-        node_kernel(
-            &self.model,
-            &self.link_force_n,
-            &tools,
-            &self.inv_mass_per_kg,
-            &mut self.disp_m,
-            &mut self.vel_m_s,
-        );
-        std::mem::swap(&mut self.voigt_ext_m, &mut self.voigt_ext_next_m);
-        self.step += 1;
-        self.forces_valid = false;
-        // Constrained nodes are not integrated: put them where they belong at the new time.
-        self.kinematics();
+        (s.max_displacement_m, s.max_speed_m_s) = self.health();
+        self.limits.check(&s)?;
+        self.latest = Some(s.clone());
+        self.pending.push_back(s);
+        Ok(())
     }
 
     /// Largest displacement (m) and speed (m/s) over the nodes; infinite if any is not
     /// finite.
     fn health(&self) -> (f64, f64) {
+        let fin = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
         let mut worst = (0.0f64, 0.0f64);
-        for (u, v) in self.disp_m.iter().zip(&self.vel_m_s) {
+        for i in 0..self.mass_kg.len() {
+            let (u, v) = (self.disp.get(i), self.vel.get(i));
             let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
             let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-            let fin = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
             worst = (worst.0.max(fin(u2)), worst.1.max(fin(v2)));
         }
         (worst.0.sqrt(), worst.1.sqrt())
@@ -293,11 +454,11 @@ impl CpuStepper {
             ..Sample::default()
         };
         self.limits.check(&probe)?;
-        if let Some(x) = self.voigt_ext_m.iter().position(|x| !x.is_finite()) {
+        if self.ext.iter().any(|x| !x.is_finite()) {
             return Err(Error::Diverged {
                 step: self.step,
                 time_s: self.time_s(),
-                what: format!("link slot {x} has a non-finite internal state"),
+                what: "a link's internal state became non-finite".into(),
                 dt_s: self.model.h_s,
             });
         }
@@ -305,207 +466,290 @@ impl CpuStepper {
     }
 }
 
-/// Kernel 2, per link slot: tension at the current time and the exact Voigt update.
-/// Runs over nodes in chunks; each node owns its `F` forward slots.
-fn link_kernel(
-    model: &Model,
-    disp: &[Vec3],
-    vel: &[Vec3],
-    ext: &[f64],
-    ext_next: &mut [f64],
-    force: &mut [Vec3],
-) {
-    let lat = &model.lattice;
-    let f = lat.slots_per_node();
-    if f == 0 {
-        return;
+/// What the link kernel reads.
+struct LinkCtx<'a> {
+    model: &'a Model,
+    disp: &'a Planes3,
+    vel: &'a Planes3,
+}
+
+/// One row's slice of one link plane.
+struct LinkOut<'a> {
+    ext: &'a mut [f64],
+    fx: &'a mut [f64],
+    fy: &'a mut [f64],
+    fz: &'a mut [f64],
+}
+
+impl LinkCtx<'_> {
+    /// Kernel 1 on the slots `(a0 .. a0 + out.len(), o)`.
+    fn run(&self, o: usize, a0: usize, commit: bool, out: LinkOut) {
+        let lat = &self.model.lattice;
+        let len = out.ext.len();
+        let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
+        let args = RowArgs {
+            c: self.model.coeffs,
+            r: lat.offset_rest_vec_m[o],
+            eps: 1e-12 * lat.offset_rest_len_m[o],
+            ua: [
+                &self.disp.x[a0..a0 + len],
+                &self.disp.y[a0..a0 + len],
+                &self.disp.z[a0..a0 + len],
+            ],
+            ub: [
+                &self.disp.x[b0..b0 + len],
+                &self.disp.y[b0..b0 + len],
+                &self.disp.z[b0..b0 + len],
+            ],
+            va: [
+                &self.vel.x[a0..a0 + len],
+                &self.vel.y[a0..a0 + len],
+                &self.vel.z[a0..a0 + len],
+            ],
+            vb: [
+                &self.vel.x[b0..b0 + len],
+                &self.vel.y[b0..b0 + len],
+                &self.vel.z[b0..b0 + len],
+            ],
+        };
+        link_row_dispatch(&args, out, commit);
     }
-    let p = model.coeffs;
-    let body = |(first_node, (ext_next, force)): (usize, (&mut [f64], &mut [Vec3]))| {
-        for j in 0..ext_next.len() / f {
-            let a = first_node + j;
-            let mask = lat.node_mask[a];
-            for o in 0..f {
-                let s = j * f + o;
-                if mask & (1 << o) == 0 {
-                    force[s] = [0.0; 3];
-                    ext_next[s] = 0.0;
-                    continue;
+}
+
+/// The nodes `a` with `0 <= a + delta < n`: `lo..hi`.
+fn run_range(n: usize, delta: i64) -> (usize, usize) {
+    let lo = (-delta).max(0) as usize;
+    let hi = (n as i64 - delta.max(0)).max(lo as i64) as usize;
+    (lo.min(hi), hi)
+}
+
+/// Inputs of one contiguous run of links along one offset.
+struct RowArgs<'a> {
+    c: LinkCoeffs,
+    r: Vec3,
+    eps: f64,
+    ua: [&'a [f64]; 3],
+    ub: [&'a [f64]; 3],
+    va: [&'a [f64]; 3],
+    vb: [&'a [f64]; 3],
+}
+
+/// Runs [`link_row`] with AVX2 where the processor has it (the arithmetic is the same
+/// IEEE operations either way, so results do not depend on it).
+fn link_row_dispatch(a: &RowArgs, out: LinkOut, commit: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2, checked just above.
+            unsafe {
+                if commit {
+                    link_row_avx2::<true>(a, out)
+                } else {
+                    link_row_avx2::<false>(a, out)
                 }
-                let b = (a as i64 + lat.offset_delta[o]) as usize;
-                let (fa, x) = link_update(
-                    &p,
-                    lat.offset_rest_vec_m[o],
-                    lat.offset_rest_len_m[o],
-                    disp[a],
-                    disp[b],
-                    vel[a],
-                    vel[b],
-                    ext[a * f + o],
-                );
-                force[s] = fa;
-                ext_next[s] = x;
+            }
+            return;
+        }
+    }
+    if commit {
+        link_row::<true>(a, out)
+    } else {
+        link_row::<false>(a, out)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn link_row_avx2<const COMMIT: bool>(a: &RowArgs, out: LinkOut) {
+    link_row::<COMMIT>(a, out)
+}
+
+/// Kernel 1 for a contiguous run: the link from `a` to `b`, its rest vector plus the
+/// displacement difference, the length rate along it, the tension (equation 2 with
+/// equation 3 eliminated) as a force on end `a`, and the exact Voigt update. A link
+/// collapsed to (almost) zero length has no direction and carries no force.
+#[inline(always)]
+fn link_row<const COMMIT: bool>(a: &RowArgs, out: LinkOut) {
+    let n = out.ext.len();
+    let (c, r, eps) = (a.c, a.r, a.eps);
+    let (uax, uay, uaz) = (&a.ua[0][..n], &a.ua[1][..n], &a.ua[2][..n]);
+    let (ubx, uby, ubz) = (&a.ub[0][..n], &a.ub[1][..n], &a.ub[2][..n]);
+    let (vax, vay, vaz) = (&a.va[0][..n], &a.va[1][..n], &a.va[2][..n]);
+    let (vbx, vby, vbz) = (&a.vb[0][..n], &a.vb[1][..n], &a.vb[2][..n]);
+    let (ext, fx, fy, fz) = (
+        &mut out.ext[..n],
+        &mut out.fx[..n],
+        &mut out.fy[..n],
+        &mut out.fz[..n],
+    );
+    for j in 0..n {
+        let dx = r[0] + (ubx[j] - uax[j]);
+        let dy = r[1] + (uby[j] - uay[j]);
+        let dz = r[2] + (ubz[j] - uaz[j]);
+        let len = (dx * dx + dy * dy + dz * dz).sqrt();
+        // Branch-free (so that it vectorises): 1 / len, or 0 for a collapsed link.
+        let inv = ((len > eps) as u8 as f64) / len.max(eps);
+        let ldot = ((vbx[j] - vax[j]) * dx + (vby[j] - vay[j]) * dy + (vbz[j] - vaz[j]) * dz) * inv;
+        let x = ext[j];
+        let tension = c.t_rate * ldot + c.t_ext * x;
+        if COMMIT {
+            ext[j] = c.x_keep * x + c.x_rate * ldot;
+        }
+        let t = tension * inv;
+        fx[j] = t * dx;
+        fy[j] = t * dy;
+        fz[j] = t * dz;
+    }
+}
+
+/// What the node kernel reads.
+struct NodeCtx<'a> {
+    model: &'a Model,
+    force: &'a Planes3,
+    stride: usize,
+    pad: usize,
+    mass: &'a [f64],
+    tool_pos: &'a [Vec3],
+    tool_vel: &'a [Vec3],
+}
+
+impl NodeCtx<'_> {
+    /// Contact force on a surface node at `pos` (m) moving at `vel` (m/s), N.
+    fn contact(&self, pos: Vec3, vel: Vec3) -> Vec3 {
+        let mut f = [0.0; 3];
+        for (t, p) in self.model.plates.iter().enumerate() {
+            if let Some((fp, _)) = plane_penalty(
+                p.normal,
+                self.tool_pos[t],
+                self.tool_vel[t],
+                pos,
+                vel,
+                p.lambda,
+                p.mu,
+            ) {
+                f = add(f, fp);
             }
         }
-    };
-    let nodes = lat.node_count();
-    if nodes * f < PAR_MIN {
-        body((0, (ext_next, force)));
-    } else {
-        let chunk = CHUNK.div_ceil(f) * f;
-        ext_next
-            .par_chunks_mut(chunk)
-            .zip(force.par_chunks_mut(chunk))
-            .enumerate()
-            .map(|(c, pair)| (c * (chunk / f), pair))
-            .for_each(body);
-    }
-}
-
-/// One link from `a` to `b`: returns the force on end `a` (N) and the next Voigt
-/// extension (m). The link vector is the rest vector plus the displacement difference.
-#[inline]
-#[allow(clippy::too_many_arguments)]
-fn link_update(
-    p: &LinkCoeffs,
-    rest_vec: Vec3,
-    rest_len: f64,
-    ua: Vec3,
-    ub: Vec3,
-    va: Vec3,
-    vb: Vec3,
-    x: f64,
-) -> (Vec3, f64) {
-    let d = [
-        rest_vec[0] + (ub[0] - ua[0]),
-        rest_vec[1] + (ub[1] - ua[1]),
-        rest_vec[2] + (ub[2] - ua[2]),
-    ];
-    let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-    // A link collapsed to (almost) zero length has no direction: it carries no force.
-    let inv_len = if len > 1e-12 * rest_len {
-        1.0 / len
-    } else {
-        0.0
-    };
-    let dir = [d[0] * inv_len, d[1] * inv_len, d[2] * inv_len];
-    let ldot = (vb[0] - va[0]) * dir[0] + (vb[1] - va[1]) * dir[1] + (vb[2] - va[2]) * dir[2];
-    let (tension, x_next) = p.step(x, ldot);
-    (
-        [tension * dir[0], tension * dir[1], tension * dir[2]],
-        x_next,
-    )
-}
-
-/// Tool poses at the current time, as the node kernel sees them.
-struct ToolPoses<'a> {
-    pos: &'a [Vec3],
-    vel: &'a [Vec3],
-}
-
-/// Contact force on surface node `i` (N) from every plate and the floor.
-#[inline]
-fn contact_force(model: &Model, tools: &ToolPoses, pos: Vec3, vel: Vec3) -> Vec3 {
-    let mut f = [0.0; 3];
-    for (t, p) in model.plates.iter().enumerate() {
-        if let Some((fp, _)) = plane_penalty(
-            p.normal,
-            tools.pos[t],
-            tools.vel[t],
-            pos,
-            vel,
-            p.lambda,
-            p.mu,
-        ) {
+        if let Some(fl) = &self.model.floor
+            && let Some((fp, _)) =
+                plane_penalty(fl.normal, fl.point, [0.0; 3], pos, vel, fl.lambda, fl.mu)
+        {
             f = add(f, fp);
         }
+        f
     }
-    if let Some(fl) = &model.floor
-        && let Some((fp, _)) =
-            plane_penalty(fl.normal, fl.point, [0.0; 3], pos, vel, fl.lambda, fl.mu)
+
+    /// Total force on node `i` (N), in the kernel's order: per offset the forward link
+    /// minus the backward one, then contact (surface nodes), then gravity.
+    fn node_force(&self, i: usize, disp: Vec3, vel: Vec3) -> Vec3 {
+        let lat = &self.model.lattice;
+        let f = lat.slots_per_node();
+        let mut acc = [0.0; 3];
+        for o in 0..f {
+            let fw = o * self.stride + self.pad + i;
+            let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+            acc = [
+                acc[0] + (self.force.x[fw] - self.force.x[bw]),
+                acc[1] + (self.force.y[fw] - self.force.y[bw]),
+                acc[2] + (self.force.z[fw] - self.force.z[bw]),
+            ];
+        }
+        if lat.node_mask[i] & SURFACE_BIT != 0 && self.model.has_contact() {
+            acc = add(acc, self.contact(add(lat.rest_m[i], disp), vel));
+        }
+        if let Some(g) = self.model.gravity {
+            let m = self.mass[i];
+            acc = add(acc, [m * g[0], m * g[1], m * g[2]]);
+        }
+        acc
+    }
+}
+
+/// [`nodes_chunk_body`] with AVX2 where the processor has it (same IEEE operations).
+fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
+    #[cfg(target_arch = "x86_64")]
     {
-        f = add(f, fp);
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2, checked just above.
+            unsafe { nodes_chunk_avx2(ctx, i0, s) };
+            return;
+        }
     }
-    f
+    nodes_chunk_body(ctx, i0, s)
 }
 
-/// Total force on node `i` (N): its links (backward links by offset, then forward links
-/// by offset), contact when it is a surface node, gravity.
-#[inline]
-fn node_force(
-    model: &Model,
-    link_force: &[Vec3],
-    tools: &ToolPoses,
-    disp: Vec3,
-    vel: Vec3,
-    i: usize,
-) -> Vec3 {
-    let lat = &model.lattice;
-    let nf = lat.slots_per_node();
-    let mask = lat.node_mask[i];
-    let mut f = [0.0; 3];
-    for o in 0..nf {
-        if mask & (1 << (nf + o)) != 0 {
-            let lf = link_force[(i as i64 - lat.offset_delta[o]) as usize * nf + o];
-            f = [f[0] - lf[0], f[1] - lf[1], f[2] - lf[2]];
-        }
-    }
-    for o in 0..nf {
-        if mask & (1 << o) != 0 {
-            f = add(f, link_force[i * nf + o]);
-        }
-    }
-    if mask & SURFACE_BIT != 0 && model.has_contact() {
-        f = add(
-            f,
-            contact_force(model, tools, add(lat.rest_m[i], disp), vel),
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
+    nodes_chunk_body(ctx, i0, s)
+}
+
+/// Kernel 3 on nodes `i0..i0 + len`: gather (vectorised over the chunk, plane by plane),
+/// contact, gravity, symplectic Euler. Constrained nodes are integrated too and then
+/// overwritten by their prescribed state.
+#[inline(always)]
+fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
+    let [ux, uy, uz, vx, vy, vz] = s;
+    let n = ux.len();
+    let lat = &ctx.model.lattice;
+    let f = lat.slots_per_node();
+    let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+    let (ax, ay, az) = (&mut ax[..n], &mut ay[..n], &mut az[..n]);
+    for o in 0..f {
+        let fw = o * ctx.stride + ctx.pad + i0;
+        let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+        let (fx, fy, fz) = (
+            &ctx.force.x[fw..fw + n],
+            &ctx.force.y[fw..fw + n],
+            &ctx.force.z[fw..fw + n],
         );
-    }
-    if let Some(gr) = model.gravity {
-        let m = lat.mass_kg[i];
-        f = add(f, [m * gr[0], m * gr[1], m * gr[2]]);
-    }
-    f
-}
-
-/// Kernel 4, per free node: gather and symplectic Euler.
-fn node_kernel(
-    model: &Model,
-    link_force: &[Vec3],
-    tools: &ToolPoses,
-    inv_mass: &[f64],
-    disp: &mut [Vec3],
-    vel: &mut [Vec3],
-) {
-    let h = model.h_s;
-    let body = |(base, (disp, vel)): (usize, (&mut [Vec3], &mut [Vec3]))| {
-        for j in 0..disp.len() {
-            let i = base + j;
-            if model.node_constraint[i] != 0 {
-                continue;
-            }
-            let f = node_force(model, link_force, tools, disp[j], vel[j], i);
-            let w = h * inv_mass[i];
-            let v = &mut vel[j];
-            *v = [v[0] + w * f[0], v[1] + w * f[1], v[2] + w * f[2]];
-            let u = &mut disp[j];
-            *u = [u[0] + h * v[0], u[1] + h * v[1], u[2] + h * v[2]];
+        let (bx, by, bz) = (
+            &ctx.force.x[bw..bw + n],
+            &ctx.force.y[bw..bw + n],
+            &ctx.force.z[bw..bw + n],
+        );
+        for j in 0..n {
+            ax[j] += fx[j] - bx[j];
+            ay[j] += fy[j] - by[j];
+            az[j] += fz[j] - bz[j];
         }
-    };
-    if disp.len() * model.lattice.slots_per_node().max(1) < PAR_MIN {
-        body((0, (disp, vel)));
-    } else {
-        let chunk = (CHUNK / model.lattice.slots_per_node().max(1)).max(64);
-        disp.par_chunks_mut(chunk)
-            .zip(vel.par_chunks_mut(chunk))
-            .enumerate()
-            .map(|(c, pair)| (c * chunk, pair))
-            .for_each(body);
+    }
+    if ctx.model.has_contact() {
+        for j in 0..n {
+            let i = i0 + j;
+            if lat.node_mask[i] & SURFACE_BIT != 0 {
+                let c = ctx.contact(
+                    add(lat.rest_m[i], [ux[j], uy[j], uz[j]]),
+                    [vx[j], vy[j], vz[j]],
+                );
+                ax[j] += c[0];
+                ay[j] += c[1];
+                az[j] += c[2];
+            }
+        }
+    }
+    let m = &ctx.mass[i0..i0 + n];
+    if let Some(g) = ctx.model.gravity {
+        for j in 0..n {
+            ax[j] += m[j] * g[0];
+            ay[j] += m[j] * g[1];
+            az[j] += m[j] * g[2];
+        }
+    }
+    let h = ctx.model.h_s;
+    for j in 0..n {
+        let w = h / m[j];
+        vx[j] += w * ax[j];
+        vy[j] += w * ay[j];
+        vz[j] += w * az[j];
+        ux[j] += h * vx[j];
+        uy[j] += h * vy[j];
+        uz[j] += h * vz[j];
     }
 }
 
 #[inline]
-fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+fn add(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
@@ -519,7 +763,7 @@ impl Stepper for CpuStepper {
     }
 
     fn time_s(&self) -> f64 {
-        self.time_at(self.step)
+        self.step as f64 * self.model.h_s
     }
 
     fn step_count(&self) -> u64 {
@@ -532,7 +776,7 @@ impl Stepper for CpuStepper {
 
     fn advance(&mut self, steps: u64) -> Result<()> {
         for s in 0..steps {
-            self.step_once();
+            self.step_once(false)?;
             if (s + 1) % CHECK_EVERY == 0 || s + 1 == steps {
                 self.check()?;
             }
@@ -541,13 +785,20 @@ impl Stepper for CpuStepper {
     }
 
     fn advance_sampled(&mut self, steps: u64) -> Result<()> {
-        self.compute_forces();
-        let mut s = self.current.clone();
-        (s.max_displacement_m, s.max_speed_m_s) = self.health();
-        self.limits.check(&s)?;
-        self.latest = Some(s.clone());
-        self.pending.push_back(s);
-        self.advance(steps)
+        if steps == 0 {
+            if !self.forces_current {
+                self.tool_kinematics();
+                self.links(false);
+                self.forces_current = true;
+            }
+            return self.sample_now();
+        }
+        self.step_once(true)?;
+        self.advance(steps - 1)?;
+        if steps == 1 {
+            self.check()?;
+        }
+        Ok(())
     }
 
     fn poll_samples(&mut self) -> Vec<Sample> {
@@ -565,21 +816,21 @@ impl Stepper for CpuStepper {
     fn set_tool_state(&mut self, tool: usize, state: Option<ToolState>) {
         if let Some(slot) = self.tool_override.get_mut(tool) {
             *slot = state;
-            self.forces_valid = false;
+            self.forces_current = false;
         }
     }
 
-    fn positions_m(&mut self) -> Vec<[f64; 3]> {
+    fn positions_m(&mut self) -> Vec<Vec3> {
         self.model
             .lattice
             .rest_m
             .iter()
-            .zip(&self.disp_m)
-            .map(|(r, u)| add(*r, *u))
+            .enumerate()
+            .map(|(i, r)| add(*r, self.disp.get(i)))
             .collect()
     }
 
-    fn velocities_m_s(&mut self) -> Vec<[f64; 3]> {
-        self.vel_m_s.clone()
+    fn velocities_m_s(&mut self) -> Vec<Vec3> {
+        (0..self.mass_kg.len()).map(|i| self.vel.get(i)).collect()
     }
 }
