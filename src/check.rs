@@ -44,6 +44,30 @@ impl CheckReport {
     }
 }
 
+/// The largest difference of any force component between two sample series (tools and
+/// constraints, sample by sample), N.
+pub fn max_force_deviation_n(a: &[Sample], b: &[Sample]) -> f64 {
+    let mut df = 0.0f64;
+    for (x, y) in a.iter().zip(b) {
+        let fx = x.tool_force_n.iter().chain(&x.constraint_force_n);
+        let fy = y.tool_force_n.iter().chain(&y.constraint_force_n);
+        for (p, q) in fx.zip(fy) {
+            for k in 0..3 {
+                df = df.max((p[k] - q[k]).abs());
+            }
+        }
+    }
+    df
+}
+
+/// The largest difference of any coordinate between two position lists, m.
+pub fn max_position_deviation_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max)
+}
+
 /// Runs `scene` on the CPU reference and on the GPU, comparing every sample and the final
 /// node positions.
 pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckReport> {
@@ -80,19 +104,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
             Ok(())
         },
     )?;
-    let mut df = 0.0f64;
-    for (x, y) in a.iter().zip(&b) {
-        for (p, q) in x
-            .tool_force_n
-            .iter()
-            .chain(&x.constraint_force_n)
-            .zip(y.tool_force_n.iter().chain(&y.constraint_force_n))
-        {
-            for k in 0..3 {
-                df = df.max((p[k] - q[k]).abs());
-            }
-        }
-    }
+    let df = max_force_deviation_n(&a, &b);
     let max_mu = scene.tools.iter().map(|t| t.mu).fold(0.0, f64::max);
     let node_speed = a.iter().map(|s| s.max_speed_m_s).fold(0.0, f64::max);
     let tool_speed = scene
@@ -109,11 +121,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
         .fold(0.0, f64::max);
     let contact_jump = 2.0 * max_mu * (node_speed + tool_speed);
     let (pc, pg) = (cpu.positions_m(), gpu.positions_m());
-    let dp = pc
-        .iter()
-        .zip(&pg)
-        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
-        .fold(0.0, f64::max);
+    let dp = max_position_deviation_m(&pc, &pg);
     Ok(CheckReport {
         adapter,
         steps: sa.steps,

@@ -6,6 +6,7 @@ mod common;
 use std::sync::Arc;
 
 use common::{SplitMix, scene};
+use rheotouch::check::{max_force_deviation_n, max_position_deviation_m};
 use rheotouch::gpu::{GpuContext, GpuPipelines, GpuStepper};
 use rheotouch::{CpuStepper, Error, Model, Scene, Stepper};
 
@@ -65,28 +66,12 @@ fn compare(
     gpu.finish().unwrap();
     let (a, b) = (cpu.poll_samples(), gpu.poll_samples());
     assert_eq!(a.len(), b.len());
-    let mut df = 0.0f64;
-    let mut peak = 0.0f64;
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.step, y.step);
-        peak = peak.max(x.peak_force_n());
-        for (p, q) in x
-            .tool_force_n
-            .iter()
-            .chain(&x.constraint_force_n)
-            .zip(y.tool_force_n.iter().chain(&y.constraint_force_n))
-        {
-            for k in 0..3 {
-                df = df.max((p[k] - q[k]).abs());
-            }
-        }
     }
-    let (pc, pg) = (cpu.positions_m(), gpu.positions_m());
-    let dp = pc
-        .iter()
-        .zip(&pg)
-        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
-        .fold(0.0, f64::max);
+    let peak = a.iter().map(|x| x.peak_force_n()).fold(0.0, f64::max);
+    let df = max_force_deviation_n(&a, &b);
+    let dp = max_position_deviation_m(&cpu.positions_m(), &gpu.positions_m());
     (dp, df, peak, a.len())
 }
 

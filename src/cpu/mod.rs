@@ -63,6 +63,16 @@ impl Planes3 {
         [self.x[i], self.y[i], self.z[i]]
     }
 
+    /// The three components of elements `i..i + len`.
+    #[inline]
+    fn run(&self, i: usize, len: usize) -> [&[f64]; 3] {
+        [
+            &self.x[i..i + len],
+            &self.y[i..i + len],
+            &self.z[i..i + len],
+        ]
+    }
+
     #[inline]
     fn set(&mut self, i: usize, v: Vec3) {
         self.x[i] = v[0];
@@ -491,26 +501,10 @@ impl LinkCtx<'_> {
             c: self.model.coeffs,
             r: lat.offset_rest_vec_m[o],
             eps: 1e-12 * lat.offset_rest_len_m[o],
-            ua: [
-                &self.disp.x[a0..a0 + len],
-                &self.disp.y[a0..a0 + len],
-                &self.disp.z[a0..a0 + len],
-            ],
-            ub: [
-                &self.disp.x[b0..b0 + len],
-                &self.disp.y[b0..b0 + len],
-                &self.disp.z[b0..b0 + len],
-            ],
-            va: [
-                &self.vel.x[a0..a0 + len],
-                &self.vel.y[a0..a0 + len],
-                &self.vel.z[a0..a0 + len],
-            ],
-            vb: [
-                &self.vel.x[b0..b0 + len],
-                &self.vel.y[b0..b0 + len],
-                &self.vel.z[b0..b0 + len],
-            ],
+            ua: self.disp.run(a0, len),
+            ub: self.disp.run(b0, len),
+            va: self.vel.run(a0, len),
+            vb: self.vel.run(b0, len),
         };
         link_row_dispatch(&args, out, commit);
     }
@@ -698,16 +692,8 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
     for o in 0..f {
         let fw = o * ctx.stride + ctx.pad + i0;
         let bw = (fw as i64 - lat.offset_delta[o]) as usize;
-        let (fx, fy, fz) = (
-            &ctx.force.x[fw..fw + n],
-            &ctx.force.y[fw..fw + n],
-            &ctx.force.z[fw..fw + n],
-        );
-        let (bx, by, bz) = (
-            &ctx.force.x[bw..bw + n],
-            &ctx.force.y[bw..bw + n],
-            &ctx.force.z[bw..bw + n],
-        );
+        let [fx, fy, fz] = ctx.force.run(fw, n);
+        let [bx, by, bz] = ctx.force.run(bw, n);
         for j in 0..n {
             ax[j] += fx[j] - bx[j];
             ay[j] += fy[j] - by[j];

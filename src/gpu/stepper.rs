@@ -684,8 +684,16 @@ fn clone_diverged(e: &Error) -> Option<Error> {
     }
 }
 
-fn entire(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
-    b.as_entire_binding()
+/// Bind group entries binding `buffers[i]` whole at binding `i`.
+fn whole_buffers<'a>(buffers: &[&'a wgpu::Buffer]) -> Vec<wgpu::BindGroupEntry<'a>> {
+    buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect()
 }
 
 fn v4(v: [f64; 3]) -> [f32; 4] {
@@ -887,76 +895,32 @@ fn build_state(
     let lattice_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("lattice state"),
         layout: &pipes.lattice_layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: entire(params_buf.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: entire(disp.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: entire(vel.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 3,
-                resource: entire(link_force.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 4,
-                resource: entire(link_ext.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 5,
-                resource: entire(node_info.raw()),
-            },
-        ],
+        entries: &whole_buffers(&[
+            params_buf.raw(),
+            disp.raw(),
+            vel.raw(),
+            link_force.raw(),
+            link_ext.raw(),
+            node_info.raw(),
+        ]),
+    });
+    let mut step_entries =
+        whole_buffers(&[kin.raw(), &step_info, entries_buf.raw(), contrib.raw()]);
+    // The per-step info is bound 16 bytes at a time, at a dynamic offset.
+    step_entries[1].resource = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+        buffer: &step_info,
+        offset: 0,
+        size: NonZeroU64::new(16),
     });
     let step_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("per-step kinematics and sample"),
         layout: &pipes.step_layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: entire(kin.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &step_info,
-                    offset: 0,
-                    size: NonZeroU64::new(16),
-                }),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: entire(entries_buf.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 3,
-                resource: entire(contrib.raw()),
-            },
-        ],
+        entries: &step_entries,
     });
     let reduce_bg = d.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("sample reduction"),
         layout: &pipes.reduce_layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: entire(ranges_buf.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: entire(contrib.raw()),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: entire(sample_out.raw()),
-            },
-        ],
+        entries: &whole_buffers(&[ranges_buf.raw(), contrib.raw(), sample_out.raw()]),
     });
     Some(GpuState {
         slot_groups: groups_2d((n * f) as u64, max_dim)?,
