@@ -33,6 +33,65 @@ enum Command {
     Bench(BenchArgs),
     /// Run a scene on both backends and compare positions and forces against tolerances.
     Check(CheckArgs),
+    /// Fit lambda, mu, k, c1, c2 and the mass to a measured force waveform (CSV).
+    Identify(IdentifyArgs),
+    /// Write a synthetic measurement (CSV) from a scene, optionally with noise.
+    Synth(SynthArgs),
+}
+
+#[derive(Args, Debug)]
+struct IdentifyArgs {
+    /// The measured waveform: CSV with a header row (time, force, optionally distance).
+    measured: PathBuf,
+    /// The experiment's scene. Default: the paper's experiment.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Write the fitted scene here (runnable with `rheotouch run`).
+    #[arg(long, default_value = "fitted.toml")]
+    out: PathBuf,
+    /// Write report.md and fit.svg into this folder.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    /// Time column (header name or 0-based index).
+    #[arg(long)]
+    time_col: Option<String>,
+    /// Force column (header name or 0-based index).
+    #[arg(long)]
+    force_col: Option<String>,
+    /// Displacement column (header name or 0-based index).
+    #[arg(long)]
+    disp_col: Option<String>,
+    /// The tool whose force was measured (name). Default: the first tool.
+    #[arg(long)]
+    tool: Option<String>,
+    /// Nelder-Mead iterations per stage and start.
+    #[arg(long, default_value_t = 200)]
+    iters: u64,
+    /// Take the phases from the data (displacement or force) instead of the scene's motion.
+    #[arg(long)]
+    phases_from_data: bool,
+}
+
+#[derive(Args, Debug)]
+struct SynthArgs {
+    /// Scene to simulate. Default: the paper's experiment.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Output CSV (`Time (s),Force (N),Distance (mm)`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Standard deviation of added Gaussian noise, N.
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Record until this time, s (default: the scene's duration).
+    #[arg(long)]
+    until: Option<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -148,6 +207,13 @@ fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
 }
 
 fn main() -> ExitCode {
+    // Piping into `head` closes stdout early: end quietly, as other Unix tools do, instead
+    // of panicking on the broken pipe.
+    #[cfg(unix)]
+    // SAFETY: restoring the default SIGPIPE disposition before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         None => run(RunArgs {
@@ -161,6 +227,8 @@ fn main() -> ExitCode {
         }
         Some(Command::Bench(args)) => bench(args),
         Some(Command::Check(args)) => check(args),
+        Some(Command::Identify(args)) => identify(args),
+        Some(Command::Synth(args)) => synth(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -380,6 +448,105 @@ fn bench(args: BenchArgs) -> Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+fn load_scene(p: &Option<PathBuf>) -> Result<(Scene, String)> {
+    Ok(match p {
+        Some(p) => (Scene::from_path(p)?, p.display().to_string()),
+        None => (
+            Scene::default_scene(),
+            "<default: paper experiment>".to_string(),
+        ),
+    })
+}
+
+fn tool_index(scene: &Scene, name: &Option<String>) -> Result<usize> {
+    match name {
+        None => Ok(0),
+        Some(n) => scene
+            .tools
+            .iter()
+            .position(|t| &t.name == n)
+            .ok_or_else(|| {
+                let names: Vec<&str> = scene.tools.iter().map(|t| t.name.as_str()).collect();
+                anyhow::anyhow!("no tool named {n:?} in the scene; its tools are {names:?}")
+            }),
+    }
+}
+
+fn identify(args: IdentifyArgs) -> Result<()> {
+    use rheotouch::identify::{Columns, FitOptions, Measured, fit, phases, report};
+    let (scene, _) = load_scene(&args.scene)?;
+    let cols = Columns {
+        time: args.time_col.clone(),
+        force: args.force_col.clone(),
+        displacement: args.disp_col.clone(),
+    };
+    let m = Measured::from_path(&args.measured, &cols)?;
+    let end = *m.time_s.last().expect("at least two samples");
+    let ph = if args.phases_from_data {
+        phases::from_data(&m)
+    } else {
+        phases::from_scene(&scene, end).unwrap_or_else(|| phases::from_data(&m))
+    };
+    println!(
+        "phases: loading {:.3}-{:.3} s, holding {:.3}-{:.3} s ({} samples)",
+        ph.loading.0,
+        ph.loading.1,
+        ph.holding.0,
+        ph.holding.1,
+        m.time_s.len()
+    );
+    let opts = FitOptions {
+        tool: tool_index(&scene, &args.tool)?,
+        max_iters: args.iters,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let start = std::time::Instant::now();
+    let f = rheotouch::identify::identify(&scene, &m, &ph, &opts)?;
+    let wall = start.elapsed().as_secs_f64();
+    let fitted = fit::with_params(&scene, &f.params);
+    let name = args.measured.display().to_string();
+    let header = format!(
+        "# Fitted by `rheotouch identify` to {name}: mean absolute force error {:.4} N over \
+         loading and holding.\n",
+        f.mae_overall_n
+    );
+    std::fs::write(&args.out, header + &fitted.to_toml())
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    print!("{}", report::markdown(&f, &name, wall));
+    println!("\nwrote the fitted scene to {}", args.out.display());
+    if let Some(dir) = &args.report {
+        report::write(dir, &scene, &m, &f, opts.tool, &name, wall)?;
+        println!(
+            "wrote {} and {}",
+            dir.join("report.md").display(),
+            dir.join("fit.svg").display()
+        );
+    }
+    Ok(())
+}
+
+fn synth(args: SynthArgs) -> Result<()> {
+    use rheotouch::identify::synth::{SynthOptions, synthesize, write_csv};
+    let (scene, name) = load_scene(&args.scene)?;
+    let m = synthesize(
+        &scene,
+        &SynthOptions {
+            rate_hz: args.rate,
+            noise_n: args.noise,
+            seed: args.seed,
+            tool: 0,
+            until_s: args.until,
+        },
+    )?;
+    write_csv(&m, &args.out)?;
+    println!(
+        "wrote {} samples of {name} to {}",
+        m.time_s.len(),
+        args.out.display()
+    );
     Ok(())
 }
 
