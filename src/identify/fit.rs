@@ -235,7 +235,7 @@ fn run_stage(stage: Stage, x0: Vec<f64>, max_iters: u64) -> Result<(Vec<f64>, f6
     }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-10)
-        .map_err(|e| Error::Gpu(format!("optimiser set-up: {e}")))?;
+        .map_err(|e| Error::invalid("identify", format!("optimiser set-up: {e}")))?;
     let res = Executor::new(stage, solver)
         .configure(|s| s.max_iters(max_iters))
         .run()

@@ -106,12 +106,26 @@ impl Measured {
 
     /// Parses CSV text; `source` names it in messages.
     pub fn from_csv_str(text: &str, source: &str, cols: &Columns) -> Result<Measured> {
-        let header_line = text.lines().find(|l| !l.trim().is_empty()).ok_or_else(|| {
-            err(
+        if text.trim().is_empty() {
+            return Err(err(
                 source,
                 "the file is empty: expected a header row and samples".into(),
-            )
-        })?;
+            ));
+        }
+        // Exports often start with a few lines about the test; the header is the first
+        // line naming a time and a force column (or, failing that, the first line).
+        let lines: Vec<&str> = text.lines().collect();
+        let looks_like_header = |l: &str| {
+            let low = l.to_lowercase();
+            low.contains("time") && (low.contains("force") || low.contains("load"))
+        };
+        let skip = lines
+            .iter()
+            .take(50)
+            .position(|l| looks_like_header(l))
+            .unwrap_or_else(|| lines.iter().position(|l| !l.trim().is_empty()).unwrap_or(0));
+        let header_line = lines[skip];
+        let body: String = lines[skip..].join("\n");
         let delimiter = [b',', b'\t', b';']
             .into_iter()
             .max_by_key(|&d| header_line.bytes().filter(|&b| b == d).count())
@@ -120,7 +134,7 @@ impl Measured {
             .delimiter(delimiter)
             .flexible(true)
             .trim(csv::Trim::All)
-            .from_reader(text.as_bytes());
+            .from_reader(body.as_bytes());
         let headers: Vec<(String, Option<String>)> = reader
             .headers()
             .map_err(|e| err(source, format!("cannot read the header row: {e}")))?
@@ -219,7 +233,7 @@ impl Measured {
             displacement_m: ds.map(|_| Vec::new()),
         };
         for (k, rec) in reader.records().enumerate() {
-            let line = k + 2;
+            let line = skip + k + 2;
             let rec = rec.map_err(|e| err(source, format!("line {line}: {e}")))?;
             if rec.iter().all(|c| c.is_empty()) {
                 continue;
@@ -310,6 +324,13 @@ mod tests {
         assert!((m.force_n[0] - STANDARD_GRAVITY).abs() < 1e-12 && m.displacement_m.is_none());
         let m = parse("Time (s),Force (N)\n0,1\n1,3\n").unwrap();
         assert_eq!(m.force_at(0.5), 2.0);
+        // A preamble before the header, as texture-analyser exports have.
+        let m = parse("Test: dough 2:1\nOperator: x\n\nTime (s)\tForce (g)\n0\t1\n1\t2\n").unwrap();
+        assert_eq!(m.time_s, vec![0.0, 1.0]);
+        let e = parse("Test: dough\nTime (s),Force (N)\n0,1\n1,x\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 4: force value \"x\""), "{e}");
     }
 
     #[test]
