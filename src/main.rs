@@ -70,6 +70,10 @@ struct IdentifyArgs {
     /// Take the phases from the data (displacement or force) instead of the scene's motion.
     #[arg(long)]
     phases_from_data: bool,
+    /// Hold these parameters at the scene's values (comma-separated: lambda, mu, k, c1,
+    /// c2, mass), e.g. `--fix mass` for a weighed object.
+    #[arg(long, value_delimiter = ',')]
+    fix: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -498,10 +502,23 @@ fn identify(args: IdentifyArgs) -> Result<()> {
         ph.holding.1,
         m.time_s.len()
     );
+    let fixed = args
+        .fix
+        .iter()
+        .map(|n| {
+            fit::PARAM_NAMES
+                .iter()
+                .position(|p| p.eq_ignore_ascii_case(n.trim()))
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--fix {n:?}: not a parameter; use {:?}", fit::PARAM_NAMES)
+                })
+        })
+        .collect::<Result<Vec<usize>>>()?;
     let opts = FitOptions {
         tool: tool_index(&scene, &args.tool)?,
         max_iters: args.iters,
         progress: std::io::stderr().is_terminal(),
+        fixed,
     };
     let start = std::time::Instant::now();
     let f = rheotouch::identify::identify(&scene, &m, &ph, &opts)?;

@@ -169,7 +169,7 @@ fn synth_and_identify_round_trip_through_the_cli() {
         .arg(d.join("fitted.toml"))
         .arg("--report")
         .arg(d.join("report"))
-        .args(["--iters", "80"])
+        .args(["--iters", "80", "--fix", "mass"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -186,6 +186,8 @@ fn synth_and_identify_round_trip_through_the_cli() {
     let fitted = Scene::from_path(&d.join("fitted.toml")).unwrap();
     let p = read_params(&fitted);
     assert!((p[4] / 30.0 - 1.0).abs() < 0.1, "c2 {}", p[4]);
+    assert_eq!(p[5], 0.55, "the mass was held at the scene's value");
+    assert!(stdout.contains("held fixed"), "{stdout}");
     assert!(
         std::fs::read_to_string(d.join("report/report.md"))
             .unwrap()

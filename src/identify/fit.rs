@@ -188,6 +188,9 @@ pub struct FitOptions {
     pub max_iters: u64,
     /// Show a progress bar.
     pub progress: bool,
+    /// Parameters held at the scene's values (indices into [`PARAM_NAMES`]), e.g. a mass
+    /// known from weighing.
+    pub fixed: Vec<usize>,
 }
 
 impl Default for FitOptions {
@@ -196,6 +199,7 @@ impl Default for FitOptions {
             tool: 0,
             max_iters: 200,
             progress: false,
+            fixed: Vec::new(),
         }
     }
 }
@@ -208,7 +212,8 @@ pub struct Fit {
     /// Fitted parameters.
     pub params: [f64; 6],
     /// One standard error of each parameter's logarithm (a relative uncertainty), from the
-    /// Jacobian of the residuals; infinite when the data do not determine it.
+    /// Jacobian of the residuals; infinite when the data do not determine it, 0 for a
+    /// parameter held fixed.
     pub log_sigma: [f64; 6],
     /// The phases used.
     pub phases: Phases,
@@ -313,12 +318,29 @@ pub fn identify(
             }
             Ok(cost)
         };
+    let keep = |set: &[usize]| -> Vec<usize> {
+        set.iter()
+            .copied()
+            .filter(|i| !opts.fixed.contains(i))
+            .collect()
+    };
+    let (penalty, links, all) = (keep(&[0, 1]), keep(&[2, 3, 4, 5]), keep(all));
+    if all.is_empty() {
+        return Err(Error::invalid(
+            "identify",
+            "every parameter is held fixed: nothing to fit",
+        ));
+    }
     let mut p = initial;
-    round(&mut p, &[0, 1], l, 0.4)?;
-    round(&mut p, &[2, 3, 4, 5], h, 0.4)?;
-    let mut cost = round(&mut p, all, (l.0, h.1), 0.4)?;
+    if !penalty.is_empty() {
+        round(&mut p, &penalty, l, 0.4)?;
+    }
+    if !links.is_empty() {
+        round(&mut p, &links, h, 0.4)?;
+    }
+    let mut cost = round(&mut p, &all, (l.0, h.1), 0.4)?;
     for _ in 0..3 {
-        let next = round(&mut p, all, (l.0, h.1), 0.1)?;
+        let next = round(&mut p, &all, (l.0, h.1), 0.1)?;
         let gained = next < 0.999 * cost;
         cost = cost.min(next);
         if !gained {
@@ -331,7 +353,8 @@ pub fn identify(
     let fitted = with_params(scene, &p);
     let r_all = residuals(&fitted, opts.tool, measured, window.0, window.1)?;
     let r_init = residuals(scene, opts.tool, measured, window.0, window.1)?;
-    let log_sigma = uncertainty(scene, measured, opts.tool, window, &p, &r_all);
+    let free = keep(&[0, 1, 2, 3, 4, 5]);
+    let log_sigma = uncertainty(scene, measured, opts.tool, window, &p, &free, &r_all);
     Ok(Fit {
         initial,
         params: p,
@@ -345,22 +368,23 @@ pub fn identify(
     })
 }
 
-/// Standard errors of the log-parameters from the Jacobian `J` of the residuals (central
-/// differences in log space, the 12 simulations in parallel): `cov = s^2 (J^T J)^-1`
-/// with `s^2 = SSR / (n - 6)`.
+/// Standard errors of the free log-parameters from the Jacobian `J` of the residuals
+/// (central differences in log space, the simulations in parallel): `cov = s^2 (J^T J)^-1`
+/// with `s^2 = SSR / (n - free)`. Held parameters get 0.
 fn uncertainty(
     scene: &Scene,
     m: &Measured,
     tool: usize,
     w: (f64, f64),
     p: &[f64; 6],
+    free: &[usize],
     r: &[f64],
 ) -> [f64; 6] {
     use rayon::prelude::*;
     let d: f64 = 1e-3;
-    let cols: Vec<Option<Vec<f64>>> = (0..6)
-        .into_par_iter()
-        .map(|i| {
+    let cols: Vec<Option<Vec<f64>>> = free
+        .par_iter()
+        .map(|&i| {
             let mut hi = *p;
             let mut lo = *p;
             hi[i] *= d.exp();
@@ -370,55 +394,59 @@ fn uncertainty(
             Some(a.iter().zip(&b).map(|(x, y)| (x - y) / (2.0 * d)).collect())
         })
         .collect();
-    let n = r.len();
-    if n <= 6 || cols.iter().any(Option::is_none) {
-        return [f64::INFINITY; 6];
+    let (n, k) = (r.len(), free.len());
+    let mut out = [0.0; 6];
+    if n <= k || cols.iter().any(Option::is_none) {
+        for &i in free {
+            out[i] = f64::INFINITY;
+        }
+        return out;
     }
     let cols: Vec<Vec<f64>> = cols.into_iter().flatten().collect();
-    let mut jtj = [[0.0; 6]; 6];
-    for i in 0..6 {
-        for j in 0..6 {
-            jtj[i][j] = cols[i].iter().zip(&cols[j]).map(|(a, b)| a * b).sum();
-        }
+    let jtj: Vec<Vec<f64>> = (0..k)
+        .map(|i| {
+            (0..k)
+                .map(|j| cols[i].iter().zip(&cols[j]).map(|(a, b)| a * b).sum())
+                .collect()
+        })
+        .collect();
+    let s2 = r.iter().map(|v| v * v).sum::<f64>() / (n - k) as f64;
+    let inv = invert(jtj);
+    for (c, &i) in free.iter().enumerate() {
+        let v = inv.as_ref().map_or(f64::NAN, |inv| s2 * inv[c][c]);
+        out[i] = if v.is_finite() && v >= 0.0 {
+            v.sqrt()
+        } else {
+            f64::INFINITY
+        };
     }
-    let s2 = r.iter().map(|v| v * v).sum::<f64>() / (n - 6) as f64;
-    match invert6(jtj) {
-        Some(inv) => std::array::from_fn(|i| {
-            let v = s2 * inv[i][i];
-            if v.is_finite() && v >= 0.0 {
-                v.sqrt()
-            } else {
-                f64::INFINITY
-            }
-        }),
-        None => [f64::INFINITY; 6],
-    }
+    out
 }
 
-/// Inverse of a symmetric positive semi-definite 6x6 matrix by Gauss-Jordan elimination
-/// with partial pivoting; `None` when it is singular to working precision.
-pub fn invert6(mut a: [[f64; 6]; 6]) -> Option<[[f64; 6]; 6]> {
-    let scale = (0..6).map(|i| a[i][i].abs()).fold(0.0, f64::max);
-    let mut inv = [[0.0; 6]; 6];
-    for (i, row) in inv.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for c in 0..6 {
-        let piv = (c..6).max_by(|&x, &y| a[x][c].abs().total_cmp(&a[y][c].abs()))?;
+/// Inverse of a square matrix by Gauss-Jordan elimination with partial pivoting; `None`
+/// when it is singular to working precision.
+pub fn invert(mut a: Vec<Vec<f64>>) -> Option<Vec<Vec<f64>>> {
+    let n = a.len();
+    let scale = (0..n).map(|i| a[i][i].abs()).fold(0.0, f64::max);
+    let mut inv: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|j| (i == j) as u8 as f64).collect())
+        .collect();
+    for c in 0..n {
+        let piv = (c..n).max_by(|&x, &y| a[x][c].abs().total_cmp(&a[y][c].abs()))?;
         if a[piv][c].abs() <= 1e-14 * scale {
             return None;
         }
         a.swap(c, piv);
         inv.swap(c, piv);
         let d = a[c][c];
-        for k in 0..6 {
+        for k in 0..n {
             a[c][k] /= d;
             inv[c][k] /= d;
         }
-        for r in 0..6 {
+        for r in 0..n {
             if r != c {
                 let f = a[r][c];
-                for k in 0..6 {
+                for k in 0..n {
                     a[r][k] -= f * a[c][k];
                     inv[r][k] -= f * inv[c][k];
                 }
@@ -443,13 +471,14 @@ mod tests {
                 a[i - 1][i] = 0.5;
             }
         }
-        let inv = invert6(a).unwrap();
+        let m: Vec<Vec<f64>> = a.iter().map(|r| r.to_vec()).collect();
+        let inv = invert(m).unwrap();
         for i in 0..6 {
             for j in 0..6 {
                 let v: f64 = (0..6).map(|k| a[i][k] * inv[k][j]).sum();
                 assert!((v - (i == j) as u8 as f64).abs() < 1e-12);
             }
         }
-        assert!(invert6([[1.0; 6]; 6]).is_none());
+        assert!(invert(vec![vec![1.0; 3]; 3]).is_none());
     }
 }

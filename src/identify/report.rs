@@ -17,7 +17,9 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
     let _ = writeln!(s, "|---|---|---|---|");
     for i in 0..6 {
         let sig = fit.log_sigma[i];
-        let rel = if sig.is_finite() {
+        let rel = if sig == 0.0 {
+            "held fixed".to_string()
+        } else if sig.is_finite() {
             format!("x/ {:.3} ({:.1} %)", sig.exp(), 100.0 * sig)
         } else {
             "not determined by the data".into()
