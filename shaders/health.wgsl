@@ -4,7 +4,7 @@
 
 const BIG: f32 = 3.0e38;
 
-var<workgroup> partial: array<vec2<f32>, 64>;
+var<workgroup> partial: array<vec2<f32>, WG>;
 
 fn finite_or_big(x: f32) -> f32 {
     // NaN fails every comparison, infinity fails the upper bound.
@@ -14,7 +14,7 @@ fn finite_or_big(x: f32) -> f32 {
     return BIG;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let i = linear_id(wid, nwg, lid);
@@ -26,7 +26,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     partial[lid] = m;
     workgroupBarrier();
-    for (var stride = 32u; stride > 0u; stride = stride / 2u) {
+    for (var stride = WG / 2u; stride > 0u; stride = stride / 2u) {
         if (lid < stride) {
             partial[lid] = max(partial[lid], partial[lid + stride]);
         }

@@ -2,7 +2,7 @@
 // the step's start (as a force on end a) and advances the Voigt extension exactly
 // (equation 3 with dl/dt constant over the step). Mirrors link_kernel in src/cpu.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let s = linear_id(wid, nwg, lid);

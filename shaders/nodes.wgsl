@@ -19,7 +19,7 @@ fn contact_force(pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     return f;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let i = linear_id(wid, nwg, lid);

@@ -11,7 +11,7 @@ fn plate_on(t: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
                          pos, v, p.normal_lambda.w, p.mu.x);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let e = linear_id(wid, nwg, lid);

@@ -1,7 +1,7 @@
 //! Every WGSL kernel parses and validates with naga, and the host mirrors of its structs
 //! have the layout naga computes. Needs no GPU.
 
-use rheotouch::gpu::layout::{GpuParams, GpuPlate, GpuRange, GpuStepInfo};
+use rheotouch::gpu::layout::{GpuParams, GpuPlate, GpuRange, GpuStepInfo, WORKGROUP};
 use rheotouch::gpu::shaders::{self, ALL};
 
 fn struct_span(module: &naga::Module, name: &str) -> Option<u32> {
@@ -18,14 +18,13 @@ fn struct_span(module: &naga::Module, name: &str) -> Option<u32> {
 fn every_kernel_validates() {
     for k in ALL {
         let module = shaders::validate(&k).unwrap_or_else(|e| panic!("{}: {e}", k.name));
-        assert!(
-            module
-                .entry_points
-                .iter()
-                .any(|e| e.name == "main" && e.stage == naga::ShaderStage::Compute),
-            "{} has no compute entry point `main`",
-            k.name
-        );
+        let main = module
+            .entry_points
+            .iter()
+            .find(|e| e.name == "main" && e.stage == naga::ShaderStage::Compute)
+            .unwrap_or_else(|| panic!("{} has no compute entry point `main`", k.name));
+        // The host sizes its dispatches by this workgroup size.
+        assert_eq!(main.workgroup_size, [WORKGROUP, 1, 1], "{}", k.name);
     }
     // Every file in shaders/ is one of the kernels (or the common file).
     let mut files: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders"))
