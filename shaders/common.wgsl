@@ -60,9 +60,11 @@ struct StepInfo {
     kin_base: u32,
     // Step counter within the submission.
     step: u32,
-    // 1 when the link state advances (0 only for a sample taken without a step).
+    // 1 when the advanced link state is stored (0 only for a sample taken without a step).
     commit: u32,
-    _pad: u32,
+    // 1 when the stored link state is already the current one (after set_state), so it
+    // is not advanced; set by the host for one submission.
+    ext_current: u32,
 }
 
 // Per step: per plate its position (m) and velocity (m/s) at the step's start; then per
@@ -102,8 +104,12 @@ fn plane_penalty(normal: vec3<f32>, point: vec3<f32>, plane_vel: vec3<f32>, pos:
     return vec4<f32>(normal * mag, depth);
 }
 
-// One link (link_update in src/cpu): xyz force on end a (N), w the next Voigt extension.
-fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32>, x: f32) -> vec4<f32> {
+// One link (link_row in src/cpu): the stored Voigt extension `x` is the previous step's;
+// unless `advance` is 0 it is first brought up to date with the length rate of the step
+// that just ended (the velocities). Returns xyz the force on end a (N) at the current
+// time, w the current Voigt extension (m).
+fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32>, x_prev: f32,
+               advance: bool) -> vec4<f32> {
     let rest = params.offset_rest[o];
     let d = rest.xyz + (ub - ua);
     let len = length(d);
@@ -111,11 +117,14 @@ fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32
     if (len > 1e-6 * rest.w) {
         inv_len = 1.0 / len;
     }
-    let dir = d * inv_len;
-    let ldot = dot(vb - va, dir);
+    let ldot = dot(vb - va, d) * inv_len;
     let c = params.coeffs;
+    var x = x_prev;
+    if (advance) {
+        x = c.w * x_prev + c.z * ldot;
+    }
     let tension = c.x * ldot + c.y * x;
-    return vec4<f32>(dir * tension, c.w * x + c.z * ldot);
+    return vec4<f32>(d * (tension * inv_len), x);
 }
 
 // Sum of the link forces on node i (N): per offset, the forward link's force minus the

@@ -1,6 +1,7 @@
-// Kernel: the three-element link update, one thread per link slot. Writes the tension at
-// the step's start (as a force on end a) and advances the Voigt extension exactly
-// (equation 3 with dl/dt constant over the step). Mirrors link_kernel in src/cpu.
+// Kernel: the three-element link update, one thread per link slot: advances the stored
+// Voigt extension exactly over the step that just ended (equation 3 with dl/dt constant
+// over it) and writes the tension at the current time as a force on end a. Mirrors
+// link_row in src/cpu.
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -16,9 +17,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         return;
     }
     let b = u32(i32(a) + params.offsets[o].w);
-    let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s]);
+    let advance = step_info.ext_current == 0u;
+    let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s], advance);
     link_force[s] = vec4<f32>(r.xyz, 0.0);
-    if (step_info.commit != 0u) {
+    if (advance && step_info.commit != 0u) {
         link_ext[s] = r.w;
     }
 }

@@ -179,35 +179,50 @@ enum Backend {
     Cpu,
 }
 
-/// Builds the stepper for `backend`, printing the adapter chosen or the fallback notice.
+/// Builds the stepper for `backend`, printing the adapter chosen or the fallback notice,
+/// and a warning when the step exceeds the explicit integrator's estimated critical step.
 /// A lattice too large for the adapter is refused before its model is built.
 fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
-    if backend == Backend::Cpu {
-        return Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)));
+    let gpu = match backend {
+        Backend::Cpu => None,
+        _ => match GpuContext::new() {
+            Ok(ctx)
+                if backend == Backend::Auto && ctx.info.device_type == wgpu::DeviceType::Cpu =>
+            {
+                eprintln!(
+                    "notice: only a software GPU adapter was found ({}); running on the CPU \
+                     backend, which is faster there (--backend gpu uses it anyway)",
+                    ctx.describe()
+                );
+                None
+            }
+            Ok(ctx) => {
+                eprintln!("GPU adapter: {}", ctx.describe());
+                check_scene(&ctx, scene)?;
+                Some(ctx)
+            }
+            Err(e) if backend == Backend::Auto => {
+                eprintln!("notice: {e}; running on the CPU backend instead");
+                None
+            }
+            Err(e) => return Err(e.into()),
+        },
+    };
+    let model = Model::from_scene(scene)?;
+    let critical = rheotouch::model::stability::critical_step_s(&model);
+    if scene.step_s() > critical {
+        let substeps = (scene.simulation.dt / (0.9 * critical)).ceil();
+        eprintln!(
+            "warning: the step {:e} s exceeds the explicit integrator's estimated critical step \
+             {critical:.3e} s; expect divergence (use dt <= {:.3e} s, or substeps = {substeps})",
+            scene.step_s(),
+            0.9 * critical
+        );
     }
-    match GpuContext::new() {
-        Ok(ctx) if backend == Backend::Auto && ctx.info.device_type == wgpu::DeviceType::Cpu => {
-            eprintln!(
-                "notice: only a software GPU adapter was found ({}); running on the CPU backend, \
-                 which is faster there (--backend gpu uses it anyway)",
-                ctx.describe()
-            );
-            Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)))
-        }
-        Ok(ctx) => {
-            eprintln!("GPU adapter: {}", ctx.describe());
-            check_scene(&ctx, scene)?;
-            Ok(Box::new(GpuStepper::new(
-                Arc::new(ctx),
-                Model::from_scene(scene)?,
-            )?))
-        }
-        Err(e) if backend == Backend::Auto => {
-            eprintln!("notice: {e}; running on the CPU backend instead");
-            Ok(Box::new(CpuStepper::new(Model::from_scene(scene)?)))
-        }
-        Err(e) => Err(e.into()),
-    }
+    Ok(match gpu {
+        Some(ctx) => Box::new(GpuStepper::new(Arc::new(ctx), model)?),
+        None => Box::new(CpuStepper::new(model)),
+    })
 }
 
 fn main() -> ExitCode {

@@ -48,7 +48,12 @@ fn ramp_hold_matches_closed_form_to_1e9() {
     let mut worst = 0.0f64;
     for k in 0..=300u64 {
         let t = k as f64 * 0.01;
-        let (ldot, x) = if t < 1.0 - 1e-12 {
+        // Samples are left-continuous in dl/dt (symplectic Euler's velocity at t_n is the
+        // one of the step that ended there): at t = 0 the grip has not moved yet, at t = 1
+        // it has just arrived.
+        let (ldot, x) = if t == 0.0 {
+            (0.0, 0.0)
+        } else if t <= 1.0 + 1e-12 {
             (V, C2 * V / K * (1.0 - (-a * t).exp()))
         } else {
             (0.0, x1 * (-a * (t - 1.0)).exp())
@@ -58,10 +63,11 @@ fn ramp_hold_matches_closed_form_to_1e9() {
         // The object pulls the grip back (-x) and the anchor forward (+x).
         let grip = smp.constraint_force_n[1][0];
         let anchor = smp.constraint_force_n[0][0];
-        let rel = ((grip + tension).abs()).max((anchor - tension).abs()) / tension.abs();
+        let rel =
+            ((grip + tension).abs()).max((anchor - tension).abs()) / tension.abs().max(1e-300);
         worst = worst.max(rel);
         assert!(
-            rel < 1e-9,
+            rel < 1e-9 || (t == 0.0 && grip == 0.0 && anchor == 0.0),
             "t = {t}: force {grip} vs exact {}, relative error {rel:e}",
             -tension
         );

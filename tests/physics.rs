@@ -3,7 +3,7 @@
 mod common;
 
 use common::{scene, stepper};
-use rheotouch::Stepper;
+use rheotouch::{Model, Stepper};
 
 /// A free lattice under gravity: every node feels only `m g` (the links stay at rest), so
 /// symplectic Euler gives `z_n = -g h^2 n (n + 1) / 2` exactly.
@@ -111,10 +111,11 @@ fn plate_penalty_on_a_held_point() {
         "#,
     );
     let mut st = stepper(&s);
-    st.advance(1000).unwrap();
+    st.advance(1001).unwrap();
     let smp = st.sample().unwrap();
     assert!((smp.tool_penetration[0] - 0.002).abs() < 1e-12);
-    // Plate at rest after t = 1: only the spring part; it is pushed back up (+z).
+    // Plate at rest after t = 1 (the sample at 1.001 s sees the still step): only the
+    // spring part; it is pushed back up (+z).
     assert!(
         (smp.tool_force_n[0][2] - 300.0 * 0.002).abs() < 1e-9,
         "{:?}",
@@ -197,5 +198,59 @@ fn moduli_converge_under_refinement() {
     assert!(
         g[2] / g[0] > 2.0,
         "per-link k should stiffen with refinement: {g:?}"
+    );
+}
+
+/// The critical-step estimate on a long, nearly undamped chain, where its Gershgorin bound
+/// is tight (the highest mode of a free chain of N links has w = 2 sqrt(k/m) sin(pi N /
+/// (2 (N + 1))), within 0.02 % of the bound for N = 100): stable just below the estimate,
+/// diverging (and caught) just above.
+#[test]
+fn critical_step_estimate_separates_stable_from_unstable() {
+    let chain = |dt: f64| {
+        scene(&format!(
+            r#"
+            [object]
+            size = [1.0, 0.0, 0.0]
+            divisions = [100, 0, 0]
+            mass = 0.101
+            [material]
+            k = 100.0
+            c1 = 1e-4
+            c2 = 1e3
+            [simulation]
+            dt = {dt:e}
+            duration = 1.0
+            "#
+        ))
+    };
+    let probe = chain(1e-4);
+    let hc = rheotouch::model::stability::critical_step_s(&Model::from_scene(&probe).unwrap());
+    // 2 / (2 sqrt(k_hf / m)) with k_hf = k (c2 / (c1 + c2))^2 ~ k and m = 1 g.
+    assert!(
+        (hc / (1.0 / (100.0f64 / 1e-3).sqrt()) - 1.0).abs() < 1e-3,
+        "{hc}"
+    );
+    let run = |dt: f64| {
+        let s = chain(dt);
+        let mut st = stepper(&s);
+        let n = st.model().lattice.node_count();
+        let v: Vec<[f64; 3]> = (0..n)
+            .map(|i| [1e-3 * if i % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0])
+            .collect();
+        st.set_state(
+            &vec![[0.0; 3]; n],
+            &v,
+            &vec![0.0; st.model().lattice.slot_count()],
+        );
+        st.advance(2000)
+    };
+    assert!(
+        run(0.95 * hc).is_ok(),
+        "unstable below the estimated critical step"
+    );
+    assert!(
+        matches!(run(1.1 * hc), Err(rheotouch::Error::Diverged { .. })),
+        "stable above it"
     );
 }

@@ -3,13 +3,14 @@
 //! One step from `t_n` to `t_n + h` runs the same kernels, in the same order, as the GPU
 //! path (`shaders/`):
 //!
-//! 1. [`links_plane`] (`links.wgsl`): per link slot, the length rate `dl/dt` from the end
-//!    velocities, the tension at `t_n` (stored as the force on end `a`) and the exact
-//!    update of the Voigt extension (equation 3), in place.
+//! 1. [`link_row`] (`links.wgsl`): per link slot, the length rate `dl/dt` from the end
+//!    velocities (symplectic Euler's velocities: those of the step that ended at `t_n`),
+//!    the exact update of the Voigt extension over that step (equation 3, in place), and
+//!    the tension at `t_n`, stored as the force on end `a`.
 //! 2. On a sampled step, [`CpuStepper::sample_now`] (`sample_nodes.wgsl`, `health.wgsl`,
 //!    `reduce.wgsl`): tool forces, constraint reactions and health at `t_n`.
-//! 3. [`nodes_chunk`] (`nodes.wgsl`): per node, gather the incident links (backward links
-//!    by offset, then forward links by offset), add contact on surface nodes and gravity,
+//! 3. [`nodes_chunk`] (`nodes.wgsl`): per node, gather the incident links (per offset, the
+//!    forward link minus the backward one), add contact on surface nodes and gravity,
 //!    then symplectic Euler `v += h F / m; u += h v`; then constrained nodes take their
 //!    prescribed state for `t_n + h`.
 //!
@@ -106,8 +107,11 @@ pub struct CpuStepper {
     tool_vel_m_s: Vec<Vec3>,
     tool_override: Vec<Option<ToolState>>,
     step: u64,
-    /// Link forces hold the forces at the current time (computed without committing).
+    /// Link forces hold the forces at the current time.
     forces_current: bool,
+    /// The stored Voigt extensions are those of the current time already (after a sample
+    /// without a step, or `set_state`), not of the previous step.
+    ext_current: bool,
     latest: Option<Sample>,
     pending: VecDeque<Sample>,
     limits: HealthLimits,
@@ -158,6 +162,7 @@ impl CpuStepper {
             tool_override: vec![None; tools],
             step: 0,
             forces_current: false,
+            ext_current: true,
             latest: None,
             pending: VecDeque::new(),
             limits: HealthLimits::new(extent, model.h_s),
@@ -181,7 +186,9 @@ impl CpuStepper {
     }
 
     /// Voigt extensions `l_v - L` in slot order `a * F + o` (see
-    /// [`crate::model::Lattice`]), m; empty slots are 0.
+    /// [`crate::model::Lattice`]), m; empty slots are 0. After [`Stepper::sample`] they are
+    /// those of the current time; after [`Stepper::advance`], those of the step before (a
+    /// link's extension is brought up to date at the start of the next step).
     pub fn voigt_extensions_m(&self) -> Vec<f64> {
         let f = self.model.lattice.slots_per_node();
         (0..self.model.lattice.node_count() * f)
@@ -204,6 +211,7 @@ impl CpuStepper {
         }
         self.constraint_kinematics();
         self.forces_current = false;
+        self.ext_current = true;
     }
 
     /// Kinetic energy plus the energy stored in the Voigt springs, J.
@@ -234,14 +242,15 @@ impl CpuStepper {
         p
     }
 
-    /// Constrained nodes take their prescribed displacement at the current time and the
-    /// chord velocity over the coming step.
+    /// Constrained nodes take their prescribed displacement at the current time and, as
+    /// symplectic Euler's velocities mean, the chord velocity over the step that brought
+    /// them there.
     fn constraint_kinematics(&mut self) {
         let t = self.time_s();
         let h = self.model.h_s;
         for c in &self.model.constraints {
             let d = c.track.at(t);
-            let v = c.track.chord_velocity(t, h);
+            let v = c.track.chord_velocity(t - h, h);
             for &n in &c.nodes {
                 self.disp.set(n as usize, d);
                 self.vel.set(n as usize, v);
@@ -256,19 +265,20 @@ impl CpuStepper {
         for (i, p) in self.model.plates.iter().enumerate() {
             let (pos, vel) = match self.tool_override[i] {
                 Some(s) => (s.position_m, s.velocity_m_s),
-                None => (p.track.at(t), p.track.chord_velocity(t, h)),
+                None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
             };
             self.tool_pos_m[i] = pos;
             self.tool_vel_m_s[i] = vel;
         }
     }
 
-    /// Kernel 1 over every link plane; `commit` advances the Voigt extensions.
+    /// Kernel 1 over every link plane; `advance` first brings the stored Voigt extensions
+    /// from the previous step to the current one (see [`link_row`]).
     ///
     /// Plane `o` is processed as one contiguous run over every node `a` whose `a + delta`
     /// is a node index (long runs vectorise); the few slots in it that are not links
     /// (wrapping around a row or layer) are zeroed afterwards.
-    fn links(&mut self, commit: bool) {
+    fn links(&mut self, advance: bool) {
         let lat = &self.model.lattice;
         let f = lat.slots_per_node();
         if f == 0 {
@@ -307,7 +317,7 @@ impl CpuStepper {
             ctx.run(
                 o,
                 a0,
-                commit,
+                advance,
                 LinkOut {
                     ext: &mut *out.ext,
                     fx: &mut *out.fx,
@@ -372,7 +382,8 @@ impl CpuStepper {
     /// One full step; with `sample`, the forces at the step's start are queued.
     fn step_once(&mut self, sample: bool) -> Result<()> {
         self.tool_kinematics();
-        self.links(true);
+        self.links(!self.ext_current);
+        self.ext_current = false;
         if sample {
             self.sample_now()?;
         }
@@ -493,7 +504,7 @@ struct LinkOut<'a> {
 
 impl LinkCtx<'_> {
     /// Kernel 1 on the slots `(a0 .. a0 + out.len(), o)`.
-    fn run(&self, o: usize, a0: usize, commit: bool, out: LinkOut) {
+    fn run(&self, o: usize, a0: usize, advance: bool, out: LinkOut) {
         let lat = &self.model.lattice;
         let len = out.ext.len();
         let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
@@ -506,7 +517,7 @@ impl LinkCtx<'_> {
             va: self.vel.run(a0, len),
             vb: self.vel.run(b0, len),
         };
-        link_row_dispatch(&args, out, commit);
+        link_row_dispatch(&args, out, advance);
     }
 }
 
@@ -530,13 +541,13 @@ struct RowArgs<'a> {
 
 /// Runs [`link_row`] with AVX2 where the processor has it (the arithmetic is the same
 /// IEEE operations either way, so results do not depend on it).
-fn link_row_dispatch(a: &RowArgs, out: LinkOut, commit: bool) {
+fn link_row_dispatch(a: &RowArgs, out: LinkOut, advance: bool) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor supports AVX2, checked just above.
             unsafe {
-                if commit {
+                if advance {
                     link_row_avx2::<true>(a, out)
                 } else {
                     link_row_avx2::<false>(a, out)
@@ -545,7 +556,7 @@ fn link_row_dispatch(a: &RowArgs, out: LinkOut, commit: bool) {
             return;
         }
     }
-    if commit {
+    if advance {
         link_row::<true>(a, out)
     } else {
         link_row::<false>(a, out)
@@ -554,8 +565,8 @@ fn link_row_dispatch(a: &RowArgs, out: LinkOut, commit: bool) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn link_row_avx2<const COMMIT: bool>(a: &RowArgs, out: LinkOut) {
-    link_row::<COMMIT>(a, out)
+unsafe fn link_row_avx2<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
+    link_row::<ADVANCE>(a, out)
 }
 
 /// Kernel 1 for a contiguous run: the link from `a` to `b`, its rest vector plus the
@@ -563,7 +574,7 @@ unsafe fn link_row_avx2<const COMMIT: bool>(a: &RowArgs, out: LinkOut) {
 /// equation 3 eliminated) as a force on end `a`, and the exact Voigt update. A link
 /// collapsed to (almost) zero length has no direction and carries no force.
 #[inline(always)]
-fn link_row<const COMMIT: bool>(a: &RowArgs, out: LinkOut) {
+fn link_row<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
     let n = out.ext.len();
     let (c, r, eps) = (a.c, a.r, a.eps);
     let (uax, uay, uaz) = (&a.ua[0][..n], &a.ua[1][..n], &a.ua[2][..n]);
@@ -584,11 +595,17 @@ fn link_row<const COMMIT: bool>(a: &RowArgs, out: LinkOut) {
         // Branch-free (so that it vectorises): 1 / len, or 0 for a collapsed link.
         let inv = ((len > eps) as u8 as f64) / len.max(eps);
         let ldot = ((vbx[j] - vax[j]) * dx + (vby[j] - vay[j]) * dy + (vbz[j] - vaz[j]) * dz) * inv;
-        let x = ext[j];
+        // The stored extension is the one at the previous step; advance it over that step
+        // with the rate that actually happened (the velocities that moved the nodes to
+        // their current positions), so that it tracks the geometry.
+        let x = if ADVANCE {
+            let x = c.x_keep * ext[j] + c.x_rate * ldot;
+            ext[j] = x;
+            x
+        } else {
+            ext[j]
+        };
         let tension = c.t_rate * ldot + c.t_ext * x;
-        if COMMIT {
-            ext[j] = c.x_keep * x + c.x_rate * ldot;
-        }
         let t = tension * inv;
         fx[j] = t * dx;
         fy[j] = t * dy;
@@ -774,7 +791,8 @@ impl Stepper for CpuStepper {
         if steps == 0 {
             if !self.forces_current {
                 self.tool_kinematics();
-                self.links(false);
+                self.links(!self.ext_current);
+                self.ext_current = true;
                 self.forces_current = true;
             }
             return self.sample_now();

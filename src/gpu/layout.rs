@@ -59,10 +59,10 @@ pub struct GpuStepInfo {
     pub kin_base: u32,
     /// Step counter within the submission.
     pub step: u32,
-    /// 1 when the link state advances (0 for a sample taken without a step).
+    /// 1 when the advanced link state is stored (0 for a sample taken without a step).
     pub commit: u32,
-    /// Padding.
-    pub pad: u32,
+    /// 1 when the stored link state is already current (after `set_state`).
+    pub ext_current: u32,
 }
 
 const _: () = assert!(std::mem::size_of::<GpuStepInfo>() == 16);

@@ -337,6 +337,8 @@ pub struct GpuStepper {
     failed: Option<Error>,
     limits: HealthLimits,
     kin_host: Vec<[f32; 4]>,
+    /// The stored Voigt extensions are already the current time's (see `StepInfo`).
+    ext_current: bool,
 }
 
 impl std::fmt::Debug for GpuStepper {
@@ -394,6 +396,7 @@ impl GpuStepper {
             latest: None,
             failed: None,
             kin_host: Vec::new(),
+            ext_current: true,
         };
         s.write_initial_kinematics();
         Ok(s)
@@ -434,6 +437,7 @@ impl GpuStepper {
         if !x.is_empty() {
             self.state.link_ext.write(q, 0, &x);
         }
+        self.ext_current = true;
         self.write_initial_kinematics();
         Ok(())
     }
@@ -456,7 +460,7 @@ impl GpuStepper {
         let q = &self.ctx.queue;
         for c in &self.model.constraints {
             let d = c.track.at(t);
-            let v = c.track.chord_velocity(t, h);
+            let v = c.track.chord_velocity(t - h, h);
             for &n in &c.nodes {
                 let m = self.model.lattice.mass_kg[n as usize];
                 self.state.disp.write(
@@ -486,14 +490,14 @@ impl GpuStepper {
             for (i, p) in self.model.plates.iter().enumerate() {
                 let (pos, vel) = match self.tool_override[i] {
                     Some(s) => (s.position_m, s.velocity_m_s),
-                    None => (p.track.at(t), p.track.chord_velocity(t, h)),
+                    None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
                 };
                 self.kin_host.push(v4(pos));
                 self.kin_host.push(v4(vel));
             }
             for c in &self.model.constraints {
                 self.kin_host.push(v4(c.track.at(t + h)));
-                self.kin_host.push(v4(c.track.chord_velocity(t + h, h)));
+                self.kin_host.push(v4(c.track.chord_velocity(t, h)));
             }
             while self.kin_host.len() < (j + 1) * stride {
                 self.kin_host.push([0.0; 4]);
@@ -511,6 +515,9 @@ impl GpuStepper {
             None
         };
         self.upload_kinematics(steps);
+        if self.ext_current {
+            self.mark_ext_current(1);
+        }
         let mut encoder = self
             .ctx
             .device
@@ -541,7 +548,31 @@ impl GpuStepper {
             self.in_flight.push_back(k);
         }
         self.step += steps as u64;
+        if self.ext_current && steps > 0 {
+            // The first step advanced nothing and stored the current state; from now on
+            // the stored extensions are the previous step's again.
+            self.mark_ext_current(0);
+            self.ext_current = false;
+        }
         self.ctx.take_error()
+    }
+
+    /// Sets `ext_current` in the first step slot and the no-step sample slot (queued
+    /// before the next submission).
+    fn mark_ext_current(&self, value: u32) {
+        let stride = self.state.kin_stride;
+        for slot in [0, MAX_BATCH] {
+            let info = GpuStepInfo {
+                kin_base: (slot * stride) as u32,
+                step: slot as u32,
+                commit: (slot < MAX_BATCH) as u32,
+                ext_current: value,
+            };
+            let at = slot as u64 * self.state.step_stride;
+            self.ctx
+                .queue
+                .write_buffer(&self.state.step_info, at, bytemuck::bytes_of(&info));
+        }
     }
 
     /// A free staging buffer, waiting for the oldest in flight when all are busy.
@@ -857,7 +888,7 @@ fn build_state(
             step: j as u32,
             // Link state advances except in the reserved no-step sample slot.
             commit: (j < MAX_BATCH) as u32,
-            pad: 0,
+            ext_current: 0,
         };
         let at = (j as u64 * align) as usize;
         step_bytes[at..at + 16].copy_from_slice(bytemuck::bytes_of(&info));
@@ -867,7 +898,7 @@ fn build_state(
         &wgpu::util::BufferInitDescriptor {
             label: Some("per-step info"),
             contents: &step_bytes,
-            usage: U::UNIFORM,
+            usage: U::UNIFORM | U::COPY_DST,
         },
     );
     let entries_buf = GpuBuffer::from_slice(d, "sample entries", &entries, U::STORAGE);

@@ -3,6 +3,7 @@
 
 pub mod lattice;
 pub mod link;
+pub mod stability;
 
 pub use lattice::Lattice;
 pub use link::{LinkCoeffs, LinkParams, three_element_step};

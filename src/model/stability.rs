@@ -1,0 +1,72 @@
+//! An estimate of the explicit (symplectic Euler) integrator's critical time step.
+//!
+//! At frequencies well above the links' relaxation rate `a = K / (C1 + C2)`, a
+//! three-element link acts on its ends as a spring `K (C2 / (C1 + C2))^2` in parallel
+//! with a damper `C1 C2 / (C1 + C2)`. For every node the stiffness and damping of its links
+//! (and of a penalty contact on surface nodes) are bounded from above, Gershgorin-style,
+//! by twice their sum (a link between two equal masses has the eigenvalue `2k`). Symplectic
+//! Euler on `m x'' + c x' + k x = 0`, with the damping explicit, is stable for
+//! `h < (2 / w) (sqrt(1 + z^2) - z)`, `w = sqrt(k / m)`, `z = c / (2 sqrt(k m))` (which is
+//! `2 m / c` without a spring and `2 / w` without damping). The estimate is the smallest
+//! such step over the nodes: conservative, since the bounds are upper bounds.
+
+use super::Model;
+
+/// The estimated critical step, s (infinite for a lattice with nothing to resonate).
+pub fn critical_step_s(model: &Model) -> f64 {
+    let lat = &model.lattice;
+    let p = model.params;
+    let share = p.c2 / (p.c1 + p.c2);
+    let k_link = p.k * share * share;
+    let c_link = p.damping_n_s_per_m();
+    let f = lat.slots_per_node();
+    let (mut contact_k, mut contact_c) = (0.0f64, 0.0f64);
+    for pl in &model.plates {
+        contact_k += pl.lambda;
+        contact_c += pl.mu;
+    }
+    if let Some(fl) = &model.floor {
+        contact_k += fl.lambda;
+        contact_c += fl.mu;
+    }
+    let mut h = f64::INFINITY;
+    for i in 0..lat.node_count() {
+        let mask = lat.node_mask[i];
+        let links = (0..2 * f).filter(|&b| mask & (1 << b) != 0).count() as f64;
+        let mut k = 2.0 * links * k_link;
+        let mut c = 2.0 * links * c_link;
+        if mask & super::lattice::SURFACE_BIT != 0 {
+            k += contact_k;
+            c += contact_c;
+        }
+        h = h.min(stable_step(lat.mass_kg[i], k, c));
+    }
+    h
+}
+
+/// Largest stable symplectic Euler step, s, for mass `m` (kg), stiffness `k` (N/m) and
+/// damping `c` (N*s/m).
+pub fn stable_step(m: f64, k: f64, c: f64) -> f64 {
+    match (k > 0.0, c > 0.0) {
+        (false, false) => f64::INFINITY,
+        (false, true) => 2.0 * m / c,
+        (true, _) => {
+            let w = (k / m).sqrt();
+            let z = c / (2.0 * (k * m).sqrt());
+            2.0 / w * ((1.0 + z * z).sqrt() - z)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limits_of_the_damped_oscillator_bound() {
+        assert!((stable_step(2.0, 0.0, 4.0) - 1.0).abs() < 1e-15);
+        assert!((stable_step(1.0, 4.0, 0.0) - 1.0).abs() < 1e-15);
+        assert!(stable_step(1.0, 4.0, 1.0) < 1.0);
+        assert!(stable_step(1.0, 0.0, 0.0).is_infinite());
+    }
+}
