@@ -6,7 +6,7 @@ use crate::cpu::CpuStepper;
 use crate::error::Result;
 use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
-use crate::run::run_scene;
+use crate::run::record_samples;
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
 
@@ -73,37 +73,12 @@ pub fn max_position_deviation_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckReport> {
     crate::gpu::check_scene(&ctx, scene)?;
     let model = Model::from_scene(scene)?;
-    let diag = {
-        let r = model.lattice.rest_m.last().copied().unwrap_or([0.0; 3]);
-        (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt().max(1e-3)
-    };
+    let diag = model.lattice.extent_m().max(1e-3);
     let adapter = ctx.describe();
     let mut cpu = CpuStepper::new(model.clone());
     let mut gpu = GpuStepper::new(ctx, model)?;
-    let mut a: Vec<Sample> = Vec::new();
-    let mut b: Vec<Sample> = Vec::new();
-    let sa = run_scene(
-        scene,
-        &mut cpu,
-        false,
-        None,
-        |_, _| Ok(()),
-        |s| {
-            a.push(s.clone());
-            Ok(())
-        },
-    )?;
-    run_scene(
-        scene,
-        &mut gpu,
-        false,
-        None,
-        |_, _| Ok(()),
-        |s| {
-            b.push(s.clone());
-            Ok(())
-        },
-    )?;
+    let (a, sa) = record_samples(scene, &mut cpu)?;
+    let (b, _) = record_samples(scene, &mut gpu)?;
     let df = max_force_deviation_n(&a, &b);
     let max_mu = scene.tools.iter().map(|t| t.mu).fold(0.0, f64::max);
     let node_speed = a.iter().map(|s| s.max_speed_m_s).fold(0.0, f64::max);

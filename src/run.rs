@@ -106,3 +106,24 @@ pub fn run_scene(
     summary.wall_s = start.elapsed().as_secs_f64();
     Ok(summary)
 }
+
+/// Runs `scene` on `stepper` to its duration and returns every sample, in order, with the
+/// summary.
+pub fn record_samples(
+    scene: &Scene,
+    stepper: &mut dyn Stepper,
+) -> Result<(Vec<Sample>, RunSummary)> {
+    let mut samples = Vec::new();
+    let summary = run_scene(
+        scene,
+        stepper,
+        false,
+        None,
+        |_, _| Ok(()),
+        |s| {
+            samples.push(s.clone());
+            Ok(())
+        },
+    )?;
+    Ok((samples, summary))
+}

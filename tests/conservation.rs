@@ -171,19 +171,11 @@ fn run_big(threads: usize) -> (Vec<Vec<f64>>, Vec<[f64; 3]>) {
     pool.install(|| {
         let mut st = stepper(&s);
         assert!(st.model().lattice.node_count() >= 16384);
-        let mut rows = Vec::new();
-        rheotouch::run::run_scene(
-            &s,
-            &mut st,
-            false,
-            None,
-            |_, _| Ok(()),
-            |smp| {
-                rows.push(rheotouch::output::csv_out::row(smp));
-                Ok(())
-            },
-        )
-        .unwrap();
+        let (samples, _) = rheotouch::run::record_samples(&s, &mut st).unwrap();
+        let rows: Vec<Vec<f64>> = samples
+            .iter()
+            .map(rheotouch::output::csv_out::row)
+            .collect();
         (rows, st.positions_m())
     })
 }

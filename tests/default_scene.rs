@@ -8,19 +8,7 @@ use rheotouch::{Scene, Stepper};
 fn default_scene_is_symmetric_loads_relaxes_and_keeps_a_dent() {
     let s = Scene::default_scene();
     let mut st = common::stepper(&s);
-    let mut rows = Vec::new();
-    rheotouch::run::run_scene(
-        &s,
-        &mut st,
-        false,
-        None,
-        |_, _| Ok(()),
-        |smp| {
-            rows.push(smp.clone());
-            Ok(())
-        },
-    )
-    .unwrap();
+    let (rows, _) = rheotouch::run::record_samples(&s, &mut st).unwrap();
     let peak = rows.iter().map(|r| r.peak_force_n()).fold(0.0, f64::max);
     assert!(peak > 1.0, "peak force {peak} N is implausibly small");
 

@@ -196,19 +196,11 @@ fn gpu_is_identical_run_to_run() {
     let s = common::default_scene_until(0.3);
     let run = || {
         let mut g = GpuStepper::new(ctx.clone(), Model::from_scene(&s).unwrap()).unwrap();
-        let mut rows = Vec::new();
-        rheotouch::run::run_scene(
-            &s,
-            &mut g,
-            false,
-            None,
-            |_, _| Ok(()),
-            |smp| {
-                rows.push(rheotouch::output::csv_out::row(smp));
-                Ok(())
-            },
-        )
-        .unwrap();
+        let (samples, _) = rheotouch::run::record_samples(&s, &mut g).unwrap();
+        let rows: Vec<Vec<f64>> = samples
+            .iter()
+            .map(rheotouch::output::csv_out::row)
+            .collect();
         (rows, g.positions_m())
     };
     let (r1, p1) = run();

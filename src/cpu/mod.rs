@@ -131,13 +131,7 @@ impl CpuStepper {
             .unwrap_or(0);
         let stride = pad + n + pad;
         let tools = model.plates.len();
-        let extent = model
-            .lattice
-            .rest_m
-            .last()
-            .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
-            .unwrap_or(0.0)
-            .max(model.lattice.spacing_m.iter().cloned().fold(0.0, f64::max));
+        let extent = model.lattice.extent_m();
         let lat = &model.lattice;
         let not_links = (0..f)
             .map(|o| {

@@ -375,12 +375,7 @@ impl GpuStepper {
             ))
         })?;
         ctx.take_error()?;
-        let extent = model
-            .lattice
-            .rest_m
-            .last()
-            .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
-            .unwrap_or(0.0);
+        let extent = model.lattice.extent_m();
         let tools = model.plates.len();
         let mut s = GpuStepper {
             limits: HealthLimits::new(extent, model.h_s),

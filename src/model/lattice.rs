@@ -260,6 +260,15 @@ impl Lattice {
         out
     }
 
+    /// The object's size, m: the diagonal of its rest box (at least the largest spacing).
+    /// Divergence limits are stated in multiples of it.
+    pub fn extent_m(&self) -> f64 {
+        let r = self.rest_m.last().copied().unwrap_or([0.0; 3]);
+        (r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+            .sqrt()
+            .max(self.spacing_m.iter().cloned().fold(0.0, f64::max))
+    }
+
     /// Geometric mean of the spacings along axes with divisions, m (used to derive
     /// per-link parameters from moduli).
     pub fn mean_spacing_m(&self) -> f64 {
