@@ -82,6 +82,15 @@ pub enum Error {
     #[error("GPU error: {0}")]
     Gpu(String),
 
+    /// A tool's mesh file cannot be used (not STL, broken, not watertight).
+    #[error("tool mesh {path}: {message}")]
+    Mesh {
+        /// The mesh file.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
+
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

@@ -65,9 +65,64 @@ impl Track {
     }
 }
 
+/// A validated orientation track: `[t, w, x, y, z]` quaternion keys (tool frame to world),
+/// normalised, interpolated by slerp (the shorter way), held before the first key and
+/// after the last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrientationTrack {
+    times_s: Vec<f64>,
+    values: Vec<glam::DQuat>,
+}
+
+impl OrientationTrack {
+    /// From `[t, w, x, y, z]` rows (validated: non-empty, finite, increasing, non-zero).
+    pub fn new(rows: &[[f64; 5]]) -> Self {
+        OrientationTrack {
+            times_s: rows.iter().map(|r| r[0]).collect(),
+            values: rows
+                .iter()
+                .map(|r| glam::DQuat::from_xyzw(r[2], r[3], r[4], r[1]).normalize())
+                .collect(),
+        }
+    }
+
+    /// No rotation, for all time.
+    pub fn identity() -> Self {
+        OrientationTrack {
+            times_s: vec![0.0],
+            values: vec![glam::DQuat::IDENTITY],
+        }
+    }
+
+    /// The orientation at `t_s` (s).
+    pub fn at(&self, t_s: f64) -> glam::DQuat {
+        let n = self.times_s.len();
+        if t_s <= self.times_s[0] {
+            return self.values[0];
+        }
+        if t_s >= self.times_s[n - 1] {
+            return self.values[n - 1];
+        }
+        let j = self.times_s.partition_point(|&k| k <= t_s);
+        let (t0, t1) = (self.times_s[j - 1], self.times_s[j]);
+        self.values[j - 1].slerp(self.values[j], (t_s - t0) / (t1 - t0))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn orientation_slerps() {
+        let half = std::f64::consts::FRAC_1_SQRT_2;
+        let t = OrientationTrack::new(&[[0.0, 1.0, 0.0, 0.0, 0.0], [1.0, half, 0.0, 0.0, half]]);
+        let q = t.at(0.5);
+        let x = q * glam::DVec3::X;
+        let a = std::f64::consts::FRAC_PI_4;
+        assert!((x - glam::DVec3::new(a.cos(), a.sin(), 0.0)).length() < 1e-12);
+        assert_eq!(t.at(5.0), t.at(1.0));
+    }
 
     #[test]
     fn interpolates_and_holds() {

@@ -321,7 +321,7 @@ fn run(args: RunArgs) -> Result<()> {
             if let Some(c) = csv.as_mut() {
                 c.write(s)?;
             }
-            record.push(csv_out::row(s));
+            record.push(csv_out::row(&scene, s));
             Ok(())
         },
     );

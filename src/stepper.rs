@@ -12,8 +12,12 @@ pub struct Sample {
     pub step: u64,
     /// Force the object exerts on each tool, N (what a force sensor on the tool reads).
     pub tool_force_n: Vec<[f64; 3]>,
-    /// Each tool's penetration measure: for `nodes` penalty the deepest node's depth, m.
+    /// Each tool's penetration measure: the deepest node's depth (m) for the `nodes`
+    /// penalty, the depth (m) for `distance`, the overlap volume (m^3) for `volume`.
     pub tool_penetration: Vec<f64>,
+    /// Each tool's contact point (`distance`) or overlap centroid (`volume`), m; `None`
+    /// without contact and for plates.
+    pub tool_point_m: Vec<Option<[f64; 3]>>,
     /// Force the object exerts on each constraint's support, N: the sum over the
     /// constrained nodes of every force acting on them (links, tools, floor, gravity).
     pub constraint_force_n: Vec<[f64; 3]>,

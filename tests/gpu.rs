@@ -199,7 +199,7 @@ fn gpu_is_identical_run_to_run() {
         let (samples, _) = rheotouch::run::record_samples(&s, &mut g).unwrap();
         let rows: Vec<Vec<f64>> = samples
             .iter()
-            .map(rheotouch::output::csv_out::row)
+            .map(|x| rheotouch::output::csv_out::row(&s, x))
             .collect();
         (rows, g.positions_m())
     };

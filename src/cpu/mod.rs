@@ -25,10 +25,15 @@ use std::collections::VecDeque;
 
 use rayon::prelude::*;
 
-use crate::contact::plane_penalty;
+use glam::DVec3;
+
+use crate::contact::distance::DistanceProxy;
+use crate::contact::geom::NodeField;
+use crate::contact::volume::{self, VolumeState};
+use crate::contact::{ContactResult, ToolPose, plane_penalty};
 use crate::error::{Error, Result};
 use crate::model::lattice::SURFACE_BIT;
-use crate::model::{LinkCoeffs, Model};
+use crate::model::{ContactKind, LinkCoeffs, Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
 type Vec3 = [f64; 3];
@@ -103,9 +108,13 @@ pub struct CpuStepper {
     not_links: Vec<Vec<u32>>,
     /// Node mass, kg.
     mass_kg: Vec<f64>,
+    /// Plate positions (m) and velocities (m/s) at the current time.
     tool_pos_m: Vec<Vec3>,
     tool_vel_m_s: Vec<Vec3>,
+    /// Externally set poses, in scene tool order.
     tool_override: Vec<Option<ToolState>>,
+    /// Distance and volume tools' state.
+    contact: CpuContact,
     step: u64,
     /// Link forces hold the forces at the current time.
     forces_current: bool,
@@ -131,6 +140,7 @@ impl CpuStepper {
             .unwrap_or(0);
         let stride = pad + n + pad;
         let tools = model.plates.len();
+        let contact = CpuContact::new(&model);
         let extent = model.lattice.extent_m();
         let lat = &model.lattice;
         let not_links = (0..f)
@@ -153,7 +163,8 @@ impl CpuStepper {
             mass_kg: model.lattice.mass_kg.clone(),
             tool_pos_m: vec![[0.0; 3]; tools],
             tool_vel_m_s: vec![[0.0; 3]; tools],
-            tool_override: vec![None; tools],
+            tool_override: vec![None; model.tool_count()],
+            contact,
             step: 0,
             forces_current: false,
             ext_current: true,
@@ -206,6 +217,24 @@ impl CpuStepper {
         self.constraint_kinematics();
         self.forces_current = false;
         self.ext_current = true;
+        self.contact.max_disp_m = disp_m
+            .iter()
+            .map(|u| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt())
+            .fold(0.0, f64::max);
+    }
+
+    /// Constrained nodes' prescribed displacements count towards the largest displacement
+    /// (the node kernel integrated them before they were overwritten).
+    fn note_constraint_reach(&mut self) {
+        if self.model.contact_tools.is_empty() {
+            return;
+        }
+        let t = self.time_s();
+        for c in &self.model.constraints {
+            let d = c.track.at(t);
+            let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            self.contact.max_disp_m = self.contact.max_disp_m.max(r);
+        }
     }
 
     /// Kinetic energy plus the energy stored in the Voigt springs, J.
@@ -256,14 +285,121 @@ impl CpuStepper {
     fn tool_kinematics(&mut self) {
         let t = self.time_s();
         let h = self.model.h_s;
-        for (i, p) in self.model.plates.iter().enumerate() {
-            let (pos, vel) = match self.tool_override[i] {
-                Some(s) => (s.position_m, s.velocity_m_s),
-                None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
-            };
-            self.tool_pos_m[i] = pos;
-            self.tool_vel_m_s[i] = vel;
+        for (k, slot) in self.model.tool_slots.iter().enumerate() {
+            let over = self.tool_override[k];
+            match *slot {
+                ToolSlot::Plate(i) => {
+                    let p = &self.model.plates[i];
+                    let (pos, vel) = match over {
+                        Some(s) => (s.position_m, s.velocity_m_s),
+                        None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
+                    };
+                    self.tool_pos_m[i] = pos;
+                    self.tool_vel_m_s[i] = vel;
+                }
+                ToolSlot::Contact(i) => {
+                    let mut pose = self.model.contact_tools[i].pose_at(t, h);
+                    if let Some(s) = over {
+                        pose.position_m = DVec3::from_array(s.position_m);
+                        pose.velocity_m_s = DVec3::from_array(s.velocity_m_s);
+                    }
+                    self.contact.poses[i] = pose;
+                }
+            }
         }
+    }
+
+    /// The distance and volume tools' contact at the current time (the CPU twin of
+    /// `voxel_overlap.wgsl` and `contact_force.wgsl`): results per tool, and the reactions
+    /// spread over the nodes in `contact.extra`, tool by tool.
+    fn contact_eval(&mut self) {
+        if self.model.contact_tools.is_empty() {
+            return;
+        }
+        let c = &mut self.contact;
+        for &n in &c.extra_touched {
+            c.extra.set(n as usize, [0.0; 3]);
+        }
+        c.extra_touched.clear();
+        let Some(grid) = self.model.grid else {
+            return;
+        };
+        let field = CpuField {
+            rest: &self.model.lattice.rest_m,
+            disp: &self.disp,
+            vel: &self.vel,
+        };
+        for (j, tool) in self.model.contact_tools.iter().enumerate() {
+            let pose = c.poses[j];
+            c.results[j] = ContactResult::default();
+            match &tool.kind {
+                ContactKind::Distance => {
+                    let Some(hit) = c.proxies[j].update(&grid, &field, pose.position_m) else {
+                        continue;
+                    };
+                    let f = hit.force_on_object_n(&field, pose.velocity_m_s, tool.lambda, tool.mu);
+                    for k in 0..4 {
+                        c.add_extra(hit.corners[k], hit.weights[k] * f);
+                    }
+                    c.results[j] = ContactResult {
+                        force_on_object_n: f,
+                        penetration: hit.depth_m,
+                        point_m: Some(hit.surface_point_m),
+                    };
+                }
+                ContactKind::Volume(vox) => {
+                    let bounds = volume::world_bounds(tool.shape.half_extents_m(), &pose);
+                    let sums = if volume::may_touch(&grid, bounds, c.max_disp_m) {
+                        volume::voxel_pass(&grid, &field, vox, &pose, &mut c.node_w, &mut c.touched)
+                    } else {
+                        Default::default()
+                    };
+                    let hit = c.vstates[j].finalize(
+                        &grid,
+                        &field,
+                        vox,
+                        &pose,
+                        &sums,
+                        tool.lambda,
+                        tool.mu,
+                    );
+                    let touched = std::mem::take(&mut c.touched);
+                    for &n in &touched {
+                        let w = std::mem::take(&mut c.node_w[n as usize]);
+                        if let Some(h) = &hit {
+                            c.add_extra(n as usize, w * h.per_voxel_n);
+                        }
+                    }
+                    c.touched = touched;
+                    c.touched.clear();
+                    if let Some(h) = hit {
+                        c.results[j] = ContactResult {
+                            force_on_object_n: h.force_on_object_n,
+                            penetration: h.volume_m3,
+                            point_m: Some(h.centroid_m),
+                        };
+                    }
+                }
+            }
+        }
+    }
+
+    /// The latest contact results of the distance and volume tools, in their order.
+    pub fn contact_results(&self) -> &[ContactResult] {
+        &self.contact.results
+    }
+
+    /// The contact force each node receives from the distance and volume tools, N.
+    pub fn contact_node_forces_n(&self) -> Vec<Vec3> {
+        (0..self.model.lattice.node_count())
+            .map(|i| {
+                if self.contact.extra.x.is_empty() {
+                    [0.0; 3]
+                } else {
+                    self.contact.extra.get(i)
+                }
+            })
+            .collect()
     }
 
     /// Kernel 1 over every link plane; `advance` first brings the stored Voigt extensions
@@ -351,6 +487,7 @@ impl CpuStepper {
             mass: &self.mass_kg,
             tool_pos: &self.tool_pos_m,
             tool_vel: &self.tool_vel_m_s,
+            extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
         };
         let d = &mut self.disp;
         let v = &mut self.vel;
@@ -363,14 +500,18 @@ impl CpuStepper {
                 .zip(v.z.chunks_mut(CHUNK))
                 .enumerate()
                 .map(|(k, (((((ux, uy), uz), vx), vy), vz))| (k * CHUNK, [ux, uy, uz, vx, vy, vz]));
-        if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
-            chunks.for_each(|(i0, s)| nodes_chunk(&ctx, i0, s));
+        let max_u2 = if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
+            chunks
+                .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
+                .fold(0.0, f64::max)
         } else {
             chunks
                 .collect::<Vec<_>>()
                 .into_par_iter()
-                .for_each(|(i0, s)| nodes_chunk(&ctx, i0, s));
-        }
+                .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
+                .reduce(|| 0.0, f64::max)
+        };
+        self.contact.max_disp_m = max_u2.sqrt();
     }
 
     /// One full step; with `sample`, the forces at the step's start are queued.
@@ -378,6 +519,7 @@ impl CpuStepper {
         self.tool_kinematics();
         self.links(!self.ext_current);
         self.ext_current = false;
+        self.contact_eval();
         if sample {
             self.sample_now()?;
         }
@@ -385,6 +527,7 @@ impl CpuStepper {
         self.step += 1;
         self.forces_current = false;
         self.constraint_kinematics();
+        self.note_constraint_reach();
         Ok(())
     }
 
@@ -398,6 +541,7 @@ impl CpuStepper {
             step: self.step,
             ..Sample::default()
         };
+        let mut plate_force = Vec::with_capacity(self.model.plates.len());
         for (ti, p) in self.model.plates.iter().enumerate() {
             let mut total = [0.0; 3];
             let mut deepest = 0.0f64;
@@ -417,8 +561,23 @@ impl CpuStepper {
                     deepest = deepest.max(depth);
                 }
             }
-            s.tool_force_n.push([-total[0], -total[1], -total[2]]);
-            s.tool_penetration.push(deepest);
+            plate_force.push(([-total[0], -total[1], -total[2]], deepest));
+        }
+        for slot in &self.model.tool_slots {
+            let (f, pen, point) = match *slot {
+                ToolSlot::Plate(i) => (plate_force[i].0, plate_force[i].1, None),
+                ToolSlot::Contact(i) => {
+                    let r = &self.contact.results[i];
+                    (
+                        (-r.force_on_object_n).to_array(),
+                        r.penetration,
+                        r.point_m.map(|p| p.to_array()),
+                    )
+                }
+            };
+            s.tool_force_n.push(f);
+            s.tool_penetration.push(pen);
+            s.tool_point_m.push(point);
         }
         let ctx = NodeCtx {
             model: &self.model,
@@ -428,6 +587,7 @@ impl CpuStepper {
             mass: &self.mass_kg,
             tool_pos: &self.tool_pos_m,
             tool_vel: &self.tool_vel_m_s,
+            extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
         };
         for c in &self.model.constraints {
             let mut f = [0.0; 3];
@@ -616,6 +776,8 @@ struct NodeCtx<'a> {
     mass: &'a [f64],
     tool_pos: &'a [Vec3],
     tool_vel: &'a [Vec3],
+    /// Reactions of the distance and volume tools per node, when the scene has any.
+    extra: Option<&'a Planes3>,
 }
 
 impl NodeCtx<'_> {
@@ -662,6 +824,9 @@ impl NodeCtx<'_> {
         if lat.node_mask[i] & SURFACE_BIT != 0 && self.model.has_contact() {
             acc = add(acc, self.contact(add(lat.rest_m[i], disp), vel));
         }
+        if let Some(extra) = self.extra {
+            acc = add(acc, extra.get(i));
+        }
         if let Some(g) = self.model.gravity {
             let m = self.mass[i];
             acc = add(acc, [m * g[0], m * g[1], m * g[2]]);
@@ -670,14 +835,14 @@ impl NodeCtx<'_> {
     }
 }
 
-/// [`nodes_chunk_body`] with AVX2 where the processor has it (same IEEE operations).
-fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
+/// [`nodes_chunk_body`] with AVX2 where the processor has it (same IEEE operations);
+/// returns the chunk's largest squared displacement, m^2.
+fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor supports AVX2, checked just above.
-            unsafe { nodes_chunk_avx2(ctx, i0, s) };
-            return;
+            return unsafe { nodes_chunk_avx2(ctx, i0, s) };
         }
     }
     nodes_chunk_body(ctx, i0, s)
@@ -685,15 +850,15 @@ fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
+unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
     nodes_chunk_body(ctx, i0, s)
 }
 
 /// Kernel 3 on nodes `i0..i0 + len`: gather (vectorised over the chunk, plane by plane),
 /// contact, gravity, symplectic Euler. Constrained nodes are integrated too and then
-/// overwritten by their prescribed state.
+/// overwritten by their prescribed state. Returns the largest squared displacement, m^2.
 #[inline(always)]
-fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
+fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
     let [ux, uy, uz, vx, vy, vz] = s;
     let n = ux.len();
     let lat = &ctx.model.lattice;
@@ -725,6 +890,14 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
             }
         }
     }
+    if let Some(extra) = ctx.extra {
+        let [ex, ey, ez] = extra.run(i0, n);
+        for j in 0..n {
+            ax[j] += ex[j];
+            ay[j] += ey[j];
+            az[j] += ez[j];
+        }
+    }
     let m = &ctx.mass[i0..i0 + n];
     if let Some(g) = ctx.model.gravity {
         for j in 0..n {
@@ -743,11 +916,88 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) {
         uy[j] += h * vy[j];
         uz[j] += h * vz[j];
     }
+    let mut max_u2 = 0.0f64;
+    for j in 0..n {
+        max_u2 = max_u2.max(ux[j] * ux[j] + uy[j] * uy[j] + uz[j] * uz[j]);
+    }
+    max_u2
 }
 
 #[inline]
 fn add(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+/// The deformed lattice as the contact code sees it.
+struct CpuField<'a> {
+    rest: &'a [Vec3],
+    disp: &'a Planes3,
+    vel: &'a Planes3,
+}
+
+impl NodeField for CpuField<'_> {
+    #[inline]
+    fn pos(&self, i: usize) -> DVec3 {
+        DVec3::from_array(self.rest[i]) + DVec3::from_array(self.disp.get(i))
+    }
+
+    #[inline]
+    fn vel(&self, i: usize) -> DVec3 {
+        DVec3::from_array(self.vel.get(i))
+    }
+}
+
+/// State of the distance and volume tools on the CPU.
+#[derive(Debug, Clone)]
+struct CpuContact {
+    /// Pose of each contact tool at the current time.
+    poses: Vec<ToolPose>,
+    proxies: Vec<DistanceProxy>,
+    vstates: Vec<VolumeState>,
+    results: Vec<ContactResult>,
+    /// Contact force on each node from these tools, N (dense; zero but where touched).
+    extra: Planes3,
+    extra_touched: Vec<u32>,
+    /// Per node, the sum of the current volume tool's voxel weights.
+    node_w: Vec<f64>,
+    touched: Vec<u32>,
+    /// Largest node displacement from rest, m (after the last step).
+    max_disp_m: f64,
+}
+
+impl CpuContact {
+    fn new(model: &Model) -> CpuContact {
+        let nt = model.contact_tools.len();
+        let n = if nt > 0 {
+            model.lattice.node_count()
+        } else {
+            0
+        };
+        CpuContact {
+            poses: model
+                .contact_tools
+                .iter()
+                .map(|t| t.pose_at(0.0, model.h_s))
+                .collect(),
+            proxies: vec![DistanceProxy::default(); nt],
+            vstates: vec![VolumeState::default(); nt],
+            results: vec![ContactResult::default(); nt],
+            extra: Planes3::zeros(n),
+            extra_touched: Vec::new(),
+            node_w: vec![0.0; n],
+            touched: Vec::new(),
+            max_disp_m: 0.0,
+        }
+    }
+
+    fn add_extra(&mut self, n: usize, f: DVec3) {
+        let old = self.extra.get(n);
+        if old == [0.0; 3] {
+            self.extra_touched.push(n as u32);
+        }
+        self.extra
+            .set(n, [old[0] + f.x, old[1] + f.y, old[2] + f.z]);
+    }
 }
 
 impl Stepper for CpuStepper {
@@ -787,6 +1037,7 @@ impl Stepper for CpuStepper {
                 self.tool_kinematics();
                 self.links(!self.ext_current);
                 self.ext_current = true;
+                self.contact_eval();
                 self.forces_current = true;
             }
             return self.sample_now();

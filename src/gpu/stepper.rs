@@ -312,6 +312,12 @@ pub fn check_scene(ctx: &GpuContext, scene: &crate::Scene) -> Result<()> {
 }
 
 fn check_model(ctx: &GpuContext, model: &Model) -> Result<()> {
+    if !model.contact_tools.is_empty() {
+        return Err(Error::invalid(
+            "tool",
+            "the GPU backend does not run distance or volume tools yet: use --backend cpu",
+        ));
+    }
     let lat = &model.lattice;
     debug_assert!(lat.slots_per_node() <= MAX_OFFSETS);
     check_fits(
@@ -635,6 +641,7 @@ impl GpuStepper {
             step,
             tool_force_n: (0..nt).map(|t| [-at(t, 0), -at(t, 1), -at(t, 2)]).collect(),
             tool_penetration: (0..nt).map(|t| at(t, 3)).collect(),
+            tool_point_m: vec![None; nt],
             constraint_force_n: (0..nc)
                 .map(|c| [at(nt + c, 0), at(nt + c, 1), at(nt + c, 2)])
                 .collect(),

@@ -63,11 +63,14 @@ pub fn with_params(scene: &Scene, p: &[f64; 6]) -> Scene {
 pub fn simulate(scene: &Scene, tool: usize, until_s: f64) -> Result<(Vec<f64>, Vec<f64>)> {
     let mut s = scene.clone();
     s.simulation.duration = until_s;
-    let normal = match s.tools.get(tool).map(|t| &t.shape) {
-        Some(crate::scene::ShapeSpec::Plate { normal }) => {
-            let l = (normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]).sqrt();
-            normal.map(|c| c / l)
-        }
+    let normal = match s.tools.get(tool) {
+        Some(t) => t.push_direction().ok_or_else(|| {
+            Error::invalid(
+                format!("tool[{tool}] ({})", t.name),
+                "identification needs a tool that pushes along a direction: a plate, or a \
+                 tool whose keyframes move",
+            )
+        })?,
         None => {
             return Err(Error::invalid(
                 "tool",

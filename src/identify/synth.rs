@@ -65,8 +65,8 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
     let until = o.until_s.unwrap_or(scene.simulation.duration);
     let (ts, fs) = simulate(scene, o.tool, until)?;
     let tool = &scene.tools[o.tool];
-    let crate::scene::ShapeSpec::Plate { normal } = tool.shape;
-    let l = (normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]).sqrt();
+    let normal = tool.push_direction().unwrap_or([1.0, 0.0, 0.0]);
+    let l = 1.0;
     let track = crate::keyframes::Track::new(&tool.keyframes);
     let p0 = track.at(0.0);
     let mut noise = Noise(o.seed);

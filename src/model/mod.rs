@@ -8,9 +8,16 @@ pub mod stability;
 pub use lattice::Lattice;
 pub use link::{LinkCoeffs, LinkParams, three_element_step};
 
+use std::sync::Arc;
+
+use glam::DVec3;
+
+use crate::contact::ToolPose;
+use crate::contact::geom::Grid;
+use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape, ToolVoxels};
 use crate::error::{Error, Result};
-use crate::keyframes::Track;
-use crate::scene::{ConstraintKind, NodeSelector, Scene, ShapeSpec};
+use crate::keyframes::{OrientationTrack, Track};
+use crate::scene::{ConstraintKind, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec};
 
 /// Neighbourhood factor `beta` such that a cubic lattice with equal per-link springs `k`
 /// and spacing `h` has the uniaxial Young's modulus `E = beta * k / h` (derived from the
@@ -49,6 +56,63 @@ pub struct Plate {
     pub mu: f64,
 }
 
+/// How a [`ContactTool`] computes its penalty.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ContactKind {
+    /// The distance penalty (the tool is a point).
+    Distance,
+    /// The volume penalty with the tool's voxels.
+    Volume(Arc<ToolVoxels>),
+}
+
+/// A rigid tool with the distance or volume penalty, ready to apply.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactTool {
+    /// Name from the scene.
+    pub name: String,
+    /// Its shape, in its own frame.
+    pub shape: Shape,
+    /// Penalty method and its data.
+    pub kind: ContactKind,
+    /// Position of the shape's centre over time, m.
+    pub track: Track,
+    /// Orientation over time.
+    pub orientation: OrientationTrack,
+    /// Penalty stiffness: N/m (distance) or N/m^3 (volume).
+    pub lambda: f64,
+    /// Penalty damping, N*s/m.
+    pub mu: f64,
+}
+
+impl ContactTool {
+    /// The keyframed pose at `t_s`, with the chord velocity over the step `h_s` (s) that
+    /// ended there (symplectic Euler's velocity).
+    pub fn pose_at(&self, t_s: f64, h_s: f64) -> ToolPose {
+        ToolPose {
+            position_m: DVec3::from_array(self.track.at(t_s)),
+            velocity_m_s: DVec3::from_array(self.track.chord_velocity(t_s - h_s, h_s)),
+            rotation: self.orientation.at(t_s),
+        }
+    }
+
+    /// The voxels of a volume tool.
+    pub fn voxels(&self) -> Option<&ToolVoxels> {
+        match &self.kind {
+            ContactKind::Volume(v) => Some(v),
+            ContactKind::Distance => None,
+        }
+    }
+}
+
+/// Where a scene tool lives in the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ToolSlot {
+    /// `Model::plates[i]`.
+    Plate(usize),
+    /// `Model::contact_tools[i]`.
+    Contact(usize),
+}
+
 /// A static floor plane.
 #[derive(Debug, Clone)]
 pub struct Floor {
@@ -73,8 +137,14 @@ pub struct Model {
     pub coeffs: LinkCoeffs,
     /// Constraints in scene order.
     pub constraints: Vec<Constraint>,
-    /// Plate tools in scene order.
+    /// Plate tools (penalty `nodes`) in scene order.
     pub plates: Vec<Plate>,
+    /// Distance and volume tools in scene order.
+    pub contact_tools: Vec<ContactTool>,
+    /// Per scene tool, where it went.
+    pub tool_slots: Vec<ToolSlot>,
+    /// The lattice's grid, for contact (`None` for flat and line lattices).
+    pub grid: Option<Grid>,
     /// Optional floor.
     pub floor: Option<Floor>,
     /// Gravity, m/s^2, when on.
@@ -150,20 +220,24 @@ impl Model {
                 track,
             });
         }
-        let plates = scene
-            .tools
-            .iter()
-            .map(|t| {
-                let ShapeSpec::Plate { normal } = t.shape;
-                Plate {
+        let mut plates = Vec::new();
+        let mut contact_tools = Vec::new();
+        let mut tool_slots = Vec::new();
+        for (i, t) in scene.tools.iter().enumerate() {
+            if let ShapeSpec::Plate { normal } = t.shape {
+                tool_slots.push(ToolSlot::Plate(plates.len()));
+                plates.push(Plate {
                     name: t.name.clone(),
                     normal: normalise(normal),
                     track: Track::new(&t.keyframes),
                     lambda: t.lambda,
                     mu: t.mu,
-                }
-            })
-            .collect();
+                });
+            } else {
+                tool_slots.push(ToolSlot::Contact(contact_tools.len()));
+                contact_tools.push(contact_tool(scene, i, t)?);
+            }
+        }
         let floor = scene.floor.as_ref().map(|f| Floor {
             point: f.point,
             normal: normalise(f.normal),
@@ -171,11 +245,14 @@ impl Model {
             mu: f.mu,
         });
         Ok(Model {
+            grid: Grid::of(&lattice),
             lattice,
             coeffs: LinkCoeffs::new(&params, scene.step_s()),
             params,
             constraints,
             plates,
+            contact_tools,
+            tool_slots,
             floor,
             gravity: scene.simulation.gravity.acceleration(),
             h_s: scene.step_s(),
@@ -185,10 +262,100 @@ impl Model {
 }
 
 impl Model {
-    /// Whether any contact (a tool or the floor) acts on the surface nodes.
+    /// Whether any node-wise contact (a plate or the floor) acts on the surface nodes.
     pub fn has_contact(&self) -> bool {
         !self.plates.is_empty() || self.floor.is_some()
     }
+
+    /// Number of tools in the scene (plates and contact tools).
+    pub fn tool_count(&self) -> usize {
+        self.tool_slots.len()
+    }
+
+    /// Scene-order names of the tools.
+    pub fn tool_names(&self) -> Vec<&str> {
+        self.tool_slots
+            .iter()
+            .map(|s| match *s {
+                ToolSlot::Plate(i) => self.plates[i].name.as_str(),
+                ToolSlot::Contact(i) => self.contact_tools[i].name.as_str(),
+            })
+            .collect()
+    }
+}
+
+/// Builds scene tool `i` (a distance or volume tool): its shape (loading a mesh) and, for
+/// the volume penalty, its voxels, refusing a voxel edge that gives no voxel or too many.
+fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
+    let field = format!("tool[{i}] ({})", t.name);
+    let shape = match &t.shape {
+        ShapeSpec::Plate { .. } => unreachable!("plates are built apart"),
+        ShapeSpec::Point => Shape::Point,
+        ShapeSpec::Box { size } => Shape::Box {
+            half_m: 0.5 * DVec3::from_array(*size),
+        },
+        ShapeSpec::Sphere { radius } => Shape::Sphere { radius_m: *radius },
+        ShapeSpec::Capsule { radius, length } => Shape::Capsule {
+            radius_m: *radius,
+            half_length_m: 0.5 * length,
+        },
+        ShapeSpec::Mesh { path, scale } => {
+            let mesh =
+                crate::contact::mesh::load_stl(&scene.resolve_path(path), scale.unwrap_or(1.0))?;
+            Shape::Mesh(Arc::new(mesh))
+        }
+    };
+    let kind = match t.penalty {
+        PenaltyKind::Volume => {
+            let voxel = t.voxel.unwrap_or(f64::NAN);
+            let dims = shape.voxel_dims(voxel);
+            let total = dims.iter().fold(1u64, |a, &d| a.saturating_mul(d));
+            if total > MAX_TOOL_VOXELS || dims.iter().any(|&d| d > MAX_VOXELS_PER_AXIS) {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!(
+                        "{voxel} m gives a {}x{}x{} voxel grid, over the limit of {MAX_TOOL_VOXELS} \
+                         voxels ({MAX_VOXELS_PER_AXIS} per axis): use a larger voxel",
+                        dims[0], dims[1], dims[2]
+                    ),
+                ));
+            }
+            if let Shape::Mesh(m) = &shape
+                && (m.triangles.len() as u64).saturating_mul(total) > 20_000_000_000
+            {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!(
+                        "voxelising {} triangles into {total} voxels is too slow: use a larger \
+                         voxel or a simpler mesh",
+                        m.triangles.len()
+                    ),
+                ));
+            }
+            let voxels = shape.voxelise(voxel);
+            if voxels.voxels.is_empty() {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!("{voxel} m is too coarse: no voxel centre falls inside the tool"),
+                ));
+            }
+            ContactKind::Volume(Arc::new(voxels))
+        }
+        _ => ContactKind::Distance,
+    };
+    Ok(ContactTool {
+        name: t.name.clone(),
+        shape,
+        kind,
+        track: Track::new(&t.keyframes),
+        orientation: t
+            .orientation
+            .as_deref()
+            .map(OrientationTrack::new)
+            .unwrap_or_else(OrientationTrack::identity),
+        lambda: t.lambda,
+        mu: t.mu,
+    })
 }
 
 fn normalise(n: [f64; 3]) -> [f64; 3] {

@@ -36,6 +36,10 @@ pub struct Scene {
     /// Output sampling.
     #[serde(default)]
     pub output: OutputSpec,
+    /// The folder relative file paths in the scene (tool meshes) are taken from: the scene
+    /// file's folder, or the working directory for a scene given as text.
+    #[serde(skip)]
+    pub base_dir: Option<std::path::PathBuf>,
 }
 
 /// `[object]`: a box from the origin to `size`, split into `divisions` intervals.
@@ -144,24 +148,76 @@ pub struct ConstraintSpec {
     pub keyframes: Option<Vec<[f64; 4]>>,
 }
 
-/// A tool's rigid shape.
+/// A tool's rigid shape. The keyframed position is the shape's centre (for `point`, the
+/// point; for `mesh`, the centre of its bounding box).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum ShapeSpec {
     /// An infinite flat plate through the keyframed point. `normal` points from the plate
-    /// into the object: the direction in which the plate pushes.
+    /// into the object: the direction in which the plate pushes. Penalty `nodes`.
     Plate {
         /// Plate normal (any length but zero; normalised on load).
         normal: [f64; 3],
     },
+    /// A point: the distance penalty's contact point. Penalty `distance`.
+    Point,
+    /// A box (the paper's square prism), edges `size` (m) along its local axes. Penalty
+    /// `volume`.
+    Box {
+        /// Edge lengths, m.
+        size: [f64; 3],
+    },
+    /// A ball. Penalty `volume`.
+    Sphere {
+        /// Radius, m.
+        radius: f64,
+    },
+    /// A capsule along its local z axis: a cylinder of `length` (m, between the two
+    /// hemispheres' centres) capped by hemispheres of `radius` (m). Penalty `volume`.
+    Capsule {
+        /// Radius, m.
+        radius: f64,
+        /// Distance between the hemispheres' centres, m (0 makes a sphere).
+        length: f64,
+    },
+    /// A closed triangle mesh from an STL file (binary or ASCII), relative paths taken
+    /// from the scene file's folder. Penalty `volume`.
+    Mesh {
+        /// The STL file.
+        path: String,
+        /// Metres per file unit (STL has none): 1 for metres (default), 0.001 for mm.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        scale: Option<f64>,
+    },
 }
 
-/// How a tool's contact force is computed.
+impl ShapeSpec {
+    /// The shape's `kind` as written in scenes.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ShapeSpec::Plate { .. } => "plate",
+            ShapeSpec::Point => "point",
+            ShapeSpec::Box { .. } => "box",
+            ShapeSpec::Sphere { .. } => "sphere",
+            ShapeSpec::Capsule { .. } => "capsule",
+            ShapeSpec::Mesh { .. } => "mesh",
+        }
+    }
+}
+
+/// How a tool's contact force is computed (PAPER.md equation 4 in every case).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PenaltyKind {
-    /// Node-wise: each surface node past the tool gets `lambda * depth + mu * speed`.
+    /// Node-wise (plates): each surface node past the plate gets `lambda * depth + mu *
+    /// speed`; `lambda` N/m and `mu` N*s/m per node.
     Nodes,
+    /// The tool is a point: `lambda * depth + mu * speed` below the face it entered
+    /// through, spread bilinearly over that face's corners; `lambda` N/m, `mu` N*s/m.
+    Distance,
+    /// `lambda * V + mu * speed` with `V` the overlap volume by voxels, spread trilinearly
+    /// over the overlapped cells' corners; `lambda` N/m^3, `mu` N*s/m.
+    Volume,
 }
 
 /// `[[tool]]`: a kinematic rigid tool.
@@ -174,12 +230,37 @@ pub struct ToolSpec {
     pub shape: ShapeSpec,
     /// `[t s, x m, y m, z m]` rows: the tool's reference point, piecewise linear.
     pub keyframes: Vec<[f64; 4]>,
+    /// Optional `[t s, w, x, y, z]` rows: the orientation quaternion (tool frame to world,
+    /// normalised on load), interpolated by slerp. Not for plates (they have a normal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<Vec<[f64; 5]>>,
     /// Penalty method.
     pub penalty: PenaltyKind,
-    /// Penalty stiffness, N/m (per node for `nodes`).
+    /// Penalty stiffness: N/m (per node for `nodes`), N/m^3 for `volume`.
     pub lambda: f64,
     /// Penalty damping, N*s/m (per node for `nodes`).
     pub mu: f64,
+    /// Voxel edge of the volume penalty, m (required for `volume`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub voxel: Option<f64>,
+}
+
+impl ToolSpec {
+    /// The unit direction the tool pushes in: a plate's normal, otherwise the direction of
+    /// its first keyframed move; `None` for a tool that never moves.
+    pub fn push_direction(&self) -> Option<[f64; 3]> {
+        let unit = |v: [f64; 3]| {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            (l > 0.0).then(|| v.map(|c| c / l))
+        };
+        if let ShapeSpec::Plate { normal } = self.shape {
+            return unit(normal);
+        }
+        let k0 = self.keyframes.first()?;
+        self.keyframes
+            .iter()
+            .find_map(|k| unit([k[1] - k0[1], k[2] - k0[2], k[3] - k0[3]]))
+    }
 }
 
 /// `[floor]`: a rigid plane with penalty contact and friction-free sliding.
@@ -281,13 +362,24 @@ impl Scene {
     /// Reads, parses and validates a scene file.
     pub fn from_path(path: &std::path::Path) -> Result<Scene> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Scene::from_toml_str(&text, &path.display().to_string())
+        let mut scene = Scene::from_toml_str(&text, &path.display().to_string())?;
+        scene.base_dir = path.parent().map(|p| p.to_path_buf());
+        Ok(scene)
     }
 
     /// The embedded default scene.
     pub fn default_scene() -> Scene {
         Scene::from_toml_str(DEFAULT_SCENE_TOML, "<default>")
             .expect("the embedded default scene is valid (checked by tests)")
+    }
+
+    /// A path from the scene, resolved against [`Scene::base_dir`].
+    pub fn resolve_path(&self, p: &str) -> std::path::PathBuf {
+        let path = std::path::Path::new(p);
+        match &self.base_dir {
+            Some(d) if path.is_relative() => d.join(path),
+            _ => path.to_path_buf(),
+        }
     }
 
     /// Serialises the scene back to TOML (comments are not kept).
@@ -390,12 +482,13 @@ impl Scene {
             let field = format!("tool[{i}] ({})", t.name);
             unique_name(&mut names, &t.name, &field)?;
             keyframes(&format!("{field}.keyframes"), &t.keyframes)?;
-            match &t.shape {
-                ShapeSpec::Plate { normal } => {
-                    unit_normal(&format!("{field}.shape.normal"), *normal)?;
-                }
-            }
-            non_negative(&format!("{field}.lambda"), t.lambda, "N/m")?;
+            self.validate_tool_shape(&field, t)?;
+            let lambda_unit = if t.penalty == PenaltyKind::Volume {
+                "N/m^3"
+            } else {
+                "N/m"
+            };
+            non_negative(&format!("{field}.lambda"), t.lambda, lambda_unit)?;
             non_negative(&format!("{field}.mu"), t.mu, "N*s/m")?;
         }
         if let Some(f) = &self.floor {
@@ -432,6 +525,108 @@ impl Scene {
                         s.dt
                     ),
                 ));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_tool_shape(&self, field: &str, t: &ToolSpec) -> Result<()> {
+        let wanted = match &t.shape {
+            ShapeSpec::Plate { normal } => {
+                unit_normal(&format!("{field}.shape.normal"), *normal)?;
+                PenaltyKind::Nodes
+            }
+            ShapeSpec::Point => PenaltyKind::Distance,
+            ShapeSpec::Box { size } => {
+                for (a, v) in size.iter().enumerate() {
+                    positive(&format!("{field}.shape.size[{a}]"), *v, "m")?;
+                }
+                PenaltyKind::Volume
+            }
+            ShapeSpec::Sphere { radius } => {
+                positive(&format!("{field}.shape.radius"), *radius, "m")?;
+                PenaltyKind::Volume
+            }
+            ShapeSpec::Capsule { radius, length } => {
+                positive(&format!("{field}.shape.radius"), *radius, "m")?;
+                non_negative(&format!("{field}.shape.length"), *length, "m")?;
+                PenaltyKind::Volume
+            }
+            ShapeSpec::Mesh { path, scale } => {
+                if path.trim().is_empty() {
+                    return Err(Error::invalid(
+                        format!("{field}.shape.path"),
+                        "empty: give the STL file's path",
+                    ));
+                }
+                if let Some(s) = scale {
+                    positive(&format!("{field}.shape.scale"), *s, "m per file unit")?;
+                }
+                PenaltyKind::Volume
+            }
+        };
+        if t.penalty != wanted {
+            let why = match wanted {
+                PenaltyKind::Nodes => "a plate takes penalty = \"nodes\"",
+                PenaltyKind::Distance => {
+                    "a point tool takes penalty = \"distance\" (it has no volume)"
+                }
+                PenaltyKind::Volume => {
+                    "a solid tool takes penalty = \"volume\"; for the distance penalty use \
+                     shape = { kind = \"point\" }"
+                }
+            };
+            return Err(Error::invalid(
+                format!("{field}.penalty"),
+                format!(
+                    "{:?} does not fit shape {:?}: {why}",
+                    t.penalty,
+                    t.shape.kind()
+                ),
+            ));
+        }
+        match (t.penalty, t.voxel) {
+            (PenaltyKind::Volume, None) => {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    "the volume penalty needs a voxel edge in m, e.g. voxel = 0.0005",
+                ));
+            }
+            (PenaltyKind::Volume, Some(v)) => positive(&format!("{field}.voxel"), v, "m")?,
+            (_, Some(_)) => {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    "only volume-penalty tools take a voxel edge",
+                ));
+            }
+            (_, None) => {}
+        }
+        if t.penalty != PenaltyKind::Nodes && self.object.divisions.contains(&0) {
+            return Err(Error::invalid(
+                format!("{field}.penalty"),
+                "distance and volume penalties need a solid lattice (every axis with \
+                 divisions > 0)",
+            ));
+        }
+        if let Some(rows) = &t.orientation {
+            let f = format!("{field}.orientation");
+            if t.penalty == PenaltyKind::Nodes {
+                return Err(Error::invalid(
+                    f,
+                    "a plate is oriented by its normal; orientation is for the other shapes",
+                ));
+            }
+            let as_keys: Vec<[f64; 4]> = rows.iter().map(|r| [r[0], r[1], r[2], r[3]]).collect();
+            keyframes(&f, &as_keys)?;
+            for (i, r) in rows.iter().enumerate() {
+                finite(&format!("{f}[{i}]"), r[4])?;
+                let n = (r[1] * r[1] + r[2] * r[2] + r[3] * r[3] + r[4] * r[4]).sqrt();
+                if n < 1e-12 {
+                    return Err(Error::invalid(
+                        format!("{f}[{i}]"),
+                        "the quaternion [w, x, y, z] has zero length",
+                    ));
+                }
             }
         }
         Ok(())

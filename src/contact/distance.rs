@@ -1,0 +1,230 @@
+//! The distance penalty (PAPER.md section 3): the tool is a point; it is in contact while
+//! it is below the surface face it entered through, and that face is kept (a haptic
+//! proxy) while the contact lasts, handed over to a neighbour face on the same side of the
+//! box as the point slides past an edge of the face.
+//!
+//! Each evaluation (`distance_contact.wgsl` does the same in f32):
+//! 1. Without a face: if the point is inside the deformed object ([`geom::locate`]), the
+//!    face is the first one the segment from the previous point to this one crosses
+//!    inwards (triangles `(0,1,2)` and `(0,2,3)` of each face near the segment in lattice
+//!    coordinates, Moller-Trumbore); if none is crossed (the tool started inside, or
+//!    came in across several faces' corners), the face of the side nearest in lattice
+//!    coordinates.
+//! 2. With a face: project the point on its bilinear patch; while the projection falls
+//!    outside the face and a neighbour exists on the same side, move to it (at most
+//!    [`MAX_HANDOVER`] times); clamp the parameters to the face. A projection still
+//!    outside the face (past the edge of the box's side) ends the contact unless the point
+//!    is still inside the object.
+//! 3. Depth `p = (X(u,v) - P) . n` along the face's outward normal at the projection;
+//!    `p <= 0` ends the contact. Otherwise the force on the tool is `(lambda p + mu
+//!    closing) n` (clamped at zero: it only pushes), where `closing` is the rate at which
+//!    the point goes deeper relative to the surface; the object gets the opposite, spread
+//!    over the face's four corners by the bilinear weights of `(u, v)`.
+
+use glam::DVec3;
+
+use super::geom::{self, Grid, NodeField};
+
+/// Face hand-overs per evaluation at most.
+pub const MAX_HANDOVER: u32 = 8;
+/// Faces per side and direction searched for the entry crossing at most.
+pub const ENTRY_WINDOW: i64 = 16;
+
+/// The proxy's memory between evaluations.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DistanceProxy {
+    /// The face in contact, by [`Grid::face_id`].
+    pub face: Option<u32>,
+    /// The point at the previous evaluation, m.
+    pub prev_m: Option<DVec3>,
+}
+
+/// A contact found by [`DistanceProxy::update`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DistanceHit {
+    /// The face in contact.
+    pub face: u32,
+    /// Its corner nodes, order `(0,0), (1,0), (1,1), (0,1)`.
+    pub corners: [usize; 4],
+    /// The bilinear weights of the contact point on them (sum 1).
+    pub weights: [f64; 4],
+    /// Depth below the face, m (> 0).
+    pub depth_m: f64,
+    /// Outward unit normal of the face at the contact point.
+    pub normal: DVec3,
+    /// The contact point on the face, m.
+    pub surface_point_m: DVec3,
+}
+
+impl DistanceProxy {
+    /// One evaluation for the tool point `p` (m); see the module docs.
+    pub fn update(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Option<DistanceHit> {
+        let prev = self.prev_m.replace(p);
+        if self.face.is_none() {
+            let here = geom::locate(grid, field, p);
+            if here.inside {
+                self.face = Some(entry_face(grid, field, prev, p, &here));
+            }
+        }
+        let mut face = self.face?;
+        let (mut u, mut v) = (0.5, 0.5);
+        let mut corners = [0usize; 4];
+        let mut x = [DVec3::ZERO; 4];
+        for k in 0..=MAX_HANDOVER {
+            let (s, i, j) = grid.face_of_id(face);
+            corners = grid.face_corners(s, i, j);
+            x = corners.map(|n| field.pos(n));
+            (u, v) = geom::project_bilinear(&x, p);
+            if k == MAX_HANDOVER {
+                break;
+            }
+            let (ni, nj) = grid.side_faces(s);
+            let over = |t: f64| (-t).max(t - 1.0).max(0.0);
+            let step = |t: f64| if t < 0.0 { -1i64 } else { 1 };
+            let try_u = (over(u) > 0.0)
+                .then(|| i as i64 + step(u))
+                .filter(|&n| (0..ni as i64).contains(&n));
+            let try_v = (over(v) > 0.0)
+                .then(|| j as i64 + step(v))
+                .filter(|&n| (0..nj as i64).contains(&n));
+            face = match (try_u, try_v) {
+                (Some(n), m) if m.is_none() || over(u) >= over(v) => grid.face_id(s, n as u32, j),
+                (_, Some(m)) => grid.face_id(s, i, m as u32),
+                _ => break,
+            };
+        }
+        let (s, _, _) = grid.face_of_id(face);
+        let sign = geom::side_axes(s).3;
+        let outside_face = |t: f64| !(-geom::INSIDE_EPS..=1.0 + geom::INSIDE_EPS).contains(&t);
+        if (outside_face(u) || outside_face(v)) && !geom::locate(grid, field, p).inside {
+            // Past the edge of the box's side, and out of the object: contact ends.
+            self.face = None;
+            return None;
+        }
+        let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
+        let (surface, normal) = geom::patch_point_normal(&x, u, v, sign);
+        let depth = (surface - p).dot(normal);
+        if depth <= 0.0 || normal == DVec3::ZERO {
+            self.face = None;
+            return None;
+        }
+        self.face = Some(face);
+        Some(DistanceHit {
+            face,
+            corners,
+            weights: geom::bilinear_weights(u, v),
+            depth_m: depth,
+            normal,
+            surface_point_m: surface,
+        })
+    }
+}
+
+impl DistanceHit {
+    /// Force of the tool on the object, N: `-(lambda p + mu closing)^+ n` with `lambda`
+    /// (N/m) and `mu` (N*s/m); `closing` is the point's speed into the surface relative to
+    /// the surface's own velocity there.
+    pub fn force_on_object_n(
+        &self,
+        field: &impl NodeField,
+        tool_vel_m_s: DVec3,
+        lambda: f64,
+        mu: f64,
+    ) -> DVec3 {
+        let surf_vel: DVec3 = (0..4)
+            .map(|k| self.weights[k] * field.vel(self.corners[k]))
+            .sum();
+        let closing = -(tool_vel_m_s - surf_vel).dot(self.normal);
+        let mag = (lambda * self.depth_m + mu * closing).max(0.0);
+        -mag * self.normal
+    }
+}
+
+/// The face the point `p`, now inside (`here`), came in through (module docs, step 1).
+fn entry_face(
+    grid: &Grid,
+    field: &impl NodeField,
+    prev: Option<DVec3>,
+    p: DVec3,
+    here: &geom::Located,
+) -> u32 {
+    let lattice_coords = |l: &geom::Located| -> DVec3 {
+        (DVec3::new(l.cell[0] as f64, l.cell[1] as f64, l.cell[2] as f64) + l.xi)
+            .clamp(DVec3::splat(-1.0), DVec3::splat(1.0) + grid_cells(grid))
+    };
+    let gp = lattice_coords(here);
+    if let Some(p0) = prev.filter(|&p0| p0 != p) {
+        let g0 = lattice_coords(&geom::locate(grid, field, p0));
+        let lo = gp.min(g0) - DVec3::ONE;
+        let hi = gp.max(g0) + DVec3::ONE;
+        let mut best: Option<(f64, u32)> = None;
+        for s in 0..geom::SIDES {
+            let (a, b, c, sign) = geom::side_axes(s);
+            let plane = if sign > 0.0 {
+                grid.cells[a] as f64
+            } else {
+                0.0
+            };
+            if plane < lo[a] || plane > hi[a] {
+                continue;
+            }
+            let range = |ax: usize| {
+                let n = grid.cells[ax] as i64;
+                let centre = gp[ax].floor() as i64;
+                let first = (lo[ax].floor() as i64).max(centre - ENTRY_WINDOW).max(0);
+                let last = (hi[ax].floor() as i64)
+                    .min(centre + ENTRY_WINDOW)
+                    .min(n - 1);
+                first..=last
+            };
+            for j in range(c) {
+                for i in range(b) {
+                    let id = grid.face_id(s, i as u32, j as u32);
+                    let x = grid
+                        .face_corners(s, i as u32, j as u32)
+                        .map(|n| field.pos(n));
+                    let (_, n) = geom::patch_point_normal(&x, 0.5, 0.5, sign);
+                    if (p - p0).dot(n) >= 0.0 {
+                        continue;
+                    }
+                    for (q, r) in [(1, 2), (2, 3)] {
+                        if let Some(t) = geom::segment_triangle(p0, p, x[0], x[q], x[r])
+                            && best.is_none_or(|(bt, bid)| t < bt || (t == bt && id < bid))
+                        {
+                            best = Some((t, id));
+                        }
+                    }
+                }
+            }
+        }
+        if let Some((_, id)) = best {
+            return id;
+        }
+    }
+    nearest_side_face(grid, gp)
+}
+
+fn grid_cells(grid: &Grid) -> DVec3 {
+    DVec3::new(
+        grid.cells[0] as f64,
+        grid.cells[1] as f64,
+        grid.cells[2] as f64,
+    )
+}
+
+/// The face under lattice coordinates `g` on the side nearest to them (ties: lowest side).
+pub fn nearest_side_face(grid: &Grid, g: DVec3) -> u32 {
+    let n = grid_cells(grid);
+    let mut best = (f64::INFINITY, 0u32);
+    for s in 0..geom::SIDES {
+        let (a, _, _, sign) = geom::side_axes(s);
+        let d = if sign > 0.0 { n[a] - g[a] } else { g[a] };
+        if d < best.0 {
+            best = (d, s);
+        }
+    }
+    let s = best.1;
+    let (_, b, c, _) = geom::side_axes(s);
+    let pick = |ax: usize| (g[ax].floor().max(0.0) as u32).min(grid.cells[ax] - 1);
+    grid.face_id(s, pick(b), pick(c))
+}

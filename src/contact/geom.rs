@@ -1,0 +1,406 @@
+//! Geometry of the *deformed* lattice that contact needs: the trilinear map of a cell and
+//! its inverse (the inside test), a walk that finds the cell holding a point, the
+//! boundary faces as bilinear patches, and the bilinear projection of a point onto one.
+//!
+//! Every function here has a twin of the same name in `shaders/contact_common.wgsl`
+//! (f32 there, f64 here) with the same iteration counts and tolerances, so that the CPU
+//! reference and the GPU path take the same decisions.
+//!
+//! Cell `c = [cx, cy, cz]` (each `< divisions`) has corner `k = dx + 2 dy + 4 dz` at grid
+//! index `c + [dx, dy, dz]`; its local coordinates `xi` lie in `[0, 1]^3`. The inside test
+//! inverts the trilinear map `X(xi) = sum_k N_k(xi) x_k` by Newton's method: a point is in
+//! the cell when the inverse exists and every coordinate lies in `[-INSIDE_EPS, 1 +
+//! INSIDE_EPS]`. Neighbouring cells share their (bilinear) faces, so a point belongs to one
+//! cell; a cell that has folded over (Jacobian near zero) holds nothing.
+
+use glam::{DMat3, DVec3};
+
+use crate::model::Lattice;
+
+/// Newton iterations of the inverse trilinear map.
+pub const NEWTON_ITERS: u32 = 8;
+/// Cells a [`locate`] walk visits at most.
+pub const WALK_MAX: u32 = 16;
+/// Slack on the local coordinates of the inside test.
+pub const INSIDE_EPS: f64 = 1e-6;
+/// Gauss-Newton iterations of the bilinear face projection.
+pub const PROJECT_ITERS: u32 = 8;
+
+/// Node positions and velocities of the deformed lattice.
+pub trait NodeField {
+    /// Position of node `i`, m.
+    fn pos(&self, i: usize) -> DVec3;
+    /// Velocity of node `i`, m/s.
+    fn vel(&self, i: usize) -> DVec3;
+}
+
+/// The structured grid of a 3D lattice (every axis with divisions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid {
+    /// Intervals (cells) per axis.
+    pub cells: [u32; 3],
+    /// Points per axis.
+    pub points: [u32; 3],
+    /// Spacing per axis, m.
+    pub spacing_m: DVec3,
+    /// The box's edge lengths, m.
+    pub size_m: DVec3,
+}
+
+impl Grid {
+    /// The grid of `lat`; `None` for a flat or line lattice (contact tools need a solid).
+    pub fn of(lat: &Lattice) -> Option<Grid> {
+        if lat.divisions.contains(&0) {
+            return None;
+        }
+        let s = DVec3::from_array(lat.spacing_m);
+        let cells = lat.divisions.map(|d| d as u32);
+        Some(Grid {
+            cells,
+            points: lat.points,
+            spacing_m: s,
+            size_m: s * DVec3::new(cells[0] as f64, cells[1] as f64, cells[2] as f64),
+        })
+    }
+
+    /// Node index of grid point `g`.
+    #[inline]
+    pub fn node(&self, g: [u32; 3]) -> usize {
+        (g[0] + self.points[0] * (g[1] + self.points[1] * g[2])) as usize
+    }
+
+    /// The eight corner nodes of cell `c`, corner `k = dx + 2 dy + 4 dz`.
+    #[inline]
+    pub fn cell_corners(&self, c: [u32; 3]) -> [usize; 8] {
+        std::array::from_fn(|k| {
+            let k = k as u32;
+            self.node([c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)])
+        })
+    }
+}
+
+/// Trilinear shape functions at `xi`, corner `k = dx + 2 dy + 4 dz`; they sum to 1.
+#[inline]
+pub fn trilinear_weights(xi: DVec3) -> [f64; 8] {
+    std::array::from_fn(|k| {
+        let f = |bit: usize, t: f64| if (k >> bit) & 1 == 1 { t } else { 1.0 - t };
+        f(0, xi.x) * f(1, xi.y) * f(2, xi.z)
+    })
+}
+
+/// `X(xi)` and its Jacobian (columns `dX/dxi_a`) for corners `x`.
+fn trilinear_map(x: &[DVec3; 8], xi: DVec3) -> (DVec3, DMat3) {
+    let w = trilinear_weights(xi);
+    let mut p = DVec3::ZERO;
+    let mut cols = [DVec3::ZERO; 3];
+    for k in 0..8 {
+        p += w[k] * x[k];
+        for (a, col) in cols.iter_mut().enumerate() {
+            // d/dxi_a of the product: the factor along a becomes +1 or -1.
+            let mut d = if (k >> a) & 1 == 1 { 1.0 } else { -1.0 };
+            for b in 0..3 {
+                if b != a {
+                    let t = xi[b];
+                    d *= if (k >> b) & 1 == 1 { t } else { 1.0 - t };
+                }
+            }
+            *col += d * x[k];
+        }
+    }
+    (p, DMat3::from_cols(cols[0], cols[1], cols[2]))
+}
+
+/// Local coordinates of `p` in the cell with corners `x` (Newton from the centre, each
+/// coordinate kept in `[-1, 2]` so that a far point points the walk the right way), or
+/// `None` when the map is singular there (a collapsed or folded cell).
+pub fn inverse_trilinear(x: &[DVec3; 8], p: DVec3) -> Option<DVec3> {
+    let scale = (x[7] - x[0]).length_squared().max(1e-300);
+    let mut xi = DVec3::splat(0.5);
+    for _ in 0..NEWTON_ITERS {
+        let (q, j) = trilinear_map(x, xi);
+        let det = j.determinant();
+        if det.abs() <= 1e-9 * scale * scale.sqrt() || !det.is_finite() {
+            return None;
+        }
+        let step = j.inverse() * (p - q);
+        xi = (xi + step).clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
+        if step.abs().max_element() < 1e-12 {
+            break;
+        }
+    }
+    Some(xi)
+}
+
+/// Where a point is in the deformed lattice.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Located {
+    /// The cell the walk ended in.
+    pub cell: [u32; 3],
+    /// Local coordinates there (clamped to `[0, 1]` when inside).
+    pub xi: DVec3,
+    /// Whether the point is inside that cell (and so inside the object).
+    pub inside: bool,
+}
+
+/// Finds the deformed cell holding `p`: starts at the cell the point would be in at rest,
+/// then steps one cell at a time the way the local coordinates point, at most
+/// [`WALK_MAX`] cells. Outside when the walk would leave the lattice, meets a folded cell
+/// or runs out of steps (a point more than `WALK_MAX` cells from its rest cell).
+pub fn locate(grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
+    let mut c: [u32; 3] = std::array::from_fn(|a| {
+        let g = (p[a] / grid.spacing_m[a]).floor();
+        g.clamp(0.0, (grid.cells[a] - 1) as f64) as u32
+    });
+    let mut xi = DVec3::splat(0.5);
+    for _ in 0..WALK_MAX {
+        let corners = grid.cell_corners(c).map(|n| field.pos(n));
+        let Some(local) = inverse_trilinear(&corners, p) else {
+            return Located {
+                cell: c,
+                xi,
+                inside: false,
+            };
+        };
+        xi = local;
+        let mut next = c;
+        let mut moved = false;
+        for a in 0..3 {
+            if xi[a] < -INSIDE_EPS && next[a] > 0 {
+                next[a] -= 1;
+                moved = true;
+            } else if xi[a] > 1.0 + INSIDE_EPS && next[a] + 1 < grid.cells[a] {
+                next[a] += 1;
+                moved = true;
+            }
+        }
+        let inside = (0..3).all(|a| xi[a] >= -INSIDE_EPS && xi[a] <= 1.0 + INSIDE_EPS);
+        if inside {
+            return Located {
+                cell: c,
+                xi: xi.clamp(DVec3::ZERO, DVec3::ONE),
+                inside: true,
+            };
+        }
+        if !moved {
+            break;
+        }
+        c = next;
+    }
+    Located {
+        cell: c,
+        xi,
+        inside: false,
+    }
+}
+
+/// Velocity of the deformed lattice at a located point (trilinear in its cell, local
+/// coordinates clamped to the cell), m/s.
+pub fn velocity_at(grid: &Grid, field: &impl NodeField, at: &Located) -> DVec3 {
+    let w = trilinear_weights(at.xi.clamp(DVec3::ZERO, DVec3::ONE));
+    let corners = grid.cell_corners(at.cell);
+    (0..8).map(|k| w[k] * field.vel(corners[k])).sum()
+}
+
+/// The six sides of the box: side `s` is normal to axis `s / 2`, at its minimum for even
+/// `s` and its maximum for odd `s`. A side's faces are indexed `(i, j)` along axes
+/// `(a + 1) % 3` and `(a + 2) % 3`.
+pub const SIDES: u32 = 6;
+
+/// `(normal axis, first in-face axis, second in-face axis, outward sign)` of side `s`.
+#[inline]
+pub fn side_axes(s: u32) -> (usize, usize, usize, f64) {
+    let a = (s / 2) as usize;
+    (
+        a,
+        (a + 1) % 3,
+        (a + 2) % 3,
+        if s % 2 == 1 { 1.0 } else { -1.0 },
+    )
+}
+
+impl Grid {
+    /// Faces on side `s`: `(along first axis, along second axis)`.
+    pub fn side_faces(&self, s: u32) -> (u32, u32) {
+        let (_, b, c, _) = side_axes(s);
+        (self.cells[b], self.cells[c])
+    }
+
+    /// Id of face `(i, j)` on side `s` (sides in order, faces `i + ni * j` within).
+    pub fn face_id(&self, s: u32, i: u32, j: u32) -> u32 {
+        let base: u32 = (0..s)
+            .map(|k| {
+                let (ni, nj) = self.side_faces(k);
+                ni * nj
+            })
+            .sum();
+        base + i + self.side_faces(s).0 * j
+    }
+
+    /// `(side, i, j)` of a face id.
+    pub fn face_of_id(&self, mut id: u32) -> (u32, u32, u32) {
+        for s in 0..SIDES {
+            let (ni, nj) = self.side_faces(s);
+            if id < ni * nj {
+                return (s, id % ni, id / ni);
+            }
+            id -= ni * nj;
+        }
+        (SIDES - 1, 0, 0)
+    }
+
+    /// Corner nodes of face `(s, i, j)` in the order `(0,0), (1,0), (1,1), (0,1)` of its
+    /// parameters `(u, v)` along its two in-face axes.
+    pub fn face_corners(&self, s: u32, i: u32, j: u32) -> [usize; 4] {
+        let (a, b, c, sign) = side_axes(s);
+        let fixed = if sign > 0.0 { self.cells[a] } else { 0 };
+        [(0, 0), (1, 0), (1, 1), (0, 1)].map(|(di, dj)| {
+            let mut g = [0u32; 3];
+            g[a] = fixed;
+            g[b] = i + di;
+            g[c] = j + dj;
+            self.node(g)
+        })
+    }
+}
+
+/// Bilinear weights of the corners `(0,0), (1,0), (1,1), (0,1)` at `(u, v)`: each corner's
+/// weight is the area of the sub-rectangle opposite it over the face's area.
+#[inline]
+pub fn bilinear_weights(u: f64, v: f64) -> [f64; 4] {
+    [(1.0 - u) * (1.0 - v), u * (1.0 - v), u * v, (1.0 - u) * v]
+}
+
+/// Point and (unnormalised) tangents of a bilinear patch at `(u, v)`.
+fn patch(x: &[DVec3; 4], u: f64, v: f64) -> (DVec3, DVec3, DVec3) {
+    let w = bilinear_weights(u, v);
+    let p = w[0] * x[0] + w[1] * x[1] + w[2] * x[2] + w[3] * x[3];
+    let du = (1.0 - v) * (x[1] - x[0]) + v * (x[2] - x[3]);
+    let dv = (1.0 - u) * (x[3] - x[0]) + u * (x[2] - x[1]);
+    (p, du, dv)
+}
+
+/// Parameters `(u, v)` of the point of the patch `x` nearest to `p` (Gauss-Newton from the
+/// centre, kept in `[-1, 2]`); outside `[0, 1]^2` when the nearest point is on a neighbour.
+pub fn project_bilinear(x: &[DVec3; 4], p: DVec3) -> (f64, f64) {
+    let (mut u, mut v) = (0.5, 0.5);
+    for _ in 0..PROJECT_ITERS {
+        let (q, du, dv) = patch(x, u, v);
+        let r = p - q;
+        let (a, b, c) = (du.dot(du), du.dot(dv), dv.dot(dv));
+        let det = a * c - b * b;
+        if det <= 1e-30 * (a * c).max(1e-300) || !det.is_finite() {
+            break;
+        }
+        let (g0, g1) = (du.dot(r), dv.dot(r));
+        let su = (c * g0 - b * g1) / det;
+        let sv = (a * g1 - b * g0) / det;
+        u = (u + su).clamp(-1.0, 2.0);
+        v = (v + sv).clamp(-1.0, 2.0);
+        if su.abs().max(sv.abs()) < 1e-12 {
+            break;
+        }
+    }
+    (u, v)
+}
+
+/// Point and outward unit normal of face patch `x` on a side with outward sign `sign`, at
+/// `(u, v)`.
+pub fn patch_point_normal(x: &[DVec3; 4], u: f64, v: f64, sign: f64) -> (DVec3, DVec3) {
+    let (p, du, dv) = patch(x, u, v);
+    let n = du.cross(dv);
+    let len = n.length();
+    let n = if len > 0.0 {
+        n * (sign / len)
+    } else {
+        DVec3::ZERO
+    };
+    (p, n)
+}
+
+/// Parameter `t` in `[0, 1]` where the segment `p0 -> p1` crosses triangle `(a, b, c)`
+/// (Moller-Trumbore, both sides), if it does.
+pub fn segment_triangle(p0: DVec3, p1: DVec3, a: DVec3, b: DVec3, c: DVec3) -> Option<f64> {
+    let d = p1 - p0;
+    let e1 = b - a;
+    let e2 = c - a;
+    let pv = d.cross(e2);
+    let det = e1.dot(pv);
+    if det.abs() <= 1e-300 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let tv = p0 - a;
+    let u = tv.dot(pv) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let qv = tv.cross(e1);
+    let v = d.dot(qv) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    let t = e2.dot(qv) * inv;
+    (0.0..=1.0).contains(&t).then_some(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trilinear_inverse_round_trips_on_a_skewed_cell() {
+        let x: [DVec3; 8] = std::array::from_fn(|k| {
+            let g = DVec3::new((k & 1) as f64, ((k >> 1) & 1) as f64, ((k >> 2) & 1) as f64);
+            g + DVec3::new(0.1 * g.y * g.z, -0.05 * g.x, 0.2 * g.x * g.y)
+        });
+        let xi = DVec3::new(0.3, 0.8, 0.55);
+        let (p, _) = trilinear_map(&x, xi);
+        let back = inverse_trilinear(&x, p).unwrap();
+        assert!((back - xi).length() < 1e-12, "{back}");
+        let w = trilinear_weights(xi);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn collapsed_cell_holds_nothing() {
+        let x = [DVec3::ZERO; 8];
+        assert!(inverse_trilinear(&x, DVec3::splat(0.1)).is_none());
+    }
+
+    #[test]
+    fn bilinear_projection_of_a_flat_square() {
+        let x = [
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(2.0, 0.0, 0.0),
+            DVec3::new(2.0, 2.0, 0.0),
+            DVec3::new(0.0, 2.0, 0.0),
+        ];
+        let (u, v) = project_bilinear(&x, DVec3::new(0.5, 1.5, -3.0));
+        assert!((u - 0.25).abs() < 1e-12 && (v - 0.75).abs() < 1e-12);
+        let (p, n) = patch_point_normal(&x, u, v, 1.0);
+        assert!((p - DVec3::new(0.5, 1.5, 0.0)).length() < 1e-12);
+        assert!((n - DVec3::Z).length() < 1e-12);
+    }
+
+    #[test]
+    fn segment_crosses_triangle() {
+        let t = segment_triangle(
+            DVec3::new(0.2, 0.2, 1.0),
+            DVec3::new(0.2, 0.2, -1.0),
+            DVec3::ZERO,
+            DVec3::X,
+            DVec3::Y,
+        );
+        assert!((t.unwrap() - 0.5).abs() < 1e-15);
+        assert!(
+            segment_triangle(
+                DVec3::new(0.8, 0.8, 1.0),
+                DVec3::new(0.8, 0.8, -1.0),
+                DVec3::ZERO,
+                DVec3::X,
+                DVec3::Y
+            )
+            .is_none()
+        );
+    }
+}

@@ -1,0 +1,192 @@
+//! The volume penalty (PAPER.md section 3), by voxel overlap.
+//!
+//! A tool is voxelised once, in its own frame ([`ToolVoxels`]). Each evaluation
+//! (`voxel_overlap.wgsl` and `contact_force.wgsl` do the same in f32):
+//! 1. Skip the tool when its world bounding box misses the object's rest box grown by the
+//!    largest node displacement (no node can be outside that): a tool far from the object
+//!    costs one box test.
+//! 2. [`voxel_pass`]: each voxel's centre is moved to the world by the tool's pose and
+//!    located in the deformed lattice ([`geom::locate`]). A voxel inside a cell counts: the
+//!    overlap count `N`, the sum of the voxels' boundary normals (the overlap volume's
+//!    gradient, below) and of their grid indices (the centroid) grow, and the cell's eight
+//!    corners receive the voxel's trilinear weights. The work is one walk per tool voxel:
+//!    it grows with the tool and the voxel size, not with the lattice.
+//! 3. [`VolumeState::finalize`]: `V = N voxel^3`. The force on the object acts along
+//!    `g = dV/dx_tool`, the derivative of the overlap with respect to the tool's
+//!    position: `dV/dx = integral over the tool's boundary inside the object of its outward
+//!    normal`, which the voxels give as the vector area of their boundary faces inside the
+//!    object (exact for a flat face: its normal). When that vanishes (the tool wholly
+//!    inside) the last direction is kept, or at the start the inward normal of the side of
+//!    the object's box nearest to the overlap centroid. Magnitude `(lambda V + mu
+//!    closing)^+`, `closing = (v_tool - v_object) . g_hat`, the object's velocity taken at the
+//!    overlap centroid. Each overlapping voxel passes `F / N` to its cell's corners by its
+//!    trilinear weights, so the nodes receive exactly `F` in total.
+
+use glam::{DMat3, DVec3};
+
+use super::ToolPose;
+use super::geom::{self, Grid, NodeField};
+use super::shape::ToolVoxels;
+
+/// Sums of one voxel pass.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct VolumeSums {
+    /// Overlapping voxels.
+    pub count: u64,
+    /// Sum of their boundary normals (tool frame, voxel faces).
+    pub boundary: [i64; 3],
+    /// Sum of their grid indices.
+    pub index: [u64; 3],
+}
+
+/// World bounding box of a tool with local half extents `half` at `pose`.
+pub fn world_bounds(half: DVec3, pose: &ToolPose) -> (DVec3, DVec3) {
+    let m = DMat3::from_quat(pose.rotation);
+    let abs = DMat3::from_cols(m.x_axis.abs(), m.y_axis.abs(), m.z_axis.abs());
+    let hw = abs * half;
+    (pose.position_m - hw, pose.position_m + hw)
+}
+
+/// Whether a tool whose world box is `bounds` can touch the object, given that no node
+/// is further than `reach_m` (m) from its rest position (step 1).
+pub fn may_touch(grid: &Grid, bounds: (DVec3, DVec3), reach_m: f64) -> bool {
+    let lo = DVec3::splat(-reach_m);
+    let hi = grid.size_m + DVec3::splat(reach_m);
+    bounds.0.cmple(hi).all() && bounds.1.cmpge(lo).all()
+}
+
+/// Step 2: one pass over the tool's voxels. Adds each overlapping voxel's trilinear
+/// weights to `node_w` (indexed by node; the nodes first given weight are appended to
+/// `touched`).
+pub fn voxel_pass(
+    grid: &Grid,
+    field: &impl NodeField,
+    voxels: &ToolVoxels,
+    pose: &ToolPose,
+    node_w: &mut [f64],
+    touched: &mut Vec<u32>,
+) -> VolumeSums {
+    let mut sums = VolumeSums::default();
+    for vox in &voxels.voxels {
+        let p = pose.position_m + pose.rotation * voxels.centre(vox);
+        let at = geom::locate(grid, field, p);
+        if !at.inside {
+            continue;
+        }
+        sums.count += 1;
+        for a in 0..3 {
+            sums.boundary[a] += vox.boundary[a] as i64;
+            sums.index[a] += vox.idx[a] as u64;
+        }
+        let w = geom::trilinear_weights(at.xi);
+        for (k, n) in grid.cell_corners(at.cell).into_iter().enumerate() {
+            if w[k] != 0.0 {
+                if node_w[n] == 0.0 {
+                    touched.push(n as u32);
+                }
+                node_w[n] += w[k];
+            }
+        }
+    }
+    sums
+}
+
+/// A volume tool's memory between evaluations.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VolumeState {
+    /// The last well-defined force direction (into the object).
+    pub last_dir: Option<DVec3>,
+}
+
+/// The outcome of [`VolumeState::finalize`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VolumeHit {
+    /// Overlap volume, m^3.
+    pub volume_m3: f64,
+    /// Overlap centroid, m.
+    pub centroid_m: DVec3,
+    /// Unit direction of the force on the object.
+    pub direction: DVec3,
+    /// Force on the object, N.
+    pub force_on_object_n: DVec3,
+    /// Force per overlapping voxel, N (`force / N`).
+    pub per_voxel_n: DVec3,
+}
+
+impl VolumeState {
+    /// Step 3 from a pass's sums; `None` without overlap. `lambda` N/m^3, `mu` N*s/m.
+    #[allow(clippy::too_many_arguments)]
+    pub fn finalize(
+        &mut self,
+        grid: &Grid,
+        field: &impl NodeField,
+        voxels: &ToolVoxels,
+        pose: &ToolPose,
+        sums: &VolumeSums,
+        lambda: f64,
+        mu: f64,
+    ) -> Option<VolumeHit> {
+        if sums.count == 0 {
+            return None;
+        }
+        let n = sums.count as f64;
+        let volume = n * voxels.voxel_volume_m3();
+        let mean_idx = DVec3::new(
+            sums.index[0] as f64,
+            sums.index[1] as f64,
+            sums.index[2] as f64,
+        ) / n;
+        let dims = DVec3::new(
+            voxels.dims[0] as f64,
+            voxels.dims[1] as f64,
+            voxels.dims[2] as f64,
+        );
+        let local = (mean_idx + DVec3::splat(0.5) - 0.5 * dims) * voxels.voxel_m;
+        let centroid = pose.position_m + pose.rotation * local;
+        let b = DVec3::new(
+            sums.boundary[0] as f64,
+            sums.boundary[1] as f64,
+            sums.boundary[2] as f64,
+        );
+        let dir = if b.length_squared() >= 0.25 {
+            (pose.rotation * b).normalize()
+        } else if let Some(d) = self.last_dir {
+            d
+        } else {
+            nearest_side_inward(grid, centroid)
+        };
+        self.last_dir = Some(dir);
+        let at = geom::locate(grid, field, centroid);
+        let v_obj = geom::velocity_at(grid, field, &at);
+        let closing = (pose.velocity_m_s - v_obj).dot(dir);
+        let mag = (lambda * volume + mu * closing).max(0.0);
+        let force = mag * dir;
+        Some(VolumeHit {
+            volume_m3: volume,
+            centroid_m: centroid,
+            direction: dir,
+            force_on_object_n: force,
+            per_voxel_n: force / n,
+        })
+    }
+}
+
+/// Inward normal of the side of the rest box nearest to `p` (ties: the lowest side in
+/// the order -x, +x, -y, +y, -z, +z).
+pub fn nearest_side_inward(grid: &Grid, p: DVec3) -> DVec3 {
+    let mut best = (f64::INFINITY, DVec3::X);
+    for s in 0..geom::SIDES {
+        let (a, _, _, sign) = geom::side_axes(s);
+        let d = if sign > 0.0 {
+            grid.size_m[a] - p[a]
+        } else {
+            p[a]
+        };
+        if d < best.0 {
+            let mut n = DVec3::ZERO;
+            n[a] = -sign;
+            best = (d, n);
+        }
+    }
+    best.1
+}
