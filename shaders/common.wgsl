@@ -35,6 +35,10 @@ struct Params {
     floor_point: vec4<f32>,
     // xyz: floor normal; w: mu (N*s/m).
     floor_normal: vec4<f32>,
+    // x: distance and volume tools; y: 1 when one is a volume tool; z: their first
+    // kinematics vec4 in a step (3 per tool: position, velocity, quaternion); w: tool
+    // voxels in all.
+    contact: vec4<u32>,
     // Per forward offset: xyz grid offset, w: node-index difference.
     offsets: array<vec4<i32>, 13>,
     // Per forward offset: xyz rest vector (m), w: rest length L (m).
@@ -68,7 +72,9 @@ struct StepInfo {
 }
 
 // Per step: per plate its position (m) and velocity (m/s) at the step's start; then per
-// constraint its displacement (m) and velocity (m/s) at the step's end.
+// constraint its displacement (m) and velocity (m/s) at the step's end; then per distance
+// or volume tool its position (m), velocity (m/s) and orientation quaternion (xyzw) at the
+// step's start.
 @group(1) @binding(0) var<storage, read> kin: array<vec4<f32>>;
 // One StepInfo per step, bound at a dynamic offset.
 @group(1) @binding(1) var<uniform> step_info: StepInfo;

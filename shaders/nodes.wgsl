@@ -1,4 +1,5 @@
-// Kernel: per node, gather the link forces, add contact (surface nodes) and gravity, and
+// Kernel: per node, gather the link forces, add contact (plates and floor on surface
+// nodes, then the distance and volume tools' spread reactions) and gravity, and
 // integrate by symplectic Euler; constrained nodes take their prescribed displacement and
 // velocity for the next step instead. Mirrors node_kernel in src/cpu.
 
@@ -19,6 +20,16 @@ fn contact_force(pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     return f;
 }
 
+// With volume tools: the largest node displacement (m) for the next step's voxel pass.
+fn note_reach(u: vec3<f32>) {
+    if (params.contact.y != 0u) {
+        let r = length(u);
+        if (r > bitcast<f32>(atomicLoad(&cacc[0]))) {
+            atomicMax(&cacc[0], bitcast<u32>(r));
+        }
+    }
+}
+
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
@@ -26,11 +37,20 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (i >= params.points.w) {
         return;
     }
+    var tools_f = vec3<f32>(0.0);
+    if (params.contact.x != 0u) {
+        tools_f = contact_tools_force(i, true);
+    }
+    if (step_info.commit == 0u) {
+        // A sample taken without a step only clears the volume tools' node sums.
+        return;
+    }
     let info = node_info[i];
     if (info.y != 0u) {
         let k = step_info.kin_base + 2u * params.counts.y + 2u * (info.y - 1u);
         disp[i] = vec4<f32>(kin[k].xyz, disp[i].w);
         vel[i] = vec4<f32>(kin[k + 1u].xyz, 0.0);
+        note_reach(kin[k].xyz);
         return;
     }
     let u = disp[i];
@@ -39,12 +59,15 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if ((info.x & SURFACE_BIT) != 0u) {
         f += contact_force(rest_position(i) + u.xyz, v);
     }
+    f += tools_f;
     let inv_m = u.w;
     if (params.flags.x != 0u) {
         f += params.gravity.xyz / inv_m;
     }
     let h = params.spacing_h.w;
     v += (h * inv_m) * f;
-    disp[i] = vec4<f32>(u.xyz + h * v, inv_m);
+    let u_new = u.xyz + h * v;
+    disp[i] = vec4<f32>(u_new, inv_m);
     vel[i] = vec4<f32>(v, 0.0);
+    note_reach(u_new);
 }

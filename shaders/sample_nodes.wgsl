@@ -1,8 +1,10 @@
-// Kernel (sample steps only): one thread per sample entry. An entry (node, code) is either
-// the penalty of plate `code` on a surface node (code < plates), or the total force on a
-// constrained node (links, contact, gravity: its reaction). Runs between the links and
-// nodes kernels of a sample's first step, so it sees the state at the sample time.
-// Mirrors tool_sample and the reactions in src/cpu.
+// Kernel (sample steps only): one thread per sample entry. An entry (node, code) is the
+// penalty of plate `code` on a surface node (code < plates), a distance or volume tool's
+// result (code >= CONTACT_CODE), or the total force on a constrained node (links, contact,
+// gravity: its reaction). Runs between the contact and nodes kernels of a sample's first
+// step, so it sees the state at the sample time. Mirrors sample_now in src/cpu.
+
+const CONTACT_CODE: u32 = 0x40000000u;
 
 fn plate_on(t: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
     let p = params.plates[t];
@@ -19,6 +21,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         return;
     }
     let entry = entries[e];
+    if (entry.y >= CONTACT_CODE) {
+        // A distance or volume tool's result: part 0 force and penetration, 1 the point.
+        let c = entry.y - CONTACT_CODE;
+        contrib[e] = cout[COUT_STRIDE * (c >> 1u) + (c & 1u)];
+        return;
+    }
     let i = entry.x;
     let u = disp[i];
     let v = vel[i].xyz;
@@ -38,6 +46,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             f += plane_penalty(params.floor_normal.xyz, params.floor_point.xyz, vec3<f32>(0.0), pos, v,
                                params.floor_point.w, params.floor_normal.w).xyz;
         }
+    }
+    if (params.contact.x != 0u) {
+        f += contact_tools_force(i, false);
     }
     if (params.flags.x != 0u) {
         f += params.gravity.xyz / u.w;

@@ -8,36 +8,9 @@ use glam::DVec3;
 use rheotouch::contact::geom::bilinear_weights;
 use rheotouch::{CpuStepper, Model, Scene, Stepper};
 
-const SIDE: f64 = 0.04;
-const TOP: f64 = SIDE;
+use common::{SIDE, block_scene};
 
-/// A 4 cm cube in 4 x 4 x 4 cells with one extra tool table; all nodes fixed when `fixed`.
-pub fn block_scene(tool: &str, fixed: bool) -> Scene {
-    let constraint = if fixed {
-        "[[constraint]]\nname = \"hold\"\nnodes = \"all\"\nkind = \"fixed\"\n"
-    } else {
-        ""
-    };
-    let text = format!(
-        r#"
-[object]
-size = [{SIDE}, {SIDE}, {SIDE}]
-divisions = [4, 4, 4]
-mass = 0.1
-[material]
-k = 100.0
-c1 = 0.1
-c2 = 10.0
-{constraint}
-[[tool]]
-{tool}
-[simulation]
-dt = 1e-4
-duration = 0.01
-"#
-    );
-    common::scene(&text)
-}
+const TOP: f64 = SIDE;
 
 fn sample_at_start(scene: &Scene) -> (CpuStepper, rheotouch::Sample) {
     let mut st = common::stepper(scene);
@@ -468,5 +441,61 @@ fn bad_tools_are_refused_with_a_message() {
     for (tool, want) in &cases {
         let e = model_error(tool);
         assert!(e.contains(want), "{tool}\n gave: {e}");
+    }
+}
+
+#[test]
+fn the_proxy_keeps_its_face_when_deep_and_hands_over_when_sliding() {
+    // Enter the top 2 mm from the -x side and sink 15 mm slowly: the face is kept (the
+    // -x side would be nearer), so the depth is measured from the top all the way.
+    let tool = format!(
+        "name = \"p\"\nshape = {{ kind = \"point\" }}\n\
+         keyframes = [[0.0, 0.002, 0.021, {}], [0.01, 0.002, 0.021, {}]]\n\
+         penalty = \"distance\"\nlambda = 400.0\nmu = 0.0\n",
+        TOP + 0.001,
+        TOP - 0.015
+    );
+    let mut st = common::stepper(&block_scene(&tool, true));
+    st.advance(100).unwrap();
+    let f = f3(st.sample().unwrap().tool_force_n[0]);
+    assert!(
+        (f - DVec3::new(0.0, 0.0, 400.0 * 0.015)).length() < 1e-9,
+        "{f}"
+    );
+
+    // Slide 2.5 mm deep along x across the edge between faces (1, 1) and (2, 1) of the top.
+    let depth = 0.0025;
+    let tool = format!(
+        "name = \"p\"\nshape = {{ kind = \"point\" }}\n\
+         keyframes = [[0.0, 0.013, 0.017, {z}], [0.01, 0.027, 0.017, {z}]]\n\
+         penalty = \"distance\"\nlambda = 400.0\nmu = 0.0\n",
+        z = TOP - depth
+    );
+    let s = block_scene(&tool, true);
+    let mut st = common::stepper(&s);
+    for _ in 0..10 {
+        st.advance_sampled(10).unwrap();
+    }
+    st.finish().unwrap();
+    for smp in st.poll_samples() {
+        let f = f3(smp.tool_force_n[0]);
+        assert!(
+            (f - DVec3::new(0.0, 0.0, 400.0 * depth)).length() < 1e-12,
+            "{f}"
+        );
+    }
+    // At the end (x = 0.027) the reaction sits on face (2, 1): u = 0.7, v = 0.7.
+    st.sample().unwrap();
+    let w = bilinear_weights(0.7, 0.7);
+    let node = |ix: u32, iy: u32| (ix + 5 * (iy + 5 * 4)) as usize;
+    let nf = st.contact_node_forces_n();
+    for (k, n) in [node(2, 1), node(3, 1), node(3, 2), node(2, 2)]
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            (nf[*n][2] + w[k] * 400.0 * depth).abs() < 1e-12,
+            "corner {k}"
+        );
     }
 }

@@ -1,7 +1,9 @@
 //! Every WGSL kernel parses and validates with naga, and the host mirrors of its structs
 //! have the layout naga computes. Needs no GPU.
 
-use rheotouch::gpu::layout::{GpuParams, GpuPlate, GpuRange, GpuStepInfo, WORKGROUP};
+use rheotouch::gpu::layout::{
+    GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, WORKGROUP,
+};
 use rheotouch::gpu::shaders::{self, ALL};
 
 fn struct_span(module: &naga::Module, name: &str) -> Option<u32> {
@@ -26,7 +28,7 @@ fn every_kernel_validates() {
         // The host sizes its dispatches by this workgroup size.
         assert_eq!(main.workgroup_size, [WORKGROUP, 1, 1], "{}", k.name);
     }
-    // Every file in shaders/ is one of the kernels (or the common file).
+    // Every file in shaders/ is one of the kernels (or a common file).
     let mut files: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders"))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -34,6 +36,7 @@ fn every_kernel_validates() {
     files.sort();
     let mut known: Vec<String> = ALL.iter().map(|k| format!("{}.wgsl", k.name)).collect();
     known.push("common.wgsl".into());
+    known.push("contact_common.wgsl".into());
     known.sort();
     assert_eq!(files, known, "a shader file is not validated by this test");
 }
@@ -57,6 +60,10 @@ fn host_structs_match_wgsl_layout() {
     assert_eq!(
         struct_span(&reduce, "Range"),
         Some(std::mem::size_of::<GpuRange>() as u32)
+    );
+    assert_eq!(
+        struct_span(&module, "ContactTool"),
+        Some(std::mem::size_of::<GpuContactTool>() as u32)
     );
 }
 

@@ -40,6 +40,9 @@ pub struct GpuParams {
     pub floor_point: [f32; 4],
     /// xyz floor normal; w mu, N*s/m.
     pub floor_normal: [f32; 4],
+    /// x distance and volume tools; y 1 when one is a volume tool; z their first
+    /// kinematics vec4 per step; w tool voxels in all.
+    pub contact: [u32; 4],
     /// Per forward offset: grid offset xyz, w node-index difference.
     pub offsets: [[i32; 4]; MAX_OFFSETS],
     /// Per forward offset: rest vector xyz, m; w rest length, m.
@@ -49,7 +52,26 @@ pub struct GpuParams {
 }
 
 const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 8 * 16 + 2 * 13 * 16 + 16 * 32);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 9 * 16 + 2 * 13 * 16 + 16 * 32);
+
+/// Most distance and volume tools a GPU scene may have (one workgroup runs them).
+pub const MAX_CONTACT_TOOLS: usize = WORKGROUP as usize;
+
+/// Mirror of WGSL `ContactTool` in `contact_common.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, Default)]
+pub struct GpuContactTool {
+    /// x kind (0 distance, 1 volume); y first voxel; z voxel count; w unused.
+    pub info: [u32; 4],
+    /// xyz voxel grid size; w first u32 of its node sums in the accumulator buffer.
+    pub dims: [u32; 4],
+    /// x lambda (N/m or N/m^3); y mu, N*s/m; z voxel edge, m; w voxel volume, m^3.
+    pub coeffs: [f32; 4],
+    /// xyz half extents of the local bounding box, m.
+    pub half: [f32; 4],
+}
+
+const _: () = assert!(std::mem::size_of::<GpuContactTool>() == 64);
 
 /// Mirror of WGSL `StepInfo`; the host spaces them by the uniform offset alignment.
 #[repr(C)]

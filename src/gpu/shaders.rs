@@ -2,6 +2,8 @@
 
 /// Structs, bindings and functions shared by the lattice kernels.
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
+/// Contact bindings and geometry, appended to [`COMMON`] for the lattice kernels.
+pub const CONTACT_COMMON: &str = include_str!("../../shaders/contact_common.wgsl");
 
 /// A compute kernel's source.
 #[derive(Debug, Clone, Copy)]
@@ -10,7 +12,7 @@ pub struct Kernel {
     pub name: &'static str,
     /// The kernel file's text.
     pub source: &'static str,
-    /// Whether it is appended to `common.wgsl`.
+    /// Whether it is appended to `common.wgsl` and `contact_common.wgsl`.
     pub uses_common: bool,
 }
 
@@ -18,7 +20,7 @@ impl Kernel {
     /// The complete WGSL module text.
     pub fn module_source(&self) -> String {
         if self.uses_common {
-            format!("{COMMON}\n{}", self.source)
+            format!("{COMMON}\n{CONTACT_COMMON}\n{}", self.source)
         } else {
             self.source.to_string()
         }
@@ -56,8 +58,29 @@ pub const REDUCE: Kernel = Kernel {
     uses_common: false,
 };
 
+/// Volume tools: locate every tool voxel, sum the overlap, spread its weights.
+pub const VOXEL_OVERLAP: Kernel = Kernel {
+    name: "voxel_overlap",
+    source: include_str!("../../shaders/voxel_overlap.wgsl"),
+    uses_common: true,
+};
+/// Distance and volume tools: the proxy, and the overlap's volume, direction and force.
+pub const CONTACT_FORCE: Kernel = Kernel {
+    name: "contact_force",
+    source: include_str!("../../shaders/contact_force.wgsl"),
+    uses_common: true,
+};
+
 /// Every kernel.
-pub const ALL: [Kernel; 5] = [LINKS, NODES, SAMPLE_NODES, HEALTH, REDUCE];
+pub const ALL: [Kernel; 7] = [
+    LINKS,
+    NODES,
+    SAMPLE_NODES,
+    HEALTH,
+    REDUCE,
+    VOXEL_OVERLAP,
+    CONTACT_FORCE,
+];
 
 /// Parses and validates a kernel with naga (no GPU needed); returns the module.
 pub fn validate(kernel: &Kernel) -> std::result::Result<naga::Module, String> {

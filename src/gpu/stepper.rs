@@ -18,11 +18,12 @@ use wgpu::BufferUsages as U;
 use super::GpuContext;
 use super::buffer::GpuBuffer;
 use super::layout::{
-    GpuParams, GpuPlate, GpuRange, GpuStepInfo, MAX_OFFSETS, MAX_PLATES, WORKGROUP,
+    GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, MAX_CONTACT_TOOLS, MAX_OFFSETS,
+    MAX_PLATES, WORKGROUP,
 };
 use super::shaders;
 use crate::error::{Error, Result};
-use crate::model::Model;
+use crate::model::{ContactKind, Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
 /// Steps per submission at most; longer advances are split.
@@ -43,6 +44,8 @@ pub struct GpuPipelines {
     sample_nodes: wgpu::ComputePipeline,
     health: wgpu::ComputePipeline,
     reduce: wgpu::ComputePipeline,
+    voxel_overlap: wgpu::ComputePipeline,
+    contact_force: wgpu::ComputePipeline,
     lattice_layout: wgpu::BindGroupLayout,
     step_layout: wgpu::BindGroupLayout,
     reduce_layout: wgpu::BindGroupLayout,
@@ -78,6 +81,13 @@ impl GpuPipelines {
     /// Compiles every kernel for `ctx`'s device.
     pub fn new(ctx: &GpuContext) -> Result<GpuPipelines> {
         let d = &ctx.device;
+        let need = 12;
+        if ctx.limits.max_storage_buffers_per_shader_stage < need {
+            return Err(Error::Gpu(format!(
+                "the adapter {} binds {} storage buffers per shader stage; the kernels need {need}",
+                ctx.info.name, ctx.limits.max_storage_buffers_per_shader_stage
+            )));
+        }
         let lattice_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("lattice state layout"),
             entries: &[
@@ -96,6 +106,10 @@ impl GpuPipelines {
                 uniform(1, true),
                 storage(2, true),
                 storage(3, false),
+                storage(4, true),
+                storage(5, true),
+                storage(6, false),
+                storage(7, false),
             ],
         });
         let reduce_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -132,6 +146,8 @@ impl GpuPipelines {
             sample_nodes: build(&shaders::SAMPLE_NODES, &lattice_pl),
             health: build(&shaders::HEALTH, &lattice_pl),
             reduce: build(&shaders::REDUCE, &reduce_pl),
+            voxel_overlap: build(&shaders::VOXEL_OVERLAP, &lattice_pl),
+            contact_force: build(&shaders::CONTACT_FORCE, &lattice_pl),
             lattice_layout,
             step_layout,
             reduce_layout,
@@ -168,6 +184,14 @@ impl GpuPipelines {
                 pass.set_pipeline(&self.links);
                 pass.dispatch_workgroups(state.slot_groups.0, state.slot_groups.1, 1);
             }
+            if state.voxel_groups.0 > 0 {
+                pass.set_pipeline(&self.voxel_overlap);
+                pass.dispatch_workgroups(state.voxel_groups.0, state.voxel_groups.1, 1);
+            }
+            if state.contact_tools > 0 {
+                pass.set_pipeline(&self.contact_force);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
             if sample && j == 0 {
                 if state.entry_groups.0 > 0 {
                     pass.set_pipeline(&self.sample_nodes);
@@ -180,7 +204,8 @@ impl GpuPipelines {
                 pass.dispatch_workgroups(state.out_slots as u32, 1, 1);
                 pass.set_bind_group(0, &state.lattice_bg, &[]);
             }
-            if steps > 0 {
+            // Without a step, the node kernel only clears the volume tools' node sums.
+            if steps > 0 || state.voxel_groups.0 > 0 {
                 pass.set_pipeline(&self.nodes);
                 pass.dispatch_workgroups(state.node_groups.0, state.node_groups.1, 1);
             }
@@ -223,6 +248,10 @@ pub struct GpuState {
     contrib: GpuBuffer<[f32; 4]>,
     ranges: GpuBuffer<GpuRange>,
     sample_out: GpuBuffer<[f32; 4]>,
+    ctools: GpuBuffer<GpuContactTool>,
+    tool_voxels: GpuBuffer<[u32; 4]>,
+    cacc: GpuBuffer<u32>,
+    cout: GpuBuffer<[f32; 4]>,
     lattice_bg: wgpu::BindGroup,
     step_bg: wgpu::BindGroup,
     reduce_bg: wgpu::BindGroup,
@@ -232,6 +261,8 @@ pub struct GpuState {
     slot_groups: (u32, u32),
     node_groups: (u32, u32),
     entry_groups: (u32, u32),
+    voxel_groups: (u32, u32),
+    contact_tools: usize,
     out_slots: usize,
 }
 
@@ -251,6 +282,10 @@ impl GpuState {
             self.contrib.size_bytes(),
             self.ranges.size_bytes(),
             self.sample_out.size_bytes(),
+            self.ctools.size_bytes(),
+            self.tool_voxels.size_bytes(),
+            self.cacc.size_bytes(),
+            self.cout.size_bytes(),
         ]
         .iter()
         .sum::<u64>()
@@ -312,11 +347,33 @@ pub fn check_scene(ctx: &GpuContext, scene: &crate::Scene) -> Result<()> {
 }
 
 fn check_model(ctx: &GpuContext, model: &Model) -> Result<()> {
-    if !model.contact_tools.is_empty() {
+    let nc = model.contact_tools.len();
+    if nc > MAX_CONTACT_TOOLS {
         return Err(Error::invalid(
             "tool",
-            "the GPU backend does not run distance or volume tools yet: use --backend cpu",
+            format!(
+                "the GPU backend takes at most {MAX_CONTACT_TOOLS} distance and volume tools, \
+                 the scene has {nc}"
+            ),
         ));
+    }
+    let binding = ctx
+        .limits
+        .max_storage_buffer_binding_size
+        .min(ctx.limits.max_buffer_size);
+    let acc = contact_acc_words(model) * 4;
+    if acc > binding {
+        return Err(Error::TooLargeForGpu {
+            adapter: ctx.info.name.clone(),
+            what: format!(
+                "the volume tools' per-node sums need a {} MiB buffer, over the adapter's \
+                 largest storage binding of {} MiB",
+                acc / 1048576,
+                binding / 1048576
+            ),
+            max_nodes: binding / 8 / (model.contact_tools.len() as u64).max(1),
+            max_cube_divisions: 0,
+        });
     }
     let lat = &model.lattice;
     debug_assert!(lat.slots_per_node() <= MAX_OFFSETS);
@@ -326,6 +383,17 @@ fn check_model(ctx: &GpuContext, model: &Model) -> Result<()> {
         lat.slots_per_node() as u64,
         model.plates.len(),
     )
+}
+
+/// Words of the contact accumulator buffer: the largest displacement, a header per contact
+/// tool, then two per node per volume tool.
+fn contact_acc_words(model: &Model) -> u64 {
+    let nvol = model
+        .contact_tools
+        .iter()
+        .filter(|t| matches!(t.kind, ContactKind::Volume(_)))
+        .count() as u64;
+    16 + 16 * model.contact_tools.len() as u64 + 2 * model.lattice.node_count() as u64 * nvol
 }
 
 /// The GPU implementation of [`Stepper`].
@@ -382,7 +450,7 @@ impl GpuStepper {
         })?;
         ctx.take_error()?;
         let extent = model.lattice.extent_m();
-        let tools = model.plates.len();
+        let tools = model.tool_count();
         let mut s = GpuStepper {
             limits: HealthLimits::new(extent, model.h_s),
             free: (0..RING).rev().collect(),
@@ -438,6 +506,11 @@ impl GpuStepper {
         if !x.is_empty() {
             self.state.link_ext.write(q, 0, &x);
         }
+        let reach = disp_m
+            .iter()
+            .map(|u| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt())
+            .fold(0.0, f64::max) as f32;
+        self.state.cacc.write(q, 0, &[reach.to_bits()]);
         self.ext_current = true;
         self.write_initial_kinematics();
         Ok(())
@@ -488,17 +561,34 @@ impl GpuStepper {
         self.kin_host.reserve(runs * stride);
         for j in 0..runs {
             let t = (self.step + j as u64) as f64 * h;
-            for (i, p) in self.model.plates.iter().enumerate() {
-                let (pos, vel) = match self.tool_override[i] {
-                    Some(s) => (s.position_m, s.velocity_m_s),
-                    None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
-                };
-                self.kin_host.push(v4(pos));
-                self.kin_host.push(v4(vel));
+            for (k, slot) in self.model.tool_slots.iter().enumerate() {
+                if let ToolSlot::Plate(i) = *slot {
+                    let p = &self.model.plates[i];
+                    let (pos, vel) = match self.tool_override[k] {
+                        Some(s) => (s.position_m, s.velocity_m_s),
+                        None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
+                    };
+                    self.kin_host.push(v4(pos));
+                    self.kin_host.push(v4(vel));
+                }
             }
             for c in &self.model.constraints {
                 self.kin_host.push(v4(c.track.at(t + h)));
                 self.kin_host.push(v4(c.track.chord_velocity(t, h)));
+            }
+            for (k, slot) in self.model.tool_slots.iter().enumerate() {
+                if let ToolSlot::Contact(i) = *slot {
+                    let mut pose = self.model.contact_tools[i].pose_at(t, h);
+                    if let Some(s) = self.tool_override[k] {
+                        pose.position_m = glam::DVec3::from_array(s.position_m);
+                        pose.velocity_m_s = glam::DVec3::from_array(s.velocity_m_s);
+                    }
+                    let q = pose.rotation;
+                    self.kin_host.push(v4(pose.position_m.to_array()));
+                    self.kin_host.push(v4(pose.velocity_m_s.to_array()));
+                    self.kin_host
+                        .push([q.x as f32, q.y as f32, q.z as f32, q.w as f32]);
+                }
             }
             while self.kin_host.len() < (j + 1) * stride {
                 self.kin_host.push([0.0; 4]);
@@ -631,23 +721,38 @@ impl GpuStepper {
     }
 
     fn decode(&self, v: &[f32], step: u64) -> Sample {
-        let nt = self.model.plates.len();
+        let np = self.model.plates.len();
+        let nct = self.model.contact_tools.len();
         let nc = self.model.constraints.len();
         let at = |slot: usize, c: usize| v[slot * 4 + c] as f64;
         let big = |x: f64| if x >= 3.0e38 { f64::INFINITY } else { x };
-        let health = nt + nc;
-        Sample {
+        let cbase = np + 2 * nct;
+        let health = cbase + nc;
+        let mut s = Sample {
             time_s: step as f64 * self.model.h_s,
             step,
-            tool_force_n: (0..nt).map(|t| [-at(t, 0), -at(t, 1), -at(t, 2)]).collect(),
-            tool_penetration: (0..nt).map(|t| at(t, 3)).collect(),
-            tool_point_m: vec![None; nt],
             constraint_force_n: (0..nc)
-                .map(|c| [at(nt + c, 0), at(nt + c, 1), at(nt + c, 2)])
+                .map(|c| [at(cbase + c, 0), at(cbase + c, 1), at(cbase + c, 2)])
                 .collect(),
             max_displacement_m: big(at(health, 0)).sqrt(),
             max_speed_m_s: big(at(health, 1)).sqrt(),
+            ..Sample::default()
+        };
+        for slot in &self.model.tool_slots {
+            let (k, point) = match *slot {
+                ToolSlot::Plate(i) => (i, None),
+                ToolSlot::Contact(i) => {
+                    let k = np + 2 * i;
+                    let p =
+                        (at(k + 1, 3) > 0.0).then(|| [at(k + 1, 0), at(k + 1, 1), at(k + 1, 2)]);
+                    (k, p)
+                }
+            };
+            s.tool_force_n.push([-at(k, 0), -at(k, 1), -at(k, 2)]);
+            s.tool_penetration.push(at(k, 3));
+            s.tool_point_m.push(point);
         }
+        s
     }
 
     fn fail_check(&mut self) -> Result<()> {
@@ -759,6 +864,20 @@ fn build_state(
             pad: 0,
         });
     }
+    // Per distance or volume tool: its result (force and penetration), then its point.
+    const CONTACT_CODE: u32 = 0x4000_0000;
+    for j in 0..model.contact_tools.len() {
+        for part in 0..2u32 {
+            let start = entries.len() as u32;
+            entries.push([0, CONTACT_CODE + 2 * j as u32 + part]);
+            ranges.push(GpuRange {
+                start,
+                end: start + 1,
+                mode: 0,
+                pad: 0,
+            });
+        }
+    }
     for (c, con) in model.constraints.iter().enumerate() {
         let start = entries.len() as u32;
         entries.extend(con.nodes.iter().map(|&i| [i, (nt + c) as u32]));
@@ -778,7 +897,39 @@ fn build_state(
         pad: 0,
     });
     let out_slots = ranges.len();
-    let kin_stride = (2 * (nt + nc)).max(1);
+    let ncontact = model.contact_tools.len();
+    let kin_stride = (2 * (nt + nc) + 3 * ncontact).max(1);
+
+    // Contact tools: their table, voxels (all tools together) and accumulator layout.
+    let mut ctools = Vec::with_capacity(ncontact);
+    let mut voxel_recs: Vec<[u32; 4]> = Vec::new();
+    let mut acc_next = 16 + 16 * ncontact as u32;
+    for (j, t) in model.contact_tools.iter().enumerate() {
+        let half = t.shape.half_extents_m();
+        let mut g = GpuContactTool {
+            half: [half.x as f32, half.y as f32, half.z as f32, 0.0],
+            coeffs: [t.lambda as f32, t.mu as f32, 0.0, 0.0],
+            ..Default::default()
+        };
+        if let ContactKind::Volume(vox) = &t.kind {
+            g.info = [1, voxel_recs.len() as u32, vox.voxels.len() as u32, 0];
+            g.dims = [vox.dims[0], vox.dims[1], vox.dims[2], acc_next];
+            g.coeffs[2] = vox.voxel_m as f32;
+            g.coeffs[3] = vox.voxel_volume_m3() as f32;
+            acc_next += 2 * n as u32;
+            voxel_recs.extend(vox.voxels.iter().map(|v| {
+                let b = v.boundary.map(|c| (c + 1) as u32);
+                [
+                    v.idx[0],
+                    v.idx[1],
+                    v.idx[2],
+                    b[0] | (b[1] << 2) | (b[2] << 4) | ((j as u32) << 8),
+                ]
+            }));
+        }
+        ctools.push(g);
+    }
+    let has_volume = voxel_recs.is_empty() as u32 ^ 1;
 
     let mut params = GpuParams {
         points: [lat.points[0], lat.points[1], lat.points[2], n as u32],
@@ -804,6 +955,12 @@ fn build_state(
         gravity: v4(model.gravity.unwrap_or([0.0; 3])),
         floor_point: [0.0; 4],
         floor_normal: [0.0; 4],
+        contact: [
+            ncontact as u32,
+            has_volume,
+            (2 * (nt + nc)) as u32,
+            voxel_recs.len() as u32,
+        ],
         offsets: [[0; 4]; MAX_OFFSETS],
         offset_rest: [[0.0; 4]; MAX_OFFSETS],
         plates: [GpuPlate::default(); MAX_PLATES],
@@ -911,6 +1068,20 @@ fn build_state(
         U::STORAGE,
     );
     let ranges_buf = GpuBuffer::from_slice(d, "sample slot ranges", &ranges, U::STORAGE);
+    let ctools_buf = GpuBuffer::from_slice(d, "contact tools", &ctools, U::STORAGE);
+    let voxels_buf = GpuBuffer::from_slice(d, "contact tool voxels", &voxel_recs, U::STORAGE);
+    let cacc = GpuBuffer::zeroed(
+        d,
+        "contact sums (overlap, proxy faces, per-node weights)",
+        acc_next as usize,
+        U::STORAGE | U::COPY_DST,
+    );
+    let cout = GpuBuffer::zeroed(
+        d,
+        "contact results per tool",
+        6 * ncontact,
+        U::STORAGE | U::COPY_DST,
+    );
     let sample_out = GpuBuffer::zeroed(d, "sample forces", out_slots, U::STORAGE | U::COPY_SRC);
     let ring = (0..RING)
         .map(|k| Staging {
@@ -937,8 +1108,16 @@ fn build_state(
             node_info.raw(),
         ]),
     });
-    let mut step_entries =
-        whole_buffers(&[kin.raw(), &step_info, entries_buf.raw(), contrib.raw()]);
+    let mut step_entries = whole_buffers(&[
+        kin.raw(),
+        &step_info,
+        entries_buf.raw(),
+        contrib.raw(),
+        ctools_buf.raw(),
+        voxels_buf.raw(),
+        cacc.raw(),
+        cout.raw(),
+    ]);
     // The per-step info is bound 16 bytes at a time, at a dynamic offset.
     step_entries[1].resource = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
         buffer: &step_info,
@@ -959,6 +1138,12 @@ fn build_state(
         slot_groups: groups_2d((n * f) as u64, max_dim)?,
         node_groups,
         entry_groups: groups_2d(entries.len() as u64, max_dim)?,
+        voxel_groups: groups_2d(voxel_recs.len() as u64, max_dim)?,
+        contact_tools: ncontact,
+        ctools: ctools_buf,
+        tool_voxels: voxels_buf,
+        cacc,
+        cout,
         params: params_buf,
         disp,
         vel,

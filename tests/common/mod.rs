@@ -3,6 +3,37 @@
 
 use rheotouch::{CpuStepper, Model, Scene};
 
+/// Edge of the block of [`block_scene`], m.
+pub const SIDE: f64 = 0.04;
+
+/// A 4 cm cube in 4 x 4 x 4 cells with one extra tool table; all nodes fixed when `fixed`.
+pub fn block_scene(tool: &str, fixed: bool) -> Scene {
+    let constraint = if fixed {
+        "[[constraint]]\nname = \"hold\"\nnodes = \"all\"\nkind = \"fixed\"\n"
+    } else {
+        ""
+    };
+    let text = format!(
+        r#"
+[object]
+size = [{SIDE}, {SIDE}, {SIDE}]
+divisions = [4, 4, 4]
+mass = 0.1
+[material]
+k = 100.0
+c1 = 0.1
+c2 = 10.0
+{constraint}
+[[tool]]
+{tool}
+[simulation]
+dt = 1e-4
+duration = 0.01
+"#
+    );
+    scene(&text)
+}
+
 /// Parses and validates a scene, panicking with the error on failure.
 pub fn scene(toml: &str) -> Scene {
     Scene::from_toml_str(toml, "test").unwrap_or_else(|e| panic!("{e}"))

@@ -1,0 +1,257 @@
+// Kernel (distance and volume tools): one thread per contact tool. A volume tool turns its
+// voxel sums into the overlap volume, centroid, force direction and force (finalize in
+// src/contact/volume.rs) and clears the sums; a distance tool runs its proxy (update in
+// src/contact/distance.rs). Results go to `cout` for the node and sample kernels.
+
+fn store_none(j: u32) {
+    let o = COUT_STRIDE * j;
+    cout[o] = vec4<f32>(0.0);
+    cout[o + 1u] = vec4<f32>(0.0);
+    cout[o + 2u] = vec4<f32>(0.0);
+}
+
+fn nearest_side_inward(p: vec3<f32>) -> vec3<f32> {
+    let size = vec3<f32>(cells()) * params.spacing_h.xyz;
+    var best = 3.0e38;
+    var n = vec3<f32>(1.0, 0.0, 0.0);
+    for (var s = 0u; s < 6u; s++) {
+        let a = s / 2u;
+        var d = p[a];
+        if (s % 2u == 1u) {
+            d = size[a] - p[a];
+        }
+        if (d < best) {
+            best = d;
+            n = vec3<f32>(0.0);
+            n[a] = -side_sign(s);
+        }
+    }
+    return n;
+}
+
+fn finalize_volume(j: u32) {
+    let t = ctools[j];
+    let h = tool_header(j);
+    let o = COUT_STRIDE * j;
+    let count = atomicLoad(&cacc[h]);
+    if (count == 0u) {
+        store_none(j);
+        return;
+    }
+    let n = f32(count);
+    let volume = n * t.coeffs.w;
+    let b = vec3<f32>(vec3<i32>(bitcast<i32>(atomicLoad(&cacc[h + 1u])),
+                                bitcast<i32>(atomicLoad(&cacc[h + 2u])),
+                                bitcast<i32>(atomicLoad(&cacc[h + 3u]))));
+    let mean_idx = vec3<f32>(read_u64_f32(h + 4u), read_u64_f32(h + 6u), read_u64_f32(h + 8u)) / n;
+    let local = (mean_idx + vec3<f32>(0.5) - 0.5 * vec3<f32>(t.dims.xyz)) * t.coeffs.z;
+    let q = tool_kin(j, 2u);
+    let centroid = tool_kin(j, 0u).xyz + quat_rotate(q, local);
+    var dir: vec3<f32>;
+    if (dot(b, b) >= 0.25) {
+        dir = normalize(quat_rotate(q, b));
+    } else if (cout[o + 3u].w > 0.0) {
+        dir = cout[o + 3u].xyz;
+    } else {
+        dir = nearest_side_inward(centroid);
+    }
+    cout[o + 3u] = vec4<f32>(dir, 1.0);
+    let v_obj = velocity_at(locate(centroid));
+    let closing = dot(tool_kin(j, 1u).xyz - v_obj, dir);
+    let mag = max(t.coeffs.x * volume + t.coeffs.y * closing, 0.0);
+    let force = mag * dir;
+    cout[o] = vec4<f32>(force, volume);
+    cout[o + 1u] = vec4<f32>(centroid, 1.0);
+    cout[o + 2u] = vec4<f32>(force / n, n);
+    for (var k = 0u; k < 10u; k++) {
+        atomicStore(&cacc[h + k], 0u);
+    }
+}
+
+fn lattice_coords(at: Located) -> vec3<f32> {
+    return clamp(vec3<f32>(at.cell) + at.xi, vec3<f32>(-1.0), vec3<f32>(cells()) + vec3<f32>(1.0));
+}
+
+// The face of side nearest to lattice coordinates g (ties: lowest side).
+fn nearest_side_face(g: vec3<f32>) -> u32 {
+    let n = vec3<f32>(cells());
+    var best = 3.0e38;
+    var side = 0u;
+    for (var s = 0u; s < 6u; s++) {
+        let a = s / 2u;
+        var d = g[a];
+        if (s % 2u == 1u) {
+            d = n[a] - g[a];
+        }
+        if (d < best) {
+            best = d;
+            side = s;
+        }
+    }
+    let ax = side_axes(side);
+    let c = cells();
+    let i = min(u32(max(floor(g[ax.y]), 0.0)), c[ax.y] - 1u);
+    let jj = min(u32(max(floor(g[ax.z]), 0.0)), c[ax.z] - 1u);
+    return face_id(side, i, jj);
+}
+
+fn entry_face(has_prev: bool, p0: vec3<f32>, p: vec3<f32>, here: Located) -> u32 {
+    let gp = lattice_coords(here);
+    if (has_prev && any(p0 != p)) {
+        let g0 = lattice_coords(locate(p0));
+        let lo = min(gp, g0) - vec3<f32>(1.0);
+        let hi = max(gp, g0) + vec3<f32>(1.0);
+        var best_t = 2.0;
+        var best_id = 0xffffffffu;
+        let c = cells();
+        for (var s = 0u; s < 6u; s++) {
+            let ax = side_axes(s);
+            let sign = side_sign(s);
+            var plane = 0.0;
+            if (sign > 0.0) {
+                plane = f32(c[ax.x]);
+            }
+            if (plane < lo[ax.x] || plane > hi[ax.x]) {
+                continue;
+            }
+            let cb = i32(floor(gp[ax.y]));
+            let cc = i32(floor(gp[ax.z]));
+            let i0 = max(max(i32(floor(lo[ax.y])), cb - ENTRY_WINDOW), 0);
+            let i1 = min(min(i32(floor(hi[ax.y])), cb + ENTRY_WINDOW), i32(c[ax.y]) - 1);
+            let j0 = max(max(i32(floor(lo[ax.z])), cc - ENTRY_WINDOW), 0);
+            let j1 = min(min(i32(floor(hi[ax.z])), cc + ENTRY_WINDOW), i32(c[ax.z]) - 1);
+            for (var fj = j0; fj <= j1; fj++) {
+                for (var fi = i0; fi <= i1; fi++) {
+                    let id = face_id(s, u32(fi), u32(fj));
+                    let x = face_points(s, u32(fi), u32(fj));
+                    let nrm = patch_normal(x, 0.5, 0.5, sign);
+                    if (dot(p - p0, nrm) >= 0.0) {
+                        continue;
+                    }
+                    let t1 = segment_triangle(p0, p, x[0], x[1], x[2]);
+                    if (t1 >= 0.0 && (t1 < best_t || (t1 == best_t && id < best_id))) {
+                        best_t = t1;
+                        best_id = id;
+                    }
+                    let t2 = segment_triangle(p0, p, x[0], x[2], x[3]);
+                    if (t2 >= 0.0 && (t2 < best_t || (t2 == best_t && id < best_id))) {
+                        best_t = t2;
+                        best_id = id;
+                    }
+                }
+            }
+        }
+        if (best_id != 0xffffffffu) {
+            return best_id;
+        }
+    }
+    return nearest_side_face(gp);
+}
+
+fn over(t: f32) -> f32 {
+    return max(max(-t, t - 1.0), 0.0);
+}
+
+fn distance_update(j: u32) {
+    let t = ctools[j];
+    let h = tool_header(j);
+    let o = COUT_STRIDE * j;
+    let p = tool_kin(j, 0u).xyz;
+    let prev = cout[o + 5u];
+    cout[o + 5u] = vec4<f32>(p, 1.0);
+    var face1 = atomicLoad(&cacc[h]);
+    if (face1 == 0u) {
+        let here = locate(p);
+        if (here.inside) {
+            face1 = entry_face(prev.w > 0.0, prev.xyz, p, here) + 1u;
+        }
+    }
+    if (face1 == 0u) {
+        store_none(j);
+        return;
+    }
+    var face = face1 - 1u;
+    var uv = vec2<f32>(0.5);
+    var x: array<vec3<f32>, 4>;
+    for (var k = 0u; k <= MAX_HANDOVER; k++) {
+        let f = face_of_id(face);
+        x = face_points(f.x, f.y, f.z);
+        uv = project_bilinear(x, p);
+        if (k == MAX_HANDOVER) {
+            break;
+        }
+        let nf = side_faces(f.x);
+        let ou = over(uv.x);
+        let ov = over(uv.y);
+        var try_u = -1;
+        var try_v = -1;
+        if (ou > 0.0) {
+            let ni = i32(f.y) + select(1, -1, uv.x < 0.0);
+            if (ni >= 0 && ni < i32(nf.x)) {
+                try_u = ni;
+            }
+        }
+        if (ov > 0.0) {
+            let nj = i32(f.z) + select(1, -1, uv.y < 0.0);
+            if (nj >= 0 && nj < i32(nf.y)) {
+                try_v = nj;
+            }
+        }
+        if (try_u >= 0 && (try_v < 0 || ou >= ov)) {
+            face = face_id(f.x, u32(try_u), f.z);
+        } else if (try_v >= 0) {
+            face = face_id(f.x, f.y, u32(try_v));
+        } else {
+            break;
+        }
+    }
+    let f = face_of_id(face);
+    let sign = side_sign(f.x);
+    let outside_u = uv.x < -INSIDE_EPS || uv.x > 1.0 + INSIDE_EPS;
+    let outside_v = uv.y < -INSIDE_EPS || uv.y > 1.0 + INSIDE_EPS;
+    if ((outside_u || outside_v) && !locate(p).inside) {
+        atomicStore(&cacc[h], 0u);
+        store_none(j);
+        return;
+    }
+    let u = clamp(uv.x, 0.0, 1.0);
+    let v = clamp(uv.y, 0.0, 1.0);
+    let surface = bilinear_patch(x, u, v).p;
+    let nrm = patch_normal(x, u, v, sign);
+    let depth = dot(surface - p, nrm);
+    if (depth <= 0.0 || all(nrm == vec3<f32>(0.0))) {
+        atomicStore(&cacc[h], 0u);
+        store_none(j);
+        return;
+    }
+    atomicStore(&cacc[h], face + 1u);
+    let w = bilinear_weights(u, v);
+    var surf_vel = vec3<f32>(0.0);
+    for (var k = 0u; k < 4u; k++) {
+        let node = face_corner(f.x, f.y, f.z, k);
+        atomicStore(&cacc[h + 1u + k], node);
+        surf_vel += w[k] * vel[node].xyz;
+    }
+    let closing = -dot(tool_kin(j, 1u).xyz - surf_vel, nrm);
+    let mag = max(t.coeffs.x * depth + t.coeffs.y * closing, 0.0);
+    cout[o] = vec4<f32>(-mag * nrm, depth);
+    cout[o + 1u] = vec4<f32>(surface, 1.0);
+    cout[o + 4u] = w;
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(local_invocation_index) lid: u32) {
+    let j = lid;
+    if (j < params.contact.x) {
+        if (ctools[j].info.x == CONTACT_VOLUME) {
+            finalize_volume(j);
+        } else {
+            distance_update(j);
+        }
+    }
+    // The voxel pass has read the largest displacement; the node kernel of a real step
+    // measures it afresh.
+    if (lid == 0u && step_info.commit != 0u) {
+        atomicStore(&cacc[0], 0u);
+    }
+}

@@ -1,0 +1,70 @@
+// Kernel (volume tools): one thread per tool voxel, all volume tools together. The voxel's
+// centre is moved to the world by its tool's pose and located in the deformed lattice; an
+// overlapping voxel adds to its tool's count, boundary-normal and index sums, and gives
+// its trilinear weights (fixed point, exactly WEIGHT_ONE in total) to the eight corners of
+// its cell. Integer atomics only, so the sums do not depend on the thread order.
+// Mirrors voxel_pass in src/contact/volume.rs.
+
+// Adds x to the 64-bit sum (lo at `at`, hi at `at + 1`): exact, carries counted once.
+fn add_u64(at: u32, x: u32) {
+    let old = atomicAdd(&cacc[at], x);
+    if (old + x < old) {
+        atomicAdd(&cacc[at + 1u], 1u);
+    }
+}
+
+// Whether the tool's world bounding box meets the object's rest box grown by `reach` (m).
+fn may_touch(j: u32, reach: f32) -> bool {
+    let pos = tool_kin(j, 0u).xyz;
+    let q = tool_kin(j, 2u);
+    let h = ctools[j].half.xyz;
+    let hw = abs(quat_rotate(q, vec3<f32>(h.x, 0.0, 0.0))) + abs(quat_rotate(q, vec3<f32>(0.0, h.y, 0.0)))
+        + abs(quat_rotate(q, vec3<f32>(0.0, 0.0, h.z)));
+    let size = vec3<f32>(cells()) * params.spacing_h.xyz;
+    let lo = pos - hw;
+    let hi = pos + hw;
+    return all(lo <= size + vec3<f32>(reach)) && all(hi >= vec3<f32>(-reach));
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let e = linear_id(wid, nwg, lid);
+    if (e >= params.contact.w) {
+        return;
+    }
+    let rec = tool_voxels[e];
+    let j = rec.w >> 8u;
+    let reach = bitcast<f32>(atomicLoad(&cacc[0]));
+    if (!may_touch(j, reach)) {
+        return;
+    }
+    let t = ctools[j];
+    let local = (vec3<f32>(rec.xyz) + vec3<f32>(0.5) - 0.5 * vec3<f32>(t.dims.xyz)) * t.coeffs.z;
+    let p = tool_kin(j, 0u).xyz + quat_rotate(tool_kin(j, 2u), local);
+    let at = locate(p);
+    if (!at.inside) {
+        return;
+    }
+    let h = tool_header(j);
+    atomicAdd(&cacc[h], 1u);
+    let b = vec3<i32>(vec3<u32>(rec.w & 3u, (rec.w >> 2u) & 3u, (rec.w >> 4u) & 3u)) - vec3<i32>(1);
+    for (var a = 0u; a < 3u; a++) {
+        if (b[a] != 0) {
+            atomicAdd(&cacc[h + 1u + a], bitcast<u32>(b[a]));
+        }
+        add_u64(h + 4u + 2u * a, rec[a]);
+    }
+    var w = trilinear_weights(at.xi);
+    var left = u32(WEIGHT_ONE);
+    for (var k = 0u; k < 8u; k++) {
+        var q = left;
+        if (k < 7u) {
+            q = min(u32(floor(w[k] * WEIGHT_ONE)), left);
+        }
+        left -= q;
+        if (q != 0u) {
+            add_u64(t.dims.w + 2u * corner_of(at.cell, k), q);
+        }
+    }
+}
