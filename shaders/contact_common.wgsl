@@ -89,15 +89,16 @@ fn trilinear_weights(xi: vec3<f32>) -> array<f32, 8> {
     return w;
 }
 
-// Local coordinates of p in cell c (xyz) and 1 in w, or w = 0 when the map is singular.
-fn inverse_trilinear(c: vec3<u32>, p: vec3<f32>) -> vec4<f32> {
+// Local coordinates of p in cell c (xyz) and 1 in w, or w = 0 when the map is singular;
+// Newton from `start`.
+fn inverse_trilinear(c: vec3<u32>, p: vec3<f32>, start: vec3<f32>) -> vec4<f32> {
     var x: array<vec3<f32>, 8>;
     for (var k = 0u; k < 8u; k++) {
         x[k] = node_pos(corner_of(c, k));
     }
     let d = x[7] - x[0];
     let scale = max(dot(d, d), 1e-30);
-    var xi = vec3<f32>(0.5);
+    var xi = clamp(start, vec3<f32>(-1.0), vec3<f32>(2.0));
     for (var it = 0u; it < NEWTON_ITERS; it++) {
         var w = trilinear_weights(xi);
         var q = vec3<f32>(0.0);
@@ -138,11 +139,13 @@ struct Located {
 // The deformed cell holding p: a walk from its rest cell (locate in src/contact/geom.rs).
 fn locate(p: vec3<f32>) -> Located {
     let n = cells();
-    let g = clamp(floor(p / params.spacing_h.xyz), vec3<f32>(0.0), vec3<f32>(n - vec3<u32>(1u)));
+    let rest = p / params.spacing_h.xyz;
+    let g = clamp(floor(rest), vec3<f32>(0.0), vec3<f32>(n - vec3<u32>(1u)));
     var c = vec3<u32>(g);
     var xi = vec3<f32>(0.5);
     for (var it = 0u; it < WALK_MAX; it++) {
-        let r = inverse_trilinear(c, p);
+        // Newton starts where the point would be in the cell at rest.
+        let r = inverse_trilinear(c, p, rest - vec3<f32>(c));
         if (r.w == 0.0) {
             return Located(c, xi, false);
         }

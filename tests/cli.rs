@@ -296,3 +296,47 @@ fn check_and_bench_run_on_both_backends() {
     }
     assert!(rows[1]["backend"].as_str().unwrap().starts_with("gpu"));
 }
+
+#[test]
+fn contact_report_gives_both_penalties_and_the_growth_table() {
+    let out = bin()
+        .args([
+            "bench",
+            "--contact",
+            "--backend",
+            "cpu",
+            "--min-time",
+            "0.01",
+            "--reference-refine",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let table: Vec<&serde_json::Value> =
+        rows.iter().filter(|r| r.get("penalty").is_some()).collect();
+    assert_eq!(table.len(), 5, "{stdout}");
+    for r in &table {
+        assert!(r["contact_eval_us"].as_f64().unwrap() > 0.0);
+        assert!(r["peak_n"].as_f64().unwrap() > 0.05, "{r}");
+        assert!(r["mean_error_n"].as_f64().unwrap().is_finite());
+    }
+    // The volume run with the reference's own settings reproduces it exactly.
+    let same = table
+        .iter()
+        .find(|r| r["penalty"] == "volume" && r["voxel_m"].as_f64() == Some(5e-4))
+        .unwrap();
+    assert_eq!(same["mean_error_n"].as_f64(), Some(0.0));
+    let growth = rows.iter().filter(|r| r.get("refine").is_some()).count();
+    assert_eq!(growth, 3);
+}

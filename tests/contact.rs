@@ -499,3 +499,30 @@ fn the_proxy_keeps_its_face_when_deep_and_hands_over_when_sliding() {
         );
     }
 }
+
+#[test]
+fn the_example_prism_scene_is_the_table1_scene() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml");
+    let file = Scene::from_path(std::path::Path::new(path)).unwrap();
+    let built = rheotouch::bench::contact::table1_scene(
+        rheotouch::scene::PenaltyKind::Volume,
+        1,
+        1e-3,
+        None,
+    )
+    .unwrap();
+    let (a, b) = (&file.tools[0], &built.tools[0]);
+    assert_eq!(
+        (&a.shape, a.penalty, a.lambda, a.mu, a.voxel),
+        (&b.shape, b.penalty, b.lambda, b.mu, b.voxel)
+    );
+    for (x, y) in a.keyframes.iter().zip(&b.keyframes) {
+        assert!(x.iter().zip(y).all(|(p, q)| (p - q).abs() < 1e-12));
+    }
+    assert_eq!(file.object, built.object);
+    assert_eq!(file.constraints, built.constraints);
+    assert_eq!(file.simulation.duration, built.simulation.duration);
+    let m = |s: &Scene| Model::from_scene(s).unwrap().params;
+    let (a, b) = (m(&file), m(&built));
+    assert!((a.k - b.k).abs() < 1e-9 * b.k && (a.c2 - b.c2).abs() < 1e-9 * b.c2);
+}

@@ -19,6 +19,8 @@ use crate::model::Lattice;
 
 /// Newton iterations of the inverse trilinear map.
 pub const NEWTON_ITERS: u32 = 8;
+/// Newton stops when a step moves the local coordinates less than this.
+pub const NEWTON_TOL: f64 = 1e-10;
 /// Cells a [`locate`] walk visits at most.
 pub const WALK_MAX: u32 = 16;
 /// Slack on the local coordinates of the inside test.
@@ -45,6 +47,8 @@ pub struct Grid {
     pub spacing_m: DVec3,
     /// The box's edge lengths, m.
     pub size_m: DVec3,
+    /// `1 / spacing_m`, 1/m.
+    pub inv_spacing: DVec3,
 }
 
 impl Grid {
@@ -59,6 +63,7 @@ impl Grid {
             cells,
             points: lat.points,
             spacing_m: s,
+            inv_spacing: DVec3::ONE / s,
             size_m: s * DVec3::new(cells[0] as f64, cells[1] as f64, cells[2] as f64),
         })
     }
@@ -91,31 +96,30 @@ pub fn trilinear_weights(xi: DVec3) -> [f64; 8] {
 /// `X(xi)` and its Jacobian (columns `dX/dxi_a`) for corners `x`.
 fn trilinear_map(x: &[DVec3; 8], xi: DVec3) -> (DVec3, DMat3) {
     let w = trilinear_weights(xi);
-    let mut p = DVec3::ZERO;
-    let mut cols = [DVec3::ZERO; 3];
-    for k in 0..8 {
-        p += w[k] * x[k];
-        for (a, col) in cols.iter_mut().enumerate() {
-            // d/dxi_a of the product: the factor along a becomes +1 or -1.
-            let mut d = if (k >> a) & 1 == 1 { 1.0 } else { -1.0 };
-            for b in 0..3 {
-                if b != a {
-                    let t = xi[b];
-                    d *= if (k >> b) & 1 == 1 { t } else { 1.0 - t };
-                }
-            }
-            *col += d * x[k];
-        }
-    }
-    (p, DMat3::from_cols(cols[0], cols[1], cols[2]))
+    let p = w.iter().zip(x).map(|(w, x)| *w * *x).sum();
+    let (u, v, t) = (xi.x, xi.y, xi.z);
+    let (iu, iv, it) = (1.0 - u, 1.0 - v, 1.0 - t);
+    let du = iv * it * (x[1] - x[0])
+        + v * it * (x[3] - x[2])
+        + iv * t * (x[5] - x[4])
+        + v * t * (x[7] - x[6]);
+    let dv = iu * it * (x[2] - x[0])
+        + u * it * (x[3] - x[1])
+        + iu * t * (x[6] - x[4])
+        + u * t * (x[7] - x[5]);
+    let dt = iu * iv * (x[4] - x[0])
+        + u * iv * (x[5] - x[1])
+        + iu * v * (x[6] - x[2])
+        + u * v * (x[7] - x[3]);
+    (p, DMat3::from_cols(du, dv, dt))
 }
 
-/// Local coordinates of `p` in the cell with corners `x` (Newton from the centre, each
+/// Local coordinates of `p` in the cell with corners `x` (Newton from `start`, each
 /// coordinate kept in `[-1, 2]` so that a far point points the walk the right way), or
 /// `None` when the map is singular there (a collapsed or folded cell).
-pub fn inverse_trilinear(x: &[DVec3; 8], p: DVec3) -> Option<DVec3> {
+pub fn inverse_trilinear(x: &[DVec3; 8], p: DVec3, start: DVec3) -> Option<DVec3> {
     let scale = (x[7] - x[0]).length_squared().max(1e-300);
-    let mut xi = DVec3::splat(0.5);
+    let mut xi = start.clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
     for _ in 0..NEWTON_ITERS {
         let (q, j) = trilinear_map(x, xi);
         let det = j.determinant();
@@ -124,11 +128,28 @@ pub fn inverse_trilinear(x: &[DVec3; 8], p: DVec3) -> Option<DVec3> {
         }
         let step = j.inverse() * (p - q);
         xi = (xi + step).clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
-        if step.abs().max_element() < 1e-12 {
+        if step.abs().max_element() < NEWTON_TOL {
             break;
         }
     }
     Some(xi)
+}
+
+/// [`inverse_trilinear`] by the chord method: Newton's iteration with the Jacobian kept at
+/// the cell centre's (`jinv`, its inverse), cheap for the many points of one cell; `None`
+/// when it has not converged in `NEWTON_ITERS` steps (the caller then runs Newton).
+fn chord_inverse(x: &[DVec3; 8], jinv: DMat3, p: DVec3, start: DVec3) -> Option<DVec3> {
+    let mut xi = start.clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
+    for _ in 0..NEWTON_ITERS {
+        let w = trilinear_weights(xi);
+        let q: DVec3 = w.iter().zip(x).map(|(w, x)| *w * *x).sum();
+        let step = jinv * (p - q);
+        xi = (xi + step).clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
+        if step.abs().max_element() < NEWTON_TOL {
+            return Some(xi);
+        }
+    }
+    None
 }
 
 /// Where a point is in the deformed lattice.
@@ -147,49 +168,81 @@ pub struct Located {
 /// [`WALK_MAX`] cells. Outside when the walk would leave the lattice, meets a folded cell
 /// or runs out of steps (a point more than `WALK_MAX` cells from its rest cell).
 pub fn locate(grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
-    let mut c: [u32; 3] = std::array::from_fn(|a| {
-        let g = (p[a] / grid.spacing_m[a]).floor();
-        g.clamp(0.0, (grid.cells[a] - 1) as f64) as u32
-    });
-    let mut xi = DVec3::splat(0.5);
-    for _ in 0..WALK_MAX {
-        let corners = grid.cell_corners(c).map(|n| field.pos(n));
-        let Some(local) = inverse_trilinear(&corners, p) else {
-            return Located {
-                cell: c,
-                xi,
-                inside: false,
+    Locator::default().locate(grid, field, p)
+}
+
+/// [`locate`] with the last cell's corners kept: neighbouring points (a tool's voxels, in
+/// order) mostly fall in the same cell, and the result is the same.
+#[derive(Debug, Clone, Default)]
+pub struct Locator {
+    /// The cell, its corners and the inverse Jacobian at its centre (`None` when singular).
+    cached: Option<([u32; 3], [DVec3; 8], Option<DMat3>)>,
+}
+
+impl Locator {
+    /// See [`locate`].
+    pub fn locate(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
+        let rest = p * grid.inv_spacing;
+        // Truncation is the floor for the coordinates that survive the clamp.
+        let mut c: [u32; 3] =
+            std::array::from_fn(|a| (rest[a] as i64).clamp(0, grid.cells[a] as i64 - 1) as u32);
+        let mut xi = DVec3::splat(0.5);
+        for _ in 0..WALK_MAX {
+            let (corners, jinv) = match self.cached {
+                Some((cell, x, j)) if cell == c => (x, j),
+                _ => {
+                    let x = grid.cell_corners(c).map(|n| field.pos(n));
+                    let (_, j) = trilinear_map(&x, DVec3::splat(0.5));
+                    let det = j.determinant();
+                    let scale = (x[7] - x[0]).length_squared();
+                    let jinv = (det.is_finite() && det.abs() > 1e-9 * scale * scale.sqrt())
+                        .then(|| j.inverse());
+                    self.cached = Some((c, x, jinv));
+                    (x, jinv)
+                }
             };
-        };
-        xi = local;
-        let mut next = c;
-        let mut moved = false;
-        for a in 0..3 {
-            if xi[a] < -INSIDE_EPS && next[a] > 0 {
-                next[a] -= 1;
-                moved = true;
-            } else if xi[a] > 1.0 + INSIDE_EPS && next[a] + 1 < grid.cells[a] {
-                next[a] += 1;
-                moved = true;
+            // Newton starts where the point would be in the cell at rest.
+            let start = rest - DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+            let local = jinv
+                .and_then(|ji| chord_inverse(&corners, ji, p, start))
+                .or_else(|| inverse_trilinear(&corners, p, start));
+            let Some(local) = local else {
+                return Located {
+                    cell: c,
+                    xi,
+                    inside: false,
+                };
+            };
+            xi = local;
+            let mut next = c;
+            let mut moved = false;
+            for a in 0..3 {
+                if xi[a] < -INSIDE_EPS && next[a] > 0 {
+                    next[a] -= 1;
+                    moved = true;
+                } else if xi[a] > 1.0 + INSIDE_EPS && next[a] + 1 < grid.cells[a] {
+                    next[a] += 1;
+                    moved = true;
+                }
             }
+            let inside = (0..3).all(|a| xi[a] >= -INSIDE_EPS && xi[a] <= 1.0 + INSIDE_EPS);
+            if inside {
+                return Located {
+                    cell: c,
+                    xi: xi.clamp(DVec3::ZERO, DVec3::ONE),
+                    inside: true,
+                };
+            }
+            if !moved {
+                break;
+            }
+            c = next;
         }
-        let inside = (0..3).all(|a| xi[a] >= -INSIDE_EPS && xi[a] <= 1.0 + INSIDE_EPS);
-        if inside {
-            return Located {
-                cell: c,
-                xi: xi.clamp(DVec3::ZERO, DVec3::ONE),
-                inside: true,
-            };
+        Located {
+            cell: c,
+            xi,
+            inside: false,
         }
-        if !moved {
-            break;
-        }
-        c = next;
-    }
-    Located {
-        cell: c,
-        xi,
-        inside: false,
     }
 }
 
@@ -355,7 +408,7 @@ mod tests {
         });
         let xi = DVec3::new(0.3, 0.8, 0.55);
         let (p, _) = trilinear_map(&x, xi);
-        let back = inverse_trilinear(&x, p).unwrap();
+        let back = inverse_trilinear(&x, p, DVec3::splat(0.5)).unwrap();
         assert!((back - xi).length() < 1e-12, "{back}");
         let w = trilinear_weights(xi);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
@@ -364,7 +417,7 @@ mod tests {
     #[test]
     fn collapsed_cell_holds_nothing() {
         let x = [DVec3::ZERO; 8];
-        assert!(inverse_trilinear(&x, DVec3::splat(0.1)).is_none());
+        assert!(inverse_trilinear(&x, DVec3::splat(0.1), DVec3::splat(0.5)).is_none());
     }
 
     #[test]

@@ -23,10 +23,11 @@
 //!    trilinear weights, so the nodes receive exactly `F` in total.
 
 use glam::{DMat3, DVec3};
+use rayon::prelude::*;
 
 use super::ToolPose;
 use super::geom::{self, Grid, NodeField};
-use super::shape::ToolVoxels;
+use super::shape::{ToolVoxel, ToolVoxels};
 
 /// Sums of one voxel pass.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -55,41 +56,77 @@ pub fn may_touch(grid: &Grid, bounds: (DVec3, DVec3), reach_m: f64) -> bool {
     bounds.0.cmple(hi).all() && bounds.1.cmpge(lo).all()
 }
 
-/// Step 2: one pass over the tool's voxels. Adds each overlapping voxel's trilinear
+/// Step 2: one pass over the tool's voxels (those outside the object's rest box grown by
+/// `reach_m`, m, the largest node displacement, are skipped without a walk). Adds each overlapping voxel's trilinear
 /// weights to `node_w` (indexed by node; the nodes first given weight are appended to
 /// `touched`).
 pub fn voxel_pass(
     grid: &Grid,
-    field: &impl NodeField,
+    field: &(impl NodeField + Sync),
     voxels: &ToolVoxels,
     pose: &ToolPose,
+    reach_m: f64,
     node_w: &mut [f64],
     touched: &mut Vec<u32>,
 ) -> VolumeSums {
-    let mut sums = VolumeSums::default();
-    for vox in &voxels.voxels {
-        let p = pose.position_m + pose.rotation * voxels.centre(vox);
-        let at = geom::locate(grid, field, p);
-        if !at.inside {
-            continue;
-        }
-        sums.count += 1;
-        for a in 0..3 {
-            sums.boundary[a] += vox.boundary[a] as i64;
-            sums.index[a] += vox.idx[a] as u64;
-        }
-        let w = geom::trilinear_weights(at.xi);
-        for (k, n) in grid.cell_corners(at.cell).into_iter().enumerate() {
-            if w[k] != 0.0 {
-                if node_w[n] == 0.0 {
-                    touched.push(n as u32);
-                }
-                node_w[n] += w[k];
+    let lo = DVec3::splat(-reach_m);
+    let hi = grid.size_m + DVec3::splat(reach_m);
+    // Fixed chunks, merged in order: the weights add up in voxel order whatever the
+    // thread count.
+    let chunk = |vs: &[ToolVoxel]| -> (VolumeSums, Vec<(u32, f64)>) {
+        let mut sums = VolumeSums::default();
+        let mut spread = Vec::with_capacity(8 * vs.len());
+        let mut loc = geom::Locator::default();
+        for vox in vs {
+            let p = pose.position_m + pose.rotation * voxels.centre(vox);
+            // No deformed cell reaches outside the rest box grown by the largest
+            // displacement.
+            if !(p.cmpge(lo).all() && p.cmple(hi).all()) {
+                continue;
             }
+            let at = loc.locate(grid, field, p);
+            if !at.inside {
+                continue;
+            }
+            sums.count += 1;
+            for a in 0..3 {
+                sums.boundary[a] += vox.boundary[a] as i64;
+                sums.index[a] += vox.idx[a] as u64;
+            }
+            let w = geom::trilinear_weights(at.xi);
+            for (k, n) in grid.cell_corners(at.cell).into_iter().enumerate() {
+                if w[k] != 0.0 {
+                    spread.push((n as u32, w[k]));
+                }
+            }
+        }
+        (sums, spread)
+    };
+    let parts: Vec<(VolumeSums, Vec<(u32, f64)>)> = if voxels.voxels.len() >= 2 * VOXEL_CHUNK {
+        voxels.voxels.par_chunks(VOXEL_CHUNK).map(chunk).collect()
+    } else {
+        voxels.voxels.chunks(VOXEL_CHUNK).map(chunk).collect()
+    };
+    let mut sums = VolumeSums::default();
+    for (s, spread) in parts {
+        sums.count += s.count;
+        for a in 0..3 {
+            sums.boundary[a] += s.boundary[a];
+            sums.index[a] += s.index[a];
+        }
+        for (n, w) in spread {
+            let slot = &mut node_w[n as usize];
+            if *slot == 0.0 {
+                touched.push(n);
+            }
+            *slot += w;
         }
     }
     sums
 }
+
+/// Voxels per work item of [`voxel_pass`].
+pub const VOXEL_CHUNK: usize = 512;
 
 /// A volume tool's memory between evaluations.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

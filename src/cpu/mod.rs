@@ -350,7 +350,15 @@ impl CpuStepper {
                 ContactKind::Volume(vox) => {
                     let bounds = volume::world_bounds(tool.shape.half_extents_m(), &pose);
                     let sums = if volume::may_touch(&grid, bounds, c.max_disp_m) {
-                        volume::voxel_pass(&grid, &field, vox, &pose, &mut c.node_w, &mut c.touched)
+                        volume::voxel_pass(
+                            &grid,
+                            &field,
+                            vox,
+                            &pose,
+                            c.max_disp_m,
+                            &mut c.node_w,
+                            &mut c.touched,
+                        )
                     } else {
                         Default::default()
                     };
@@ -382,6 +390,14 @@ impl CpuStepper {
                 }
             }
         }
+    }
+
+    /// Evaluates the distance and volume tools' contact at the current state, as every step
+    /// does (for benchmarks of the contact alone; the state does not change, a distance
+    /// tool's proxy keeps its face).
+    pub fn evaluate_contact(&mut self) {
+        self.tool_kinematics();
+        self.contact_eval();
     }
 
     /// The latest contact results of the distance and volume tools, in their order.

@@ -29,6 +29,21 @@ pub fn critical_step_s(model: &Model) -> f64 {
         contact_k += fl.lambda;
         contact_c += fl.mu;
     }
+    // A distance tool can put its whole penalty on one corner; a volume tool's stiffness
+    // on a node is about lambda (N/m^3) times the area the node stands for (a cell face),
+    // its damping at most mu. Both can reach interior nodes (a tool deep inside).
+    let (mut tool_k, mut tool_c) = (0.0f64, 0.0f64);
+    let face = {
+        let s = lat.spacing_m;
+        (s[0] * s[1]).max(s[1] * s[2]).max(s[0] * s[2])
+    };
+    for t in &model.contact_tools {
+        tool_k += match t.kind {
+            super::ContactKind::Distance => t.lambda,
+            super::ContactKind::Volume(_) => t.lambda * face,
+        };
+        tool_c += t.mu;
+    }
     let mut h = f64::INFINITY;
     for i in 0..lat.node_count() {
         let mask = lat.node_mask[i];
@@ -39,6 +54,8 @@ pub fn critical_step_s(model: &Model) -> f64 {
             k += contact_k;
             c += contact_c;
         }
+        k += tool_k;
+        c += tool_c;
         h = h.min(stable_step(lat.mass_kg[i], k, c));
     }
     h

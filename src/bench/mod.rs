@@ -4,6 +4,8 @@
 //! gravity: wave fronts spreading from rest leave denormal f32/f64 numbers behind, which
 //! slow x86 arithmetic several-fold and would make the numbers meaningless.
 
+pub mod contact;
+
 use std::time::Instant;
 
 use crate::cpu::CpuStepper;

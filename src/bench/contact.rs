@@ -1,0 +1,173 @@
+//! The paper's Table 1, done properly: the distance and the volume penalty on the default
+//! experiment's block, the cost of one contact evaluation and the force error of each
+//! against a converged reference, on both backends; and the cost of one evaluation as the
+//! lattice grows around a fixed tool.
+//!
+//! The scene ([`table1_scene`]): the default 10 x 5 x 7 cm, 510 g dough block with its
+//! placeholder material given as moduli (so refining the lattice keeps the material), the
+//! -x face held, and a tool pressing the middle of the +x face along -x at 2 cm/s for
+//! 0.25 s (5 mm) then holding for 0.25 s. The volume tool is the paper's square prism
+//! (1 x 1 cm base, 1.2 cm long); the distance tool is the point at the centre of the
+//! prism's base. Penalties: `lambda = 2e6 N/m^3` for the prism and `lambda = 2e6 * 1 cm^2
+//! = 200 N/m` for the point (the same stiffness for a flat contact), `mu = 1 N*s/m`.
+//! The reference is the prism on the lattice refined twice over with 0.5 mm voxels (the
+//! shape the paper's experiment used), so the distance penalty's error includes what a
+//! point cannot represent, as in the paper.
+
+use std::time::Instant;
+
+use crate::cpu::CpuStepper;
+use crate::error::Result;
+use crate::model::Model;
+use crate::scene::{
+    ConstraintKind, ConstraintSpec, MaterialSpec, NodeSelector, PenaltyKind, Scene, ShapeSpec,
+    ToolSpec,
+};
+use crate::stepper::Stepper;
+
+/// Press speed, m/s, and press time, s.
+const SPEED_M_S: f64 = 0.02;
+const PRESS_S: f64 = 0.25;
+/// Prism length along the press, m (it reaches 5 mm in).
+const PRISM_LENGTH_M: f64 = 0.012;
+
+/// The Table 1 scene for `penalty` (`Distance` or `Volume`), the default lattice refined
+/// `refine` times per axis, voxel edge `voxel_m` (volume only). With `static_depth_m`, the
+/// tool stands still at that depth from t = 0 (for timing one evaluation).
+pub fn table1_scene(
+    penalty: PenaltyKind,
+    refine: u64,
+    voxel_m: f64,
+    static_depth_m: Option<f64>,
+) -> Result<Scene> {
+    let mut s = Scene::default_scene();
+    s.object.divisions = s.object.divisions.map(|d| d * refine);
+    // The default per-link values at 1 cm spacing, as moduli: E = beta k / h.
+    let beta = crate::model::neighbourhood_factor(s.object.neighbours);
+    let h = 0.01;
+    s.material = MaterialSpec {
+        young: Some(beta * 40.0 / h),
+        eta1: Some(beta * 0.2 / h),
+        eta2: Some(beta * 30.0 / h),
+        ..Default::default()
+    };
+    s.constraints = vec![ConstraintSpec {
+        name: "wall".into(),
+        nodes: NodeSelector::Named("-x".into()),
+        kind: ConstraintKind::Fixed,
+        keyframes: None,
+    }];
+    let (y, z, face) = (0.025, 0.035, 0.10);
+    let (offset, shape, lambda, voxel) = match penalty {
+        PenaltyKind::Volume => (
+            0.5 * PRISM_LENGTH_M,
+            ShapeSpec::Box {
+                size: [PRISM_LENGTH_M, 0.01, 0.01],
+            },
+            2e6,
+            Some(voxel_m),
+        ),
+        _ => (0.0, ShapeSpec::Point, 200.0, None),
+    };
+    let depth = SPEED_M_S * PRESS_S;
+    let keyframes = match static_depth_m {
+        Some(d) => vec![[0.0, face + offset - d, y, z]],
+        None => vec![
+            [0.0, face + offset, y, z],
+            [PRESS_S, face + offset - depth, y, z],
+        ],
+    };
+    s.tools = vec![ToolSpec {
+        name: "tool".into(),
+        shape,
+        keyframes,
+        orientation: None,
+        penalty,
+        lambda,
+        mu: 1.0,
+        voxel,
+    }];
+    s.simulation.duration = 2.0 * PRESS_S;
+    s.simulation.dt = 1e-4;
+    s.output.every = Some(1e-3);
+    // Substeps that keep the explicit integrator stable at this resolution.
+    let crit = crate::model::stability::critical_step_s(&Model::from_scene(&s)?);
+    s.simulation.substeps = ((s.simulation.dt / (0.8 * crit)).ceil() as u64).max(1);
+    s.validate()?;
+    Ok(s)
+}
+
+/// The tool's force along the press (N, positive while the object pushes back) at every
+/// output sample of a run, and the run's wall time (s).
+pub fn press_force(scene: &Scene, stepper: &mut dyn Stepper) -> Result<(Vec<f64>, f64)> {
+    let t0 = Instant::now();
+    let (samples, _) = crate::run::record_samples(scene, stepper)?;
+    let wall = t0.elapsed().as_secs_f64();
+    Ok((samples.iter().map(|s| s.tool_force_n[0][0]).collect(), wall))
+}
+
+/// Mean and largest absolute difference of two force records, N.
+pub fn force_error(f: &[f64], reference: &[f64]) -> (f64, f64) {
+    let n = f.len().min(reference.len()).max(1);
+    let d: Vec<f64> = f
+        .iter()
+        .zip(reference)
+        .map(|(a, b)| (a - b).abs())
+        .collect();
+    (
+        d.iter().sum::<f64>() / n as f64,
+        d.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+/// Mean wall time of one contact evaluation on the CPU, s, at the stepper's current state
+/// (repeated for at least `min_s` seconds).
+pub fn cpu_contact_eval_s(st: &mut CpuStepper, min_s: f64) -> f64 {
+    st.evaluate_contact();
+    let t0 = Instant::now();
+    let mut n = 0u64;
+    let mut block = 16u64;
+    loop {
+        for _ in 0..block {
+            st.evaluate_contact();
+        }
+        n += block;
+        let t = t0.elapsed().as_secs_f64();
+        if t >= min_s {
+            return t / n as f64;
+        }
+        block *= 2;
+    }
+}
+
+/// One row of the Table 1 report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Table1Row {
+    /// `distance` or `volume`.
+    pub penalty: String,
+    /// Lattice intervals per axis.
+    pub divisions: [u64; 3],
+    /// Voxel edge, m (volume only).
+    pub voxel_m: Option<f64>,
+    /// Backend and adapter.
+    pub backend: String,
+    /// Wall time of one contact evaluation, us (GPU: the step time with the tool minus
+    /// without it).
+    pub contact_eval_us: f64,
+    /// Wall time per simulated second of the whole run, s.
+    pub wall_per_sim_s: f64,
+    /// Mean absolute force error against the reference, N.
+    pub mean_error_n: f64,
+    /// Largest absolute force error, N.
+    pub max_error_n: f64,
+    /// The run's peak force, N.
+    pub peak_n: f64,
+}
+
+/// The time per evaluation of a tool held at 5 mm depth in an undeformed lattice refined
+/// `refine` times (CPU), us.
+pub fn eval_us_at(penalty: PenaltyKind, refine: u64, voxel_m: f64, min_s: f64) -> Result<f64> {
+    let s = table1_scene(penalty, refine, voxel_m, Some(0.005))?;
+    let mut st = CpuStepper::new(Model::from_scene(&s)?);
+    Ok(cpu_contact_eval_s(&mut st, min_s) * 1e6)
+}
