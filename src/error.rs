@@ -91,6 +91,10 @@ pub enum Error {
         message: String,
     },
 
+    /// A haptic device could not be opened or reported an error.
+    #[error("haptic device: {0}")]
+    Device(String),
+
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

@@ -14,6 +14,7 @@ pub mod contact;
 pub mod cpu;
 pub mod error;
 pub mod gpu;
+pub mod haptics;
 pub mod identify;
 pub mod keyframes;
 pub mod model;

@@ -106,10 +106,26 @@ impl HealthLimits {
 /// A tool's pose set from outside (a haptic device), overriding its keyframes.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ToolState {
-    /// Reference point of the tool, m.
+    /// Reference point of the tool at simulated time `time_s`, m.
     pub position_m: [f64; 3],
-    /// Its velocity, m/s (enters the `mu * v` term).
+    /// Its velocity, m/s (enters the `mu * v` term). Between updates the tool moves on at
+    /// this velocity: at time `t` it is at `position_m + velocity_m_s * (t - time_s)`, the
+    /// extrapolation (forwards, or backwards for a step before `time_s`) capped at
+    /// [`ToolState::MAX_EXTRAPOLATION_S`].
     pub velocity_m_s: [f64; 3],
+    /// Simulated time (s) at which `position_m` holds.
+    pub time_s: f64,
+}
+
+impl ToolState {
+    /// Longest time a pose is extrapolated ahead, s.
+    pub const MAX_EXTRAPOLATION_S: f64 = 0.01;
+
+    /// The position at simulated time `t_s` (s), m.
+    pub fn position_at(&self, t_s: f64) -> [f64; 3] {
+        let dt = (t_s - self.time_s).clamp(-Self::MAX_EXTRAPOLATION_S, Self::MAX_EXTRAPOLATION_S);
+        std::array::from_fn(|a| self.position_m[a] + self.velocity_m_s[a] * dt)
+    }
 }
 
 /// A time stepper for one scene, implemented by the CPU reference path and the GPU path.

@@ -340,3 +340,54 @@ fn contact_report_gives_both_penalties_and_the_growth_table() {
     let growth = rows.iter().filter(|r| r.get("refine").is_some()).count();
     assert_eq!(growth, 3);
 }
+
+#[test]
+fn haptic_session_with_the_scripted_device_and_a_missing_libhd() {
+    let d = tmp("haptic");
+    let scene = short_default(&d, 0.4);
+    let (stats, ticks) = (d.join("stats.json"), d.join("ticks.csv"));
+    let out = bin()
+        .args(["haptic", "--backend", "cpu", "--duration", "0.4", "--stats"])
+        .arg(&stats)
+        .arg("--ticks")
+        .arg(&ticks)
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("servo:") && stdout.contains("pose-to-force lag"),
+        "{stdout}"
+    );
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert!(js["achieved_rate_hz"].as_f64().unwrap() > 500.0, "{js}");
+    assert!(js["fault"].is_null());
+    let rows = std::fs::read_to_string(&ticks).unwrap();
+    assert!(rows.starts_with("t,dev_x,dev_y,dev_z,x,y,z,fx,fy,fz"));
+    assert!(rows.lines().count() > 200);
+
+    let out = bin()
+        .args([
+            "haptic",
+            "--device",
+            "openhaptics",
+            "--libhd",
+            "/nonexistent/libHD.so",
+        ])
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("cannot load the OpenHaptics library"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

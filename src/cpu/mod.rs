@@ -291,7 +291,7 @@ impl CpuStepper {
                 ToolSlot::Plate(i) => {
                     let p = &self.model.plates[i];
                     let (pos, vel) = match over {
-                        Some(s) => (s.position_m, s.velocity_m_s),
+                        Some(s) => (s.position_at(t), s.velocity_m_s),
                         None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
                     };
                     self.tool_pos_m[i] = pos;
@@ -300,7 +300,7 @@ impl CpuStepper {
                 ToolSlot::Contact(i) => {
                     let mut pose = self.model.contact_tools[i].pose_at(t, h);
                     if let Some(s) = over {
-                        pose.position_m = DVec3::from_array(s.position_m);
+                        pose.position_m = DVec3::from_array(s.position_at(t));
                         pose.velocity_m_s = DVec3::from_array(s.velocity_m_s);
                     }
                     self.contact.poses[i] = pose;

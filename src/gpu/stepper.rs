@@ -565,7 +565,7 @@ impl GpuStepper {
                 if let ToolSlot::Plate(i) = *slot {
                     let p = &self.model.plates[i];
                     let (pos, vel) = match self.tool_override[k] {
-                        Some(s) => (s.position_m, s.velocity_m_s),
+                        Some(s) => (s.position_at(t), s.velocity_m_s),
                         None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
                     };
                     self.kin_host.push(v4(pos));
@@ -580,7 +580,7 @@ impl GpuStepper {
                 if let ToolSlot::Contact(i) = *slot {
                     let mut pose = self.model.contact_tools[i].pose_at(t, h);
                     if let Some(s) = self.tool_override[k] {
-                        pose.position_m = glam::DVec3::from_array(s.position_m);
+                        pose.position_m = glam::DVec3::from_array(s.position_at(t));
                         pose.velocity_m_s = glam::DVec3::from_array(s.velocity_m_s);
                     }
                     let q = pose.rotation;

@@ -36,6 +36,9 @@ pub struct Scene {
     /// Output sampling.
     #[serde(default)]
     pub output: OutputSpec,
+    /// How a haptic device drives a tool (`rheotouch haptic`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub haptic: Option<HapticSpec>,
     /// The folder relative file paths in the scene (tool meshes) are taken from: the scene
     /// file's folder, or the working directory for a scene given as text.
     #[serde(skip)]
@@ -338,6 +341,46 @@ fn one() -> u64 {
     1
 }
 
+/// `[haptic]`: the device-to-scene mapping and the servo loop's settings. Every key is
+/// optional. Scene position = `offset + scale * rotation * device position`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct HapticSpec {
+    /// The tool the device drives (default: the first distance or volume tool, else the
+    /// first tool).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<String>,
+    /// Scene metres per device metre (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+    /// Scene position of the device's origin, m (default: the tool's first keyframe).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<[f64; 3]>,
+    /// Rotation from device to scene axes, quaternion `[w, x, y, z]` (default identity).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<[f64; 4]>,
+    /// Device newtons per scene newton (default 1; real dough forces exceed a desk
+    /// device's few newtons).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_scale: Option<f64>,
+    /// Servo rate, Hz (default 1000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate: Option<f64>,
+    /// Largest force sent, N (default and upper bound: the device's peak force).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_force: Option<f64>,
+    /// Largest rate of change of the force sent, N/s (default 1000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_force_rate: Option<f64>,
+    /// Time over which the force is ramped in at the start, s (default 0.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ramp_in: Option<f64>,
+    /// The physics may fall this far behind the servo loop before it faults, s
+    /// (default 0.1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_lag: Option<f64>,
+}
+
 /// `[output]`: sampling of the force record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -500,6 +543,9 @@ impl Scene {
             non_negative("floor.mu", f.mu, "N*s/m")?;
         }
 
+        if let Some(h) = &self.haptic {
+            self.validate_haptic(h)?;
+        }
         let s = &self.simulation;
         positive("simulation.dt", s.dt, "s")?;
         positive("simulation.duration", s.duration, "s")?;
@@ -526,6 +572,61 @@ impl Scene {
                     ),
                 ));
             }
+        }
+        Ok(())
+    }
+
+    fn validate_haptic(&self, h: &HapticSpec) -> Result<()> {
+        if let Some(name) = &h.tool
+            && !self.tools.iter().any(|t| &t.name == name)
+        {
+            return Err(Error::invalid(
+                "haptic.tool",
+                format!("{name:?} is not a tool of this scene"),
+            ));
+        }
+        if h.tool.is_none() && self.tools.is_empty() {
+            return Err(Error::invalid(
+                "haptic",
+                "the scene has no tool for the device to drive",
+            ));
+        }
+        for (key, v, unit) in [
+            ("scale", h.scale, "m/m"),
+            ("force_scale", h.force_scale, "N/N"),
+            ("rate", h.rate, "Hz"),
+            ("max_force", h.max_force, "N"),
+            ("max_force_rate", h.max_force_rate, "N/s"),
+            ("ramp_in", h.ramp_in.map(|r| r.max(1e-300)), "s"),
+            ("max_lag", h.max_lag, "s"),
+        ] {
+            if let Some(v) = v {
+                positive(&format!("haptic.{key}"), v, unit)?;
+            }
+        }
+        if let Some(o) = h.offset {
+            for (a, v) in o.iter().enumerate() {
+                finite(&format!("haptic.offset[{a}]"), *v)?;
+            }
+        }
+        if let Some(q) = h.rotation {
+            for v in q {
+                finite("haptic.rotation", v)?;
+            }
+            if q.iter().map(|c| c * c).sum::<f64>() < 1e-24 {
+                return Err(Error::invalid(
+                    "haptic.rotation",
+                    "the quaternion [w, x, y, z] has zero length",
+                ));
+            }
+        }
+        if let Some(r) = h.rate
+            && !(10.0..=10000.0).contains(&r)
+        {
+            return Err(Error::invalid(
+                "haptic.rate",
+                format!("{r} Hz is outside 10 to 10000 Hz"),
+            ));
         }
         Ok(())
     }

@@ -1,0 +1,18 @@
+//! Haptics: a user's stylus drives a tool and feels the contact force at 1 kHz.
+//!
+//! [`HapticDevice`] abstracts the hardware (SI units); [`ScriptedDevice`] replays a
+//! trajectory, [`OpenHapticsDevice`] drives a PHANToM / Geomagic Touch through the
+//! OpenHaptics HD library loaded at run time. [`run_session`] runs the servo loop
+//! ([`servo`]) against the physics on its own thread.
+
+pub mod device;
+pub mod openhaptics;
+pub mod scripted;
+pub mod servo;
+pub mod session;
+
+pub use device::{DeviceSpecs, DeviceState, HapticDevice};
+pub use openhaptics::OpenHapticsDevice;
+pub use scripted::ScriptedDevice;
+pub use servo::{DeviceMap, LoopStats, ServoSettings, TickRecord};
+pub use session::{HapticSetup, SessionReport, run_session};

@@ -1,0 +1,328 @@
+//! The PHANToM / Geomagic Touch through the OpenHaptics HD API, loaded at run time with
+//! libloading (`libHD.so`, or the path in `RHEOTOUCH_LIBHD`), so that rheotouch builds and
+//! runs without it. The servo loop runs on HD's own scheduler as OpenHaptics intends:
+//! `hdInitDevice`, `hdEnable(HD_FORCE_OUTPUT)`, `hdScheduleAsynchronous` at the highest
+//! priority, `hdStartScheduler`; each callback is `hdBeginFrame`, `hdGetDoublev` of the
+//! position and velocity, the tick, `hdSetDoublev(HD_CURRENT_FORCE)`, `hdEndFrame`, errors
+//! through `hdGetError`. OpenHaptics works in millimetres: positions and velocities are
+//! converted to metres (and stiffness from N/mm to N/m) at this boundary.
+
+use std::ffi::{c_char, c_void};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use super::device::{DeviceSpecs, DeviceState, HapticDevice, Tick};
+use crate::error::{Error, Result};
+
+const HD_DEFAULT_DEVICE: *const c_char = std::ptr::null();
+const HD_INVALID_HANDLE: u32 = 0xFFFF_FFFF;
+const HD_SUCCESS: u32 = 0;
+const HD_CALLBACK_DONE: u32 = 0;
+const HD_CALLBACK_CONTINUE: u32 = 1;
+const HD_MAX_SCHEDULER_PRIORITY: u16 = 0xFFFF;
+const HD_FORCE_OUTPUT: u32 = 0x4000;
+const HD_CURRENT_BUTTONS: u32 = 0x2000;
+const HD_CURRENT_POSITION: u32 = 0x2050;
+const HD_CURRENT_VELOCITY: u32 = 0x2051;
+const HD_CURRENT_FORCE: u32 = 0x2700;
+const HD_USABLE_WORKSPACE_DIMENSIONS: u32 = 0x2551;
+const HD_NOMINAL_MAX_STIFFNESS: u32 = 0x2602;
+const HD_NOMINAL_MAX_FORCE: u32 = 0x2603;
+const HD_NOMINAL_MAX_CONTINUOUS_FORCE: u32 = 0x2604;
+
+/// `HDErrorInfo`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+struct HdErrorInfo {
+    error_code: u32,
+    internal_error_code: i32,
+    hhd: u32,
+}
+
+type Callback = extern "C" fn(*mut c_void) -> u32;
+
+/// The entry points used, resolved once.
+struct HdApi {
+    _lib: libloading::Library,
+    init_device: unsafe extern "C" fn(*const c_char) -> u32,
+    disable_device: unsafe extern "C" fn(u32),
+    enable: unsafe extern "C" fn(u32),
+    get_error: unsafe extern "C" fn() -> HdErrorInfo,
+    schedule_asynchronous: unsafe extern "C" fn(Callback, *mut c_void, u16) -> u64,
+    unschedule: unsafe extern "C" fn(u64),
+    start_scheduler: unsafe extern "C" fn(),
+    stop_scheduler: unsafe extern "C" fn(),
+    begin_frame: unsafe extern "C" fn(u32),
+    end_frame: unsafe extern "C" fn(u32),
+    get_doublev: unsafe extern "C" fn(u32, *mut f64),
+    get_integerv: unsafe extern "C" fn(u32, *mut i32),
+    set_doublev: unsafe extern "C" fn(u32, *const f64),
+}
+
+impl HdApi {
+    fn load(path: &str) -> Result<HdApi> {
+        // SAFETY: loading a shared library runs its initialisers; libHD's are the
+        // vendor's, the test suite's fake has none.
+        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| {
+            Error::Device(format!(
+                "cannot load the OpenHaptics library {path:?} ({e}); install OpenHaptics \
+                 (libHD.so) or set RHEOTOUCH_LIBHD to its path, or use --device scripted"
+            ))
+        })?;
+        macro_rules! sym {
+            ($name:literal) => {
+                // SAFETY: the symbol has the signature of the OpenHaptics HD API.
+                *unsafe { lib.get($name) }.map_err(|e| {
+                    Error::Device(format!(
+                        "{path:?} has no {}: not an OpenHaptics HD library ({e})",
+                        String::from_utf8_lossy(&$name[..$name.len() - 1])
+                    ))
+                })?
+            };
+        }
+        Ok(HdApi {
+            init_device: sym!(b"hdInitDevice\0"),
+            disable_device: sym!(b"hdDisableDevice\0"),
+            enable: sym!(b"hdEnable\0"),
+            get_error: sym!(b"hdGetError\0"),
+            schedule_asynchronous: sym!(b"hdScheduleAsynchronous\0"),
+            unschedule: sym!(b"hdUnschedule\0"),
+            start_scheduler: sym!(b"hdStartScheduler\0"),
+            stop_scheduler: sym!(b"hdStopScheduler\0"),
+            begin_frame: sym!(b"hdBeginFrame\0"),
+            end_frame: sym!(b"hdEndFrame\0"),
+            get_doublev: sym!(b"hdGetDoublev\0"),
+            get_integerv: sym!(b"hdGetIntegerv\0"),
+            set_doublev: sym!(b"hdSetDoublev\0"),
+            _lib: lib,
+        })
+    }
+
+    /// The pending HD error, if any.
+    fn error(&self, during: &str) -> Result<()> {
+        // SAFETY: hdGetError takes nothing and returns a plain struct.
+        let e = unsafe { (self.get_error)() };
+        if e.error_code == HD_SUCCESS {
+            Ok(())
+        } else {
+            Err(Error::Device(format!(
+                "OpenHaptics error 0x{:04x} (internal {}) during {during}",
+                e.error_code, e.internal_error_code
+            )))
+        }
+    }
+}
+
+/// A PHANToM / Touch through OpenHaptics.
+pub struct OpenHapticsDevice {
+    path: String,
+    api: Option<HdApi>,
+    handle: u32,
+    specs: DeviceSpecs,
+    start: Instant,
+}
+
+impl OpenHapticsDevice {
+    /// A device to be opened through the HD library at `path` (default `libHD.so`, or
+    /// `RHEOTOUCH_LIBHD`).
+    pub fn new(path: Option<String>) -> OpenHapticsDevice {
+        let path = path
+            .or_else(|| std::env::var("RHEOTOUCH_LIBHD").ok())
+            .unwrap_or_else(|| "libHD.so".into());
+        OpenHapticsDevice {
+            path,
+            api: None,
+            handle: HD_INVALID_HANDLE,
+            specs: DeviceSpecs::phantom_touch(),
+            start: Instant::now(),
+        }
+    }
+
+    fn api(&self) -> Result<&HdApi> {
+        self.api
+            .as_ref()
+            .ok_or_else(|| Error::Device("the OpenHaptics device is not open".into()))
+    }
+
+    fn get3(api: &HdApi, what: u32) -> [f64; 3] {
+        let mut v = [0.0f64; 3];
+        // SAFETY: the HD API writes three doubles for position and velocity.
+        unsafe { (api.get_doublev)(what, v.as_mut_ptr()) };
+        v
+    }
+}
+
+/// What the scheduler callback needs.
+struct Frame<'a, 'b> {
+    api: &'a HdApi,
+    handle: u32,
+    start: Instant,
+    tick: &'a mut Tick<'b>,
+    done: &'a AtomicBool,
+    error: Option<Error>,
+}
+
+/// One servo period on HD's scheduler thread.
+extern "C" fn servo_callback(user: *mut c_void) -> u32 {
+    // SAFETY: `user` is the `Frame` that `serve` keeps alive until the scheduler stopped.
+    let f = unsafe { &mut *(user as *mut Frame) };
+    let api = f.api;
+    // SAFETY (all calls below): the HD API inside a frame of the current device.
+    unsafe { (api.begin_frame)(f.handle) };
+    let pos = OpenHapticsDevice::get3(api, HD_CURRENT_POSITION);
+    let vel = OpenHapticsDevice::get3(api, HD_CURRENT_VELOCITY);
+    let mut buttons = 0i32;
+    unsafe { (api.get_integerv)(HD_CURRENT_BUTTONS, &mut buttons) };
+    let reading = api.error("reading the device").map(|_| DeviceState {
+        time_s: f.start.elapsed().as_secs_f64(),
+        position_m: pos.map(|c| c * 1e-3),
+        velocity_m_s: vel.map(|c| c * 1e-3),
+        buttons: buttons as u32,
+    });
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (f.tick)(reading)));
+    let (force, go_on) = match outcome {
+        Ok((force, true)) if force.iter().all(|c| c.is_finite()) => (force, true),
+        // The last frame (or a bad force) leaves the device at zero force.
+        _ => ([0.0; 3], false),
+    };
+    unsafe { (api.set_doublev)(HD_CURRENT_FORCE, force.as_ptr()) };
+    unsafe { (api.end_frame)(f.handle) };
+    if let Err(e) = api.error("sending the force") {
+        // Leave the device at zero force.
+        unsafe {
+            (api.begin_frame)(f.handle);
+            (api.set_doublev)(HD_CURRENT_FORCE, [0.0f64; 3].as_ptr());
+            (api.end_frame)(f.handle);
+        }
+        f.error = Some(e);
+        f.done.store(true, Ordering::Release);
+        return HD_CALLBACK_DONE;
+    }
+    if go_on {
+        HD_CALLBACK_CONTINUE
+    } else {
+        f.done.store(true, Ordering::Release);
+        HD_CALLBACK_DONE
+    }
+}
+
+impl HapticDevice for OpenHapticsDevice {
+    fn specs(&self) -> DeviceSpecs {
+        self.specs.clone()
+    }
+
+    fn open(&mut self) -> Result<()> {
+        let api = HdApi::load(&self.path)?;
+        // SAFETY: the HD API; HD_DEFAULT_DEVICE is the null configuration name.
+        let handle = unsafe { (api.init_device)(HD_DEFAULT_DEVICE) };
+        api.error("hdInitDevice")?;
+        if handle == HD_INVALID_HANDLE {
+            return Err(Error::Device("hdInitDevice returned no device".into()));
+        }
+        unsafe { (api.enable)(HD_FORCE_OUTPUT) };
+        api.error("hdEnable(HD_FORCE_OUTPUT)")?;
+        let mut one = 0.0f64;
+        let mut ws = [0.0f64; 6];
+        let mut get1 = |what: u32| {
+            unsafe { (api.get_doublev)(what, &mut one) };
+            one
+        };
+        let max_force = get1(HD_NOMINAL_MAX_FORCE);
+        let continuous = get1(HD_NOMINAL_MAX_CONTINUOUS_FORCE);
+        let stiffness_n_per_mm = get1(HD_NOMINAL_MAX_STIFFNESS);
+        unsafe { (api.get_doublev)(HD_USABLE_WORKSPACE_DIMENSIONS, ws.as_mut_ptr()) };
+        api.error("reading the device's specifications")?;
+        let d = DeviceSpecs::phantom_touch();
+        let pick = |v: f64, default: f64| if v.is_finite() && v > 0.0 { v } else { default };
+        self.specs = DeviceSpecs {
+            name: format!("OpenHaptics device ({})", self.path),
+            max_force_n: pick(max_force, d.max_force_n),
+            max_continuous_force_n: pick(continuous, d.max_continuous_force_n),
+            max_stiffness_n_per_m: pick(stiffness_n_per_mm * 1e3, d.max_stiffness_n_per_m),
+            workspace_m: if ws.iter().all(|v| v.is_finite()) && ws[3] > ws[0] {
+                [
+                    [ws[0] * 1e-3, ws[1] * 1e-3, ws[2] * 1e-3],
+                    [ws[3] * 1e-3, ws[4] * 1e-3, ws[5] * 1e-3],
+                ]
+            } else {
+                d.workspace_m
+            },
+        };
+        self.handle = handle;
+        self.api = Some(api);
+        self.start = Instant::now();
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<DeviceState> {
+        let api = self.api()?;
+        unsafe { (api.begin_frame)(self.handle) };
+        let pos = Self::get3(api, HD_CURRENT_POSITION);
+        let vel = Self::get3(api, HD_CURRENT_VELOCITY);
+        unsafe { (api.end_frame)(self.handle) };
+        api.error("reading the device")?;
+        Ok(DeviceState {
+            time_s: self.start.elapsed().as_secs_f64(),
+            position_m: pos.map(|c| c * 1e-3),
+            velocity_m_s: vel.map(|c| c * 1e-3),
+            buttons: 0,
+        })
+    }
+
+    fn write_force(&mut self, force_n: [f64; 3]) -> Result<()> {
+        let api = self.api()?;
+        unsafe {
+            (api.begin_frame)(self.handle);
+            (api.set_doublev)(HD_CURRENT_FORCE, force_n.as_ptr());
+            (api.end_frame)(self.handle);
+        }
+        api.error("sending a force")
+    }
+
+    fn close(&mut self) -> Result<()> {
+        if let Some(api) = &self.api {
+            // SAFETY: the HD API on the device opened by `open`.
+            unsafe { (api.disable_device)(self.handle) };
+        }
+        self.api = None;
+        self.handle = HD_INVALID_HANDLE;
+        Ok(())
+    }
+
+    fn serve(&mut self, _rate_hz: f64, tick: &mut Tick<'_>) -> Result<()> {
+        let handle = self.handle;
+        let start = self.start;
+        let api = self.api()?;
+        let done = AtomicBool::new(false);
+        let mut frame = Frame {
+            api,
+            handle,
+            start,
+            tick,
+            done: &done,
+            error: None,
+        };
+        let user = &mut frame as *mut Frame as *mut c_void;
+        // SAFETY: `frame` outlives the callback: the scheduler is stopped and the callback
+        // unscheduled before `frame` goes out of scope.
+        let id =
+            unsafe { (api.schedule_asynchronous)(servo_callback, user, HD_MAX_SCHEDULER_PRIORITY) };
+        api.error("hdScheduleAsynchronous")?;
+        unsafe { (api.start_scheduler)() };
+        if let Err(e) = api.error("hdStartScheduler") {
+            unsafe { (api.unschedule)(id) };
+            return Err(e);
+        }
+        while !done.load(Ordering::Acquire) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        unsafe {
+            (api.stop_scheduler)();
+            (api.unschedule)(id);
+        }
+        match frame.error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}

@@ -1,0 +1,282 @@
+//! A haptic session: the servo loop on its own thread (or the device's scheduler), the
+//! physics on another, joined by two triple buffers, neither ever waiting on the other.
+//!
+//! The physics thread keeps simulated time equal to the device clock: it advances one
+//! output sample's worth of steps at a time while it is behind, sleeps briefly while it is
+//! ahead, applies the device's pose at its simulated time (interpolated in the pose
+//! history, extrapolated along the velocity past the newest pose, see [`pose_at`] and
+//! [`crate::stepper::ToolState`]) and publishes each finished sample's force on the driven
+//! tool with the newest pose it had seen (for the pose-to-force lag).
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use glam::{DQuat, DVec3};
+
+use super::device::HapticDevice;
+use super::servo::{DeviceMap, ForceMsg, LoopStats, PoseMsg, ServoCore, ServoSettings, TickRecord};
+use crate::error::{Error, Result};
+use crate::model::ToolSlot;
+use crate::scene::{PenaltyKind, Scene};
+use crate::stepper::{Sample, Stepper, ToolState};
+
+/// The scene's `[haptic]` settings resolved for a device.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HapticSetup {
+    /// Scene index of the driven tool.
+    pub tool: usize,
+    /// Device to scene mapping.
+    pub map: DeviceMap,
+    /// Servo settings.
+    pub settings: ServoSettings,
+}
+
+impl HapticSetup {
+    /// Resolves the scene's `[haptic]` table (or its defaults) against a device's specs.
+    pub fn new(scene: &Scene, specs: &super::DeviceSpecs) -> Result<HapticSetup> {
+        let h = scene.haptic.clone().unwrap_or_default();
+        let tool = match &h.tool {
+            Some(name) => scene.tools.iter().position(|t| &t.name == name),
+            None => scene
+                .tools
+                .iter()
+                .position(|t| t.penalty != PenaltyKind::Nodes)
+                .or((!scene.tools.is_empty()).then_some(0)),
+        }
+        .ok_or_else(|| Error::invalid("haptic.tool", "the scene has no tool to drive"))?;
+        let k = scene.tools[tool].keyframes[0];
+        let q = h.rotation.unwrap_or([1.0, 0.0, 0.0, 0.0]);
+        let map = DeviceMap {
+            scale: h.scale.unwrap_or(1.0),
+            offset_m: DVec3::from_array(h.offset.unwrap_or([k[1], k[2], k[3]])),
+            rotation: DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize(),
+        };
+        let force_scale = h.force_scale.unwrap_or(1.0);
+        let max_force = h
+            .max_force
+            .unwrap_or(specs.max_force_n)
+            .min(specs.max_force_n);
+        let settings = ServoSettings {
+            rate_hz: h.rate.unwrap_or(1000.0),
+            force_scale,
+            max_force_n: max_force,
+            max_force_rate_n_per_s: h.max_force_rate.unwrap_or(1000.0),
+            ramp_in_s: h.ramp_in.unwrap_or(0.5),
+            max_lag_s: h.max_lag.unwrap_or(0.1),
+            // The device renders stiffness k_dev = force_scale * k_scene * scale.
+            max_local_stiffness_n_per_m: specs.max_stiffness_n_per_m / (force_scale * map.scale),
+        };
+        Ok(HapticSetup {
+            tool,
+            map,
+            settings,
+        })
+    }
+}
+
+/// Poses in flight from the servo loop to the physics at most (4 s at 1 kHz).
+const POSE_QUEUE: usize = 4096;
+/// Pose history the physics keeps, s.
+const POSE_HISTORY_S: f64 = 1.0;
+
+/// The pose at simulated time `t` (s) from a time-ordered history: interpolated between
+/// the two poses around `t`, extrapolated along the newest one's velocity past it (at most
+/// [`ToolState::MAX_EXTRAPOLATION_S`]), the oldest before it.
+pub fn pose_at(history: &VecDeque<PoseMsg>, t: f64) -> Option<ToolState> {
+    let newest = history.back()?;
+    let state = |p: &PoseMsg| ToolState {
+        position_m: p.position_m,
+        velocity_m_s: p.velocity_m_s,
+        time_s: p.time_s,
+    };
+    if t >= newest.time_s {
+        return Some(state(newest));
+    }
+    let j = history.partition_point(|p| p.time_s <= t);
+    if j == 0 {
+        let mut s = state(&history[0]);
+        s.time_s = t;
+        return Some(s);
+    }
+    let (a, b) = (&history[j - 1], &history[j]);
+    let w = (t - a.time_s) / (b.time_s - a.time_s).max(1e-12);
+    let lerp = |x: [f64; 3], y: [f64; 3]| std::array::from_fn(|k| x[k] + w * (y[k] - x[k]));
+    Some(ToolState {
+        position_m: lerp(a.position_m, b.position_m),
+        velocity_m_s: lerp(a.velocity_m_s, b.velocity_m_s),
+        time_s: t,
+    })
+}
+
+/// What a session produced.
+#[derive(Debug, Clone)]
+pub struct SessionReport {
+    /// Loop statistics.
+    pub stats: LoopStats,
+    /// Per servo tick (when recording).
+    pub ticks: Vec<TickRecord>,
+    /// Every physics sample, in order.
+    pub physics: Vec<Sample>,
+}
+
+/// Runs a session until `stop` is set, `duration_s` of device time has passed or a fault
+/// stops it. The force is zero when it ends.
+pub fn run_session(
+    scene: &Scene,
+    mut stepper: Box<dyn Stepper>,
+    mut device: Box<dyn HapticDevice>,
+    setup: &HapticSetup,
+    duration_s: Option<f64>,
+    stop: Arc<AtomicBool>,
+    record_ticks: bool,
+) -> Result<SessionReport> {
+    let tool_model = match stepper.model().tool_slots.get(setup.tool) {
+        Some(ToolSlot::Plate(_)) | Some(ToolSlot::Contact(_)) => setup.tool,
+        None => return Err(Error::invalid("haptic.tool", "no such tool in the model")),
+    };
+    let (pose_in, pose_out) = std::sync::mpsc::sync_channel::<PoseMsg>(POSE_QUEUE);
+    let (force_in, force_out) = triple_buffer::triple_buffer(&ForceMsg::default());
+    device.open()?;
+    let epoch = Instant::now();
+    let rate = setup.settings.rate_hz;
+    let servo_stop = Arc::new(AtomicBool::new(false));
+    let physics_stop = Arc::new(AtomicBool::new(false));
+    let mut core = ServoCore::new(
+        setup.settings,
+        setup.map,
+        pose_in,
+        force_out,
+        servo_stop.clone(),
+        record_ticks,
+    );
+    let steps_per_sample = scene.steps_per_sample();
+    let h = stepper.step_s();
+    let pstop = physics_stop.clone();
+    let physics = std::thread::Builder::new()
+        .name("rheotouch physics".into())
+        .spawn(move || {
+            physics_loop(
+                stepper.as_mut(),
+                tool_model,
+                pose_out,
+                force_in,
+                epoch,
+                steps_per_sample,
+                h,
+                &pstop,
+            )
+        })
+        .map_err(|e| Error::Device(format!("cannot start the physics thread: {e}")))?;
+    let servo = std::thread::Builder::new()
+        .name("rheotouch servo".into())
+        .spawn(move || {
+            let served = device.serve(rate, &mut |r| core.tick(r));
+            let closed = device.close();
+            (core, served.and(closed))
+        })
+        .map_err(|e| Error::Device(format!("cannot start the servo thread: {e}")))?;
+    // Wait for the end: duration, an outside stop, or the servo loop ending by itself.
+    loop {
+        if servo.is_finished() {
+            break;
+        }
+        let t = epoch.elapsed().as_secs_f64();
+        if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| t >= d) {
+            servo_stop.store(true, Ordering::Relaxed);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let (core, served) = servo
+        .join()
+        .map_err(|_| Error::Device("the servo thread panicked".into()))?;
+    physics_stop.store(true, Ordering::Relaxed);
+    let physics = physics
+        .join()
+        .map_err(|_| Error::Device("the physics thread panicked".into()))?;
+    served?;
+    Ok(SessionReport {
+        stats: core.stats(),
+        ticks: core.log,
+        physics,
+    })
+}
+
+/// The physics side (module docs). Returns every sample it took.
+#[allow(clippy::too_many_arguments)]
+fn physics_loop(
+    stepper: &mut dyn Stepper,
+    tool: usize,
+    poses: std::sync::mpsc::Receiver<PoseMsg>,
+    mut forces: triple_buffer::Input<ForceMsg>,
+    epoch: Instant,
+    steps_per_sample: u64,
+    h: f64,
+    stop: &AtomicBool,
+) -> Vec<Sample> {
+    let mut samples = Vec::new();
+    let mut in_flight: VecDeque<(u64, PoseMsg)> = VecDeque::new();
+    let mut history: VecDeque<PoseMsg> = VecDeque::new();
+    let mut seq = 0u64;
+    let chunk_s = steps_per_sample as f64 * h;
+    while !stop.load(Ordering::Relaxed) {
+        while let Ok(p) = poses.try_recv() {
+            history.push_back(p);
+        }
+        while history.len() > 2
+            && history.back().map_or(0.0, |b| b.time_s) - history[0].time_s > POSE_HISTORY_S
+        {
+            history.pop_front();
+        }
+        // Real time, but never more than the extrapolation limit past the newest pose:
+        // if the servo loop stalls, the physics waits rather than invent the motion.
+        let mut target = epoch.elapsed().as_secs_f64();
+        if let Some(p) = history.back() {
+            target = target.min(p.time_s + ToolState::MAX_EXTRAPOLATION_S);
+        }
+        let behind = target - stepper.time_s();
+        if behind < chunk_s {
+            std::thread::sleep(Duration::from_secs_f64((chunk_s - behind).min(2e-4)));
+        } else {
+            // The device's pose at this chunk's simulated time, moving on along its
+            // velocity through the chunk.
+            let t = stepper.time_s();
+            let state = pose_at(&history, t);
+            if let Some(st) = state {
+                stepper.set_tool_state(tool, Some(st));
+            }
+            let used = history.back().copied().unwrap_or_default();
+            in_flight.push_back((stepper.step_count(), used));
+            if let Err(e) = stepper.advance_sampled(steps_per_sample) {
+                seq += 1;
+                forces.write(ForceMsg {
+                    seq,
+                    fault: Some(e.to_string()),
+                    ..ForceMsg::default()
+                });
+                break;
+            }
+        }
+        for s in stepper.poll_samples() {
+            while in_flight.len() > 1 && in_flight[0].0 < s.step {
+                in_flight.pop_front();
+            }
+            let pose = in_flight.front().map(|p| p.1).unwrap_or_default();
+            seq += 1;
+            forces.write(ForceMsg {
+                seq,
+                pose,
+                force_n: s.tool_force_n.get(tool).copied().unwrap_or([0.0; 3]),
+                sim_time_s: s.time_s,
+                steps: stepper.step_count(),
+                fault: None,
+            });
+            samples.push(s);
+        }
+    }
+    let _ = stepper.finish();
+    samples.extend(stepper.poll_samples());
+    samples
+}

@@ -1,0 +1,518 @@
+//! The haptic servo loop: the scripted device against the offline run, the OpenHaptics
+//! binding against a fake libHD built here, the safety chain, and a servo loop that keeps
+//! its rate while the physics is slow. These tests run real-time sessions one at a time.
+
+mod common;
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+use glam::{DQuat, DVec3};
+use rheotouch::haptics::servo::{ForceMsg, PoseMsg, ServoCore};
+use rheotouch::haptics::{
+    DeviceMap, DeviceSpecs, DeviceState, HapticDevice, HapticSetup, OpenHapticsDevice,
+    ScriptedDevice, ServoSettings, run_session,
+};
+use rheotouch::keyframes::Track;
+use rheotouch::{CpuStepper, Error, Model, Sample, Scene, Stepper};
+
+/// Real-time sessions must not compete with each other for the two cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn scripted_for(scene: &Scene, setup: &HapticSetup) -> ScriptedDevice {
+    let rows: Vec<[f64; 4]> = scene.tools[setup.tool]
+        .keyframes
+        .iter()
+        .map(|k| {
+            let d = setup.map.to_device(DVec3::new(k[1], k[2], k[3]));
+            [k[0], d.x, d.y, d.z]
+        })
+        .collect();
+    ScriptedDevice::new(Track::new(&rows), DeviceSpecs::phantom_touch())
+}
+
+fn cpu(scene: &Scene) -> Box<dyn Stepper> {
+    Box::new(CpuStepper::new(Model::from_scene(scene).unwrap()))
+}
+
+#[test]
+fn scripted_session_reproduces_the_offline_run() {
+    let _g = serial();
+    let mut scene = common::default_scene_until(1.3);
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        tool: Some("plate_left".into()),
+        max_lag: Some(2.0),
+        ..Default::default()
+    });
+    let setup = HapticSetup::new(&scene, &DeviceSpecs::phantom_touch()).unwrap();
+    let device = scripted_for(&scene, &setup);
+    let received = device.received();
+    let report = run_session(
+        &scene,
+        cpu(&scene),
+        Box::new(device),
+        &setup,
+        Some(1.3),
+        Arc::new(AtomicBool::new(false)),
+        true,
+    )
+    .unwrap();
+    assert_eq!(report.stats.fault, None);
+    let mut offline = common::stepper(&scene);
+    let (reference, _) = rheotouch::run::record_samples(&scene, &mut offline).unwrap();
+    let by_step: std::collections::HashMap<u64, &Sample> =
+        reference.iter().map(|s| (s.step, s)).collect();
+    let peak = reference
+        .iter()
+        .map(|s| s.tool_force_n[0][0].abs())
+        .fold(0.0, f64::max);
+    let (mut worst, mut compared) = (0.0f64, 0);
+    for s in &report.physics {
+        // The pose changes direction at the keyframe t = 1 s: the first millisecond after
+        // it the extrapolated pose overshoots until the next pose arrives.
+        if (s.time_s - 1.0).abs() < 0.01 || s.time_s < 0.01 {
+            continue;
+        }
+        if let Some(r) = by_step.get(&s.step) {
+            worst = worst.max((s.tool_force_n[0][0] - r.tool_force_n[0][0]).abs());
+            compared += 1;
+        }
+    }
+    eprintln!(
+        "scripted vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N; {:?}",
+        report.stats
+    );
+    assert!(compared > 1000, "only {compared} samples compared");
+    // Tolerance: the plate's pose reaches the physics once per servo tick and moves on
+    // along its velocity, so between keyframe corners it is exact up to the f64 rounding
+    // of a few ms of extrapolation; 1e-3 of the peak bounds that with a wide margin.
+    assert!(worst < 1e-3 * peak, "worst {worst} N against peak {peak} N");
+    // The device received finite forces within its limit, ramped in from zero.
+    let got = received.lock().unwrap();
+    assert!(got.len() > 1000);
+    assert!(
+        got.iter().all(|(_, f)| f.iter().all(|c| c.is_finite())
+            && DVec3::from_array(*f).length() <= 3.3 + 1e-12)
+    );
+    assert!(DVec3::from_array(got[0].1).length() < 0.1);
+}
+
+fn settings() -> ServoSettings {
+    ServoSettings {
+        rate_hz: 1000.0,
+        force_scale: 1.0,
+        max_force_n: 3.3,
+        max_force_rate_n_per_s: 1000.0,
+        ramp_in_s: 0.0,
+        max_lag_s: 0.1,
+        max_local_stiffness_n_per_m: 1000.0,
+    }
+}
+
+fn core() -> (
+    ServoCore,
+    std::sync::mpsc::Receiver<PoseMsg>,
+    triple_buffer::Input<ForceMsg>,
+) {
+    let (pi, po) = std::sync::mpsc::sync_channel(64);
+    let (fi, fo) = triple_buffer::triple_buffer(&ForceMsg::default());
+    let map = DeviceMap {
+        scale: 1.0,
+        offset_m: DVec3::ZERO,
+        rotation: DQuat::IDENTITY,
+    };
+    let c = ServoCore::new(
+        settings(),
+        map,
+        pi,
+        fo,
+        Arc::new(AtomicBool::new(false)),
+        true,
+    );
+    (c, po, fi)
+}
+
+fn reading(t: f64) -> rheotouch::Result<DeviceState> {
+    Ok(DeviceState {
+        time_s: t,
+        ..Default::default()
+    })
+}
+
+fn force_msg(seq: u64, f: [f64; 3]) -> ForceMsg {
+    ForceMsg {
+        seq,
+        pose: PoseMsg {
+            seq: 1,
+            ..Default::default()
+        },
+        force_n: f,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn safety_clamps_limits_and_faults_to_zero() {
+    // Over the limit: clamped to 3.3 N, reached at most 1 N per tick.
+    let (mut c, _po, mut fi) = core();
+    fi.write(force_msg(1, [10.0, 0.0, 0.0]));
+    let mut last = [0.0; 3];
+    for k in 0..10 {
+        let (f, go) = c.tick(reading(0.001 * k as f64));
+        assert!(go);
+        let d = DVec3::from_array(f) - DVec3::from_array(last);
+        assert!(d.length() <= 1.0 + 1e-12 && DVec3::from_array(f).length() <= 3.3 + 1e-12);
+        last = f;
+    }
+    assert!((last[0] - 3.3).abs() < 1e-12);
+    assert!(c.stats().clamp_events > 0 && c.stats().rate_limit_events > 0);
+
+    // A NaN from the physics: zero at once, and the loop stops.
+    fi.write(force_msg(2, [f64::NAN, 0.0, 0.0]));
+    let (f, go) = c.tick(reading(0.02));
+    assert_eq!(f, [0.0; 3]);
+    assert!(!go);
+    assert!(c.stats().fault.unwrap().contains("non-finite"));
+
+    // A physics fault (divergence).
+    let (mut c, _po, mut fi) = core();
+    fi.write(force_msg(1, [1.0, 0.0, 0.0]));
+    c.tick(reading(0.0));
+    fi.write(ForceMsg {
+        seq: 2,
+        fault: Some("simulation diverged".into()),
+        ..Default::default()
+    });
+    let (f, go) = c.tick(reading(0.001));
+    assert_eq!((f, go), ([0.0; 3], false));
+    assert!(c.stats().fault.unwrap().contains("diverged"));
+
+    // A device error.
+    let (mut c, _po, mut fi) = core();
+    fi.write(force_msg(1, [1.0, 0.0, 0.0]));
+    let (f, go) = c.tick(Err(Error::Device("cable unplugged".into())));
+    assert_eq!((f, go), ([0.0; 3], false));
+    assert!(c.stats().fault.unwrap().contains("cable unplugged"));
+
+    // Physics too far behind real time.
+    let (mut c, _po, mut fi) = core();
+    fi.write(ForceMsg {
+        sim_time_s: 0.0,
+        ..force_msg(1, [1.0, 0.0, 0.0])
+    });
+    let (f, go) = c.tick(reading(0.5));
+    assert_eq!((f, go), ([0.0; 3], false));
+    assert!(c.stats().fault.unwrap().contains("behind real time"));
+
+    // Physics stalled: no new force for more than max_lag.
+    let (mut c, _po, mut fi) = core();
+    fi.write(force_msg(1, [1.0, 0.0, 0.0]));
+    c.tick(reading(0.0));
+    let (f, _) = c.tick(reading(0.05));
+    assert!(f[0] > 0.0);
+    let (f, go) = c.tick(reading(0.2));
+    assert_eq!((f, go), ([0.0; 3], false));
+    assert!(c.stats().fault.unwrap().contains("fell behind"));
+}
+
+#[test]
+fn ramp_in_and_the_local_model() {
+    let (pi, _po) = std::sync::mpsc::sync_channel(64);
+    let (mut fi, fo) = triple_buffer::triple_buffer(&ForceMsg::default());
+    let map = DeviceMap {
+        scale: 1.0,
+        offset_m: DVec3::ZERO,
+        rotation: DQuat::IDENTITY,
+    };
+    let mut s = settings();
+    s.ramp_in_s = 0.1;
+    s.max_force_rate_n_per_s = 1e9;
+    s.max_lag_s = 10.0;
+    let mut c = ServoCore::new(s, map, pi, fo, Arc::new(AtomicBool::new(false)), false);
+    // Two physics updates 1 mm apart, 0.5 N apart: a 500 N/m contact pushing +x.
+    let msg = |seq, x: f64, f: f64| ForceMsg {
+        seq,
+        pose: PoseMsg {
+            seq,
+            position_m: [x, 0.0, 0.0],
+            ..Default::default()
+        },
+        force_n: [f, 0.0, 0.0],
+        ..Default::default()
+    };
+    let at = |t: f64, x: f64| {
+        Ok(DeviceState {
+            time_s: t,
+            position_m: [x, 0.0, 0.0],
+            ..Default::default()
+        })
+    };
+    fi.write(msg(1, 0.0, 1.0));
+    let (f, _) = c.tick(at(0.05, 0.0));
+    assert!((f[0] - 0.5).abs() < 1e-12, "half ramped: {f:?}");
+    fi.write(msg(2, -0.001, 1.5));
+    c.tick(at(0.2, -0.001));
+    // Between updates the stylus goes 1 mm deeper: the local model adds k * 1 mm.
+    let (f, _) = c.tick(at(0.201, -0.002));
+    assert!(f[0] > 1.5 && f[0] < 1.5 + 0.5 + 1e-9, "{f:?}");
+}
+
+/// A stepper that takes 20 ms for every call, to show the servo loop does not wait.
+struct Slow(CpuStepper);
+
+impl Stepper for Slow {
+    fn backend_name(&self) -> String {
+        "slow".into()
+    }
+    fn model(&self) -> &Model {
+        self.0.model()
+    }
+    fn time_s(&self) -> f64 {
+        self.0.time_s()
+    }
+    fn step_count(&self) -> u64 {
+        self.0.step_count()
+    }
+    fn step_s(&self) -> f64 {
+        self.0.step_s()
+    }
+    fn advance(&mut self, steps: u64) -> rheotouch::Result<()> {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        self.0.advance(steps)
+    }
+    fn advance_sampled(&mut self, steps: u64) -> rheotouch::Result<()> {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        self.0.advance_sampled(steps)
+    }
+    fn poll_samples(&mut self) -> Vec<Sample> {
+        self.0.poll_samples()
+    }
+    fn finish(&mut self) -> rheotouch::Result<()> {
+        self.0.finish()
+    }
+    fn latest_sample(&mut self) -> Option<Sample> {
+        self.0.latest_sample()
+    }
+    fn set_tool_state(&mut self, tool: usize, state: Option<rheotouch::stepper::ToolState>) {
+        self.0.set_tool_state(tool, state)
+    }
+    fn positions_m(&mut self) -> Vec<[f64; 3]> {
+        self.0.positions_m()
+    }
+    fn velocities_m_s(&mut self) -> Vec<[f64; 3]> {
+        self.0.velocities_m_s()
+    }
+}
+
+#[test]
+fn the_servo_loop_keeps_its_rate_when_physics_is_slow() {
+    let _g = serial();
+    let mut scene = common::default_scene_until(1.0);
+    // The physics here runs at 1/20 of real time: no fault for being behind in this test.
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        max_lag: Some(5.0),
+        ..Default::default()
+    });
+    let setup = HapticSetup::new(&scene, &DeviceSpecs::phantom_touch()).unwrap();
+    let device = scripted_for(&scene, &setup);
+    let slow = Box::new(Slow(CpuStepper::new(Model::from_scene(&scene).unwrap())));
+    let report = run_session(
+        &scene,
+        slow,
+        Box::new(device),
+        &setup,
+        Some(0.6),
+        Arc::new(AtomicBool::new(false)),
+        false,
+    )
+    .unwrap();
+    let st = &report.stats;
+    eprintln!("slow physics: {st:?}");
+    assert_eq!(st.fault, None);
+    assert!(st.achieved_rate_hz > 900.0, "{st:?}");
+    assert!(st.physics_updates_per_s < 60.0, "{st:?}");
+}
+
+#[test]
+fn a_diverging_simulation_sends_zero_never_the_bad_value() {
+    let _g = serial();
+    let mut scene = common::default_scene_until(1.0);
+    // Far over the critical step: diverges within a fraction of a second.
+    scene.simulation.dt = 5e-3;
+    scene.output.every = Some(5e-3);
+    scene.material.c1 = Some(0.0);
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        ramp_in: Some(1e-3),
+        max_force_rate: Some(1e6),
+        ..Default::default()
+    });
+    let setup = HapticSetup::new(&scene, &DeviceSpecs::phantom_touch()).unwrap();
+    let device = scripted_for(&scene, &setup);
+    let received = device.received();
+    let report = run_session(
+        &scene,
+        cpu(&scene),
+        Box::new(device),
+        &setup,
+        Some(1.0),
+        Arc::new(AtomicBool::new(false)),
+        false,
+    )
+    .unwrap();
+    let fault = report.stats.fault.clone().unwrap_or_default();
+    assert!(fault.contains("diverged"), "{:?}", report.stats);
+    let got = received.lock().unwrap();
+    assert!(
+        got.iter().all(|(_, f)| f.iter().all(|c| c.is_finite())
+            && DVec3::from_array(*f).length() <= 3.3 + 1e-12)
+    );
+    assert_eq!(got.last().unwrap().1, [0.0; 3]);
+}
+
+/// Builds the fake libHD under a name of its own (each copy has its own state).
+fn fake_libhd(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join(format!("libHD-{tag}.so"));
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fake_hd.c");
+    let st = std::process::Command::new("gcc")
+        .args(["-shared", "-fPIC", "-O2", "-o"])
+        .arg(&out)
+        .arg(src)
+        .arg("-lpthread")
+        .status()
+        .expect("gcc (the test suite builds a fake libHD with it)");
+    assert!(st.success());
+    out
+}
+
+#[test]
+fn openhaptics_binding_against_a_fake_libhd() {
+    let _g = serial();
+    // A missing library: a clear message, no force.
+    let mut d = OpenHapticsDevice::new(Some("/nonexistent/libHD.so".into()));
+    let e = d.open().unwrap_err().to_string();
+    assert!(e.contains("cannot load the OpenHaptics library"), "{e}");
+
+    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
+    // SAFETY (env): these tests run one at a time (SERIAL), and the fake reads its
+    // variables when it is called.
+    let log = dir.join("calls.log");
+    let lib = fake_libhd("ok");
+    unsafe {
+        std::env::set_var("FAKE_HD_LOG", dir.join("calls-specs.log"));
+        std::env::remove_var("FAKE_HD_FAIL");
+    }
+    let mut scene = common::default_scene_until(1.0);
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        tool: Some("plate_left".into()),
+        ramp_in: Some(0.05),
+        ..Default::default()
+    });
+    // The specifications, read at open (from a copy of its own, whose log goes elsewhere).
+    let mut probe = OpenHapticsDevice::new(Some(fake_libhd("specs").display().to_string()));
+    probe.open().unwrap();
+    let specs = probe.specs();
+    probe.close().unwrap();
+    let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    assert_eq!(specs.max_force_n, 3.3);
+    assert!((specs.max_stiffness_n_per_m - 1260.0).abs() < 1e-9);
+    assert!((specs.workspace_m[1][0] - 0.08).abs() < 1e-12);
+    let setup = HapticSetup::new(&scene, &specs).unwrap();
+    unsafe { std::env::set_var("FAKE_HD_LOG", &log) };
+    let report = run_session(
+        &scene,
+        cpu(&scene),
+        Box::new(dev),
+        &setup,
+        Some(0.5),
+        Arc::new(AtomicBool::new(false)),
+        true,
+    )
+    .unwrap();
+    assert_eq!(report.stats.fault, None);
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let order: Vec<&str> = lines
+        .iter()
+        .map(|l| l.split(' ').next().unwrap())
+        .filter(|w| *w != "force")
+        .collect();
+    // Initialised, force output enabled, scheduled at the top priority, started; stopped,
+    // unscheduled and disabled in that order.
+    assert_eq!(
+        order,
+        [
+            "init",
+            "enable",
+            "schedule",
+            "start",
+            "stop",
+            "unschedule",
+            "disable"
+        ],
+        "{text}"
+    );
+    assert!(lines.contains(&"enable 16384") && lines.contains(&"schedule 65535"));
+    // The forces the loop computed are the ones libHD received, in order.
+    let sent: Vec<[f64; 3]> = lines
+        .iter()
+        .filter_map(|l| l.strip_prefix("force "))
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let computed: Vec<[f64; 3]> = report.ticks.iter().map(|t| t.force_n).collect();
+    assert!(sent.len() >= computed.len() && computed.len() > 300);
+    assert_eq!(&sent[..computed.len()], &computed[..]);
+    assert_eq!(sent.last().unwrap(), &[0.0; 3]);
+    assert!(sent.iter().any(|f| f[0] < -0.1), "the plate was never felt");
+    // Millimetres became metres: the fake stylus moves at 20 mm/s along x.
+    let (a, b) = (report.ticks[50], report.ticks[300]);
+    let speed = (b.device_position_m[0] - a.device_position_m[0]) / (b.time_s - a.time_s);
+    assert!((speed - 0.02).abs() < 2e-3, "{speed} m/s");
+
+    // An HD error at initialisation: a clear message, nothing scheduled.
+    let lib = fake_libhd("init");
+    unsafe { std::env::set_var("FAKE_HD_FAIL", "init") };
+    let mut dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    let e = dev.open().unwrap_err().to_string();
+    assert!(
+        e.contains("OpenHaptics error 0x0201") && e.contains("hdInitDevice"),
+        "{e}"
+    );
+
+    // An HD error while running: the session ends with it and the last force is zero.
+    let lib = fake_libhd("frame");
+    let log2 = dir.join("calls-frame.log");
+    unsafe {
+        std::env::set_var("FAKE_HD_FAIL", "frame");
+        std::env::set_var("FAKE_HD_LOG", &log2);
+    }
+    let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    let r = run_session(
+        &scene,
+        cpu(&scene),
+        Box::new(dev),
+        &setup,
+        Some(1.0),
+        Arc::new(AtomicBool::new(false)),
+        false,
+    );
+    unsafe { std::env::remove_var("FAKE_HD_FAIL") };
+    let e = r.unwrap_err().to_string();
+    assert!(e.contains("OpenHaptics error 0x0304"), "{e}");
+    let text = std::fs::read_to_string(&log2).unwrap();
+    let last_force = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("force "))
+        .unwrap();
+    assert_eq!(last_force, "force 0 0 0");
+}
