@@ -20,7 +20,9 @@ const ENTRY_WINDOW: i32 = 16;
 const WEIGHT_ONE: f32 = 16777216.0;
 // vec4s of `cout` per contact tool, u32s of `cacc` per tool header.
 const COUT_STRIDE: u32 = 6u;
-const CACC_HEADER: u32 = 16u;
+const CACC_HEADER: u32 = 32u;
+// Fixed-point unit of a voxel's occupancy.
+const OCC_ONE: f32 = 65536.0;
 
 struct ContactTool {
     // x: kind (CONTACT_DISTANCE, CONTACT_VOLUME); y: first voxel; z: voxel count;
@@ -39,9 +41,10 @@ struct ContactTool {
 // (each component + 1 in two bits), bits 8- the tool.
 @group(1) @binding(5) var<storage, read> tool_voxels: array<vec4<u32>>;
 // [0]: the largest node displacement (f32 bits, m); then per contact tool a header of
-// CACC_HEADER words (volume: count, boundary sum xyz as i32, index sums xyz as 64-bit
-// lo/hi pairs; distance: face + 1 or 0, the four corner nodes); then per volume tool
-// 64-bit weight sums per node (lo, hi).
+// CACC_HEADER words (volume, all 64-bit lo/hi pairs of occupancy-weighted sums in
+// OCC_ONE units: +0 count, +2 + 4a / +4 + 4a the positive / negative boundary normal along
+// axis a, +14 + 2a the index along axis a; distance: face + 1 or 0, the four corner
+// nodes); then per volume tool 64-bit weight sums per node (lo, hi).
 @group(1) @binding(6) var<storage, read_write> cacc: array<atomic<u32>>;
 // Per contact tool, COUT_STRIDE vec4s: 0 force on the object (N) and penetration (m or
 // m^3); 1 contact point or centroid (m) and 1 when in contact; 2 force per overlapping
@@ -134,6 +137,8 @@ struct Located {
     cell: vec3<u32>,
     xi: vec3<f32>,
     inside: bool,
+    // Inside, or outside just past the lattice's boundary (xi says how far).
+    surface: bool,
 }
 
 // The deformed cell holding p: a walk from its rest cell (locate in src/contact/geom.rs).
@@ -147,7 +152,7 @@ fn locate(p: vec3<f32>) -> Located {
         // Newton starts where the point would be in the cell at rest.
         let r = inverse_trilinear(c, p, rest - vec3<f32>(c));
         if (r.w == 0.0) {
-            return Located(c, xi, false);
+            return Located(c, xi, false, false);
         }
         xi = r.xyz;
         var next = c;
@@ -164,14 +169,34 @@ fn locate(p: vec3<f32>) -> Located {
         let lo = xi >= vec3<f32>(-INSIDE_EPS);
         let hi = xi <= vec3<f32>(1.0 + INSIDE_EPS);
         if (all(lo) && all(hi)) {
-            return Located(c, clamp(xi, vec3<f32>(0.0), vec3<f32>(1.0)), true);
+            return Located(c, clamp(xi, vec3<f32>(0.0), vec3<f32>(1.0)), true, true);
         }
         if (!moved) {
-            break;
+            return Located(c, xi, false, true);
         }
         c = next;
     }
-    return Located(c, xi, false);
+    return Located(c, xi, false, false);
+}
+
+// Share of a voxel of edge `voxel` (m) at a located point inside the object (occupancy in
+// src/contact/geom.rs): 1 inside, 0.5 + d / voxel within half a voxel of the surface.
+fn occupancy(at: Located, voxel: f32) -> f32 {
+    if (!at.surface) {
+        return 0.0;
+    }
+    let n = cells();
+    var d = 3.0e38;
+    for (var a = 0u; a < 3u; a++) {
+        let h = params.spacing_h[a];
+        if (at.cell[a] == 0u) {
+            d = min(d, at.xi[a] * h);
+        }
+        if (at.cell[a] + 1u == n[a]) {
+            d = min(d, (1.0 - at.xi[a]) * h);
+        }
+    }
+    return clamp(0.5 + d / voxel, 0.0, 1.0);
 }
 
 fn velocity_at(at: Located) -> vec3<f32> {

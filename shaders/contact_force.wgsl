@@ -33,22 +33,23 @@ fn finalize_volume(j: u32) {
     let t = ctools[j];
     let h = tool_header(j);
     let o = COUT_STRIDE * j;
-    let count = atomicLoad(&cacc[h]);
-    if (count == 0u) {
+    let count = read_u64_f32(h);
+    if (count == 0.0) {
         store_none(j);
         return;
     }
-    let n = f32(count);
+    let n = count / OCC_ONE;
     let volume = n * t.coeffs.w;
-    let b = vec3<f32>(vec3<i32>(bitcast<i32>(atomicLoad(&cacc[h + 1u])),
-                                bitcast<i32>(atomicLoad(&cacc[h + 2u])),
-                                bitcast<i32>(atomicLoad(&cacc[h + 3u]))));
-    let mean_idx = vec3<f32>(read_u64_f32(h + 4u), read_u64_f32(h + 6u), read_u64_f32(h + 8u)) / n;
+    let b = vec3<f32>(read_u64_f32(h + 2u) - read_u64_f32(h + 4u),
+                      read_u64_f32(h + 6u) - read_u64_f32(h + 8u),
+                      read_u64_f32(h + 10u) - read_u64_f32(h + 12u)) / OCC_ONE;
+    let mean_idx = vec3<f32>(read_u64_f32(h + 14u), read_u64_f32(h + 16u), read_u64_f32(h + 18u))
+        / count;
     let local = (mean_idx + vec3<f32>(0.5) - 0.5 * vec3<f32>(t.dims.xyz)) * t.coeffs.z;
     let q = tool_kin(j, 2u);
     let centroid = tool_kin(j, 0u).xyz + quat_rotate(q, local);
     var dir: vec3<f32>;
-    if (dot(b, b) >= 0.25) {
+    if (dot(b, b) > 1e-12) {
         dir = normalize(quat_rotate(q, b));
     } else if (cout[o + 3u].w > 0.0) {
         dir = cout[o + 3u].xyz;
@@ -63,7 +64,7 @@ fn finalize_volume(j: u32) {
     cout[o] = vec4<f32>(force, volume);
     cout[o + 1u] = vec4<f32>(centroid, 1.0);
     cout[o + 2u] = vec4<f32>(force / n, n);
-    for (var k = 0u; k < 10u; k++) {
+    for (var k = 0u; k < 20u; k++) {
         atomicStore(&cacc[h + k], 0u);
     }
 }

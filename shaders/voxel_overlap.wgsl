@@ -1,8 +1,8 @@
 // Kernel (volume tools): one thread per tool voxel, all volume tools together. The voxel's
-// centre is moved to the world by its tool's pose and located in the deformed lattice; an
-// overlapping voxel adds to its tool's count, boundary-normal and index sums, and gives
-// its trilinear weights (fixed point, exactly WEIGHT_ONE in total) to the eight corners of
-// its cell. Integer atomics only, so the sums do not depend on the thread order.
+// centre is moved to the world by its tool's pose and located in the deformed lattice; a
+// voxel with a positive occupancy adds it to its tool's count, boundary-normal and index
+// sums, and gives its trilinear weights times it (fixed point, summing exactly to its
+// occupancy times WEIGHT_ONE) to the eight corners of its cell. Integer atomics only, so the sums do not depend on the thread order.
 // Mirrors voxel_pass in src/contact/volume.rs.
 
 // Adds x to the 64-bit sum (lo at `at`, hi at `at + 1`): exact, carries counted once.
@@ -43,28 +43,33 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let local = (vec3<f32>(rec.xyz) + vec3<f32>(0.5) - 0.5 * vec3<f32>(t.dims.xyz)) * t.coeffs.z;
     let p = tool_kin(j, 0u).xyz + quat_rotate(tool_kin(j, 2u), local);
     let at = locate(p);
-    if (!at.inside) {
+    let q = u32(round(occupancy(at, t.coeffs.z) * OCC_ONE));
+    if (q == 0u) {
         return;
     }
     let h = tool_header(j);
-    atomicAdd(&cacc[h], 1u);
+    add_u64(h, q);
     let b = vec3<i32>(vec3<u32>(rec.w & 3u, (rec.w >> 2u) & 3u, (rec.w >> 4u) & 3u)) - vec3<i32>(1);
     for (var a = 0u; a < 3u; a++) {
-        if (b[a] != 0) {
-            atomicAdd(&cacc[h + 1u + a], bitcast<u32>(b[a]));
+        if (b[a] > 0) {
+            add_u64(h + 2u + 4u * a, q);
+        } else if (b[a] < 0) {
+            add_u64(h + 4u + 4u * a, q);
         }
-        add_u64(h + 4u + 2u * a, rec[a]);
+        add_u64(h + 14u + 2u * a, rec[a] * q);
     }
-    var w = trilinear_weights(at.xi);
-    var left = u32(WEIGHT_ONE);
+    var w = trilinear_weights(clamp(at.xi, vec3<f32>(0.0), vec3<f32>(1.0)));
+    // This voxel's share in weight units: its occupancy times WEIGHT_ONE, split exactly.
+    let total = q * u32(WEIGHT_ONE / OCC_ONE);
+    var left = total;
     for (var k = 0u; k < 8u; k++) {
-        var q = left;
+        var qk = left;
         if (k < 7u) {
-            q = min(u32(floor(w[k] * WEIGHT_ONE)), left);
+            qk = min(u32(floor(w[k] * f32(total))), left);
         }
-        left -= q;
-        if (q != 0u) {
-            add_u64(t.dims.w + 2u * corner_of(at.cell, k), q);
+        left -= qk;
+        if (qk != 0u) {
+            add_u64(t.dims.w + 2u * corner_of(at.cell, k), qk);
         }
     }
 }

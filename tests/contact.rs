@@ -41,13 +41,16 @@ fn rate(h: &[f64], err: &[f64]) -> f64 {
 }
 
 #[test]
-fn box_overlap_is_area_times_depth_and_converges() {
-    let depth = 0.0033;
+fn box_overlap_is_area_times_depth_and_continuous() {
     let area = 1e-4;
-    let exact = area * depth;
-    let voxels = [2e-3, 1e-3, 5e-4, 2.5e-4];
-    let mut errs = Vec::new();
-    for &v in &voxels {
+    // Occupancy-weighted voxels make V exact across a flat face, at any voxel edge.
+    for (depth, v) in [
+        (0.0033, 2e-3),
+        (0.0033, 1e-3),
+        (0.00317, 5e-4),
+        (0.0029, 2.5e-4),
+    ] {
+        let exact = area * depth;
         let c = DVec3::new(0.0213, 0.0187, TOP + 0.01 - depth);
         let s = block_scene(
             &volume_tool("{ kind = \"box\", size = [0.01, 0.01, 0.02] }", c, v),
@@ -55,10 +58,8 @@ fn box_overlap_is_area_times_depth_and_converges() {
         );
         let (_, smp) = sample_at_start(&s);
         let vol = smp.tool_penetration[0];
-        let err = (vol - exact).abs();
-        // Whole voxel layers count: off by at most half a layer (plus rounding).
         assert!(
-            err <= area * v * 0.5 + 1e-15,
+            (vol - exact).abs() <= 1e-12 * exact,
             "voxel {v}: V {vol} vs {exact}"
         );
         let f = f3(smp.tool_force_n[0]);
@@ -69,11 +70,28 @@ fn box_overlap_is_area_times_depth_and_converges() {
         // The fixed nodes carry the whole reaction: Newton's third law through the supports.
         let r = f3(smp.constraint_force_n[0]);
         assert!((r + f).length() < 1e-12 * f.length(), "{r} vs {f}");
-        errs.push(err / exact);
     }
-    let p = rate(&voxels, &errs);
-    eprintln!("box overlap relative errors {errs:?}: observed order {p:.2}");
-    assert!(errs[3] < 0.04 && errs[3] < errs[0]);
+    // Pressed in by 1/7 of a voxel at a time, V grows by area times the step each time:
+    // no voxel layer jumps in at once.
+    let v = 1e-3;
+    let mut last: Option<f64> = None;
+    for k in 0..15 {
+        let depth = 0.002 + k as f64 * v / 7.0;
+        let c = DVec3::new(0.0213, 0.0187, TOP + 0.01 - depth);
+        let s = block_scene(
+            &volume_tool("{ kind = \"box\", size = [0.01, 0.01, 0.02] }", c, v),
+            true,
+        );
+        let vol = sample_at_start(&s).1.tool_penetration[0];
+        if let Some(prev) = last {
+            let step = vol - prev;
+            assert!(
+                (step - area * v / 7.0).abs() < 1e-9 * area * v,
+                "step {step}"
+            );
+        }
+        last = Some(vol);
+    }
 }
 
 #[test]

@@ -229,3 +229,17 @@ fn a_far_tool_costs_no_contact_and_the_default_scene_is_unchanged() {
     assert_eq!(smp.tool_force_n[0], [0.0; 3]);
     assert_eq!(smp.tool_point_m[0], None);
 }
+
+#[test]
+fn the_prism_scene_passes_the_backend_check() {
+    let Some(ctx) = gpu() else { return };
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml");
+    let mut scene = Scene::from_path(std::path::Path::new(path)).unwrap();
+    scene.simulation.duration = 0.3;
+    let r = rheotouch::check::compare_backends(&scene, ctx).unwrap();
+    eprintln!("{r:?}");
+    // Occupancy-weighted voxels keep the volume penalty continuous, so f32 and f64 stay
+    // together through the press (seen: 9e-9 m and 2.5e-6 N over the full scene).
+    assert!(r.pass(), "{r:?}");
+    assert!(r.max_force_dev_n < 1e-4 * r.peak_force_n, "{r:?}");
+}

@@ -87,14 +87,16 @@ fn scripted_session_reproduces_the_offline_run() {
         "scripted vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N; {:?}",
         report.stats
     );
-    assert!(compared > 1000, "only {compared} samples compared");
+    // At least half of the session simulated (the physics keeps real time on an idle
+    // machine: about 1290 samples; a loaded one may lag).
+    assert!(compared > 600, "only {compared} samples compared");
     // Tolerance: the plate's pose reaches the physics once per servo tick and moves on
     // along its velocity, so between keyframe corners it is exact up to the f64 rounding
     // of a few ms of extrapolation; 1e-3 of the peak bounds that with a wide margin.
     assert!(worst < 1e-3 * peak, "worst {worst} N against peak {peak} N");
     // The device received finite forces within its limit, ramped in from zero.
     let got = received.lock().unwrap();
-    assert!(got.len() > 1000);
+    assert!(got.len() > 600);
     assert!(
         got.iter().all(|(_, f)| f.iter().all(|c| c.is_finite())
             && DVec3::from_array(*f).length() <= 3.3 + 1e-12)

@@ -161,6 +161,33 @@ pub struct Located {
     pub xi: DVec3,
     /// Whether the point is inside that cell (and so inside the object).
     pub inside: bool,
+    /// Inside, or outside just past the lattice's boundary (the walk stopped there, not at
+    /// a folded cell or the walk limit): `xi` then says how far out.
+    pub surface: bool,
+}
+
+/// The share of a voxel of edge `voxel_m` (m) centred at a located point that lies inside
+/// the object: 1 deep inside; within half a voxel of the object's surface (a boundary face
+/// of the lattice, on either side), `0.5 + d / voxel` with `d` the signed distance to the
+/// nearest such face (positive inside), measured along the cell's local coordinates times
+/// the rest spacing; 0 further out. Summed over voxels this makes the overlap volume a
+/// continuous function of the tool's position (exact, piecewise linear, across a flat
+/// face), where counting centres alone jumps by a whole layer of voxels at once.
+pub fn occupancy(grid: &Grid, at: &Located, voxel_m: f64) -> f64 {
+    if !at.surface {
+        return 0.0;
+    }
+    let mut d = f64::INFINITY;
+    for a in 0..3 {
+        let h = grid.spacing_m[a];
+        if at.cell[a] == 0 {
+            d = d.min(at.xi[a] * h);
+        }
+        if at.cell[a] + 1 == grid.cells[a] {
+            d = d.min((1.0 - at.xi[a]) * h);
+        }
+    }
+    (0.5 + d / voxel_m).clamp(0.0, 1.0)
 }
 
 /// Finds the deformed cell holding `p`: starts at the cell the point would be in at rest,
@@ -211,6 +238,7 @@ impl Locator {
                     cell: c,
                     xi,
                     inside: false,
+                    surface: false,
                 };
             };
             xi = local;
@@ -231,10 +259,17 @@ impl Locator {
                     cell: c,
                     xi: xi.clamp(DVec3::ZERO, DVec3::ONE),
                     inside: true,
+                    surface: true,
                 };
             }
             if !moved {
-                break;
+                // Outside, past the lattice's boundary on every axis it is out on.
+                return Located {
+                    cell: c,
+                    xi,
+                    inside: false,
+                    surface: true,
+                };
             }
             c = next;
         }
@@ -242,6 +277,7 @@ impl Locator {
             cell: c,
             xi,
             inside: false,
+            surface: false,
         }
     }
 }

@@ -6,10 +6,12 @@
 //!    largest node displacement (no node can be outside that): a tool far from the object
 //!    costs one box test.
 //! 2. [`voxel_pass`]: each voxel's centre is moved to the world by the tool's pose and
-//!    located in the deformed lattice ([`geom::locate`]). A voxel inside a cell counts: the
-//!    overlap count `N`, the sum of the voxels' boundary normals (the overlap volume's
-//!    gradient, below) and of their grid indices (the centroid) grow, and the cell's eight
-//!    corners receive the voxel's trilinear weights. The work is one walk per tool voxel:
+//!    located in the deformed lattice ([`geom::locate`]). A voxel counts with its
+//!    occupancy ([`geom::occupancy`]: 1 inside, ramping from 1 to 0 across the half voxel
+//!    on either side of the object's surface): the overlap count `N`, the sum of the
+//!    voxels' boundary normals (the overlap volume's gradient, below) and of their grid
+//!    indices (the centroid) grow by it, and the cell's eight corners receive the voxel's
+//!    trilinear weights times it. The work is one walk per tool voxel:
 //!    it grows with the tool and the voxel size, not with the lattice.
 //! 3. [`VolumeState::finalize`]: `V = N voxel^3`. The force on the object acts along
 //!    `g = dV/dx_tool`, the derivative of the overlap with respect to the tool's
@@ -19,8 +21,8 @@
 //!    inside) the last direction is kept, or at the start the inward normal of the side of
 //!    the object's box nearest to the overlap centroid. Magnitude `(lambda V + mu
 //!    closing)^+`, `closing = (v_tool - v_object) . g_hat`, the object's velocity taken at the
-//!    overlap centroid. Each overlapping voxel passes `F / N` to its cell's corners by its
-//!    trilinear weights, so the nodes receive exactly `F` in total.
+//!    overlap centroid. Each overlapping voxel passes its occupancy times `F / N` to its
+//!    cell's corners by its trilinear weights, so the nodes receive exactly `F` in total.
 
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
@@ -29,15 +31,15 @@ use super::ToolPose;
 use super::geom::{self, Grid, NodeField};
 use super::shape::{ToolVoxel, ToolVoxels};
 
-/// Sums of one voxel pass.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Sums of one voxel pass, each voxel weighted by its [`geom::occupancy`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct VolumeSums {
-    /// Overlapping voxels.
-    pub count: u64,
+    /// Overlapping voxels (occupancy-weighted).
+    pub count: f64,
     /// Sum of their boundary normals (tool frame, voxel faces).
-    pub boundary: [i64; 3],
+    pub boundary: [f64; 3],
     /// Sum of their grid indices.
-    pub index: [u64; 3],
+    pub index: [f64; 3],
 }
 
 /// World bounding box of a tool with local half extents `half` at `pose`.
@@ -69,8 +71,9 @@ pub fn voxel_pass(
     node_w: &mut [f64],
     touched: &mut Vec<u32>,
 ) -> VolumeSums {
-    let lo = DVec3::splat(-reach_m);
-    let hi = grid.size_m + DVec3::splat(reach_m);
+    let margin = reach_m + 0.5 * voxels.voxel_m;
+    let lo = DVec3::splat(-margin);
+    let hi = grid.size_m + DVec3::splat(margin);
     // Fixed chunks, merged in order: the weights add up in voxel order whatever the
     // thread count.
     let chunk = |vs: &[ToolVoxel]| -> (VolumeSums, Vec<(u32, f64)>) {
@@ -85,18 +88,19 @@ pub fn voxel_pass(
                 continue;
             }
             let at = loc.locate(grid, field, p);
-            if !at.inside {
+            let occ = geom::occupancy(grid, &at, voxels.voxel_m);
+            if occ <= 0.0 {
                 continue;
             }
-            sums.count += 1;
+            sums.count += occ;
             for a in 0..3 {
-                sums.boundary[a] += vox.boundary[a] as i64;
-                sums.index[a] += vox.idx[a] as u64;
+                sums.boundary[a] += occ * vox.boundary[a] as f64;
+                sums.index[a] += occ * vox.idx[a] as f64;
             }
-            let w = geom::trilinear_weights(at.xi);
+            let w = geom::trilinear_weights(at.xi.clamp(DVec3::ZERO, DVec3::ONE));
             for (k, n) in grid.cell_corners(at.cell).into_iter().enumerate() {
                 if w[k] != 0.0 {
-                    spread.push((n as u32, w[k]));
+                    spread.push((n as u32, occ * w[k]));
                 }
             }
         }
@@ -163,16 +167,12 @@ impl VolumeState {
         lambda: f64,
         mu: f64,
     ) -> Option<VolumeHit> {
-        if sums.count == 0 {
+        if sums.count <= 0.0 {
             return None;
         }
-        let n = sums.count as f64;
+        let n = sums.count;
         let volume = n * voxels.voxel_volume_m3();
-        let mean_idx = DVec3::new(
-            sums.index[0] as f64,
-            sums.index[1] as f64,
-            sums.index[2] as f64,
-        ) / n;
+        let mean_idx = DVec3::from_array(sums.index) / n;
         let dims = DVec3::new(
             voxels.dims[0] as f64,
             voxels.dims[1] as f64,
@@ -180,12 +180,8 @@ impl VolumeState {
         );
         let local = (mean_idx + DVec3::splat(0.5) - 0.5 * dims) * voxels.voxel_m;
         let centroid = pose.position_m + pose.rotation * local;
-        let b = DVec3::new(
-            sums.boundary[0] as f64,
-            sums.boundary[1] as f64,
-            sums.boundary[2] as f64,
-        );
-        let dir = if b.length_squared() >= 0.25 {
+        let b = DVec3::from_array(sums.boundary);
+        let dir = if b.length_squared() > 1e-12 {
             (pose.rotation * b).normalize()
         } else if let Some(d) = self.last_dir {
             d

@@ -54,6 +54,10 @@ pub struct GpuParams {
 const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
 const _: () = assert!(std::mem::size_of::<GpuParams>() == 9 * 16 + 2 * 13 * 16 + 16 * 32);
 
+/// Words of the contact accumulator buffer before the first tool's header, and per tool
+/// header (`CACC_HEADER` in `contact_common.wgsl`).
+pub const CACC_HEADER: u32 = 32;
+
 /// Most distance and volume tools a GPU scene may have (one workgroup runs them).
 pub const MAX_CONTACT_TOOLS: usize = WORKGROUP as usize;
 

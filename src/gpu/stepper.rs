@@ -18,8 +18,8 @@ use wgpu::BufferUsages as U;
 use super::GpuContext;
 use super::buffer::GpuBuffer;
 use super::layout::{
-    GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, MAX_CONTACT_TOOLS, MAX_OFFSETS,
-    MAX_PLATES, WORKGROUP,
+    CACC_HEADER, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, MAX_CONTACT_TOOLS,
+    MAX_OFFSETS, MAX_PLATES, WORKGROUP,
 };
 use super::shaders;
 use crate::error::{Error, Result};
@@ -393,7 +393,8 @@ fn contact_acc_words(model: &Model) -> u64 {
         .iter()
         .filter(|t| matches!(t.kind, ContactKind::Volume(_)))
         .count() as u64;
-    16 + 16 * model.contact_tools.len() as u64 + 2 * model.lattice.node_count() as u64 * nvol
+    let h = CACC_HEADER as u64;
+    h + h * model.contact_tools.len() as u64 + 2 * model.lattice.node_count() as u64 * nvol
 }
 
 /// The GPU implementation of [`Stepper`].
@@ -903,7 +904,7 @@ fn build_state(
     // Contact tools: their table, voxels (all tools together) and accumulator layout.
     let mut ctools = Vec::with_capacity(ncontact);
     let mut voxel_recs: Vec<[u32; 4]> = Vec::new();
-    let mut acc_next = 16 + 16 * ncontact as u32;
+    let mut acc_next = CACC_HEADER + CACC_HEADER * ncontact as u32;
     for (j, t) in model.contact_tools.iter().enumerate() {
         let half = t.shape.half_extents_m();
         let mut g = GpuContactTool {
