@@ -263,9 +263,17 @@ fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
         let substeps = (scene.simulation.dt / (0.9 * critical)).ceil();
         eprintln!(
             "warning: the step {:e} s exceeds the explicit integrator's estimated critical step \
-             {critical:.3e} s; expect divergence (use dt <= {:.3e} s, or substeps = {substeps})",
+             {critical:.3e} s; expect divergence (use dt <= {:.3e} s, substeps = {substeps}, \
+             or substeps = \"auto\")",
             scene.step_s(),
             0.9 * critical
+        );
+    }
+    if scene.simulation.substeps_auto {
+        eprintln!(
+            "substeps = \"auto\": {} per dt (step {:.3e} s, estimated critical step {critical:.3e} s)",
+            scene.simulation.substeps.count(),
+            scene.step_s()
         );
     }
     Ok(match gpu {
@@ -701,7 +709,8 @@ fn contact_report(args: &BenchArgs) -> Result<()> {
     let ref_scene = table1_scene(PenaltyKind::Volume, rr, 5e-4, None)?;
     eprintln!(
         "reference: prism, {:?} divisions, 0.5 mm voxels, {} substeps (CPU f64) ...",
-        ref_scene.object.divisions, ref_scene.simulation.substeps
+        ref_scene.object.divisions,
+        ref_scene.simulation.substeps.count()
     );
     let mut st = CpuStepper::new(Model::from_scene(&ref_scene)?);
     let (reference, _) = press_force(&ref_scene, &mut st)?;

@@ -3,7 +3,7 @@
 mod common;
 
 use common::{scene, stepper};
-use rheotouch::{Model, Stepper};
+use rheotouch::{Model, Scene, Stepper};
 
 /// A free lattice under gravity: every node feels only `m g` (the links stay at rest), so
 /// symplectic Euler gives `z_n = -g h^2 n (n + 1) / 2` exactly.
@@ -253,4 +253,50 @@ fn critical_step_estimate_separates_stable_from_unstable() {
         matches!(run(1.1 * hc), Err(rheotouch::Error::Diverged { .. })),
         "stable above it"
     );
+}
+
+#[test]
+fn auto_substeps_keep_a_stiff_scene_stable_and_bad_values_are_refused() {
+    // Stiff links on light points: dt = 1 ms is far over the critical step.
+    let text = |sub: &str| {
+        format!(
+            r#"
+[object]
+size = [0.01, 0.01, 0.01]
+divisions = [3, 3, 3]
+mass = 0.0064
+[material]
+k = 1000.0
+c1 = 0.01
+c2 = 100.0
+[simulation]
+dt = 1e-3
+duration = 0.05
+substeps = {sub}
+gravity = true
+[[constraint]]
+name = "base"
+nodes = "-z"
+kind = "fixed"
+"#
+        )
+    };
+    let s = common::scene(&text("\"auto\""));
+    assert!(s.simulation.substeps_auto);
+    let model = rheotouch::Model::from_scene(&s).unwrap();
+    let crit = rheotouch::model::stability::critical_step_s(&model);
+    let n = s.simulation.substeps.count();
+    assert!(n > 1 && s.step_s() <= 0.9 * crit && s.simulation.dt / (n - 1) as f64 > 0.9 * crit);
+    let mut st = common::stepper(&s);
+    rheotouch::run::record_samples(&s, &mut st).unwrap();
+    // The same scene with one substep diverges and is caught.
+    let one = common::scene(&text("1"));
+    let mut st = common::stepper(&one);
+    let e = rheotouch::run::record_samples(&one, &mut st).unwrap_err();
+    assert!(matches!(e, rheotouch::Error::Diverged { .. }), "{e}");
+    // Anything but a count or "auto" is refused with the key named.
+    let e = Scene::from_toml_str(&text("\"fast\""), "t")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("substeps") || e.contains("auto"), "{e}");
 }

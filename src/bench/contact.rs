@@ -92,7 +92,8 @@ pub fn table1_scene(
     s.output.every = Some(1e-3);
     // Substeps that keep the explicit integrator stable at this resolution.
     let crit = crate::model::stability::critical_step_s(&Model::from_scene(&s)?);
-    s.simulation.substeps = ((s.simulation.dt / (0.8 * crit)).ceil() as u64).max(1);
+    s.simulation.substeps =
+        crate::scene::Substeps::Count(((s.simulation.dt / (0.8 * crit)).ceil() as u64).max(1));
     s.validate()?;
     Ok(s)
 }

@@ -324,9 +324,13 @@ pub struct SimulationSpec {
     /// Integration step, s.
     pub dt: f64,
     /// Each `dt` is split into this many equal substeps (the integrator's step is
-    /// `dt / substeps`). Default 1.
-    #[serde(default = "one")]
-    pub substeps: u64,
+    /// `dt / substeps`), or `"auto"`: the fewest that keep the explicit step under 0.9 of
+    /// its estimated critical step (resolved when the scene is loaded). Default 1.
+    #[serde(default)]
+    pub substeps: Substeps,
+    /// Whether `substeps` was `"auto"` in the file (it holds the resolved count now).
+    #[serde(skip)]
+    pub substeps_auto: bool,
     /// Simulated time, s.
     pub duration: f64,
     /// Gravity, off by default.
@@ -337,9 +341,45 @@ pub struct SimulationSpec {
     pub memory_budget: Option<f64>,
 }
 
-fn one() -> u64 {
-    1
+/// `simulation.substeps`: a count, or `"auto"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(
+    untagged,
+    expecting = "a whole number of substeps (1, 2, ...) or \"auto\""
+)]
+pub enum Substeps {
+    /// This many substeps per `dt`.
+    Count(u64),
+    /// Chosen from the critical step when the scene is loaded.
+    Auto(AutoWord),
 }
+
+/// The word `auto`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AutoWord {
+    /// `"auto"`.
+    Auto,
+}
+
+impl Default for Substeps {
+    fn default() -> Self {
+        Substeps::Count(1)
+    }
+}
+
+impl Substeps {
+    /// The count (`"auto"` is resolved on load; 1 if it was not).
+    pub fn count(&self) -> u64 {
+        match *self {
+            Substeps::Count(n) => n,
+            Substeps::Auto(_) => 1,
+        }
+    }
+}
+
+/// Most substeps `"auto"` may choose per `dt`.
+pub const MAX_AUTO_SUBSTEPS: u64 = 100_000;
 
 /// `[haptic]`: the device-to-scene mapping and the servo loop's settings. Every key is
 /// optional. Scene position = `offset + scale * rotation * device position`.
@@ -394,12 +434,38 @@ impl Scene {
     /// Parses and validates a scene. `source_name` (a path or `<default>`) goes into
     /// error messages.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Scene> {
-        let scene: Scene = toml::from_str(text).map_err(|e| Error::SceneParse {
+        let mut scene: Scene = toml::from_str(text).map_err(|e| Error::SceneParse {
             source_name: source_name.to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
         scene.validate()?;
+        scene.resolve_substeps()?;
         Ok(scene)
+    }
+
+    /// Replaces `substeps = "auto"` by the fewest substeps that keep the explicit step under
+    /// 0.9 of the critical step estimated from the lattice (`model::stability`).
+    pub fn resolve_substeps(&mut self) -> Result<()> {
+        if !matches!(self.simulation.substeps, Substeps::Auto(_)) {
+            return Ok(());
+        }
+        self.simulation.substeps = Substeps::Count(1);
+        let crit = crate::model::stability::critical_step_s(&crate::Model::from_scene(self)?);
+        let n = (self.simulation.dt / (0.9 * crit)).ceil().max(1.0);
+        if n.is_nan() || n > MAX_AUTO_SUBSTEPS as f64 {
+            return Err(Error::invalid(
+                "simulation.substeps",
+                format!(
+                    "\"auto\" would need {n:.0} substeps per dt = {} s (critical step {crit:.3e} s), \
+                     over {MAX_AUTO_SUBSTEPS}: use a smaller dt, fewer divisions, heavier points \
+                     or softer links",
+                    self.simulation.dt
+                ),
+            ));
+        }
+        self.simulation.substeps = Substeps::Count(n as u64);
+        self.simulation.substeps_auto = true;
+        Ok(())
     }
 
     /// Reads, parses and validates a scene file.
@@ -449,12 +515,12 @@ impl Scene {
     /// Integration steps per output sample (validated to be a whole number >= 1).
     pub fn steps_per_sample(&self) -> u64 {
         let ratio = self.sample_interval_s() / self.simulation.dt;
-        (ratio.round() as u64).max(1) * self.simulation.substeps
+        (ratio.round() as u64).max(1) * self.simulation.substeps.count()
     }
 
     /// The integrator's step, s: `dt / substeps`.
     pub fn step_s(&self) -> f64 {
-        self.simulation.dt / self.simulation.substeps as f64
+        self.simulation.dt / self.simulation.substeps.count() as f64
     }
 
     /// Number of output samples after t = 0 (the record has this many rows plus one).
@@ -549,7 +615,7 @@ impl Scene {
         let s = &self.simulation;
         positive("simulation.dt", s.dt, "s")?;
         positive("simulation.duration", s.duration, "s")?;
-        if s.substeps == 0 {
+        if s.substeps == Substeps::Count(0) {
             return Err(Error::invalid("simulation.substeps", "must be at least 1"));
         }
         if let Gravity::Vector(g) = s.gravity {
