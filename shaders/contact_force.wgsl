@@ -161,15 +161,15 @@ fn distance_update(j: u32) {
     let prev = cout[o + 5u];
     cout[o + 5u] = vec4<f32>(p, 1.0);
     var face1 = atomicLoad(&cacc[h]);
-    if (face1 == 0u) {
-        let here = locate(p);
-        if (here.inside) {
-            face1 = entry_face(prev.w > 0.0, prev.xyz, p, here) + 1u;
-        }
-    }
-    if (face1 == 0u) {
+    let here = locate(p);
+    if (!here.inside) {
+        // Out of the object (through the entry face or any other): no contact.
+        atomicStore(&cacc[h], 0u);
         store_none(j);
         return;
+    }
+    if (face1 == 0u) {
+        face1 = entry_face(prev.w > 0.0, prev.xyz, p, here) + 1u;
     }
     var face = face1 - 1u;
     var uv = vec2<f32>(0.5);
@@ -208,13 +208,6 @@ fn distance_update(j: u32) {
     }
     let f = face_of_id(face);
     let sign = side_sign(f.x);
-    let outside_u = uv.x < -INSIDE_EPS || uv.x > 1.0 + INSIDE_EPS;
-    let outside_v = uv.y < -INSIDE_EPS || uv.y > 1.0 + INSIDE_EPS;
-    if ((outside_u || outside_v) && !locate(p).inside) {
-        atomicStore(&cacc[h], 0u);
-        store_none(j);
-        return;
-    }
     let u = clamp(uv.x, 0.0, 1.0);
     let v = clamp(uv.y, 0.0, 1.0);
     let surface = bilinear_patch(x, u, v).p;

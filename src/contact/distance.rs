@@ -12,9 +12,9 @@
 //!    coordinates.
 //! 2. With a face: project the point on its bilinear patch; while the projection falls
 //!    outside the face and a neighbour exists on the same side, move to it (at most
-//!    [`MAX_HANDOVER`] times); clamp the parameters to the face. A projection still
-//!    outside the face (past the edge of the box's side) ends the contact unless the point
-//!    is still inside the object.
+//!    [`MAX_HANDOVER`] times); clamp the parameters to the face. A point that is no longer
+//!    inside the object (it left through the entry face, or went right through and out of
+//!    another) has no contact.
 //! 3. Depth `p = (X(u,v) - P) . n` along the face's outward normal at the projection;
 //!    `p <= 0` ends the contact. Otherwise the force on the tool is `(lambda p + mu
 //!    closing) n` (clamped at zero: it only pushes), where `closing` is the rate at which
@@ -60,11 +60,14 @@ impl DistanceProxy {
     /// One evaluation for the tool point `p` (m); see the module docs.
     pub fn update(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Option<DistanceHit> {
         let prev = self.prev_m.replace(p);
+        let here = geom::locate(grid, field, p);
+        if !here.inside {
+            // Out of the object (through the entry face or any other): no contact.
+            self.face = None;
+            return None;
+        }
         if self.face.is_none() {
-            let here = geom::locate(grid, field, p);
-            if here.inside {
-                self.face = Some(entry_face(grid, field, prev, p, &here));
-            }
+            self.face = Some(entry_face(grid, field, prev, p, &here));
         }
         let mut face = self.face?;
         let (mut u, mut v) = (0.5, 0.5);
@@ -95,12 +98,6 @@ impl DistanceProxy {
         }
         let (s, _, _) = grid.face_of_id(face);
         let sign = geom::side_axes(s).3;
-        let outside_face = |t: f64| !(-geom::INSIDE_EPS..=1.0 + geom::INSIDE_EPS).contains(&t);
-        if (outside_face(u) || outside_face(v)) && !geom::locate(grid, field, p).inside {
-            // Past the edge of the box's side, and out of the object: contact ends.
-            self.face = None;
-            return None;
-        }
         let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
         let (surface, normal) = geom::patch_point_normal(&x, u, v, sign);
         let depth = (surface - p).dot(normal);
