@@ -571,18 +571,7 @@ fn haptic(args: HapticArgs) -> Result<()> {
         let specs = device.specs();
         device = Box::new(match &args.trajectory {
             Some(p) => ScriptedDevice::from_csv(p, specs)?,
-            None => {
-                // The driven tool's keyframes, in device coordinates.
-                let rows: Vec<[f64; 4]> = scene.tools[setup.tool]
-                    .keyframes
-                    .iter()
-                    .map(|k| {
-                        let d = setup.map.to_device(glam::DVec3::new(k[1], k[2], k[3]));
-                        [k[0], d.x, d.y, d.z]
-                    })
-                    .collect();
-                ScriptedDevice::new(rheotouch::keyframes::Track::new(&rows), specs)
-            }
+            None => ScriptedDevice::replaying_tool(&scene, &setup, specs),
         });
     }
     let duration = args.duration.or(match args.device {

@@ -14,7 +14,6 @@ use rheotouch::haptics::{
     DeviceMap, DeviceSpecs, DeviceState, HapticDevice, HapticSetup, OpenHapticsDevice,
     ScriptedDevice, ServoSettings, run_session,
 };
-use rheotouch::keyframes::Track;
 use rheotouch::{CpuStepper, Error, Model, Sample, Scene, Stepper};
 
 /// Real-time sessions must not compete with each other for the two cores.
@@ -25,15 +24,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 fn scripted_for(scene: &Scene, setup: &HapticSetup) -> ScriptedDevice {
-    let rows: Vec<[f64; 4]> = scene.tools[setup.tool]
-        .keyframes
-        .iter()
-        .map(|k| {
-            let d = setup.map.to_device(DVec3::new(k[1], k[2], k[3]));
-            [k[0], d.x, d.y, d.z]
-        })
-        .collect();
-    ScriptedDevice::new(Track::new(&rows), DeviceSpecs::phantom_touch())
+    ScriptedDevice::replaying_tool(scene, setup, DeviceSpecs::phantom_touch())
 }
 
 fn cpu(scene: &Scene) -> Box<dyn Stepper> {

@@ -932,9 +932,12 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
         uy[j] += h * vy[j];
         uz[j] += h * vz[j];
     }
+    // Only the volume tools' skip test needs it (see `volume::may_touch`).
     let mut max_u2 = 0.0f64;
-    for j in 0..n {
-        max_u2 = max_u2.max(ux[j] * ux[j] + uy[j] * uy[j] + uz[j] * uz[j]);
+    if ctx.extra.is_some() {
+        for j in 0..n {
+            max_u2 = max_u2.max(ux[j] * ux[j] + uy[j] * uy[j] + uz[j] * uz[j]);
+        }
     }
     max_u2
 }

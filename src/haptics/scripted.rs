@@ -34,6 +34,23 @@ impl ScriptedDevice {
         }
     }
 
+    /// A device replaying the keyframes of the tool `setup` drives, mapped into device space.
+    pub fn replaying_tool(
+        scene: &crate::Scene,
+        setup: &super::HapticSetup,
+        specs: DeviceSpecs,
+    ) -> ScriptedDevice {
+        let rows: Vec<[f64; 4]> = scene.tools[setup.tool]
+            .keyframes
+            .iter()
+            .map(|k| {
+                let d = setup.map.to_device(glam::DVec3::new(k[1], k[2], k[3]));
+                [k[0], d.x, d.y, d.z]
+            })
+            .collect();
+        ScriptedDevice::new(Track::new(&rows), specs)
+    }
+
     /// Reads a trajectory CSV: a header line, then rows `t, x, y, z` (s, m), increasing in t.
     pub fn from_csv(path: &Path, specs: DeviceSpecs) -> Result<ScriptedDevice> {
         let mut r = csv::Reader::from_path(path).map_err(|e| Error::Output {

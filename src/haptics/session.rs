@@ -18,7 +18,6 @@ use glam::{DQuat, DVec3};
 use super::device::HapticDevice;
 use super::servo::{DeviceMap, ForceMsg, LoopStats, PoseMsg, ServoCore, ServoSettings, TickRecord};
 use crate::error::{Error, Result};
-use crate::model::ToolSlot;
 use crate::scene::{PenaltyKind, Scene};
 use crate::stepper::{Sample, Stepper, ToolState};
 
@@ -117,12 +116,13 @@ pub struct SessionReport {
     pub stats: LoopStats,
     /// Per servo tick (when recording).
     pub ticks: Vec<TickRecord>,
-    /// Every physics sample, in order.
+    /// Every physics sample, in order (when recording).
     pub physics: Vec<Sample>,
 }
 
 /// Runs a session until `stop` is set, `duration_s` of device time has passed or a fault
-/// stops it. The force is zero when it ends.
+/// stops it. The force is zero when it ends. With `record`, every servo tick and physics
+/// sample is kept for the report (memory grows with the session's length).
 pub fn run_session(
     scene: &Scene,
     mut stepper: Box<dyn Stepper>,
@@ -130,12 +130,12 @@ pub fn run_session(
     setup: &HapticSetup,
     duration_s: Option<f64>,
     stop: Arc<AtomicBool>,
-    record_ticks: bool,
+    record: bool,
 ) -> Result<SessionReport> {
-    let tool_model = match stepper.model().tool_slots.get(setup.tool) {
-        Some(ToolSlot::Plate(_)) | Some(ToolSlot::Contact(_)) => setup.tool,
-        None => return Err(Error::invalid("haptic.tool", "no such tool in the model")),
-    };
+    let tool = setup.tool;
+    if tool >= stepper.model().tool_count() {
+        return Err(Error::invalid("haptic.tool", "no such tool in the model"));
+    }
     let (pose_in, pose_out) = std::sync::mpsc::sync_channel::<PoseMsg>(POSE_QUEUE);
     let (force_in, force_out) = triple_buffer::triple_buffer(&ForceMsg::default());
     device.open()?;
@@ -149,7 +149,7 @@ pub fn run_session(
         pose_in,
         force_out,
         servo_stop.clone(),
-        record_ticks,
+        record,
     );
     let steps_per_sample = scene.steps_per_sample();
     let h = stepper.step_s();
@@ -159,8 +159,9 @@ pub fn run_session(
         .spawn(move || {
             physics_loop(
                 stepper.as_mut(),
-                tool_model,
+                tool,
                 pose_out,
+                record,
                 force_in,
                 epoch,
                 steps_per_sample,
@@ -210,6 +211,7 @@ fn physics_loop(
     stepper: &mut dyn Stepper,
     tool: usize,
     poses: std::sync::mpsc::Receiver<PoseMsg>,
+    record: bool,
     mut forces: triple_buffer::Input<ForceMsg>,
     epoch: Instant,
     steps_per_sample: u64,
@@ -273,10 +275,14 @@ fn physics_loop(
                 steps: stepper.step_count(),
                 fault: None,
             });
-            samples.push(s);
+            if record {
+                samples.push(s);
+            }
         }
     }
     let _ = stepper.finish();
-    samples.extend(stepper.poll_samples());
+    if record {
+        samples.extend(stepper.poll_samples());
+    }
     samples
 }
