@@ -39,6 +39,12 @@ struct Params {
     // kinematics vec4 in a step (3 per tool: position, velocity, quaternion); w: tool
     // voxels in all.
     contact: vec4<u32>,
+    // Implicit integrator: x 1 when on; y iteration cap; z node workgroups (one partial sum
+    // each); w the first kinematics vec4 of the plates' end-of-step positions in a step.
+    implicit: vec4<u32>,
+    // Implicit integrator: x tolerance^2 (relative residual squared); y h times the links'
+    // backward-Euler damping (kg); z h^2 (s^2).
+    implicit_f: vec4<f32>,
     // Per forward offset: xyz grid offset, w: node-index difference.
     offsets: array<vec4<i32>, 13>,
     // Per forward offset: xyz rest vector (m), w: rest length L (m).
@@ -74,7 +80,7 @@ struct StepInfo {
 // Per step: per plate its position (m) and velocity (m/s) at the step's start; then per
 // constraint its displacement (m) and velocity (m/s) at the step's end; then per distance
 // or volume tool its position (m), velocity (m/s) and orientation quaternion (xyzw) at the
-// step's start.
+// step's start; then (implicit integrator) per plate its position (m) at the step's end.
 @group(1) @binding(0) var<storage, read> kin: array<vec4<f32>>;
 // One StepInfo per step, bound at a dynamic offset.
 @group(1) @binding(1) var<uniform> step_info: StepInfo;

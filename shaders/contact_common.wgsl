@@ -381,3 +381,13 @@ fn contact_tools_force(i: u32, clear: bool) -> vec3<f32> {
     }
     return f;
 }
+
+// With volume tools: the largest node displacement (m) for the next step's voxel pass.
+fn note_reach(u: vec3<f32>) {
+    if (params.contact.y != 0u) {
+        let r = length(u);
+        if (r > bitcast<f32>(atomicLoad(&cacc[0]))) {
+            atomicMax(&cacc[0], bitcast<u32>(r));
+        }
+    }
+}

@@ -20,16 +20,6 @@ fn contact_force(pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     return f;
 }
 
-// With volume tools: the largest node displacement (m) for the next step's voxel pass.
-fn note_reach(u: vec3<f32>) {
-    if (params.contact.y != 0u) {
-        let r = length(u);
-        if (r > bitcast<f32>(atomicLoad(&cacc[0]))) {
-            atomicMax(&cacc[0], bitcast<u32>(r));
-        }
-    }
-}
-
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {

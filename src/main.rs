@@ -259,15 +259,8 @@ fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
     };
     let model = Model::from_scene(scene)?;
     let critical = rheotouch::model::stability::critical_step_s(&model);
-    if scene.step_s() > critical {
-        let substeps = (scene.simulation.dt / (0.9 * critical)).ceil();
-        eprintln!(
-            "warning: the step {:e} s exceeds the explicit integrator's estimated critical step \
-             {critical:.3e} s; expect divergence (use dt <= {:.3e} s, substeps = {substeps}, \
-             or substeps = \"auto\")",
-            scene.step_s(),
-            0.9 * critical
-        );
+    if let Some(w) = rheotouch::model::stability::guard(&model, scene.simulation.dt) {
+        eprintln!("warning: {w}");
     }
     if scene.simulation.substeps_auto {
         eprintln!(

@@ -37,6 +37,7 @@ fn every_kernel_validates() {
     let mut known: Vec<String> = ALL.iter().map(|k| format!("{}.wgsl", k.name)).collect();
     known.push("common.wgsl".into());
     known.push("contact_common.wgsl".into());
+    known.push("implicit_common.wgsl".into());
     known.sort();
     assert_eq!(files, known, "a shader file is not validated by this test");
 }
@@ -73,6 +74,7 @@ fn a_broken_shader_is_reported_with_its_line() {
         name: "broken",
         source: "@compute @workgroup_size(64)\nfn main() { let x: f32 = 1u; }\n",
         uses_common: false,
+        implicit: false,
     };
     let err = shaders::validate(&broken).unwrap_err();
     assert!(err.contains("2:") || err.contains("main"), "{err}");

@@ -72,6 +72,33 @@ pub fn plane_penalty(
     Some(([normal[0] * mag, normal[1] * mag, normal[2] * mag], depth))
 }
 
+/// The plane penalty predicted for the end of a step of `h_s` seconds (the implicit
+/// integrator's right-hand side): the plane moves from `point` to `point_next` over the
+/// step and the node keeps its velocity. Returns the force on the node (N) for a node in
+/// contact now or by the prediction. Its derivative with respect to the node's velocity
+/// change is `-(lambda h + mu) n n^T`. The force is linear over the step (it may pull a
+/// little on a node that is leaving, for that one step): an active set that switched on
+/// the predicted force's sign would make a node that was pushed out fast lose contact
+/// every other step and chatter.
+#[allow(clippy::too_many_arguments)]
+pub fn plane_penalty_predicted(
+    normal: [f64; 3],
+    point: [f64; 3],
+    point_next: [f64; 3],
+    node_pos: [f64; 3],
+    node_vel: [f64; 3],
+    lambda: f64,
+    mu: f64,
+    h_s: f64,
+) -> Option<[f64; 3]> {
+    let now = dot(sub(point, node_pos), normal);
+    let plane_vel = dot(sub(point_next, point), normal) / h_s;
+    let closing = plane_vel - dot(node_vel, normal);
+    let depth = now + h_s * closing;
+    let mag = lambda * depth + mu * closing;
+    (now > 0.0 || depth > 0.0).then(|| [normal[0] * mag, normal[1] * mag, normal[2] * mag])
+}
+
 #[inline]
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]

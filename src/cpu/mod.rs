@@ -21,6 +21,10 @@
 //! the result is bit-identical whatever the thread count. Nodes store their displacement
 //! from the rest position, as the f32 GPU path does.
 
+mod implicit;
+
+pub use implicit::SolveStats;
+
 use std::collections::VecDeque;
 
 use rayon::prelude::*;
@@ -124,6 +128,8 @@ pub struct CpuStepper {
     latest: Option<Sample>,
     pending: VecDeque<Sample>,
     limits: HealthLimits,
+    /// The implicit integrator's work space (`None` with the symplectic one).
+    implicit: Option<implicit::Implicit>,
 }
 
 impl CpuStepper {
@@ -171,6 +177,10 @@ impl CpuStepper {
             latest: None,
             pending: VecDeque::new(),
             limits: HealthLimits::new(extent, model.h_s),
+            implicit: model
+                .integrator
+                .is_implicit()
+                .then(|| implicit::Implicit::new(n, n * f)),
             model,
         };
         s.constraint_kinematics();
@@ -539,7 +549,11 @@ impl CpuStepper {
         if sample {
             self.sample_now()?;
         }
-        self.nodes();
+        if self.implicit.is_some() {
+            self.implicit_nodes();
+        } else {
+            self.nodes();
+        }
         self.step += 1;
         self.forces_current = false;
         self.constraint_kinematics();

@@ -43,6 +43,12 @@ pub struct GpuParams {
     /// x distance and volume tools; y 1 when one is a volume tool; z their first
     /// kinematics vec4 per step; w tool voxels in all.
     pub contact: [u32; 4],
+    /// Implicit integrator: on, iteration cap, node workgroups, first kinematics vec4 of
+    /// the plates' end-of-step positions.
+    pub implicit: [u32; 4],
+    /// Implicit integrator: tolerance^2, h times the links' backward-Euler damping (kg),
+    /// h^2 (s^2), unused.
+    pub implicit_f: [f32; 4],
     /// Per forward offset: grid offset xyz, w node-index difference.
     pub offsets: [[i32; 4]; MAX_OFFSETS],
     /// Per forward offset: rest vector xyz, m; w rest length, m.
@@ -52,7 +58,7 @@ pub struct GpuParams {
 }
 
 const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 9 * 16 + 2 * 13 * 16 + 16 * 32);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 11 * 16 + 2 * 13 * 16 + 16 * 32);
 
 /// Words of the contact accumulator buffer before the first tool's header, and per tool
 /// header (`CACC_HEADER` in `contact_common.wgsl`).

@@ -4,6 +4,8 @@
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 /// Contact bindings and geometry, appended to [`COMMON`] for the lattice kernels.
 pub const CONTACT_COMMON: &str = include_str!("../../shaders/contact_common.wgsl");
+/// The implicit integrator's bindings and helpers, appended for its kernels.
+pub const IMPLICIT_COMMON: &str = include_str!("../../shaders/implicit_common.wgsl");
 
 /// A compute kernel's source.
 #[derive(Debug, Clone, Copy)]
@@ -14,12 +16,20 @@ pub struct Kernel {
     pub source: &'static str,
     /// Whether it is appended to `common.wgsl` and `contact_common.wgsl`.
     pub uses_common: bool,
+    /// Whether `implicit_common.wgsl` comes before it too (the implicit integrator's
+    /// kernels, bound with the solver's group 2).
+    pub implicit: bool,
 }
 
 impl Kernel {
     /// The complete WGSL module text.
     pub fn module_source(&self) -> String {
-        if self.uses_common {
+        if self.implicit {
+            format!(
+                "{COMMON}\n{CONTACT_COMMON}\n{IMPLICIT_COMMON}\n{}",
+                self.source
+            )
+        } else if self.uses_common {
             format!("{COMMON}\n{CONTACT_COMMON}\n{}", self.source)
         } else {
             self.source.to_string()
@@ -32,30 +42,35 @@ pub const LINKS: Kernel = Kernel {
     name: "links",
     source: include_str!("../../shaders/links.wgsl"),
     uses_common: true,
+    implicit: false,
 };
 /// Gather, contact, gravity and symplectic Euler, per node.
 pub const NODES: Kernel = Kernel {
     name: "nodes",
     source: include_str!("../../shaders/nodes.wgsl"),
     uses_common: true,
+    implicit: false,
 };
 /// Per-entry tool penalties and constraint reactions at a sample time.
 pub const SAMPLE_NODES: Kernel = Kernel {
     name: "sample_nodes",
     source: include_str!("../../shaders/sample_nodes.wgsl"),
     uses_common: true,
+    implicit: false,
 };
 /// Per-workgroup largest displacement and speed at a sample time.
 pub const HEALTH: Kernel = Kernel {
     name: "health",
     source: include_str!("../../shaders/health.wgsl"),
     uses_common: true,
+    implicit: false,
 };
 /// Fixed-order reduction of contributions into the sample's slots.
 pub const REDUCE: Kernel = Kernel {
     name: "reduce",
     source: include_str!("../../shaders/reduce.wgsl"),
     uses_common: false,
+    implicit: false,
 };
 
 /// Volume tools: locate every tool voxel, sum the overlap, spread its weights.
@@ -63,16 +78,89 @@ pub const VOXEL_OVERLAP: Kernel = Kernel {
     name: "voxel_overlap",
     source: include_str!("../../shaders/voxel_overlap.wgsl"),
     uses_common: true,
+    implicit: false,
 };
 /// Distance and volume tools: the proxy, and the overlap's volume, direction and force.
 pub const CONTACT_FORCE: Kernel = Kernel {
     name: "contact_force",
     source: include_str!("../../shaders/contact_force.wgsl"),
     uses_common: true,
+    implicit: false,
+};
+
+/// Implicit integrator: link directions, geometric stiffness and predicted tensions, per link slot.
+pub const IMPLICIT_LINKS: Kernel = Kernel {
+    name: "implicit_links",
+    source: include_str!("../../shaders/implicit_links.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: right-hand side, diagonal and starting guess, per node.
+pub const IMPLICIT_RHS: Kernel = Kernel {
+    name: "implicit_rhs",
+    source: include_str!("../../shaders/implicit_rhs.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: the matrix-free product `A p`, per node.
+pub const CG_MATVEC: Kernel = Kernel {
+    name: "cg_matvec",
+    source: include_str!("../../shaders/cg_matvec.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: the starting residual and search direction, per node.
+pub const CG_START: Kernel = Kernel {
+    name: "cg_start",
+    source: include_str!("../../shaders/cg_start.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: the solve's starting scalars (one workgroup).
+pub const CG_BEGIN: Kernel = Kernel {
+    name: "cg_begin",
+    source: include_str!("../../shaders/cg_begin.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: the step length (one workgroup).
+pub const CG_ALPHA: Kernel = Kernel {
+    name: "cg_alpha",
+    source: include_str!("../../shaders/cg_alpha.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: iterate and residual update, per node.
+pub const CG_UPDATE: Kernel = Kernel {
+    name: "cg_update",
+    source: include_str!("../../shaders/cg_update.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: convergence test and beta (one workgroup).
+pub const CG_BETA: Kernel = Kernel {
+    name: "cg_beta",
+    source: include_str!("../../shaders/cg_beta.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: the next search direction, per node.
+pub const CG_DIRECTION: Kernel = Kernel {
+    name: "cg_direction",
+    source: include_str!("../../shaders/cg_direction.wgsl"),
+    uses_common: true,
+    implicit: true,
+};
+/// Implicit integrator: velocities and positions at the step's end, per node.
+pub const IMPLICIT_FINISH: Kernel = Kernel {
+    name: "implicit_finish",
+    source: include_str!("../../shaders/implicit_finish.wgsl"),
+    uses_common: true,
+    implicit: true,
 };
 
 /// Every kernel.
-pub const ALL: [Kernel; 7] = [
+pub const ALL: [Kernel; 17] = [
     LINKS,
     NODES,
     SAMPLE_NODES,
@@ -80,6 +168,16 @@ pub const ALL: [Kernel; 7] = [
     REDUCE,
     VOXEL_OVERLAP,
     CONTACT_FORCE,
+    IMPLICIT_LINKS,
+    IMPLICIT_RHS,
+    CG_MATVEC,
+    CG_START,
+    CG_BEGIN,
+    CG_ALPHA,
+    CG_UPDATE,
+    CG_BETA,
+    CG_DIRECTION,
+    IMPLICIT_FINISH,
 ];
 
 /// Parses and validates a kernel with naga (no GPU needed); returns the module.

@@ -49,7 +49,32 @@ pub struct GpuPipelines {
     lattice_layout: wgpu::BindGroupLayout,
     step_layout: wgpu::BindGroupLayout,
     reduce_layout: wgpu::BindGroupLayout,
+    /// The implicit integrator's kernels (`None` on an adapter that cannot bind their
+    /// storage buffers).
+    implicit: Option<ImplicitPipelines>,
 }
+
+/// The implicit integrator's pipelines and its solver bind group layout.
+#[derive(Debug)]
+struct ImplicitPipelines {
+    links: wgpu::ComputePipeline,
+    rhs: wgpu::ComputePipeline,
+    matvec: wgpu::ComputePipeline,
+    start: wgpu::ComputePipeline,
+    begin: wgpu::ComputePipeline,
+    alpha: wgpu::ComputePipeline,
+    update: wgpu::ComputePipeline,
+    beta: wgpu::ComputePipeline,
+    direction: wgpu::ComputePipeline,
+    finish: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+}
+
+/// Storage buffers per shader stage the implicit integrator's kernels bind.
+const IMPLICIT_STORAGE_BUFFERS: u32 = 14;
+/// Dispatches per submission the implicit integrator aims at most (its batches are cut
+/// to fit).
+const IMPLICIT_DISPATCHES_PER_BATCH: usize = 16384;
 
 fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
@@ -140,7 +165,34 @@ impl GpuPipelines {
                 cache: None,
             })
         };
+        let implicit = (ctx.limits.max_storage_buffers_per_shader_stage
+            >= IMPLICIT_STORAGE_BUFFERS)
+            .then(|| {
+                let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some("implicit solver layout"),
+                    entries: &[storage(0, false), storage(1, false)],
+                });
+                let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                    label: Some("implicit integrator kernels"),
+                    bind_group_layouts: &[Some(&lattice_layout), Some(&step_layout), Some(&layout)],
+                    immediate_size: 0,
+                });
+                ImplicitPipelines {
+                    links: build(&shaders::IMPLICIT_LINKS, &pl),
+                    rhs: build(&shaders::IMPLICIT_RHS, &pl),
+                    matvec: build(&shaders::CG_MATVEC, &pl),
+                    start: build(&shaders::CG_START, &pl),
+                    begin: build(&shaders::CG_BEGIN, &pl),
+                    alpha: build(&shaders::CG_ALPHA, &pl),
+                    update: build(&shaders::CG_UPDATE, &pl),
+                    beta: build(&shaders::CG_BETA, &pl),
+                    direction: build(&shaders::CG_DIRECTION, &pl),
+                    finish: build(&shaders::IMPLICIT_FINISH, &pl),
+                    layout,
+                }
+            });
         let p = GpuPipelines {
+            implicit,
             links: build(&shaders::LINKS, &lattice_pl),
             nodes: build(&shaders::NODES, &lattice_pl),
             sample_nodes: build(&shaders::SAMPLE_NODES, &lattice_pl),
@@ -204,6 +256,10 @@ impl GpuPipelines {
                 pass.dispatch_workgroups(state.out_slots as u32, 1, 1);
                 pass.set_bind_group(0, &state.lattice_bg, &[]);
             }
+            if let (Some(ip), Some(cg), true) = (&self.implicit, &state.cg, steps > 0) {
+                Self::encode_implicit(ip, cg, state, &mut pass);
+                continue;
+            }
             // Without a step, the node kernel only clears the volume tools' node sums.
             if steps > 0 || state.voxel_groups.0 > 0 {
                 pass.set_pipeline(&self.nodes);
@@ -211,6 +267,54 @@ impl GpuPipelines {
             }
         }
     }
+
+    /// The implicit integrator's part of one step (after the links, contact and sample
+    /// kernels): predicted forces, the conjugate-gradient solve (every iteration is
+    /// encoded; those after convergence exit at once) and the update.
+    fn encode_implicit(
+        ip: &ImplicitPipelines,
+        cg: &CgState,
+        state: &GpuState,
+        pass: &mut wgpu::ComputePass<'_>,
+    ) {
+        let (nx, ny) = state.node_groups;
+        pass.set_bind_group(2, &cg.bind_group, &[]);
+        if state.slot_groups.0 > 0 {
+            pass.set_pipeline(&ip.links);
+            pass.dispatch_workgroups(state.slot_groups.0, state.slot_groups.1, 1);
+        }
+        for p in [&ip.rhs, &ip.matvec, &ip.start] {
+            pass.set_pipeline(p);
+            pass.dispatch_workgroups(nx, ny, 1);
+        }
+        pass.set_pipeline(&ip.begin);
+        pass.dispatch_workgroups(1, 1, 1);
+        for _ in 0..cg.max_iterations {
+            pass.set_pipeline(&ip.matvec);
+            pass.dispatch_workgroups(nx, ny, 1);
+            pass.set_pipeline(&ip.alpha);
+            pass.dispatch_workgroups(1, 1, 1);
+            pass.set_pipeline(&ip.update);
+            pass.dispatch_workgroups(nx, ny, 1);
+            pass.set_pipeline(&ip.beta);
+            pass.dispatch_workgroups(1, 1, 1);
+            pass.set_pipeline(&ip.direction);
+            pass.dispatch_workgroups(nx, ny, 1);
+        }
+        pass.set_pipeline(&ip.finish);
+        pass.dispatch_workgroups(nx, ny, 1);
+    }
+}
+
+/// The implicit integrator's buffers.
+#[derive(Debug)]
+struct CgState {
+    /// Per link slot the system's link data, then per node the solver's vectors.
+    vectors: GpuBuffer<[f32; 4]>,
+    /// The solve's scalars and per-workgroup partial sums.
+    scalars: GpuBuffer<[f32; 4]>,
+    bind_group: wgpu::BindGroup,
+    max_iterations: u32,
 }
 
 /// Workgroup counts `(x, y)` covering `threads` within the per-dimension limit.
@@ -264,6 +368,8 @@ pub struct GpuState {
     voxel_groups: (u32, u32),
     contact_tools: usize,
     out_slots: usize,
+    /// The implicit integrator's buffers, when the scene uses it.
+    cg: Option<CgState>,
 }
 
 impl GpuState {
@@ -290,6 +396,10 @@ impl GpuState {
         .iter()
         .sum::<u64>()
             + self.ring.iter().map(|s| s.buffer.size()).sum::<u64>()
+            + self
+                .cg
+                .as_ref()
+                .map_or(0, |c| c.vectors.size_bytes() + c.scalars.size_bytes())
     }
 }
 
@@ -377,6 +487,23 @@ fn check_model(ctx: &GpuContext, model: &Model) -> Result<()> {
     }
     let lat = &model.lattice;
     debug_assert!(lat.slots_per_node() <= MAX_OFFSETS);
+    if model.integrator.is_implicit() {
+        let n = lat.node_count() as u64;
+        let bytes = (n * lat.slots_per_node() as u64 + 5 * n) * 16;
+        if bytes > binding {
+            return Err(Error::TooLargeForGpu {
+                adapter: ctx.info.name.clone(),
+                what: format!(
+                    "the implicit solver's vectors need a {} MiB buffer, over the adapter's \
+                     largest storage binding of {} MiB",
+                    bytes / 1048576,
+                    binding / 1048576
+                ),
+                max_nodes: binding / 16 / (lat.slots_per_node() as u64 + 5),
+                max_cube_divisions: 0,
+            });
+        }
+    }
     check_fits(
         ctx,
         lat.node_count() as u64,
@@ -414,6 +541,8 @@ pub struct GpuStepper {
     kin_host: Vec<[f32; 4]>,
     /// The stored Voigt extensions are already the current time's (see `StepInfo`).
     ext_current: bool,
+    /// Steps per submission at most.
+    batch: usize,
 }
 
 impl std::fmt::Debug for GpuStepper {
@@ -441,6 +570,20 @@ impl GpuStepper {
         max_groups: Option<u32>,
     ) -> Result<GpuStepper> {
         check_model(&ctx, &model)?;
+        if model.integrator.is_implicit() && pipelines.implicit.is_none() {
+            return Err(Error::Gpu(format!(
+                "the adapter {} binds {} storage buffers per shader stage; the implicit \
+                 integrator needs {IMPLICIT_STORAGE_BUFFERS} (use integrator = \"symplectic\" \
+                 or the CPU backend)",
+                ctx.info.name, ctx.limits.max_storage_buffers_per_shader_stage
+            )));
+        }
+        let batch = if model.integrator.is_implicit() {
+            let per_step = 5 * model.integrator.max_iterations as usize + 12;
+            (IMPLICIT_DISPATCHES_PER_BATCH / per_step).clamp(1, MAX_BATCH)
+        } else {
+            MAX_BATCH
+        };
         let max_dim = max_groups
             .unwrap_or(u32::MAX)
             .clamp(1, ctx.limits.max_compute_workgroups_per_dimension);
@@ -467,6 +610,7 @@ impl GpuStepper {
             failed: None,
             kin_host: Vec::new(),
             ext_current: true,
+            batch,
         };
         s.write_initial_kinematics();
         Ok(s)
@@ -591,6 +735,17 @@ impl GpuStepper {
                         .push([q.x as f32, q.y as f32, q.z as f32, q.w as f32]);
                 }
             }
+            if self.model.integrator.is_implicit() {
+                for (k, slot) in self.model.tool_slots.iter().enumerate() {
+                    if let ToolSlot::Plate(i) = *slot {
+                        let next = match self.tool_override[k] {
+                            Some(s) => s.position_at(t + h),
+                            None => self.model.plates[i].track.at(t + h),
+                        };
+                        self.kin_host.push(v4(next));
+                    }
+                }
+            }
             while self.kin_host.len() < (j + 1) * stride {
                 self.kin_host.push([0.0; 4]);
             }
@@ -599,7 +754,8 @@ impl GpuStepper {
         self.state.kin.write(&self.ctx.queue, first, &self.kin_host);
     }
 
-    /// Submits one batch of at most [`MAX_BATCH`] steps.
+    /// Submits one batch of at most [`MAX_BATCH`] steps (fewer for the implicit
+    /// integrator, whose steps are many dispatches each).
     fn submit(&mut self, steps: usize, sample: bool) -> Result<()> {
         let staging = if sample {
             Some(self.take_staging()?)
@@ -899,7 +1055,9 @@ fn build_state(
     });
     let out_slots = ranges.len();
     let ncontact = model.contact_tools.len();
-    let kin_stride = (2 * (nt + nc) + 3 * ncontact).max(1);
+    let implicit = model.integrator.is_implicit();
+    let plates_next = 2 * (nt + nc) + 3 * ncontact;
+    let kin_stride = (plates_next + if implicit { nt } else { 0 }).max(1);
 
     // Contact tools: their table, voxels (all tools together) and accumulator layout.
     let mut ctools = Vec::with_capacity(ncontact);
@@ -961,6 +1119,18 @@ fn build_state(
             has_volume,
             (2 * (nt + nc)) as u32,
             voxel_recs.len() as u32,
+        ],
+        implicit: [
+            implicit as u32,
+            model.integrator.max_iterations,
+            health_partials as u32,
+            plates_next as u32,
+        ],
+        implicit_f: [
+            (model.integrator.tolerance * model.integrator.tolerance) as f32,
+            (model.h_s * model.coeffs.implicit_damping_n_s_per_m()) as f32,
+            (model.h_s * model.h_s) as f32,
+            0.0,
         ],
         offsets: [[0; 4]; MAX_OFFSETS],
         offset_rest: [[0.0; 4]; MAX_OFFSETS],
@@ -1135,7 +1305,36 @@ fn build_state(
         layout: &pipes.reduce_layout,
         entries: &whole_buffers(&[ranges_buf.raw(), contrib.raw(), sample_out.raw()]),
     });
+    let cg = match (&pipes.implicit, implicit) {
+        (Some(ip), true) => {
+            let vectors = GpuBuffer::zeroed(
+                d,
+                "implicit solver: link data and node vectors",
+                n * f + 5 * n,
+                U::STORAGE,
+            );
+            let scalars = GpuBuffer::zeroed(
+                d,
+                "implicit solver: scalars and partial sums",
+                2 + health_partials,
+                U::STORAGE,
+            );
+            let bind_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("implicit solver"),
+                layout: &ip.layout,
+                entries: &whole_buffers(&[vectors.raw(), scalars.raw()]),
+            });
+            Some(CgState {
+                vectors,
+                scalars,
+                bind_group,
+                max_iterations: model.integrator.max_iterations,
+            })
+        }
+        _ => None,
+    };
     Some(GpuState {
+        cg,
         slot_groups: groups_2d((n * f) as u64, max_dim)?,
         node_groups,
         entry_groups: groups_2d(entries.len() as u64, max_dim)?,
@@ -1192,7 +1391,7 @@ impl Stepper for GpuStepper {
         self.fail_check()?;
         let mut left = steps as usize;
         while left > 0 {
-            let n = left.min(MAX_BATCH);
+            let n = left.min(self.batch);
             self.submit(n, false)?;
             left -= n;
         }
@@ -1202,7 +1401,7 @@ impl Stepper for GpuStepper {
 
     fn advance_sampled(&mut self, steps: u64) -> Result<()> {
         self.fail_check()?;
-        let first = (steps as usize).min(MAX_BATCH);
+        let first = (steps as usize).min(self.batch);
         self.submit(first, true)?;
         let rest = steps - first as u64;
         if rest > 0 {

@@ -70,6 +70,14 @@ impl LinkCoeffs {
         }
     }
 
+    /// Backward Euler's tension per unit length rate, N*s/m: with the length rate `r` held
+    /// over the step, the tension at its end is `(t_rate + t_ext x_rate) r + t_ext x_keep x`,
+    /// so this is the damping the implicit system sees. It stays below `C2` however stiff
+    /// the spring or long the step (the exact update saturates).
+    pub fn implicit_damping_n_s_per_m(&self) -> f64 {
+        self.t_rate + self.t_ext * self.x_rate
+    }
+
     /// One link's step: given the Voigt extension `x_m` (m) at the start of the step and
     /// the rate of change of the link's length `ldot_m_s` (m/s, held constant over the
     /// step), returns `(tension_n, x_next_m)`: the tension at the start of the step (N,

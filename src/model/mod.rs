@@ -17,7 +17,9 @@ use crate::contact::geom::Grid;
 use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape, ToolVoxels};
 use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
-use crate::scene::{ConstraintKind, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec};
+use crate::scene::{
+    ConstraintKind, IntegratorKind, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec,
+};
 
 /// Neighbourhood factor `beta` such that a cubic lattice with equal per-link springs `k`
 /// and spacing `h` has the uniaxial Young's modulus `E = beta * k / h` (derived from the
@@ -153,6 +155,26 @@ pub struct Model {
     pub h_s: f64,
     /// For each node, `0` when free or `1 + constraint index` when constrained.
     pub node_constraint: Vec<u32>,
+    /// The time integrator and its solver settings.
+    pub integrator: Integrator,
+}
+
+/// The time integrator of a model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Integrator {
+    /// Symplectic or implicit.
+    pub kind: IntegratorKind,
+    /// Implicit: the linear solve stops at this relative residual (dimensionless).
+    pub tolerance: f64,
+    /// Implicit: conjugate-gradient iterations per step at most.
+    pub max_iterations: u32,
+}
+
+impl Integrator {
+    /// Whether the implicit integrator is selected.
+    pub fn is_implicit(&self) -> bool {
+        self.kind == IntegratorKind::Implicit
+    }
 }
 
 impl Model {
@@ -161,7 +183,12 @@ impl Model {
     pub fn from_scene(scene: &Scene) -> Result<Model> {
         let o = &scene.object;
         let counts = lattice::counts(o.divisions, o.neighbours);
-        let needed = lattice::memory_estimate_bytes(counts.0, counts.2);
+        let mut needed = lattice::memory_estimate_bytes(counts.0, counts.2);
+        if scene.simulation.integrator == IntegratorKind::Implicit {
+            // The implicit work space: per link slot its system data and predicted force,
+            // per node seven solver vectors (src/cpu/implicit.rs).
+            needed += (counts.2 * 56 + counts.0 * 7 * 24) as f64;
+        }
         let budget = scene.memory_budget_bytes();
         if needed > budget || counts.0 >= u32::MAX as u64 || counts.2 >= u32::MAX as u64 {
             return Err(Error::TooLarge {
@@ -257,6 +284,17 @@ impl Model {
             gravity: scene.simulation.gravity.acceleration(),
             h_s: scene.step_s(),
             node_constraint,
+            integrator: Integrator {
+                kind: scene.simulation.integrator,
+                tolerance: scene
+                    .simulation
+                    .tolerance
+                    .unwrap_or(crate::scene::DEFAULT_TOLERANCE),
+                max_iterations: scene
+                    .simulation
+                    .max_iterations
+                    .unwrap_or(crate::scene::DEFAULT_MAX_ITERATIONS),
+            },
         })
     }
 }

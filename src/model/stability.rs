@@ -9,23 +9,31 @@
 //! `h < (2 / w) (sqrt(1 + z^2) - z)`, `w = sqrt(k / m)`, `z = c / (2 sqrt(k m))` (which is
 //! `2 m / c` without a spring and `2 / w` without damping). The estimate is the smallest
 //! such step over the nodes: conservative, since the bounds are upper bounds.
+//!
+//! With the implicit integrator the links, plates and floor are in the implicit system and
+//! set no limit; the distance and volume tools stay explicit, so only they count.
 
 use super::Model;
 
-/// The estimated critical step, s (infinite for a lattice with nothing to resonate).
+/// The estimated critical step of the model's integrator, s (infinite for a lattice with
+/// nothing explicit to resonate).
 pub fn critical_step_s(model: &Model) -> f64 {
     let lat = &model.lattice;
     let p = model.params;
+    let implicit = model.integrator.is_implicit();
     let share = p.c2 / (p.c1 + p.c2);
-    let k_link = p.k * share * share;
-    let c_link = p.damping_n_s_per_m();
+    let (k_link, c_link) = if implicit {
+        (0.0, 0.0)
+    } else {
+        (p.k * share * share, p.damping_n_s_per_m())
+    };
     let f = lat.slots_per_node();
     let (mut contact_k, mut contact_c) = (0.0f64, 0.0f64);
-    for pl in &model.plates {
+    for pl in model.plates.iter().filter(|_| !implicit) {
         contact_k += pl.lambda;
         contact_c += pl.mu;
     }
-    if let Some(fl) = &model.floor {
+    if let Some(fl) = model.floor.as_ref().filter(|_| !implicit) {
         contact_k += fl.lambda;
         contact_c += fl.mu;
     }
@@ -59,6 +67,29 @@ pub fn critical_step_s(model: &Model) -> f64 {
         h = h.min(stable_step(lat.mass_kg[i], k, c));
     }
     h
+}
+
+/// The stability guard: `None` when the model's step is under its integrator's estimated
+/// critical step, else a warning that names both and the remedies.
+pub fn guard(model: &Model, dt_s: f64) -> Option<String> {
+    let critical = critical_step_s(model);
+    if model.h_s <= critical {
+        return None;
+    }
+    let substeps = (dt_s / (0.9 * critical)).ceil();
+    let remedy = if model.integrator.is_implicit() {
+        "the distance and volume tools are explicit: lower their lambda or mu, or".to_string()
+    } else {
+        "integrator = \"implicit\", or".to_string()
+    };
+    Some(format!(
+        "the step {:.3e} s exceeds the {} integrator's estimated critical step {critical:.3e} s; \
+         expect divergence ({remedy} use dt <= {:.3e} s, substeps = {substeps}, or \
+         substeps = \"auto\")",
+        model.h_s,
+        model.integrator.kind.name(),
+        0.9 * critical
+    ))
 }
 
 /// Largest stable symplectic Euler step, s, for mass `m` (kg), stiffness `k` (N/m) and

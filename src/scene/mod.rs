@@ -339,7 +339,44 @@ pub struct SimulationSpec {
     /// Upper bound on the simulation state's memory, bytes. Default 4 GiB.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub memory_budget: Option<f64>,
+    /// Time integrator: `"symplectic"` (explicit, default) or `"implicit"` (backward
+    /// Euler, solved by conjugate gradients).
+    #[serde(default)]
+    pub integrator: IntegratorKind,
+    /// Implicit integrator: the conjugate-gradient solve stops when the residual's norm is
+    /// under this fraction of the right-hand side's (dimensionless). Default 1e-6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+    /// Implicit integrator: conjugate-gradient iterations per step at most. Default 100.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<u32>,
 }
+
+/// `simulation.integrator`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IntegratorKind {
+    /// Symplectic (semi-implicit) Euler: explicit, stable below the critical step.
+    #[default]
+    Symplectic,
+    /// Backward Euler linearised once per step: links, plates and the floor implicit.
+    Implicit,
+}
+
+impl IntegratorKind {
+    /// The scene-file word.
+    pub fn name(&self) -> &'static str {
+        match self {
+            IntegratorKind::Symplectic => "symplectic",
+            IntegratorKind::Implicit => "implicit",
+        }
+    }
+}
+
+/// Default relative tolerance of the implicit integrator's linear solve.
+pub const DEFAULT_TOLERANCE: f64 = 1e-6;
+/// Default iteration cap of the implicit integrator's linear solve.
+pub const DEFAULT_MAX_ITERATIONS: u32 = 100;
 
 /// `simulation.substeps`: a count, or `"auto"`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -625,6 +662,21 @@ impl Scene {
         }
         if let Some(b) = s.memory_budget {
             positive("simulation.memory_budget", b, "bytes")?;
+        }
+        if let Some(t) = s.tolerance {
+            positive("simulation.tolerance", t, "(relative)")?;
+            if t >= 1.0 {
+                return Err(Error::invalid(
+                    "simulation.tolerance",
+                    format!("{t} is a relative residual and must be below 1 (try 1e-6)"),
+                ));
+            }
+        }
+        if s.max_iterations == Some(0) {
+            return Err(Error::invalid(
+                "simulation.max_iterations",
+                "must be at least 1",
+            ));
         }
         if let Some(e) = self.output.every {
             positive("output.every", e, "s")?;

@@ -1,0 +1,16 @@
+// Kernel (implicit integrator), one workgroup: counts the iteration, ends the solve when
+// r.r meets the goal, else beta = r.z (new) / r.z (old).
+
+@compute @workgroup_size(WG)
+fn main(@builtin(local_invocation_index) lid: u32) {
+    if (cg_finished(lid)) {
+        return;
+    }
+    let s = partials_sum(lid);
+    if (lid == 0u) {
+        let old = cg_scal[0];
+        let done = s.y <= old.w;
+        cg_scal[0] = vec4<f32>(s.x, old.y, s.x / old.x, old.w);
+        cg_scal[1] = vec4<f32>(s.y, select(0.0, 1.0, done), cg_scal[1].z + 1.0, 0.0);
+    }
+}

@@ -1,0 +1,14 @@
+// Kernel (implicit integrator), one thread per node: the next search direction
+// P = D^-1 R + beta P on free nodes (constrained nodes keep zero).
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = linear_id(wid, nwg, lid);
+    if (i >= params.points.w || cg_scal[1].y != 0.0 || node_info[i].y != 0u) {
+        return;
+    }
+    let z = cg_vec[sec_di() + i].xyz * cg_vec[sec_r() + i].xyz;
+    let p = z + cg_scal[0].z * cg_vec[sec_p() + i].xyz;
+    cg_vec[sec_p() + i] = vec4<f32>(p, 0.0);
+}

@@ -1,0 +1,40 @@
+// Kernel (implicit integrator), one thread per node: AP = A P (mass, every incident link's
+// block seen from this end, the plates' and floor's block on surface nodes), and the
+// workgroup's partial sum of P . AP over the free nodes. Mirrors matvec in
+// src/cpu/implicit.rs.
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    if (cg_finished(lid)) {
+        return;
+    }
+    let i = linear_id(wid, nwg, lid);
+    var part = 0.0;
+    if (i < params.points.w) {
+        let info = node_info[i];
+        let nf = params.counts.x;
+        let pp = sec_p();
+        let pi = cg_vec[pp + i].xyz;
+        let u = disp[i];
+        var y = pi / u.w;
+        for (var o = 0u; o < nf; o++) {
+            if ((info.x & (1u << o)) != 0u) {
+                let j = u32(i32(i) + params.offsets[o].w);
+                y += link_apply(cg_vec[i * nf + o], pi - cg_vec[pp + j].xyz);
+            }
+            if ((info.x & (1u << (nf + o))) != 0u) {
+                let j = u32(i32(i) - params.offsets[o].w);
+                y += link_apply(cg_vec[j * nf + o], pi - cg_vec[pp + j].xyz);
+            }
+        }
+        if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
+            y += plate_linear(rest_position(i) + u.xyz, vel[i].xyz).m * pi;
+        }
+        cg_vec[sec_ap() + i] = vec4<f32>(y, 0.0);
+        if (info.y == 0u) {
+            part = dot(pi, y);
+        }
+    }
+    write_partial(lid, wid, nwg, vec4<f32>(part, 0.0, 0.0, 0.0));
+}

@@ -1,0 +1,26 @@
+// Kernel (implicit integrator), one thread per node, after A X0 is in AP: the starting
+// residual r = b - A X0 (zero on constrained nodes), z = D^-1 r as the first search
+// direction, and partial sums of r.z, r.r and b.b.
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = linear_id(wid, nwg, lid);
+    var part = vec4<f32>(0.0);
+    if (i < params.points.w) {
+        let b = cg_vec[sec_r() + i].xyz;
+        var r = vec3<f32>(0.0);
+        if (node_info[i].y == 0u) {
+            r = b - cg_vec[sec_ap() + i].xyz;
+        }
+        let z = cg_vec[sec_di() + i].xyz * r;
+        cg_vec[sec_r() + i] = vec4<f32>(r, 0.0);
+        if (node_info[i].y == 0u) {
+            cg_vec[sec_p() + i] = vec4<f32>(z, 0.0);
+        } else {
+            cg_vec[sec_p() + i] = vec4<f32>(0.0);
+        }
+        part = vec4<f32>(dot(r, z), dot(r, r), dot(b, b), 0.0);
+    }
+    write_partial(lid, wid, nwg, part);
+}

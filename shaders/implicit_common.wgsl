@@ -1,0 +1,134 @@
+// The implicit integrator's bindings and helpers, appended to common.wgsl and
+// contact_common.wgsl for the implicit kernels (src/cpu/implicit.rs is the CPU twin).
+//
+// The unknown is every node's velocity change dv over the step. The system
+// (M + h C + h^2 K_g + h B) dv = h F* is solved by Jacobi-preconditioned conjugate
+// gradients, matrix-free, with every dot product reduced per workgroup and then by one
+// workgroup in a fixed order (deterministic). The solve's scalars stay on the GPU; once it
+// has converged (or met a non-positive curvature) the remaining iterations' kernels exit
+// at once, so a step costs a fixed number of dispatches and no readback.
+
+// Sections (vec4 each): per link slot JAC (unit direction a -> b in xyz, geometric
+// stiffness max(T, 0) / len in w, N/m); then per node X (dv, m/s), R (residual, kg*m/s;
+// the right-hand side h F* before cg_start), P (search direction), AP (A P) and DI
+// (inverse diagonal in xyz, 1/kg; zero on constrained nodes).
+@group(2) @binding(0) var<storage, read_write> cg_vec: array<vec4<f32>>;
+// [0]: rz, alpha, beta, goal (tolerance^2 times the reference residual^2); [1]: rr, done
+// (1 or 0), iterations, unused; from [2]: one partial sum per node workgroup.
+@group(2) @binding(1) var<storage, read_write> cg_scal: array<vec4<f32>>;
+
+fn sec_x() -> u32 {
+    return params.points.w * params.counts.x;
+}
+fn sec_r() -> u32 {
+    return sec_x() + params.points.w;
+}
+fn sec_p() -> u32 {
+    return sec_x() + 2u * params.points.w;
+}
+fn sec_ap() -> u32 {
+    return sec_x() + 3u * params.points.w;
+}
+fn sec_di() -> u32 {
+    return sec_x() + 4u * params.points.w;
+}
+
+var<workgroup> cg_red: array<vec4<f32>, 64>;
+var<workgroup> cg_flag: f32;
+
+// Whether the solve has finished, as a value uniform over the workgroup (so that kernels
+// with barriers may return on it).
+fn cg_finished(lid: u32) -> bool {
+    if (lid == 0u) {
+        cg_flag = cg_scal[1].y;
+    }
+    return workgroupUniformLoad(&cg_flag) != 0.0;
+}
+
+// Sum of `v` over the workgroup in a fixed (tree) order; valid in thread 0.
+fn wg_sum(lid: u32, v: vec4<f32>) -> vec4<f32> {
+    cg_red[lid] = v;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s = s / 2u) {
+        if (lid < s) {
+            cg_red[lid] = cg_red[lid] + cg_red[lid + s];
+        }
+        workgroupBarrier();
+    }
+    return cg_red[0];
+}
+
+// Sum of the per-workgroup partials, by the single workgroup of a scalar kernel; valid in
+// thread 0.
+fn partials_sum(lid: u32) -> vec4<f32> {
+    var acc = vec4<f32>(0.0);
+    for (var e = lid; e < params.implicit.z; e += WG) {
+        acc += cg_scal[2u + e];
+    }
+    return wg_sum(lid, acc);
+}
+
+// Writes a node workgroup's partial sum.
+fn write_partial(lid: u32, wid: vec3<u32>, nwg: vec3<u32>, v: vec4<f32>) {
+    let s = wg_sum(lid, v);
+    if (lid == 0u) {
+        cg_scal[2u + wid.y * nwg.x + wid.x] = s;
+    }
+}
+
+// One link's block of the system applied to `delta` = (this end's value - the other's):
+// h c (d.delta) d + h^2 kg (delta - (d.delta) d).
+fn link_apply(jac: vec4<f32>, delta: vec3<f32>) -> vec3<f32> {
+    let hc = params.implicit_f.y;
+    let iso = params.implicit_f.z * jac.w;
+    return jac.xyz * ((hc - iso) * dot(jac.xyz, delta)) + delta * iso;
+}
+
+struct PlateLinear {
+    // The plates' and floor's penalty predicted for the step's end, N.
+    f: vec3<f32>,
+    // h (lambda h + mu) n n^T summed over the contacts, kg.
+    m: mat3x3<f32>,
+}
+
+// Plates and floor on a surface node at `pos` (m) moving at `v` (m/s), linearised over
+// the step (plane_penalty_predicted in src/contact): a node is in contact when it is now
+// or is predicted to be at the step's end.
+fn plate_linear(pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
+    var out = PlateLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
+    let h = params.spacing_h.w;
+    let base = step_info.kin_base;
+    let np = params.counts.y;
+    for (var t = 0u; t <= np; t++) {
+        var n: vec3<f32>;
+        var point: vec3<f32>;
+        var next: vec3<f32>;
+        var lambda: f32;
+        var mu: f32;
+        if (t < np) {
+            let p = params.plates[t];
+            n = p.normal_lambda.xyz;
+            lambda = p.normal_lambda.w;
+            mu = p.mu.x;
+            point = kin[base + 2u * t].xyz;
+            next = kin[base + params.implicit.w + t].xyz;
+        } else {
+            if (params.flags.y == 0u) {
+                break;
+            }
+            n = params.floor_normal.xyz;
+            lambda = params.floor_point.w;
+            mu = params.floor_normal.w;
+            point = params.floor_point.xyz;
+            next = point;
+        }
+        let now = dot(point - pos, n);
+        let closing = dot(next - point, n) / h - dot(v, n);
+        let depth = now + h * closing;
+        if (now > 0.0 || depth > 0.0) {
+            out.f += n * (lambda * depth + mu * closing);
+            out.m += mat3x3<f32>(n * n.x, n * n.y, n * n.z) * (h * (lambda * h + mu));
+        }
+    }
+    return out;
+}

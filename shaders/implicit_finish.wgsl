@@ -1,0 +1,26 @@
+// Kernel (implicit integrator), one thread per node: v += dv, u += h v; constrained nodes
+// take their prescribed displacement and velocity for the step's end. Mirrors
+// implicit_finish in src/cpu/implicit.rs.
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = linear_id(wid, nwg, lid);
+    if (i >= params.points.w) {
+        return;
+    }
+    let info = node_info[i];
+    let u = disp[i];
+    if (info.y != 0u) {
+        let k = step_info.kin_base + 2u * params.counts.y + 2u * (info.y - 1u);
+        disp[i] = vec4<f32>(kin[k].xyz, u.w);
+        vel[i] = vec4<f32>(kin[k + 1u].xyz, 0.0);
+        note_reach(kin[k].xyz);
+        return;
+    }
+    let v = vel[i].xyz + cg_vec[sec_x() + i].xyz;
+    let u_new = u.xyz + params.spacing_h.w * v;
+    disp[i] = vec4<f32>(u_new, u.w);
+    vel[i] = vec4<f32>(v, 0.0);
+    note_reach(u_new);
+}

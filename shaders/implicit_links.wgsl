@@ -1,0 +1,41 @@
+// Kernel (implicit integrator), one thread per link slot: the link's direction and
+// geometric stiffness for the system, and its tension predicted for the step's end
+// (rate held, Voigt extension on its exact update) with the direction turned by the ends'
+// relative velocity, as the force on end a. Mirrors implicit_links in src/cpu/implicit.rs.
+// Thread 0 also resets the solve's flags.
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let s = linear_id(wid, nwg, lid);
+    if (s == 0u) {
+        cg_scal[1] = vec4<f32>(0.0);
+    }
+    let nf = params.counts.x;
+    if (s >= params.points.w * nf) {
+        return;
+    }
+    let a = s / nf;
+    let o = s % nf;
+    cg_vec[s] = vec4<f32>(0.0);
+    link_force[s] = vec4<f32>(0.0);
+    if ((node_info[a].x & (1u << o)) == 0u) {
+        return;
+    }
+    let b = u32(i32(a) + params.offsets[o].w);
+    let rest = params.offset_rest[o];
+    let d = rest.xyz + (disp[b].xyz - disp[a].xyz);
+    let len = length(d);
+    if (len <= 1e-6 * rest.w) {
+        return;
+    }
+    let dir = d / len;
+    let w = vel[b].xyz - vel[a].xyz;
+    let ldot = dot(w, dir);
+    let c = params.coeffs;
+    let tension = (c.x + c.y * c.z) * ldot + c.y * c.w * link_ext[s];
+    let kg = max(tension, 0.0) / len;
+    let across = w - dir * ldot;
+    cg_vec[s] = vec4<f32>(dir, kg);
+    link_force[s] = vec4<f32>(dir * tension + across * (params.spacing_h.w * kg), 0.0);
+}

@@ -1,0 +1,60 @@
+// Kernel (implicit integrator), one thread per node: the right-hand side h F* (predicted
+// link forces, plates and floor linearised, the distance and volume tools' reactions and
+// gravity), the inverse of the system's diagonal, and the starting guess: the prescribed
+// velocity change on constrained nodes, the previous step's solution elsewhere. Mirrors
+// implicit_rhs in src/cpu/implicit.rs.
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = linear_id(wid, nwg, lid);
+    if (i >= params.points.w) {
+        return;
+    }
+    var tools_f = vec3<f32>(0.0);
+    if (params.contact.x != 0u) {
+        tools_f = contact_tools_force(i, true);
+    }
+    let info = node_info[i];
+    let u = disp[i];
+    let v = vel[i].xyz;
+    let h = params.spacing_h.w;
+    if (info.y != 0u) {
+        let k = step_info.kin_base + 2u * params.counts.y + 2u * (info.y - 1u);
+        let dv = (kin[k].xyz - u.xyz) / h - v;
+        cg_vec[sec_x() + i] = vec4<f32>(dv, 0.0);
+        cg_vec[sec_p() + i] = vec4<f32>(dv, 0.0);
+        cg_vec[sec_r() + i] = vec4<f32>(0.0);
+        cg_vec[sec_di() + i] = vec4<f32>(0.0);
+        return;
+    }
+    let mass = 1.0 / u.w;
+    var f = gather_links(i, info.x);
+    var diag = vec3<f32>(mass);
+    let nf = params.counts.x;
+    let hc = params.implicit_f.y;
+    let h2 = params.implicit_f.z;
+    for (var o = 0u; o < nf; o++) {
+        if ((info.x & (1u << o)) != 0u) {
+            let j = cg_vec[i * nf + o];
+            diag += (hc - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
+        }
+        if ((info.x & (1u << (nf + o))) != 0u) {
+            let b = u32(i32(i) - params.offsets[o].w);
+            let j = cg_vec[b * nf + o];
+            diag += (hc - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
+        }
+    }
+    if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
+        let pl = plate_linear(rest_position(i) + u.xyz, v);
+        f += pl.f;
+        diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
+    }
+    f += tools_f;
+    if (params.flags.x != 0u) {
+        f += params.gravity.xyz * mass;
+    }
+    cg_vec[sec_r() + i] = vec4<f32>(h * f, 0.0);
+    cg_vec[sec_p() + i] = cg_vec[sec_x() + i];
+    cg_vec[sec_di() + i] = vec4<f32>(1.0 / diag, 1.0);
+}
