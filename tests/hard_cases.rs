@@ -1,15 +1,24 @@
-//! Hard cases for contact and the lattice (a first part of the hard-case suite): fast and
-//! passing-through tools, a tool starting inside, cells inverted by a large compression,
-//! the smallest lattices. Each must stay finite and bounded, or stop with a clear error
-//! (never a panic, never a NaN in the record).
+//! Hard cases for contact and the lattice: fast and passing-through tools, a tool starting
+//! inside, cells inverted by a large compression, the smallest lattices. Each runs on every
+//! backend and integrator (`common::variants`: CPU and GPU, symplectic at the scene's step
+//! and implicit at a larger one) and must stay finite and bounded, or stop with a clear
+//! error (never a panic, never a NaN in the record). The material and time-step cases are
+//! in `tests/stability.rs`.
 
 mod common;
 
-use rheotouch::{Error, Scene};
+use rheotouch::{Error, Sample, Scene};
 
-fn run(scene: &Scene) -> Result<Vec<rheotouch::Sample>, Error> {
-    let mut st = common::stepper(scene);
-    rheotouch::run::record_samples(scene, &mut st).map(|(s, _)| s)
+/// Runs `scene` on every variant, handing each outcome to `check` with the variant's name.
+fn run_all(
+    scene: &Scene,
+    implicit_dt_factor: f64,
+    check: impl Fn(&str, &Scene, Result<Vec<Sample>, Error>),
+) {
+    for (name, s, mut st) in common::variants(scene, implicit_dt_factor) {
+        let r = rheotouch::run::record_samples(&s, st.as_mut()).map(|(x, _)| x);
+        check(&name, &s, r);
+    }
 }
 
 fn all_finite(samples: &[rheotouch::Sample]) -> bool {
@@ -49,18 +58,20 @@ fn tools_at_one_metre_per_second_and_passing_right_through() {
                  keyframes = [[0.0, 0.021, 0.019, 0.05], [0.08, 0.021, 0.019, -0.03]]\n\
                  penalty = \"distance\"\nlambda = 200.0\nmu = 0.1\n";
     for tool in [sphere, point] {
-        let s = held_block(tool, 0.1);
-        match run(&s) {
+        // The implicit runs take 0.5 mm steps.
+        run_all(&held_block(tool, 0.1), 5.0, |name, _, r| match r {
             Ok(samples) => {
-                assert!(all_finite(&samples));
+                assert!(all_finite(&samples), "{name}");
                 let peak = samples.iter().map(|x| x.peak_force_n()).fold(0.0, f64::max);
-                assert!(peak > 0.0, "the tool never touched: {tool}");
+                assert!(peak > 0.0, "{name}: the tool never touched: {tool}");
                 // Once through and gone, the tool feels nothing.
-                assert_eq!(samples.last().unwrap().tool_force_n[0], [0.0; 3]);
+                assert_eq!(samples.last().unwrap().tool_force_n[0], [0.0; 3], "{name}");
             }
-            Err(e @ Error::Diverged { .. }) => panic!("a 1 m/s tool made the block diverge: {e}"),
-            Err(e) => panic!("{e}"),
-        }
+            Err(e @ Error::Diverged { .. }) => {
+                panic!("{name}: a 1 m/s tool made the block diverge: {e}")
+            }
+            Err(e) => panic!("{name}: {e}"),
+        });
     }
 }
 
@@ -69,11 +80,14 @@ fn a_tool_starting_inside_pushes_out() {
     let tool = "name = \"ball\"\nshape = { kind = \"sphere\", radius = 0.004 }\n\
                 keyframes = [[0.0, 0.02, 0.02, 0.035]]\n\
                 penalty = \"volume\"\nlambda = 2e5\nmu = 0.1\nvoxel = 1e-3\n";
-    let samples = run(&free_block(tool, 0.05)).unwrap();
-    assert!(all_finite(&samples));
-    // The first sample sees the ball inside, pushed up through the nearest side (the top).
-    let f = samples[0].tool_force_n[0];
-    assert!(f[2] > 0.0 && f[0].abs() < 1e-9 * f[2], "{f:?}");
+    run_all(&free_block(tool, 0.05), 10.0, |name, _, r| {
+        let samples = r.unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(all_finite(&samples), "{name}");
+        // The first sample sees the ball inside, pushed up through the nearest side (the
+        // top); f32 on the GPU leaves a sideways residue of roundoff size.
+        let f = samples[0].tool_force_n[0];
+        assert!(f[2] > 0.0 && f[0].abs() < 1e-5 * f[2], "{name}: {f:?}");
+    });
 }
 
 #[test]
@@ -115,13 +129,12 @@ voxel = 1e-3
 dt = 1e-4
 duration = 0.15
 "#;
-    let s = common::scene(text);
-    match run(&s) {
-        Ok(samples) => assert!(all_finite(&samples)),
+    run_all(&common::scene(text), 10.0, |name, _, r| match r {
+        Ok(samples) => assert!(all_finite(&samples), "{name}"),
         // Divergence is an acceptable outcome only as the clear error, never a NaN.
-        Err(Error::Diverged { what, .. }) => assert!(!what.is_empty()),
-        Err(e) => panic!("{e}"),
-    }
+        Err(Error::Diverged { what, .. }) => assert!(!what.is_empty(), "{name}"),
+        Err(e) => panic!("{name}: {e}"),
+    });
 }
 
 #[test]
@@ -152,13 +165,14 @@ kind = "fixed"
 dt = 1e-4
 duration = 0.06
 "#;
-    let s = common::scene(one);
-    let samples = run(&s).unwrap();
-    assert!(all_finite(&samples));
-    let last = samples.last().unwrap();
-    assert!(last.tool_force_n[0][2] > 0.0);
-    // The base carries the tool's push (plus inertia, small by now).
-    assert!(last.constraint_force_n[0][2] < 0.0);
+    run_all(&common::scene(one), 10.0, |name, _, r| {
+        let samples = r.unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(all_finite(&samples), "{name}");
+        let last = samples.last().unwrap();
+        assert!(last.tool_force_n[0][2] > 0.0, "{name}");
+        // The base carries the tool's push (plus inertia, small by now).
+        assert!(last.constraint_force_n[0][2] < 0.0, "{name}");
+    });
 
     // A chain of 1000 links, clamped at one end and pulled at the other.
     let chain = r#"
@@ -190,16 +204,18 @@ every = 1e-3
         rheotouch::Model::from_scene(&s).unwrap().lattice.link_count,
         1000
     );
-    let samples = run(&s).unwrap();
-    assert!(all_finite(&samples));
-    // Pulled +x, the chain pulls the handle back (-x); the wave (about 1 m/s here) has not
-    // reached the clamp 1 m away yet, so the clamp feels nothing.
-    let last = samples.last().unwrap();
-    let (clamp, pull) = (last.constraint_force_n[0][0], last.constraint_force_n[1][0]);
-    assert!(
-        pull < 0.0 && clamp.abs() < 1e-3 * pull.abs(),
-        "{clamp} {pull}"
-    );
+    run_all(&s, 10.0, |name, _, r| {
+        let samples = r.unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(all_finite(&samples), "{name}");
+        // Pulled +x, the chain pulls the handle back (-x); the wave (about 1 m/s here) has
+        // not reached the clamp 1 m away yet, so the clamp feels nothing.
+        let last = samples.last().unwrap();
+        let (clamp, pull) = (last.constraint_force_n[0][0], last.constraint_force_n[1][0]);
+        assert!(
+            pull < 0.0 && clamp.abs() < 1e-3 * pull.abs(),
+            "{name}: {clamp} {pull}"
+        );
+    });
 }
 
 #[test]

@@ -65,3 +65,58 @@ impl SplitMix {
         (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
     }
 }
+
+/// The GPU adapter, shared by the tests of one binary. In CI (the `CI` variable set) a
+/// missing adapter fails the test; elsewhere the GPU half of a test is skipped with a
+/// message.
+pub fn gpu() -> Option<std::sync::Arc<rheotouch::gpu::GpuContext>> {
+    static CTX: std::sync::OnceLock<Option<std::sync::Arc<rheotouch::gpu::GpuContext>>> =
+        std::sync::OnceLock::new();
+    CTX.get_or_init(|| match rheotouch::gpu::GpuContext::new() {
+        Ok(c) => Some(std::sync::Arc::new(c)),
+        Err(e) => {
+            if std::env::var_os("CI").is_some() {
+                panic!(
+                    "CI must have a GPU adapter (lavapipe: apt-get install mesa-vulkan-drivers): {e}"
+                );
+            }
+            eprintln!("skipping the GPU half: {e}");
+            None
+        }
+    })
+    .clone()
+}
+
+/// Every backend and integrator a hard case runs on: the CPU and (when there is an
+/// adapter) the GPU, each with the symplectic integrator at the scene's step and the
+/// implicit one at `implicit_dt_factor` times it (the larger steps it is for).
+pub fn variants(
+    scene: &Scene,
+    implicit_dt_factor: f64,
+) -> Vec<(String, Scene, Box<dyn rheotouch::Stepper>)> {
+    use rheotouch::scene::IntegratorKind;
+    let mut out: Vec<(String, Scene, Box<dyn rheotouch::Stepper>)> = Vec::new();
+    let gpu = gpu();
+    for kind in [IntegratorKind::Symplectic, IntegratorKind::Implicit] {
+        let mut s = scene.clone();
+        s.simulation.integrator = kind;
+        if kind == IntegratorKind::Implicit {
+            s.simulation.dt *= implicit_dt_factor;
+            if let Some(e) = s.output.every.as_mut() {
+                *e = e.max(s.simulation.dt);
+            }
+        }
+        let model = Model::from_scene(&s).unwrap_or_else(|e| panic!("{e}"));
+        out.push((
+            format!("cpu {}", kind.name()),
+            s.clone(),
+            Box::new(CpuStepper::new(model.clone())),
+        ));
+        if let Some(ctx) = &gpu {
+            let st = rheotouch::gpu::GpuStepper::new(ctx.clone(), model)
+                .unwrap_or_else(|e| panic!("{e}"));
+            out.push((format!("gpu {}", kind.name()), s, Box::new(st)));
+        }
+    }
+    out
+}
