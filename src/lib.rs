@@ -22,6 +22,8 @@ pub mod output;
 pub mod run;
 pub mod scene;
 pub mod stepper;
+pub mod sweep;
+pub mod view;
 
 pub use cpu::CpuStepper;
 pub use error::{Error, Result};

@@ -33,6 +33,9 @@ enum Command {
     Bench(BenchArgs),
     /// Run a scene on both backends and compare positions and forces against tolerances.
     Check(CheckArgs),
+    /// Speed against error: run scenes over lattice refinements, steps, integrators, voxel
+    /// sizes and backends; write a Markdown and CSV table and a plot with the Pareto front.
+    Sweep(SweepArgs),
     /// Fit lambda, mu, k, c1, c2 and the mass to a measured force waveform (CSV).
     Identify(IdentifyArgs),
     /// Write a synthetic measurement (CSV) from a scene, optionally with noise.
@@ -182,6 +185,40 @@ enum BenchBackend {
 }
 
 #[derive(Args, Debug)]
+struct SweepArgs {
+    /// Scene files (TOML); each is one row group (compare penalties by giving one scene
+    /// per penalty). Default: the embedded paper experiment.
+    scenes: Vec<PathBuf>,
+    /// Lattice refinements over each scene's own divisions.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 1.5, 2.0])]
+    refine: Vec<f64>,
+    /// Integrator steps, s (each must divide the scene's output interval).
+    #[arg(long, value_delimiter = ',', default_values_t = [1e-4, 2.5e-4, 5e-4, 1e-3])]
+    dt: Vec<f64>,
+    /// Integrators.
+    #[arg(long, value_delimiter = ',', default_values_t = [String::from("symplectic"), String::from("implicit")])]
+    integrator: Vec<String>,
+    /// Voxel edges of the volume tools, m (default: each scene's own).
+    #[arg(long, value_delimiter = ',')]
+    voxel: Vec<f64>,
+    /// Backends: cpu, gpu (skipped with a notice when there is no adapter).
+    #[arg(long, value_delimiter = ',', default_values_t = [String::from("cpu"), String::from("gpu")])]
+    backend: Vec<String>,
+    /// Simulated time per run, s (default: each scene's duration).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// The reference's refinement over the finest lattice of the grid.
+    #[arg(long, default_value_t = 1.0)]
+    reference_refine: f64,
+    /// Error bound of the real-time summary, relative.
+    #[arg(long, default_value_t = 0.05)]
+    max_error: f64,
+    /// Output folder: sweep.md, sweep.csv, sweep.svg (created if missing).
+    #[arg(long, default_value = "sweep")]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
 struct CheckArgs {
     /// Scene file (TOML). Default: the embedded paper experiment.
     scene: Option<PathBuf>,
@@ -206,6 +243,19 @@ struct RunArgs {
     /// Draw the force waveform into an SVG file.
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    /// Render PNG frames of the run into this folder (offscreen, no window; needs a GPU
+    /// adapter, lavapipe will do).
+    #[arg(long, value_name = "DIR")]
+    frames: Option<PathBuf>,
+    /// Frames per simulated second for --frames.
+    #[arg(long, value_name = "HZ", default_value_t = 30.0)]
+    frame_rate: f64,
+    /// Frame size for --frames, pixels.
+    #[arg(long, value_name = "WxH", default_value = "960x540")]
+    frame_size: String,
+    /// Draw the links as a wireframe in the frames.
+    #[arg(long)]
+    wireframe: bool,
     /// Print only the summary line.
     #[arg(long, short)]
     quiet: bool,
@@ -296,6 +346,7 @@ fn main() -> ExitCode {
         }
         Some(Command::Bench(args)) => bench(args),
         Some(Command::Check(args)) => check(args),
+        Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Identify(args)) => identify(args),
         Some(Command::Synth(args)) => synth(args),
         Some(Command::Haptic(args)) => haptic(args),
@@ -348,13 +399,47 @@ fn run(args: RunArgs) -> Result<()> {
     let progress = std::io::stderr().is_terminal() && !args.quiet;
 
     let vtk_dir = args.vtk.clone();
+    let mut frames = match &args.frames {
+        Some(dir) => {
+            if !(args.frame_rate > 0.0 && args.frame_rate.is_finite()) {
+                anyhow::bail!("--frame-rate must be a positive number of frames per second");
+            }
+            let (w, h) = parse_size(&args.frame_size)?;
+            let mut fw = rheotouch::view::FrameWriter::new(stepper.as_ref(), dir, w, h)?;
+            fw.options.wireframe = args.wireframe;
+            Some(fw)
+        }
+        None => None,
+    };
+    let frame_every = 1.0 / args.frame_rate;
+    let snapshot_every = match (&vtk_dir, &frames) {
+        (Some(_), Some(_)) => Some(args.vtk_every.min(frame_every)),
+        (Some(_), None) => Some(args.vtk_every),
+        (None, Some(_)) => Some(frame_every),
+        (None, None) => None,
+    };
+    let (mut next_vtk, mut next_frame) = (0.0f64, 0.0f64);
+    let last_sample: std::cell::RefCell<Option<rheotouch::Sample>> = Default::default();
     let outcome = run_scene(
         &scene,
         stepper.as_mut(),
         progress,
-        vtk_dir.as_ref().map(|_| args.vtk_every),
+        snapshot_every,
         |t, st| {
-            if let Some(dir) = &vtk_dir {
+            if let Some(fw) = frames.as_mut()
+                && t + 1e-9 >= next_frame
+            {
+                fw.write(st, last_sample.borrow().as_ref())?;
+                while next_frame <= t + 1e-9 {
+                    next_frame += frame_every;
+                }
+            }
+            if let Some(dir) = &vtk_dir
+                && t + 1e-9 >= next_vtk
+            {
+                while next_vtk <= t + 1e-9 {
+                    next_vtk += args.vtk_every;
+                }
                 let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
                 vtk::write_snapshot(
                     &path,
@@ -369,6 +454,7 @@ fn run(args: RunArgs) -> Result<()> {
             Ok(())
         },
         |s| {
+            *last_sample.borrow_mut() = Some(s.clone());
             if let Some(c) = csv.as_mut() {
                 c.write(s)?;
             }
@@ -413,11 +499,24 @@ fn run(args: RunArgs) -> Result<()> {
     if let Some(dir) = &args.vtk {
         println!("wrote {vtk_index} VTK snapshots to {}", dir.display());
     }
+    if let (Some(fw), Some(dir)) = (&frames, &args.frames) {
+        println!("wrote {} PNG frames to {}", fw.written, dir.display());
+    }
     if let Some(p) = &args.plot {
         write_plot(p, &name, &columns, &record)?;
         println!("wrote plot {}", p.display());
     }
     Ok(())
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let bad =
+        || anyhow::anyhow!("--frame-size {s:?}: expected WIDTHxHEIGHT in pixels, e.g. 960x540");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    ))
 }
 
 fn parse_divisions(s: &str) -> Result<[u64; 3]> {
@@ -932,6 +1031,96 @@ fn synth(args: SynthArgs) -> Result<()> {
         "wrote {} samples of {name} to {}",
         m.time_s.len(),
         args.out.display()
+    );
+    Ok(())
+}
+
+fn sweep(args: SweepArgs) -> Result<()> {
+    use rheotouch::scene::IntegratorKind;
+    use rheotouch::sweep::{SweepBackend, SweepGrid, markdown, plot, write_csv};
+    let integrators = args
+        .integrator
+        .iter()
+        .map(|i| match i.as_str() {
+            "symplectic" => Ok(IntegratorKind::Symplectic),
+            "implicit" => Ok(IntegratorKind::Implicit),
+            other => anyhow::bail!("--integrator {other:?}: expected symplectic or implicit"),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let backends = args
+        .backend
+        .iter()
+        .map(|b| match b.as_str() {
+            "cpu" => Ok(SweepBackend::Cpu),
+            "gpu" => Ok(SweepBackend::Gpu),
+            other => anyhow::bail!("--backend {other:?}: expected cpu or gpu"),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if !(args.max_error > 0.0 && args.max_error.is_finite()) {
+        anyhow::bail!("--max-error must be a positive fraction (0.05 = 5 %)");
+    }
+    let scenes = if args.scenes.is_empty() {
+        vec![("default".to_string(), Scene::default_scene())]
+    } else {
+        args.scenes
+            .iter()
+            .map(|p| {
+                let name = p
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| p.display().to_string());
+                Ok((name, Scene::from_path(p)?))
+            })
+            .collect::<Result<Vec<_>>>()?
+    };
+    let gpu = if backends.contains(&SweepBackend::Gpu) {
+        match GpuContext::new() {
+            Ok(c) => {
+                eprintln!("GPU adapter: {}", c.describe());
+                Some(Arc::new(c))
+            }
+            Err(e) => {
+                eprintln!("notice: {e}; sweeping the CPU backend only");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let grid = SweepGrid {
+        refinements: args.refine.clone(),
+        steps_s: args.dt.clone(),
+        integrators,
+        voxels_m: args.voxel.clone(),
+        backends,
+        duration_s: args.duration,
+        reference_refine: args.reference_refine,
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create the folder {}", args.out.display()))?;
+    let rows = rheotouch::sweep::sweep(&scenes, &grid, gpu, |line| eprintln!("{line}"))?;
+    let machine = format!(
+        "{} CPU threads{}",
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        rows.iter()
+            .find(|r| r.backend.starts_with("gpu"))
+            .map(|r| format!(", {}", r.backend))
+            .unwrap_or_default()
+    );
+    let md = markdown(&rows, args.max_error, &machine);
+    let md_path = args.out.join("sweep.md");
+    std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    write_csv(&args.out.join("sweep.csv"), &rows)?;
+    plot(
+        &args.out.join("sweep.svg"),
+        &rows,
+        "rheotouch sweep: wall time per simulated second against force error",
+    )?;
+    print!("{md}");
+    eprintln!(
+        "wrote {}, sweep.csv and sweep.svg ({} runs)",
+        md_path.display(),
+        rows.len()
     );
     Ok(())
 }

@@ -163,6 +163,12 @@ pub trait Stepper: Send {
     /// Current node velocities, m/s. May block.
     fn velocities_m_s(&mut self) -> Vec<[f64; 3]>;
 
+    /// The GPU device and the node displacement buffer (vec4 per node, m) the stepper
+    /// writes, for a renderer on the same device to read directly; `None` for the CPU.
+    fn gpu_displacements(&self) -> Option<(std::sync::Arc<crate::gpu::GpuContext>, wgpu::Buffer)> {
+        None
+    }
+
     /// The forces at the current time, blocking until they are known.
     fn sample(&mut self) -> Result<Sample> {
         self.advance_sampled(0)?;

@@ -391,3 +391,50 @@ fn haptic_session_with_the_scripted_device_and_a_missing_libhd() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn sweep_writes_the_table_csv_and_plot_with_a_pareto_front() {
+    let d = tmp("sweep");
+    let scene = short_default(&d, 0.3);
+    let out_dir = d.join("out");
+    let out = bin()
+        .arg("sweep")
+        .arg(&scene)
+        .args(["--refine", "0.5,1", "--dt", "1e-4,1e-3", "--backend", "cpu"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let md = std::fs::read_to_string(out_dir.join("sweep.md")).unwrap();
+    // 2 lattices x 2 steps x 2 integrators on the CPU.
+    // The scene file is scene.toml: the header and every row start alike.
+    let lines = md.lines().filter(|l| l.starts_with("| scene |")).count();
+    assert_eq!(lines, 1 + 8, "{md}");
+    // Symplectic at 1 ms is over the default lattice's critical step: guarded, not run.
+    assert!(
+        md.contains("| symplectic | 1 |") && md.contains("unstable"),
+        "{md}"
+    );
+    // The finest symplectic run at the smallest step is the reference itself: error 0.
+    assert!(md.contains("0.00 (0.00)"), "{md}");
+    assert!(md.contains('*'), "no Pareto front: {md}");
+    assert!(md.contains("- cpu:"), "{md}");
+    let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 9);
+    assert!(csv.starts_with("scene,penalty,refinement"));
+    let svg = std::fs::read_to_string(out_dir.join("sweep.svg")).unwrap();
+    assert!(svg.contains("Pareto front") && svg.contains("<circle"));
+    // A step that does not divide the output interval is refused by name.
+    let out = bin()
+        .arg("sweep")
+        .arg(&scene)
+        .args(["--dt", "3e-4", "--backend", "cpu"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not divide"));
+}

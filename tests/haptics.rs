@@ -509,3 +509,98 @@ fn openhaptics_binding_against_a_fake_libhd() {
         .unwrap();
     assert_eq!(last_force, "force 0 0 0");
 }
+
+#[test]
+fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run() {
+    use rheotouch::haptics::MouseDevice;
+    let _g = serial();
+    let duration = 1.2;
+    let mut scene = common::default_scene_until(duration);
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        tool: Some("plate_left".into()),
+        max_lag: Some(2.0),
+        ..Default::default()
+    });
+    let specs = MouseDevice::specs_default();
+    let setup = HapticSetup::new(&scene, &specs).unwrap();
+    let path = Model::from_scene(&scene).unwrap().plates[0].track.clone();
+    let (device, handle) = MouseDevice::new(setup.map, DVec3::from_array(path.at(0.0)));
+    // Simulated input: a drag event every 16 ms (a 60 Hz display) moving the target along
+    // the plate's keyframed press, in jumps as a mouse does.
+    let stop = Arc::new(AtomicBool::new(false));
+    let input = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let t0 = std::time::Instant::now();
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let t = t0.elapsed().as_secs_f64();
+                let want = DVec3::from_array(path.at(t));
+                handle.move_scene(want - handle.scene_target());
+                std::thread::sleep(std::time::Duration::from_millis(16));
+            }
+            handle
+        })
+    };
+    let report = run_session(
+        &scene,
+        cpu(&scene),
+        Box::new(device),
+        &setup,
+        Some(duration),
+        Arc::new(AtomicBool::new(false)),
+        true,
+    )
+    .unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let handle = input.join().unwrap();
+    assert_eq!(report.stats.fault, None);
+    // The offline run of the same motion: the stylus positions the servo loop read, as the
+    // plate's keyframes.
+    let mut offline_scene = scene.clone();
+    let mut keys: Vec<[f64; 4]> = Vec::new();
+    for t in &report.ticks {
+        if keys.last().is_none_or(|k| t.time_s > k[0] + 1e-6) {
+            let p = t.scene_position_m;
+            keys.push([t.time_s, p[0], p[1], p[2]]);
+        }
+    }
+    offline_scene.tools[0].keyframes = keys;
+    offline_scene.validate().unwrap();
+    let mut offline = common::stepper(&offline_scene);
+    let (reference, _) = rheotouch::run::record_samples(&offline_scene, &mut offline).unwrap();
+    let by_step: std::collections::HashMap<u64, &Sample> =
+        reference.iter().map(|s| (s.step, s)).collect();
+    let peak = reference
+        .iter()
+        .map(|s| s.tool_force_n[0][0].abs())
+        .fold(0.0, f64::max);
+    let (mut worst, mut compared) = (0.0f64, 0);
+    for s in &report.physics {
+        if s.time_s < 0.01 {
+            continue;
+        }
+        if let Some(r) = by_step.get(&s.step) {
+            let d = (s.tool_force_n[0][0] - r.tool_force_n[0][0]).abs();
+            worst = worst.max(d);
+            compared += 1;
+        }
+    }
+    eprintln!("mouse vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N");
+    assert!(peak > 1.0, "the mouse never pressed: peak {peak} N");
+    assert!(compared > 500, "only {compared} samples compared");
+    // Tolerance: the session's plate moves with the follower's exact velocity (interpolated
+    // between readings), the offline one with the chord between readings; they differ by
+    // up to the follower's acceleration times a reading's 1 ms, about w^2 * (0.3 mm jump)
+    // * 1 ms = 3 mm/s after each mouse event, which the plate penalty's mu = 1 N*s/m on
+    // its 48 surface nodes turns into 0.15 N: 3 % of the peak bounds it.
+    assert!(worst < 3e-2 * peak, "worst {worst} N against peak {peak} N");
+    // The force it "sent" is there to be shown: the object pushing the plate back (-x),
+    // zero at the end of the session.
+    let max_sent = report
+        .ticks
+        .iter()
+        .map(|t| DVec3::from_array(t.force_n).length())
+        .fold(0.0, f64::max);
+    assert!(max_sent > 1.0, "{max_sent}");
+    assert_eq!(handle.scene_force_n(), DVec3::ZERO);
+}

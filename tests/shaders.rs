@@ -31,7 +31,9 @@ fn every_kernel_validates() {
     // Every file in shaders/ is one of the kernels (or a common file).
     let mut files: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders"))
         .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .map(|e| e.unwrap())
+        .filter(|e| e.file_type().unwrap().is_file())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     files.sort();
     let mut known: Vec<String> = ALL.iter().map(|k| format!("{}.wgsl", k.name)).collect();
@@ -78,4 +80,44 @@ fn a_broken_shader_is_reported_with_its_line() {
     };
     let err = shaders::validate(&broken).unwrap_err();
     assert!(err.contains("2:") || err.contains("main"), "{err}");
+}
+
+#[test]
+fn render_shaders_validate_and_their_frame_matches_the_host() {
+    use rheotouch::view::render::{FrameUniform, LINES_WGSL, SURFACE_WGSL};
+    let mut files: Vec<String> =
+        std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/render"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        ["lines.wgsl", "surface.wgsl"],
+        "a render shader is not validated"
+    );
+    for (name, src, entries) in [
+        ("surface", SURFACE_WGSL, &["vs_main", "fs_main"][..]),
+        ("lines", LINES_WGSL, &["vs_link", "vs_free", "fs_main"][..]),
+    ] {
+        let module = naga::front::wgsl::parse_str(src)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::empty(),
+        )
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        for e in entries {
+            assert!(
+                module.entry_points.iter().any(|p| p.name == *e),
+                "{name}: no {e}"
+            );
+        }
+        assert_eq!(
+            struct_span(&module, "Frame"),
+            Some(std::mem::size_of::<FrameUniform>() as u32),
+            "{name}"
+        );
+    }
 }

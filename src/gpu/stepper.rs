@@ -1446,6 +1446,10 @@ impl Stepper for GpuStepper {
             .collect()
     }
 
+    fn gpu_displacements(&self) -> Option<(Arc<GpuContext>, wgpu::Buffer)> {
+        Some((self.ctx.clone(), self.state.disp.raw().clone()))
+    }
+
     fn velocities_m_s(&mut self) -> Vec<[f64; 3]> {
         self.read_vec4(&self.state.vel)
     }

@@ -6,12 +6,14 @@
 //! ([`servo`]) against the physics on its own thread.
 
 pub mod device;
+pub mod mouse;
 pub mod openhaptics;
 pub mod scripted;
 pub mod servo;
 pub mod session;
 
 pub use device::{DeviceSpecs, DeviceState, HapticDevice};
+pub use mouse::{MouseDevice, MouseHandle};
 pub use openhaptics::OpenHapticsDevice;
 pub use scripted::ScriptedDevice;
 pub use servo::{DeviceMap, LoopStats, ServoSettings, TickRecord};

@@ -1,0 +1,77 @@
+// Render: the lattice's boundary faces, shaded. The vertex stage reads each node's
+// displacement straight from the simulation's buffer (the GPU stepper's `disp`, or the
+// renderer's copy of the CPU stepper's), the rest position from the node's grid index.
+// Normals are per face, from the deformed positions (screen-space derivatives).
+
+struct Frame {
+    // Clip from world (m).
+    view_proj: mat4x4<f32>,
+    // xyz: unit direction towards the light; w: ambient share.
+    light: vec4<f32>,
+    // xyz: lattice spacing (m); w: 1 to highlight penetration.
+    spacing: vec4<f32>,
+    // xyz: points per axis; w: planes in use.
+    points: vec4<u32>,
+    // x: contact spheres in use.
+    counts: vec4<u32>,
+    // Per plate or floor: xyz inward normal, w: -dot(normal, point) (m).
+    planes: array<vec4<f32>, 17>,
+    // Per distance or volume tool: xyz centre (m), w: bounding radius (m).
+    spheres: array<vec4<f32>, 16>,
+    // RGB of the object; a: unused.
+    colour: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> frame: Frame;
+// Displacement from rest (m) in xyz, per node (w: unused here).
+@group(0) @binding(1) var<storage, read> disp: array<vec4<f32>>;
+
+struct VsOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world: vec3<f32>,
+    @location(1) contact: f32,
+}
+
+fn rest_position(i: u32) -> vec3<f32> {
+    let px = frame.points.x;
+    let py = frame.points.y;
+    let g = vec3<u32>(i % px, (i / px) % py, i / (px * py));
+    return vec3<f32>(g) * frame.spacing.xyz;
+}
+
+// 1 where the node is inside a plate, the floor or a tool's bounding sphere.
+fn in_contact(p: vec3<f32>) -> f32 {
+    var c = 0.0;
+    for (var k = 0u; k < frame.points.w; k++) {
+        let pl = frame.planes[k];
+        if (dot(pl.xyz, p) + pl.w < 0.0) {
+            c = 1.0;
+        }
+    }
+    for (var k = 0u; k < frame.counts.x; k++) {
+        let s = frame.spheres[k];
+        if (distance(s.xyz, p) < s.w) {
+            c = 1.0;
+        }
+    }
+    return c * frame.spacing.w;
+}
+
+@vertex
+fn vs_main(@builtin(vertex_index) i: u32) -> VsOut {
+    let p = rest_position(i) + disp[i].xyz;
+    var out: VsOut;
+    out.clip = frame.view_proj * vec4<f32>(p, 1.0);
+    out.world = p;
+    out.contact = in_contact(p);
+    return out;
+}
+
+@fragment
+fn fs_main(v: VsOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    var n = normalize(cross(dpdx(v.world), dpdy(v.world)));
+    let l = frame.light.xyz;
+    let shade = frame.light.w + (1.0 - frame.light.w) * abs(dot(n, l));
+    let base = mix(frame.colour.rgb, vec3<f32>(0.9, 0.15, 0.1), clamp(v.contact, 0.0, 1.0));
+    return vec4<f32>(base * shade, 1.0);
+}

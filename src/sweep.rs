@@ -1,0 +1,670 @@
+//! Speed against error (`rheotouch sweep`): one or more scenes run over a grid of lattice
+//! refinements, integrator steps, integrators, voxel sizes and backends; each run's wall
+//! time per simulated second against its force error relative to a converged reference,
+//! as a table (Markdown and CSV) and a plot with the Pareto front marked.
+//!
+//! Refining a lattice must not change the material or the contact: per-link `k`, `c1`,
+//! `c2` are turned into moduli at the scene's own spacing (`E = beta k / h`, the same
+//! conversion the scene format documents), and the node-wise penalties of plates and the
+//! floor (N/m and N*s/m per node) are scaled with the area a surface node stands for
+//! (by the ratio of the surface node counts, about `1 / f^2` for a refinement `f`), so
+//! that their sum over the surface stays. Distance (N/m) and volume (N/m^3) penalties need no
+//! scaling. The reference is the finest lattice of the grid (times `reference_refine`),
+//! on the CPU (f64), symplectic, at the smallest step of the grid split into the substeps
+//! its stability estimate asks for, with the finest voxels: the most accurate run the grid
+//! describes. Errors are the largest (and RMS) difference of the tools' forces (the
+//! constraint reactions for a scene without tools) over the common sample times, relative
+//! to the reference's peak.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::cpu::CpuStepper;
+use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, GpuPipelines, GpuStepper};
+use crate::model::{Model, stability};
+use crate::scene::{IntegratorKind, MaterialSpec, PenaltyKind, Scene, Substeps};
+use crate::stepper::{Sample, Stepper};
+
+/// A backend a sweep runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SweepBackend {
+    /// The f64 CPU stepper.
+    Cpu,
+    /// The f32 GPU stepper.
+    Gpu,
+}
+
+/// The grid a sweep covers.
+#[derive(Debug, Clone)]
+pub struct SweepGrid {
+    /// Lattice refinements: each axis's divisions times this (1 = the scene's own).
+    pub refinements: Vec<f64>,
+    /// Integrator steps, s (each must divide the scene's output interval).
+    pub steps_s: Vec<f64>,
+    /// Integrators.
+    pub integrators: Vec<IntegratorKind>,
+    /// Voxel edges for the volume tools, m (empty: the scene's own).
+    pub voxels_m: Vec<f64>,
+    /// Backends.
+    pub backends: Vec<SweepBackend>,
+    /// Simulated time per run, s (default: the scene's duration).
+    pub duration_s: Option<f64>,
+    /// The reference's refinement over the grid's finest (1 = the finest grid lattice).
+    pub reference_refine: f64,
+}
+
+/// One run of a sweep.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SweepRow {
+    /// Scene name (file stem) and its tools' penalties.
+    pub scene: String,
+    /// The tools' penalty methods, `+`-joined (`-` without tools).
+    pub penalty: String,
+    /// Lattice refinement over the scene's own.
+    pub refinement: f64,
+    /// Intervals per axis.
+    pub divisions: [u64; 3],
+    /// Lattice points.
+    pub nodes: usize,
+    /// `symplectic` or `implicit`.
+    pub integrator: String,
+    /// The scene's step `dt`, s.
+    pub dt_s: f64,
+    /// Substeps per `dt` (1 unless the reference needed more).
+    pub substeps: u64,
+    /// Voxel edge of the volume tools, m (`None` without them).
+    pub voxel_m: Option<f64>,
+    /// `cpu` or `gpu (adapter)`.
+    pub backend: String,
+    /// `ok`, `unstable` (over the critical step: not run), `diverged`, or an error.
+    pub status: String,
+    /// Wall time per simulated second, s (< 1 is faster than real time).
+    pub wall_per_sim_s: Option<f64>,
+    /// Largest force error over the run, relative to the reference's peak.
+    pub max_error: Option<f64>,
+    /// RMS force error, relative to the reference's peak.
+    pub rms_error: Option<f64>,
+    /// Mean conjugate-gradient iterations per step (CPU implicit runs).
+    pub cg_iterations: Option<f64>,
+    /// On the Pareto front of (wall time, largest error) over every row.
+    pub pareto: bool,
+}
+
+impl SweepRow {
+    /// Whether the run keeps 1 kHz force updates in real time under `max_error`: the step
+    /// at most 1 ms, faster than real time, and the error under the bound.
+    pub fn meets(&self, max_error: f64) -> bool {
+        self.dt_s <= 1e-3 + 1e-12
+            && self.wall_per_sim_s.is_some_and(|w| w <= 1.0)
+            && self.max_error.is_some_and(|e| e < max_error)
+    }
+}
+
+/// The scene refined `f` times per axis with the material and the penalties kept (see the
+/// module documentation). Needs a 3D lattice for per-link parameters.
+pub fn refine(scene: &Scene, f: f64) -> Result<Scene> {
+    if !(f > 0.0 && f.is_finite()) {
+        return Err(Error::invalid(
+            "sweep refinement",
+            format!("{f} must be positive"),
+        ));
+    }
+    let mut s = scene.clone();
+    let o = &scene.object;
+    s.object.divisions = o.divisions.map(|d| {
+        if d == 0 {
+            0
+        } else {
+            ((d as f64 * f).round() as u64).max(1)
+        }
+    });
+    let m = &scene.material;
+    if let (Some(k), Some(c1), Some(c2)) = (m.k, m.c1, m.c2) {
+        if o.divisions.contains(&0) {
+            return Err(Error::invalid(
+                "material",
+                "refining a flat or line lattice with per-link k, c1, c2 would change the \
+                 material; give the scene a 3D lattice",
+            ));
+        }
+        let h = Model::from_scene(scene)?.lattice.mean_spacing_m();
+        let beta = crate::model::neighbourhood_factor(o.neighbours);
+        s.material = MaterialSpec {
+            young: Some(beta * k / h),
+            eta1: Some(beta * c1 / h),
+            eta2: Some(beta * c2 / h),
+            ..Default::default()
+        };
+    }
+    // The node-wise penalties act per surface node: keep their sum over the surface.
+    let surface = |sc: &Scene| -> f64 {
+        let (n, _, _) = crate::model::lattice::counts(sc.object.divisions, sc.object.neighbours);
+        let inner: u64 = sc
+            .object
+            .divisions
+            .iter()
+            .map(|&d| d.saturating_sub(1))
+            .product();
+        (n - inner) as f64
+    };
+    let area = surface(scene) / surface(&s);
+    for t in &mut s.tools {
+        if t.penalty == PenaltyKind::Nodes {
+            t.lambda *= area;
+            t.mu *= area;
+        }
+    }
+    if let Some(fl) = &mut s.floor {
+        fl.lambda *= area;
+        fl.mu *= area;
+    }
+    s.validate()?;
+    Ok(s)
+}
+
+/// The tools' penalties of a scene, `+`-joined.
+fn penalties(scene: &Scene) -> String {
+    if scene.tools.is_empty() {
+        return "-".into();
+    }
+    scene
+        .tools
+        .iter()
+        .map(|t| match t.penalty {
+            PenaltyKind::Nodes => "nodes",
+            PenaltyKind::Distance => "distance",
+            PenaltyKind::Volume => "volume",
+        })
+        .collect::<Vec<_>>()
+        .join("+")
+}
+
+fn has_volume(scene: &Scene) -> bool {
+    scene.tools.iter().any(|t| t.penalty == PenaltyKind::Volume)
+}
+
+/// A run's force record: per sample time (us) the force vectors compared.
+type Record = Vec<(i64, Vec<[f64; 3]>)>;
+
+fn record_of(samples: &[Sample], tools: bool) -> Record {
+    samples
+        .iter()
+        .map(|s| {
+            (
+                (s.time_s * 1e6).round() as i64,
+                if tools {
+                    s.tool_force_n.clone()
+                } else {
+                    s.constraint_force_n.clone()
+                },
+            )
+        })
+        .collect()
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Largest and RMS difference of `a` from `reference` (N), and the reference's peak (N).
+fn errors(a: &Record, reference: &Record) -> (f64, f64, f64) {
+    let r: std::collections::HashMap<i64, &Vec<[f64; 3]>> =
+        reference.iter().map(|(t, f)| (*t, f)).collect();
+    let peak = reference
+        .iter()
+        .flat_map(|(_, f)| f.iter().map(|v| norm(*v)))
+        .fold(0.0, f64::max);
+    let (mut max, mut sum, mut n) = (0.0f64, 0.0, 0usize);
+    for (t, f) in a {
+        if let Some(g) = r.get(t) {
+            for (x, y) in f.iter().zip(g.iter()) {
+                let d = norm([x[0] - y[0], x[1] - y[1], x[2] - y[2]]);
+                max = max.max(d);
+                sum += d * d;
+                n += 1;
+            }
+        }
+    }
+    (max, (sum / n.max(1) as f64).sqrt(), peak)
+}
+
+/// Runs every point of `grid` on every scene. `progress` gets one line per run.
+pub fn sweep(
+    scenes: &[(String, Scene)],
+    grid: &SweepGrid,
+    gpu: Option<Arc<GpuContext>>,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<SweepRow>> {
+    let check = |ok: bool, what: &str| -> Result<()> {
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::invalid("sweep", what.to_string()))
+        }
+    };
+    check(!grid.refinements.is_empty(), "no lattice refinements given")?;
+    check(!grid.steps_s.is_empty(), "no time steps given")?;
+    check(!grid.integrators.is_empty(), "no integrators given")?;
+    check(!grid.backends.is_empty(), "no backends given")?;
+    check(
+        grid.reference_refine >= 1.0 && grid.reference_refine.is_finite(),
+        "the reference refinement must be at least 1",
+    )?;
+    for &dt in &grid.steps_s {
+        check(dt > 0.0 && dt.is_finite(), "time steps must be positive")?;
+    }
+    if let Some(d) = grid.duration_s {
+        check(d > 0.0 && d.is_finite(), "the duration must be positive")?;
+    }
+    let pipelines = match &gpu {
+        Some(ctx) if grid.backends.contains(&SweepBackend::Gpu) => {
+            Some(Arc::new(GpuPipelines::new(ctx)?))
+        }
+        _ => None,
+    };
+    let finest = grid.refinements.iter().copied().fold(0.0, f64::max);
+    let smallest_dt = grid.steps_s.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut rows = Vec::new();
+    for (name, base) in scenes {
+        let mut base = base.clone();
+        if let Some(d) = grid.duration_s {
+            base.simulation.duration = d;
+        }
+        let every = base.output.every.unwrap_or(base.simulation.dt);
+        base.output.every = Some(every);
+        for &dt in &grid.steps_s {
+            let ratio = every / dt;
+            if (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0) || ratio < 1.0 - 1e-9 {
+                return Err(Error::invalid(
+                    "sweep --dt",
+                    format!(
+                        "{dt} s does not divide the output interval {every} s of {name} \
+                         (every run is sampled at the same times)"
+                    ),
+                ));
+            }
+        }
+        let vol = has_volume(&base);
+        let voxels: Vec<Option<f64>> = if vol && !grid.voxels_m.is_empty() {
+            grid.voxels_m.iter().map(|&v| Some(v)).collect()
+        } else {
+            vec![None]
+        };
+        let with_voxel = |s: &mut Scene, v: Option<f64>| {
+            if let Some(v) = v {
+                for t in &mut s.tools {
+                    if t.penalty == PenaltyKind::Volume {
+                        t.voxel = Some(v);
+                    }
+                }
+            }
+        };
+        // The reference.
+        let mut reference = refine(&base, finest * grid.reference_refine)?;
+        reference.simulation.dt = smallest_dt;
+        reference.simulation.integrator = IntegratorKind::Symplectic;
+        reference.simulation.substeps = Substeps::Auto(crate::scene::AutoWord::Auto);
+        let finest_voxel = voxels
+            .iter()
+            .flatten()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        with_voxel(
+            &mut reference,
+            finest_voxel.is_finite().then_some(finest_voxel),
+        );
+        reference.validate()?;
+        reference.resolve_substeps()?;
+        progress(&format!(
+            "{name}: reference {:?} divisions, dt {:e} s x {} substeps, CPU f64",
+            reference.object.divisions,
+            reference.simulation.dt,
+            reference.simulation.substeps.count()
+        ));
+        let tools = !base.tools.is_empty();
+        let mut st = CpuStepper::new(Model::from_scene(&reference)?);
+        let (samples, _) = crate::run::record_samples(&reference, &mut st)?;
+        let fref = record_of(&samples, tools);
+
+        for &f in &grid.refinements {
+            for &voxel in &voxels {
+                for &integrator in &grid.integrators {
+                    for &dt in &grid.steps_s {
+                        let mut s = refine(&base, f)?;
+                        s.simulation.dt = dt;
+                        s.simulation.substeps = Substeps::Count(1);
+                        s.simulation.substeps_auto = false;
+                        s.simulation.integrator = integrator;
+                        with_voxel(&mut s, voxel);
+                        s.validate()?;
+                        let model = Model::from_scene(&s)?;
+                        for &backend in &grid.backends {
+                            let mut row = SweepRow {
+                                scene: name.clone(),
+                                penalty: penalties(&s),
+                                refinement: f,
+                                divisions: s.object.divisions,
+                                nodes: model.lattice.node_count(),
+                                integrator: integrator.name().into(),
+                                dt_s: dt,
+                                substeps: 1,
+                                voxel_m: voxel.or_else(|| {
+                                    s.tools.iter().find_map(|t| t.voxel).filter(|_| vol)
+                                }),
+                                backend: "cpu".into(),
+                                status: "ok".into(),
+                                wall_per_sim_s: None,
+                                max_error: None,
+                                rms_error: None,
+                                cg_iterations: None,
+                                pareto: false,
+                            };
+                            if backend == SweepBackend::Gpu {
+                                match &gpu {
+                                    Some(ctx) => row.backend = format!("gpu ({})", ctx.info.name),
+                                    None => continue,
+                                }
+                            }
+                            if stability::guard(&model, dt).is_some() {
+                                row.status = "unstable".into();
+                            } else {
+                                let timed = |st: &mut dyn Stepper| {
+                                    let t0 = Instant::now();
+                                    let r = crate::run::record_samples(&s, st);
+                                    (r, t0.elapsed().as_secs_f64())
+                                };
+                                let (outcome, wall) = match backend {
+                                    SweepBackend::Cpu => {
+                                        let mut c = CpuStepper::new(model.clone());
+                                        let out = timed(&mut c);
+                                        row.cg_iterations = c.solve_stats().map(|st| {
+                                            st.total_iterations as f64
+                                                / (c.step_count().max(1)) as f64
+                                        });
+                                        out
+                                    }
+                                    SweepBackend::Gpu => {
+                                        let (Some(ctx), Some(p)) = (&gpu, &pipelines) else {
+                                            continue;
+                                        };
+                                        match GpuStepper::with_pipelines(
+                                            ctx.clone(),
+                                            p.clone(),
+                                            model.clone(),
+                                            None,
+                                        ) {
+                                            Ok(mut g) => timed(&mut g),
+                                            Err(e) => (Err(e), 0.0),
+                                        }
+                                    }
+                                };
+                                match outcome {
+                                    Ok((samples, _)) => {
+                                        row.wall_per_sim_s = Some(wall / s.simulation.duration);
+                                        let (max, rms, peak) =
+                                            errors(&record_of(&samples, tools), &fref);
+                                        let p = peak.max(1e-300);
+                                        row.max_error = Some(max / p);
+                                        row.rms_error = Some(rms / p);
+                                    }
+                                    Err(Error::Diverged { .. }) => row.status = "diverged".into(),
+                                    Err(e) => row.status = e.to_string(),
+                                }
+                            }
+                            progress(&format!(
+                                "{name} x{f} {:?} {} dt {dt:e} {}: {}{}",
+                                row.divisions,
+                                row.integrator,
+                                row.backend,
+                                row.status,
+                                match (row.wall_per_sim_s, row.max_error) {
+                                    (Some(w), Some(e)) =>
+                                        format!(", {w:.3} s per s, error {:.2} %", 100.0 * e),
+                                    _ => String::new(),
+                                }
+                            ));
+                            rows.push(row);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    mark_pareto(&mut rows);
+    Ok(rows)
+}
+
+/// Marks the rows no other row beats in both wall time and largest error.
+pub fn mark_pareto(rows: &mut [SweepRow]) {
+    let pts: Vec<Option<(f64, f64)>> = rows
+        .iter()
+        .map(|r| r.wall_per_sim_s.zip(r.max_error))
+        .collect();
+    for i in 0..rows.len() {
+        let Some((w, e)) = pts[i] else { continue };
+        rows[i].pareto = !pts.iter().enumerate().any(|(j, q)| {
+            j != i && q.is_some_and(|(w2, e2)| w2 <= w && e2 <= e && (w2 < w || e2 < e))
+        });
+    }
+}
+
+fn opt(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
+    v.map(f).unwrap_or_else(|| "-".into())
+}
+
+/// The Markdown table of `rows`, with the summary lines: per backend, the settings that
+/// keep 1 kHz real time under `max_error`, and the finest lattice that does.
+pub fn markdown(rows: &[SweepRow], max_error: f64, machine: &str) -> String {
+    let mut s = String::new();
+    s.push_str(&format!("Sweep on {machine}. Error: largest force difference from the reference over the run, relative to its peak (RMS in brackets). `*`: on the Pareto front. `RT`: 1 kHz force updates (dt <= 1 ms) in real time with error under {:.0} %.\n\n", 100.0 * max_error));
+    s.push_str("| scene | penalty | divisions | nodes | integrator | dt (ms) | voxel (mm) | backend | s per sim s | error % (RMS) | CG it/step | status | |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            r.scene,
+            r.penalty,
+            r.divisions[0],
+            r.divisions[1],
+            r.divisions[2],
+            r.nodes,
+            r.integrator,
+            r.dt_s * 1e3,
+            opt(r.voxel_m, |v| format!("{}", v * 1e3)),
+            r.backend,
+            opt(r.wall_per_sim_s, |w| format!("{w:.3}")),
+            match (r.max_error, r.rms_error) {
+                (Some(m), Some(q)) => format!("{:.2} ({:.2})", 100.0 * m, 100.0 * q),
+                _ => "-".into(),
+            },
+            opt(r.cg_iterations, |c| format!("{c:.1}")),
+            r.status,
+            if r.pareto { "*" } else { "" },
+            if r.meets(max_error) { " RT" } else { "" },
+        ));
+    }
+    s.push('\n');
+    let mut backends: Vec<&str> = rows.iter().map(|r| r.backend.as_str()).collect();
+    backends.dedup();
+    backends.sort();
+    backends.dedup();
+    for b in backends {
+        let ok: Vec<&SweepRow> = rows
+            .iter()
+            .filter(|r| r.backend == b && r.meets(max_error))
+            .collect();
+        match ok.iter().max_by_key(|r| r.nodes) {
+            Some(best) => {
+                let fastest = ok
+                    .iter()
+                    .filter(|r| r.nodes == best.nodes)
+                    .min_by(|a, c| a.wall_per_sim_s.partial_cmp(&c.wall_per_sim_s).unwrap())
+                    .unwrap();
+                s.push_str(&format!(
+                    "- {b}: {} of {} runs keep 1 kHz real time under {:.0} % error; the finest lattice that does is {}x{}x{} ({} nodes), {} at dt = {} ms: {:.3} s per simulated second, {:.2} % error.\n",
+                    ok.len(),
+                    rows.iter().filter(|r| r.backend == b).count(),
+                    100.0 * max_error,
+                    best.divisions[0],
+                    best.divisions[1],
+                    best.divisions[2],
+                    best.nodes,
+                    fastest.integrator,
+                    fastest.dt_s * 1e3,
+                    fastest.wall_per_sim_s.unwrap(),
+                    100.0 * fastest.max_error.unwrap()
+                ));
+            }
+            None => s.push_str(&format!(
+                "- {b}: no run keeps 1 kHz real time under {:.0} % error.\n",
+                100.0 * max_error
+            )),
+        }
+    }
+    s
+}
+
+/// Writes `rows` as CSV.
+pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
+    let err = |m: String| Error::Output {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let mut w = csv::Writer::from_path(path).map_err(|e| err(e.to_string()))?;
+    w.write_record([
+        "scene",
+        "penalty",
+        "refinement",
+        "nx",
+        "ny",
+        "nz",
+        "nodes",
+        "integrator",
+        "dt_s",
+        "voxel_m",
+        "backend",
+        "status",
+        "wall_per_sim_s",
+        "max_error",
+        "rms_error",
+        "cg_iterations",
+        "pareto",
+    ])
+    .map_err(|e| err(e.to_string()))?;
+    let o = |v: Option<f64>| v.map(|x| format!("{x:e}")).unwrap_or_default();
+    for r in rows {
+        w.write_record([
+            r.scene.clone(),
+            r.penalty.clone(),
+            r.refinement.to_string(),
+            r.divisions[0].to_string(),
+            r.divisions[1].to_string(),
+            r.divisions[2].to_string(),
+            r.nodes.to_string(),
+            r.integrator.clone(),
+            format!("{:e}", r.dt_s),
+            o(r.voxel_m),
+            r.backend.clone(),
+            r.status.clone(),
+            o(r.wall_per_sim_s),
+            o(r.max_error),
+            o(r.rms_error),
+            o(r.cg_iterations),
+            r.pareto.to_string(),
+        ])
+        .map_err(|e| err(e.to_string()))?;
+    }
+    w.flush().map_err(|e| err(e.to_string()))
+}
+
+/// Draws wall time per simulated second against the largest error (log-log), one colour
+/// per backend and integrator, the Pareto front as a line, into an SVG file.
+pub fn plot(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
+    use plotters::prelude::*;
+    let err = |m: String| Error::Output {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let pts: Vec<(&SweepRow, f64, f64)> = rows
+        .iter()
+        .filter_map(|r| {
+            let (w, e) = r.wall_per_sim_s.zip(r.max_error)?;
+            Some((r, w.max(1e-6), (100.0 * e).max(1e-4)))
+        })
+        .collect();
+    let (mut w0, mut w1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(_, w, e) in &pts {
+        w0 = w0.min(w);
+        w1 = w1.max(w);
+        e0 = e0.min(e);
+        e1 = e1.max(e);
+    }
+    if pts.is_empty() {
+        (w0, w1, e0, e1) = (1e-3, 1.0, 1e-2, 100.0);
+    }
+    let root = SVGBackend::new(path, (960, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(
+            (e0 / 2.0..e1 * 2.0).log_scale(),
+            (w0 / 2.0..w1 * 2.0).log_scale(),
+        )
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("largest force error, % of the reference peak")
+        .y_desc("wall time per simulated second, s")
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    let mut groups: Vec<String> = pts
+        .iter()
+        .map(|(r, _, _)| format!("{} {}", r.backend, r.integrator))
+        .collect();
+    groups.sort();
+    groups.dedup();
+    for (gi, g) in groups.iter().enumerate() {
+        let colour = Palette99::pick(gi).to_rgba();
+        let series: Vec<(f64, f64)> = pts
+            .iter()
+            .filter(|(r, _, _)| &format!("{} {}", r.backend, r.integrator) == g)
+            .map(|&(_, w, e)| (e, w))
+            .collect();
+        chart
+            .draw_series(series.iter().map(|&p| Circle::new(p, 5, colour.filled())))
+            .map_err(|e| err(e.to_string()))?
+            .label(g.clone())
+            .legend(move |(x, y)| Circle::new((x, y), 5, colour.filled()));
+    }
+    let mut front: Vec<(f64, f64)> = pts
+        .iter()
+        .filter(|(r, _, _)| r.pareto)
+        .map(|&(_, w, e)| (e, w))
+        .collect();
+    front.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
+    chart
+        .draw_series(LineSeries::new(front.clone(), BLACK.stroke_width(2)))
+        .map_err(|e| err(e.to_string()))?
+        .label("Pareto front")
+        .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], BLACK.stroke_width(2)));
+    chart
+        .draw_series(
+            front
+                .iter()
+                .map(|&p| Circle::new(p, 8, BLACK.stroke_width(1))),
+        )
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}

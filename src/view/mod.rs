@@ -1,0 +1,141 @@
+//! Seeing the object: the renderer ([`render`]), the orbit camera ([`camera`]), headless
+//! PNG frames ([`FrameWriter`], `rheotouch run --frames`) and the interactive viewer
+//! (`rheotouch view`, in the binary).
+
+pub mod camera;
+pub mod render;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+use crate::gpu::GpuContext;
+use crate::model::Model;
+use crate::stepper::{Sample, Stepper};
+use camera::Camera;
+use render::{Displacements, DrawOptions, Offscreen, Renderer, SceneView, overlay_at};
+
+/// Default arrow length per newton, m/N.
+pub const ARROW_M_PER_N: f64 = 0.005;
+
+/// Renders frames of a run offscreen and writes them as numbered PNG files.
+pub struct FrameWriter {
+    ctx: Arc<GpuContext>,
+    renderer: Renderer,
+    view: SceneView,
+    offscreen: Offscreen,
+    /// The camera (framing the object by default).
+    pub camera: Camera,
+    /// Drawing options.
+    pub options: DrawOptions,
+    dir: PathBuf,
+    /// Files written so far.
+    pub written: u32,
+    rest_m: Vec<[f64; 3]>,
+    uploads: bool,
+}
+
+impl std::fmt::Debug for FrameWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "FrameWriter({}, {} frames)",
+            self.dir.display(),
+            self.written
+        )
+    }
+}
+
+impl FrameWriter {
+    /// Frames of `stepper`'s lattice, `width` x `height` pixels, into `dir` (created if
+    /// missing). With the GPU backend the renderer reads the simulation's displacement
+    /// buffer on its device; otherwise it renders on an adapter of its own (lavapipe
+    /// will do) and uploads positions per frame.
+    pub fn new(stepper: &dyn Stepper, dir: &Path, width: u32, height: u32) -> Result<FrameWriter> {
+        let model = stepper.model();
+        let (ctx, disp) = match stepper.gpu_displacements() {
+            Some((ctx, buf)) => (ctx, Displacements::Simulation(buf)),
+            None => (
+                Arc::new(GpuContext::new().map_err(|e| {
+                    Error::NoAdapter(format!(
+                        "rendering frames needs a GPU adapter, even for the CPU backend \
+                         (Mesa's lavapipe will do: apt-get install mesa-vulkan-drivers): {e}"
+                    ))
+                })?),
+                Displacements::Upload,
+            ),
+        };
+        let uploads = matches!(disp, Displacements::Upload);
+        std::fs::create_dir_all(dir).map_err(|e| Error::Output {
+            path: dir.display().to_string(),
+            message: format!("cannot create the frames folder: {e}"),
+        })?;
+        let renderer = Renderer::new(&ctx.device, render::OFFSCREEN_FORMAT);
+        let view = SceneView::new(&renderer, &ctx.device, model, disp)?;
+        let offscreen = Offscreen::new(&ctx.device, width, height)?;
+        ctx.take_error()?;
+        Ok(FrameWriter {
+            camera: Camera::framing(render::box_size_m(model)),
+            options: DrawOptions::default(),
+            rest_m: model.lattice.rest_m.clone(),
+            ctx,
+            renderer,
+            view,
+            offscreen,
+            dir: dir.to_path_buf(),
+            written: 0,
+            uploads,
+        })
+    }
+
+    /// Renders the stepper's current state (with the tool forces of `sample`, if any)
+    /// and returns the RGBA rows.
+    pub fn render(
+        &mut self,
+        stepper: &mut dyn Stepper,
+        sample: Option<&Sample>,
+    ) -> Result<Vec<u8>> {
+        if self.uploads {
+            let pos = stepper.positions_m();
+            let disp: Vec<[f64; 3]> = pos
+                .iter()
+                .zip(&self.rest_m)
+                .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
+                .collect();
+            self.view.upload_displacements(&self.ctx.queue, &disp)?;
+        }
+        let model: &Model = stepper.model();
+        let overlay = overlay_at(model, stepper.time_s(), sample, &[], ARROW_M_PER_N);
+        self.view.update(
+            &self.ctx.queue,
+            &self.camera,
+            self.offscreen.aspect(),
+            &overlay,
+            self.options,
+        );
+        let rgba = self.offscreen.render(
+            &self.ctx.device,
+            &self.ctx.queue,
+            &self.renderer,
+            &self.view,
+            self.options,
+        )?;
+        self.ctx.take_error()?;
+        Ok(rgba)
+    }
+
+    /// Renders and writes the next numbered frame (`frame_00000.png`, ...); returns its
+    /// path.
+    pub fn write(&mut self, stepper: &mut dyn Stepper, sample: Option<&Sample>) -> Result<PathBuf> {
+        let rgba = self.render(stepper, sample)?;
+        let path = self.dir.join(format!("frame_{:05}.png", self.written));
+        render::write_png(&path, self.offscreen.width, self.offscreen.height, &rgba)?;
+        self.written += 1;
+        Ok(path)
+    }
+
+    /// Frame size, pixels.
+    pub fn size(&self) -> (u32, u32) {
+        (self.offscreen.width, self.offscreen.height)
+    }
+}
