@@ -9,6 +9,8 @@ command -v cc >/dev/null 2>&1 || need_apt+=(gcc)
 # Lavapipe, Mesa's software Vulkan driver: the GPU tests run on it where no GPU exists
 # (and fail, not skip, in CI when no adapter is found).
 ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || need_apt+=(mesa-vulkan-drivers)
+# Xvfb: the viewer's smoke test opens a real window on a virtual X server.
+command -v Xvfb >/dev/null 2>&1 || need_apt+=(xvfb)
 if [ ${#need_apt[@]} -gt 0 ]; then
   SUDO=""
   [ "$(id -u)" -eq 0 ] || SUDO="sudo"

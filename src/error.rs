@@ -61,6 +61,10 @@ pub enum Error {
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),
 
+    /// No display to open a window on.
+    #[error("view: {0}")]
+    NoDisplay(String),
+
     /// The lattice does not fit the GPU adapter's limits.
     #[error(
         "lattice too large for the GPU adapter {adapter}: {what}. The largest lattice that \

@@ -29,4 +29,4 @@ pub use cpu::CpuStepper;
 pub use error::{Error, Result};
 pub use model::Model;
 pub use scene::Scene;
-pub use stepper::{Sample, Stepper, ToolState};
+pub use stepper::{LiveParams, Sample, Stepper, ToolState};

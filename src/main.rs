@@ -33,6 +33,8 @@ enum Command {
     Bench(BenchArgs),
     /// Run a scene on both backends and compare positions and forces against tolerances.
     Check(CheckArgs),
+    /// Watch the object deform live and drive a tool with the mouse (or a haptic device).
+    View(ViewArgs),
     /// Speed against error: run scenes over lattice refinements, steps, integrators, voxel
     /// sizes and backends; write a Markdown and CSV table and a plot with the Pareto front.
     Sweep(SweepArgs),
@@ -182,6 +184,51 @@ enum BenchBackend {
     Both,
     Cpu,
     Gpu,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ViewDeviceArg {
+    /// Drag the tool with the mouse; the force is shown, not felt.
+    Mouse,
+    /// Replays the driven tool's keyframes in real time.
+    Scripted,
+    /// A PHANToM / Geomagic Touch through OpenHaptics (libHD.so, loaded at run time).
+    Openhaptics,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ViewBackend {
+    /// The CPU stepper (f64); positions uploaded once per frame.
+    Cpu,
+    /// The GPU stepper on the window's adapter; the vertex stage reads its buffer.
+    Gpu,
+}
+
+#[derive(Args, Debug)]
+struct ViewArgs {
+    /// Scene file. Default: the paper's experiment (the device drives plate_left).
+    scene: Option<PathBuf>,
+    /// The device driving the scene's `[haptic]` tool.
+    #[arg(long, value_enum, default_value_t = ViewDeviceArg::Mouse)]
+    device: ViewDeviceArg,
+    /// Physics backend.
+    #[arg(long, value_enum, default_value_t = ViewBackend::Cpu)]
+    backend: ViewBackend,
+    /// OpenHaptics: path of libHD (default: RHEOTOUCH_LIBHD or libHD.so).
+    #[arg(long)]
+    libhd: Option<PathBuf>,
+    /// Close the window after this many frames (smoke tests, frame-rate measurements).
+    #[arg(long, value_name = "N")]
+    frames_limit: Option<u64>,
+    /// Where the overlay's CSV button writes the force record.
+    #[arg(long, default_value = "view_forces.csv")]
+    csv: PathBuf,
+    /// Window size in logical pixels, WxH.
+    #[arg(long, default_value = "1280x800")]
+    size: String,
+    /// Write the frame rate and loop rates as JSON here when the window closes.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -347,6 +394,7 @@ fn main() -> ExitCode {
         Some(Command::Bench(args)) => bench(args),
         Some(Command::Check(args)) => check(args),
         Some(Command::Sweep(args)) => sweep(args),
+        Some(Command::View(args)) => view(args),
         Some(Command::Identify(args)) => identify(args),
         Some(Command::Synth(args)) => synth(args),
         Some(Command::Haptic(args)) => haptic(args),
@@ -1032,6 +1080,45 @@ fn synth(args: SynthArgs) -> Result<()> {
         m.time_s.len(),
         args.out.display()
     );
+    Ok(())
+}
+
+fn view(args: ViewArgs) -> Result<()> {
+    use rheotouch::view::window::{ViewerDevice, ViewerOptions, run_viewer};
+    let (scene, _) = load_scene(&args.scene)?;
+    let size = parse_size(&args.size)?;
+    let device = match args.device {
+        ViewDeviceArg::Mouse => ViewerDevice::Mouse,
+        ViewDeviceArg::Scripted => ViewerDevice::Scripted,
+        ViewDeviceArg::Openhaptics => ViewerDevice::OpenHaptics(args.libhd.clone()),
+    };
+    let report = run_viewer(ViewerOptions {
+        scene,
+        device,
+        gpu_physics: args.backend == ViewBackend::Gpu,
+        frames_limit: args.frames_limit,
+        csv_path: args.csv.clone(),
+        size,
+    })?;
+    println!(
+        "view: {} frames in {:.1} s ({:.1} fps) on {}; physics {} at {:.0} samples/s, servo {:.0} Hz{}",
+        report.frames,
+        report.wall_s,
+        report.fps,
+        report.adapter,
+        report.backend,
+        report.physics_hz,
+        report.servo_hz,
+        report
+            .fault
+            .as_ref()
+            .map(|f| format!("; stopped: {f}"))
+            .unwrap_or_default()
+    );
+    if let Some(p) = &args.stats {
+        std::fs::write(p, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
     Ok(())
 }
 

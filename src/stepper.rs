@@ -163,6 +163,11 @@ pub trait Stepper: Send {
     /// Current node velocities, m/s. May block.
     fn velocities_m_s(&mut self) -> Vec<[f64; 3]>;
 
+    /// Changes the link parameters and the penalty of one tool while running (the
+    /// viewer's live fields). Values are checked first: finite, non-negative,
+    /// `c1 + c2 > 0`.
+    fn set_live_parameters(&mut self, p: &LiveParams) -> crate::Result<()>;
+
     /// The GPU device and the node displacement buffer (vec4 per node, m) the stepper
     /// writes, for a renderer on the same device to read directly; `None` for the CPU.
     fn gpu_displacements(&self) -> Option<(std::sync::Arc<crate::gpu::GpuContext>, wgpu::Buffer)> {
@@ -176,5 +181,76 @@ pub trait Stepper: Send {
         self.poll_samples()
             .pop()
             .ok_or_else(|| Error::Gpu("a queued sample did not come back".into()))
+    }
+}
+
+/// Parameters a running simulation may change (see [`Stepper::set_live_parameters`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveParams {
+    /// The links' three-element parameters (N/m, N*s/m).
+    pub link: crate::model::LinkParams,
+    /// The scene tool whose penalty changes.
+    pub tool: usize,
+    /// Its penalty stiffness (N/m per node for plates, N/m distance, N/m^3 volume).
+    pub lambda: f64,
+    /// Its penalty damping, N*s/m.
+    pub mu: f64,
+}
+
+impl LiveParams {
+    /// The current values of `model` for `tool`.
+    pub fn of(model: &crate::Model, tool: usize) -> LiveParams {
+        let (lambda, mu) = match model.tool_slots.get(tool) {
+            Some(crate::model::ToolSlot::Plate(i)) => {
+                (model.plates[*i].lambda, model.plates[*i].mu)
+            }
+            Some(crate::model::ToolSlot::Contact(i)) => {
+                (model.contact_tools[*i].lambda, model.contact_tools[*i].mu)
+            }
+            None => (0.0, 0.0),
+        };
+        LiveParams {
+            link: model.params,
+            tool,
+            lambda,
+            mu,
+        }
+    }
+
+    /// Checks the values and applies them to `model` (coefficients recomputed for its
+    /// step).
+    pub fn apply(&self, model: &mut crate::Model) -> crate::Result<()> {
+        let l = self.link;
+        for (name, v) in [
+            ("k", l.k),
+            ("c1", l.c1),
+            ("c2", l.c2),
+            ("lambda", self.lambda),
+            ("mu", self.mu),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(crate::Error::invalid(
+                    name,
+                    format!("{v} must be finite and >= 0"),
+                ));
+            }
+        }
+        if l.c1 + l.c2 <= 0.0 {
+            return Err(crate::Error::invalid("c1 + c2", "must be positive"));
+        }
+        model.params = l;
+        model.coeffs = crate::model::LinkCoeffs::new(&l, model.h_s);
+        match model.tool_slots.get(self.tool) {
+            Some(crate::model::ToolSlot::Plate(i)) => {
+                model.plates[*i].lambda = self.lambda;
+                model.plates[*i].mu = self.mu;
+            }
+            Some(crate::model::ToolSlot::Contact(i)) => {
+                model.contact_tools[*i].lambda = self.lambda;
+                model.contact_tools[*i].mu = self.mu;
+            }
+            None => return Err(crate::Error::invalid("tool", "no such tool")),
+        }
+        Ok(())
     }
 }

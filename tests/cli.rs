@@ -438,3 +438,111 @@ fn sweep_writes_the_table_csv_and_plot_with_a_pareto_front() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("does not divide"));
 }
+
+/// An X server on a free display number, killed on drop.
+struct Xvfb(std::process::Child, String);
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn xvfb() -> Option<Xvfb> {
+    let found = std::process::Command::new("Xvfb")
+        .arg("-help")
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .status()
+        .is_ok();
+    if !found {
+        if std::env::var_os("CI").is_some() {
+            panic!("CI must have Xvfb (apt-get install xvfb; scripts/test.sh installs it)");
+        }
+        eprintln!("skipping the window smoke test: no Xvfb");
+        return None;
+    }
+    for n in 0..20u32 {
+        let d = 90 + (std::process::id() + n) % 400;
+        if std::path::Path::new(&format!("/tmp/.X11-unix/X{d}")).exists() {
+            continue;
+        }
+        let child = std::process::Command::new("Xvfb")
+            .args([
+                format!(":{d}"),
+                "-screen".into(),
+                "0".into(),
+                "1024x768x24".into(),
+            ])
+            .args(["-nolisten", "tcp"])
+            .stderr(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .ok()?;
+        let x = Xvfb(child, format!(":{d}"));
+        for _ in 0..100 {
+            if std::path::Path::new(&format!("/tmp/.X11-unix/X{d}")).exists() {
+                return Some(x);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+    panic!("Xvfb did not start");
+}
+
+#[test]
+fn view_says_when_there_is_no_display_and_opens_a_window_under_xvfb() {
+    // No display: one line naming the problem and pointing to --frames; no panic.
+    let out = bin()
+        .arg("view")
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("no display") && err.contains("--frames"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    if !have_gpu() {
+        return;
+    }
+    let Some(x) = xvfb() else { return };
+    let d = tmp("view");
+    let stats = d.join("view.json");
+    for device in ["mouse", "scripted"] {
+        let out = bin()
+            .args([
+                "view",
+                "--device",
+                device,
+                "--frames-limit",
+                "20",
+                "--size",
+                "640x400",
+            ])
+            .arg("--stats")
+            .arg(&stats)
+            .arg("--csv")
+            .arg(d.join("forces.csv"))
+            .env("DISPLAY", &x.1)
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .unwrap();
+        let (so, se) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert!(out.status.success(), "{device}: {so}\n{se}");
+        assert!(so.contains("view: 20 frames"), "{so}");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+        assert_eq!(v["frames"], 20);
+        assert!(v["fault"].is_null(), "{v}");
+        assert!(v["servo_hz"].as_f64().unwrap() > 0.0, "{v}");
+    }
+}

@@ -300,6 +300,9 @@ impl Stepper for Slow {
     fn velocities_m_s(&mut self) -> Vec<[f64; 3]> {
         self.0.velocities_m_s()
     }
+    fn set_live_parameters(&mut self, p: &rheotouch::LiveParams) -> rheotouch::Result<()> {
+        self.0.set_live_parameters(p)
+    }
 }
 
 #[test]
@@ -532,13 +535,15 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
         let stop = stop.clone();
         std::thread::spawn(move || {
             let t0 = std::time::Instant::now();
+            let mut max_jump = 0.0f64;
             while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                 let t = t0.elapsed().as_secs_f64();
-                let want = DVec3::from_array(path.at(t));
-                handle.move_scene(want - handle.scene_target());
+                let jump = DVec3::from_array(path.at(t)) - handle.scene_target();
+                max_jump = max_jump.max(jump.length());
+                handle.move_scene(jump);
                 std::thread::sleep(std::time::Duration::from_millis(16));
             }
-            handle
+            (handle, max_jump)
         })
     };
     let report = run_session(
@@ -552,7 +557,7 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
     )
     .unwrap();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let handle = input.join().unwrap();
+    let (handle, max_jump) = input.join().unwrap();
     assert_eq!(report.stats.fault, None);
     // The offline run of the same motion: the stylus positions the servo loop read, as the
     // plate's keyframes.
@@ -585,15 +590,21 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
             compared += 1;
         }
     }
-    eprintln!("mouse vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N");
-    assert!(peak > 1.0, "the mouse never pressed: peak {peak} N");
-    assert!(compared > 500, "only {compared} samples compared");
     // Tolerance: the session's plate moves with the follower's exact velocity (interpolated
     // between readings), the offline one with the chord between readings; they differ by
-    // up to the follower's acceleration times a reading's 1 ms, about w^2 * (0.3 mm jump)
-    // * 1 ms = 3 mm/s after each mouse event, which the plate penalty's mu = 1 N*s/m on
-    // its 48 surface nodes turns into 0.15 N: 3 % of the peak bounds it.
-    assert!(worst < 3e-2 * peak, "worst {worst} N against peak {peak} N");
+    // up to the follower's acceleration times a reading's 1 ms, at most w^2 * (the largest
+    // mouse jump) * 1 ms after a mouse event, which the plate penalty's mu = 1 N*s/m on
+    // its 48 surface nodes turns into force; 1.5 times that, plus 1e-3 of the peak.
+    let w = 1.0 / rheotouch::haptics::mouse::FOLLOW_TAU_S;
+    let tolerance = 1.5 * 1.0 * 48.0 * w * w * max_jump * 1e-3 + 1e-3 * peak;
+    eprintln!(
+        "mouse vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N \
+         (largest jump {:.3} mm, tolerance {tolerance:.3} N)",
+        max_jump * 1e3
+    );
+    assert!(peak > 1.0, "the mouse never pressed: peak {peak} N");
+    assert!(compared > 500, "only {compared} samples compared");
+    assert!(worst < tolerance, "worst {worst} N against peak {peak} N");
     // The force it "sent" is there to be shown: the object pushing the plate back (-x),
     // zero at the end of the session.
     let max_sent = report

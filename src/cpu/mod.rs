@@ -1102,6 +1102,10 @@ impl Stepper for CpuStepper {
         }
     }
 
+    fn set_live_parameters(&mut self, p: &crate::stepper::LiveParams) -> Result<()> {
+        p.apply(&mut self.model)
+    }
+
     fn positions_m(&mut self) -> Vec<Vec3> {
         self.model
             .lattice

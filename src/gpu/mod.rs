@@ -23,6 +23,10 @@ use crate::error::{Error, Result};
 
 /// An open device and its queue, with what was chosen and why.
 pub struct GpuContext {
+    /// The instance the adapter came from (a window's surface must come from it too).
+    pub instance: wgpu::Instance,
+    /// The adapter (a window's surface configuration asks it).
+    pub adapter: wgpu::Adapter,
     /// The wgpu device.
     pub device: wgpu::Device,
     /// Its queue.
@@ -47,8 +51,19 @@ impl GpuContext {
     /// preferred over an integrated, virtual or software one. Fails with
     /// [`Error::NoAdapter`] listing what was found when nothing matches.
     pub fn new() -> Result<GpuContext> {
+        GpuContext::with_display(None)
+    }
+
+    /// As [`GpuContext::new`], for an instance that will also present to windows of
+    /// `display` (a windowing system's display handle).
+    pub fn with_display(
+        display: Option<Box<dyn wgpu::wgt::WgpuHasDisplayHandle>>,
+    ) -> Result<GpuContext> {
         let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        let mut desc = match display {
+            Some(d) => wgpu::InstanceDescriptor::new_with_display_handle(d),
+            None => wgpu::InstanceDescriptor::new_without_display_handle(),
+        };
         desc.backends = backends;
         let instance = wgpu::Instance::new(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(backends));
@@ -109,6 +124,8 @@ impl GpuContext {
             }
         }));
         Ok(GpuContext {
+            instance,
+            adapter,
             device,
             queue,
             info,

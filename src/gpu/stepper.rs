@@ -370,6 +370,9 @@ pub struct GpuState {
     out_slots: usize,
     /// The implicit integrator's buffers, when the scene uses it.
     cg: Option<CgState>,
+    /// Host copies of the constants and the contact tool table (for live edits).
+    params_host: GpuParams,
+    ctools_host: Vec<GpuContactTool>,
 }
 
 impl GpuState {
@@ -1239,7 +1242,7 @@ fn build_state(
         U::STORAGE,
     );
     let ranges_buf = GpuBuffer::from_slice(d, "sample slot ranges", &ranges, U::STORAGE);
-    let ctools_buf = GpuBuffer::from_slice(d, "contact tools", &ctools, U::STORAGE);
+    let ctools_buf = GpuBuffer::from_slice(d, "contact tools", &ctools, U::STORAGE | U::COPY_DST);
     let voxels_buf = GpuBuffer::from_slice(d, "contact tool voxels", &voxel_recs, U::STORAGE);
     let cacc = GpuBuffer::zeroed(
         d,
@@ -1334,6 +1337,8 @@ fn build_state(
         _ => None,
     };
     Some(GpuState {
+        params_host: params,
+        ctools_host: ctools.clone(),
         cg,
         slot_groups: groups_2d((n * f) as u64, max_dim)?,
         node_groups,
@@ -1444,6 +1449,33 @@ impl Stepper for GpuStepper {
             .zip(disp)
             .map(|(r, u)| [r[0] + u[0], r[1] + u[1], r[2] + u[2]])
             .collect()
+    }
+
+    fn set_live_parameters(&mut self, p: &crate::stepper::LiveParams) -> Result<()> {
+        p.apply(&mut self.model)?;
+        let m = &self.model;
+        let st = &mut self.state;
+        st.params_host.coeffs = [
+            m.coeffs.t_rate as f32,
+            m.coeffs.t_ext as f32,
+            m.coeffs.x_rate as f32,
+            m.coeffs.x_keep as f32,
+        ];
+        st.params_host.implicit_f[1] = (m.h_s * m.coeffs.implicit_damping_n_s_per_m()) as f32;
+        match m.tool_slots[p.tool] {
+            ToolSlot::Plate(i) => {
+                st.params_host.plates[i].normal_lambda[3] = p.lambda as f32;
+                st.params_host.plates[i].mu[0] = p.mu as f32;
+            }
+            ToolSlot::Contact(i) => {
+                st.ctools_host[i].coeffs[0] = p.lambda as f32;
+                st.ctools_host[i].coeffs[1] = p.mu as f32;
+                st.ctools
+                    .write(&self.ctx.queue, i, &st.ctools_host[i..i + 1]);
+            }
+        }
+        st.params.write(&self.ctx.queue, 0, &[st.params_host]);
+        self.ctx.take_error()
     }
 
     fn gpu_displacements(&self) -> Option<(Arc<GpuContext>, wgpu::Buffer)> {

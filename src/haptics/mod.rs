@@ -17,4 +17,4 @@ pub use mouse::{MouseDevice, MouseHandle};
 pub use openhaptics::OpenHapticsDevice;
 pub use scripted::ScriptedDevice;
 pub use servo::{DeviceMap, LoopStats, ServoSettings, TickRecord};
-pub use session::{HapticSetup, SessionReport, run_session};
+pub use session::{HapticSetup, SessionControl, SessionReport, run_session, run_session_with};

@@ -109,6 +109,18 @@ impl MouseDevice {
         )
     }
 
+    /// Another device on the same shared state as `handle` (a new session after a pause:
+    /// the stylus stays where it was).
+    pub fn from_handle(handle: &MouseHandle) -> MouseDevice {
+        MouseDevice {
+            state: handle.state.clone(),
+            specs: MouseDevice::specs_default(),
+            start: None,
+            last_s: None,
+            velocity: [0.0; 3],
+        }
+    }
+
     /// A device that shows forces up to 100 N and reaches a metre each way (it has no
     /// motors to protect; the servo loop's force clamp and rate limit still apply).
     pub fn specs_default() -> DeviceSpecs {

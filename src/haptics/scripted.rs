@@ -20,6 +20,8 @@ pub struct ScriptedDevice {
     received: ForceLog,
     /// After this time (s) every read fails (a test hook for device faults).
     fail_after_s: Option<f64>,
+    /// The trajectory's time at the device's open, s.
+    start_at_s: f64,
 }
 
 impl ScriptedDevice {
@@ -31,7 +33,15 @@ impl ScriptedDevice {
             start: None,
             received: Arc::new(Mutex::new(Vec::new())),
             fail_after_s: None,
+            start_at_s: 0.0,
         }
+    }
+
+    /// Starts the replay `t_s` seconds into the trajectory (a session resumed at that
+    /// simulated time).
+    pub fn starting_at(mut self, t_s: f64) -> Self {
+        self.start_at_s = t_s;
+        self
     }
 
     /// A device replaying the keyframes of the tool `setup` drives, mapped into device space.
@@ -121,8 +131,8 @@ impl HapticDevice for ScriptedDevice {
         let h = 1e-3;
         Ok(DeviceState {
             time_s: t,
-            position_m: self.track.at(t),
-            velocity_m_s: self.track.chord_velocity(t, h),
+            position_m: self.track.at(t + self.start_at_s),
+            velocity_m_s: self.track.chord_velocity(t + self.start_at_s, h),
             buttons: 0,
         })
     }

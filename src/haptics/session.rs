@@ -9,8 +9,8 @@
 //! tool with the newest pose it had seen (for the pose-to-force lag).
 
 use std::collections::VecDeque;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use glam::{DQuat, DVec3};
@@ -19,7 +19,7 @@ use super::device::HapticDevice;
 use super::servo::{DeviceMap, ForceMsg, LoopStats, PoseMsg, ServoCore, ServoSettings, TickRecord};
 use crate::error::{Error, Result};
 use crate::scene::{PenaltyKind, Scene};
-use crate::stepper::{Sample, Stepper, ToolState};
+use crate::stepper::{LiveParams, Sample, Stepper, ToolState};
 
 /// The scene's `[haptic]` settings resolved for a device.
 #[derive(Debug, Clone, PartialEq)]
@@ -109,6 +109,41 @@ pub fn pose_at(history: &VecDeque<PoseMsg>, t: f64) -> Option<ToolState> {
     })
 }
 
+/// What a running session shares with a viewer: live parameter changes in, the newest
+/// sample, the force record, the driven tool's position, rates and (for the CPU backend)
+/// node displacements out. The physics thread only ever try-locks or briefly locks these.
+#[derive(Debug, Default)]
+pub struct SessionControl {
+    /// Parameters to apply before the next physics chunk.
+    pub params: Mutex<Option<LiveParams>>,
+    /// The last refusal of a parameter change.
+    pub params_error: Mutex<Option<String>>,
+    /// The newest physics sample.
+    pub latest: Mutex<Option<Sample>>,
+    /// Per physics sample: its time (s) and every tool's force (N).
+    pub record: Mutex<Vec<(f64, Vec<[f64; 3]>)>>,
+    /// When set, node displacements (m) are copied into `displacements` every 10 ms of
+    /// simulated time (a CPU-backend viewer's upload).
+    pub want_displacements: AtomicBool,
+    /// The newest copy of the node displacements, m, and its simulated time, s.
+    pub displacements: Mutex<(f64, Vec<[f64; 3]>)>,
+    /// The driven tool's position in the scene at the newest chunk, m.
+    pub tool_position: Mutex<Option<[f64; 3]>>,
+    /// Servo ticks so far.
+    pub ticks: AtomicU64,
+    /// Physics samples so far.
+    pub samples: AtomicU64,
+    /// The newest pose-to-force lag seen by the physics thread, s (as f64 bits).
+    pub lag_bits: AtomicU64,
+}
+
+impl SessionControl {
+    /// The newest pose-to-force lag, s.
+    pub fn lag_s(&self) -> f64 {
+        f64::from_bits(self.lag_bits.load(Ordering::Relaxed))
+    }
+}
+
 /// What a session produced.
 #[derive(Debug, Clone)]
 pub struct SessionReport {
@@ -125,13 +160,33 @@ pub struct SessionReport {
 /// sample is kept for the report (memory grows with the session's length).
 pub fn run_session(
     scene: &Scene,
+    stepper: Box<dyn Stepper>,
+    device: Box<dyn HapticDevice>,
+    setup: &HapticSetup,
+    duration_s: Option<f64>,
+    stop: Arc<AtomicBool>,
+    record: bool,
+) -> Result<SessionReport> {
+    run_session_with(
+        scene, stepper, device, setup, duration_s, stop, record, None,
+    )
+    .map(|(r, _)| r)
+}
+
+/// [`run_session`] sharing its state with a viewer through `control`, and handing the
+/// stepper back when it ends (a viewer pauses by ending a session and resumes with a new
+/// one from the same state: the stepper's time goes on from where it was).
+#[allow(clippy::too_many_arguments)]
+pub fn run_session_with(
+    scene: &Scene,
     mut stepper: Box<dyn Stepper>,
     mut device: Box<dyn HapticDevice>,
     setup: &HapticSetup,
     duration_s: Option<f64>,
     stop: Arc<AtomicBool>,
     record: bool,
-) -> Result<SessionReport> {
+    control: Option<Arc<SessionControl>>,
+) -> Result<(SessionReport, Box<dyn Stepper>)> {
     let tool = setup.tool;
     if tool >= stepper.model().tool_count() {
         return Err(Error::invalid("haptic.tool", "no such tool in the model"));
@@ -154,10 +209,11 @@ pub fn run_session(
     let steps_per_sample = scene.steps_per_sample();
     let h = stepper.step_s();
     let pstop = physics_stop.clone();
+    let pcontrol = control.clone();
     let physics = std::thread::Builder::new()
         .name("rheotouch physics".into())
         .spawn(move || {
-            physics_loop(
+            let samples = physics_loop(
                 stepper.as_mut(),
                 tool,
                 pose_out,
@@ -167,13 +223,21 @@ pub fn run_session(
                 steps_per_sample,
                 h,
                 &pstop,
-            )
+                pcontrol.as_deref(),
+            );
+            (samples, stepper)
         })
         .map_err(|e| Error::Device(format!("cannot start the physics thread: {e}")))?;
     let servo = std::thread::Builder::new()
         .name("rheotouch servo".into())
         .spawn(move || {
-            let served = device.serve(rate, &mut |r| core.tick(r));
+            let served = device.serve(rate, &mut |r| {
+                let out = core.tick(r);
+                if let Some(c) = &control {
+                    c.ticks.fetch_add(1, Ordering::Relaxed);
+                }
+                out
+            });
             let closed = device.close();
             (core, served.and(closed))
         })
@@ -194,15 +258,18 @@ pub fn run_session(
         .join()
         .map_err(|_| Error::Device("the servo thread panicked".into()))?;
     physics_stop.store(true, Ordering::Relaxed);
-    let physics = physics
+    let (physics, stepper) = physics
         .join()
         .map_err(|_| Error::Device("the physics thread panicked".into()))?;
     served?;
-    Ok(SessionReport {
-        stats: core.stats(),
-        ticks: core.log,
-        physics,
-    })
+    Ok((
+        SessionReport {
+            stats: core.stats(),
+            ticks: core.log,
+            physics,
+        },
+        stepper,
+    ))
 }
 
 /// The physics side (module docs). Returns every sample it took.
@@ -217,8 +284,13 @@ fn physics_loop(
     steps_per_sample: u64,
     h: f64,
     stop: &AtomicBool,
+    control: Option<&SessionControl>,
 ) -> Vec<Sample> {
     let mut samples = Vec::new();
+    // The stepper's time when the session started: device times are counted from then.
+    let offset = stepper.time_s();
+    let rest = stepper.model().lattice.rest_m.clone();
+    let mut next_copy = offset;
     let mut in_flight: VecDeque<(u64, PoseMsg)> = VecDeque::new();
     let mut history: VecDeque<PoseMsg> = VecDeque::new();
     let mut seq = 0u64;
@@ -227,6 +299,13 @@ fn physics_loop(
         while let Ok(p) = poses.try_recv() {
             history.push_back(p);
         }
+        if let Some(c) = control
+            && let Some(p) = c.params.lock().ok().and_then(|mut g| g.take())
+            && let Err(e) = stepper.set_live_parameters(&p)
+            && let Ok(mut slot) = c.params_error.lock()
+        {
+            *slot = Some(e.to_string());
+        }
         while history.len() > 2
             && history.back().map_or(0.0, |b| b.time_s) - history[0].time_s > POSE_HISTORY_S
         {
@@ -234,9 +313,9 @@ fn physics_loop(
         }
         // Real time, but never more than the extrapolation limit past the newest pose:
         // if the servo loop stalls, the physics waits rather than invent the motion.
-        let mut target = epoch.elapsed().as_secs_f64();
+        let mut target = offset + epoch.elapsed().as_secs_f64();
         if let Some(p) = history.back() {
-            target = target.min(p.time_s + ToolState::MAX_EXTRAPOLATION_S);
+            target = target.min(offset + p.time_s + ToolState::MAX_EXTRAPOLATION_S);
         }
         let behind = target - stepper.time_s();
         if behind < chunk_s {
@@ -245,9 +324,15 @@ fn physics_loop(
             // The device's pose at this chunk's simulated time, moving on along its
             // velocity through the chunk.
             let t = stepper.time_s();
-            let state = pose_at(&history, t);
-            if let Some(st) = state {
+            let state = pose_at(&history, t - offset);
+            if let Some(mut st) = state {
+                st.time_s += offset;
                 stepper.set_tool_state(tool, Some(st));
+                if let Some(c) = control
+                    && let Ok(mut g) = c.tool_position.lock()
+                {
+                    *g = Some(st.position_m);
+                }
             }
             let used = history.back().copied().unwrap_or_default();
             in_flight.push_back((stepper.step_count(), used));
@@ -271,12 +356,38 @@ fn physics_loop(
                 seq,
                 pose,
                 force_n: s.tool_force_n.get(tool).copied().unwrap_or([0.0; 3]),
-                sim_time_s: s.time_s,
+                sim_time_s: s.time_s - offset,
                 steps: stepper.step_count(),
                 fault: None,
             });
+            if let Some(c) = control {
+                let lag = epoch.elapsed().as_secs_f64() - pose.time_s;
+                c.lag_bits.store(lag.to_bits(), Ordering::Relaxed);
+                c.samples.fetch_add(1, Ordering::Relaxed);
+                if let Ok(mut r) = c.record.lock() {
+                    r.push((s.time_s, s.tool_force_n.clone()));
+                }
+                if let Ok(mut l) = c.latest.lock() {
+                    *l = Some(s.clone());
+                }
+            }
             if record {
                 samples.push(s);
+            }
+        }
+        if let Some(c) = control
+            && c.want_displacements.load(Ordering::Relaxed)
+            && stepper.time_s() >= next_copy
+        {
+            next_copy = stepper.time_s() + 0.01;
+            let pos = stepper.positions_m();
+            let disp: Vec<[f64; 3]> = pos
+                .iter()
+                .zip(&rest)
+                .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
+                .collect();
+            if let Ok(mut d) = c.displacements.lock() {
+                *d = (stepper.time_s(), disp);
             }
         }
     }

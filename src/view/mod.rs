@@ -4,6 +4,7 @@
 
 pub mod camera;
 pub mod render;
+pub mod window;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

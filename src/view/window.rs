@@ -1,0 +1,925 @@
+//! The interactive viewer (`rheotouch view`): a winit window drawing the object live with
+//! the renderer, an egui overlay (force plot, rates, lag, live material and penalty
+//! fields, pause, step, reset, CSV), and a haptic session (mouse, scripted or OpenHaptics
+//! device) on its own threads: the servo loop and the physics never wait for the display.
+//!
+//! Controls: left drag moves the tool in the view plane (mouse device), Shift + wheel
+//! moves it in depth; right drag orbits, middle drag pans, the wheel zooms; R resets the
+//! camera, Space pauses or resumes, S steps one output sample while paused, W toggles the
+//! wireframe.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use glam::DVec3;
+use winit::application::ApplicationHandler;
+use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
+use winit::keyboard::{Key, ModifiersState, NamedKey};
+use winit::window::{Window, WindowId};
+
+use super::camera::Camera;
+use super::render::{
+    DEPTH_FORMAT, Displacements, DrawOptions, Renderer, SceneView, box_size_m, overlay_at,
+};
+use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, GpuStepper};
+use crate::haptics::{
+    DeviceSpecs, HapticDevice, HapticSetup, MouseDevice, MouseHandle, OpenHapticsDevice,
+    ScriptedDevice, SessionControl, SessionReport, run_session_with,
+};
+use crate::model::Model;
+use crate::stepper::{LiveParams, Stepper};
+use crate::{CpuStepper, Scene};
+
+/// The device the viewer drives the tool with.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ViewerDevice {
+    /// The mouse (forces shown, not felt).
+    Mouse,
+    /// The driven tool's keyframes, replayed.
+    Scripted,
+    /// A PHANToM / Touch through libHD (the path, or the default search).
+    OpenHaptics(Option<PathBuf>),
+}
+
+/// What `rheotouch view` was asked for.
+#[derive(Debug, Clone)]
+pub struct ViewerOptions {
+    /// The scene.
+    pub scene: Scene,
+    /// The device.
+    pub device: ViewerDevice,
+    /// Use the GPU stepper (on the window's device) rather than the CPU one.
+    pub gpu_physics: bool,
+    /// Close after this many frames (smoke tests, benchmarks).
+    pub frames_limit: Option<u64>,
+    /// Where the CSV button writes the force record.
+    pub csv_path: PathBuf,
+    /// Window size, logical pixels.
+    pub size: (u32, u32),
+}
+
+/// What a viewer session measured.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ViewerReport {
+    /// Frames drawn.
+    pub frames: u64,
+    /// Wall time the window was open, s.
+    pub wall_s: f64,
+    /// Mean frame rate, Hz.
+    pub fps: f64,
+    /// Servo ticks per second over the window's time.
+    pub servo_hz: f64,
+    /// Physics samples per second over the window's time.
+    pub physics_hz: f64,
+    /// The physics backend.
+    pub backend: String,
+    /// The adapter drawing the window.
+    pub adapter: String,
+    /// A fault that ended a session, if any.
+    pub fault: Option<String>,
+}
+
+/// Whether a display server is reachable by its usual environment variables.
+pub fn display_available() -> bool {
+    ["DISPLAY", "WAYLAND_DISPLAY"]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
+}
+
+/// Opens the window and runs until it is closed (or `frames_limit` frames are drawn).
+pub fn run_viewer(opts: ViewerOptions) -> Result<ViewerReport> {
+    if !display_available() {
+        return Err(Error::NoDisplay(
+            "no display (DISPLAY and WAYLAND_DISPLAY are unset): render frames headless \
+             instead with `rheotouch run SCENE --frames DIR`"
+                .into(),
+        ));
+    }
+    let event_loop = EventLoop::new().map_err(|e| {
+        Error::NoDisplay(format!(
+            "cannot open the display: {e}; use `rheotouch run SCENE --frames DIR` instead"
+        ))
+    })?;
+    event_loop.set_control_flow(ControlFlow::Poll);
+    let ctx = Arc::new(GpuContext::with_display(Some(Box::new(
+        event_loop.owned_display_handle(),
+    )))?);
+    let mut app = App::new(opts, ctx)?;
+    event_loop
+        .run_app(&mut app)
+        .map_err(|e| Error::NoDisplay(format!("the window's event loop failed: {e}")))?;
+    app.finish()
+}
+
+/// A running or paused haptic session.
+enum Session {
+    Running {
+        thread: JoinHandle<Result<(SessionReport, Box<dyn Stepper>)>>,
+        stop: Arc<AtomicBool>,
+    },
+    Paused(Box<dyn Stepper>),
+    /// Between the two (while a thread is being joined).
+    Gone,
+}
+
+/// The window's surface and everything drawn on it.
+struct Gfx {
+    window: Arc<Window>,
+    surface: wgpu::Surface<'static>,
+    config: wgpu::SurfaceConfiguration,
+    depth: wgpu::TextureView,
+    renderer: Renderer,
+    egui_state: egui_winit::State,
+    egui_renderer: egui_wgpu::Renderer,
+}
+
+struct App {
+    opts: ViewerOptions,
+    ctx: Arc<GpuContext>,
+    model: Model,
+    setup: HapticSetup,
+    gfx: Option<Gfx>,
+    view: Option<SceneView>,
+    egui: egui::Context,
+    camera: Camera,
+    options: DrawOptions,
+    session: Session,
+    control: Arc<SessionControl>,
+    mouse: Option<MouseHandle>,
+    live: LiveParams,
+    modifiers: ModifiersState,
+    buttons: [bool; 3],
+    cursor: Option<(f64, f64)>,
+    frames: u64,
+    opened: Instant,
+    message: String,
+    fault: Option<String>,
+    error: Option<Error>,
+    uses_upload: bool,
+}
+
+impl App {
+    fn new(opts: ViewerOptions, ctx: Arc<GpuContext>) -> Result<App> {
+        let model = Model::from_scene(&opts.scene)?;
+        let specs = match opts.device {
+            ViewerDevice::Mouse => MouseDevice::specs_default(),
+            _ => DeviceSpecs::phantom_touch(),
+        };
+        let setup = HapticSetup::new(&opts.scene, &specs)?;
+        let live = LiveParams::of(&model, setup.tool);
+        let mouse = (opts.device == ViewerDevice::Mouse).then(|| {
+            let start = match model.tool_slots[setup.tool] {
+                crate::model::ToolSlot::Plate(i) => model.plates[i].track.at(0.0),
+                crate::model::ToolSlot::Contact(i) => model.contact_tools[i].track.at(0.0),
+            };
+            MouseDevice::new(setup.map, DVec3::from_array(start)).1
+        });
+        let mut app = App {
+            camera: Camera::framing(box_size_m(&model)),
+            egui: egui::Context::default(),
+            options: DrawOptions::default(),
+            session: Session::Gone,
+            control: Arc::new(SessionControl::default()),
+            live,
+            mouse,
+            modifiers: ModifiersState::empty(),
+            buttons: [false; 3],
+            cursor: None,
+            frames: 0,
+            opened: Instant::now(),
+            message: String::new(),
+            fault: None,
+            error: None,
+            uses_upload: !opts.gpu_physics,
+            gfx: None,
+            view: None,
+            setup,
+            model,
+            ctx,
+            opts,
+        };
+        let stepper = app.new_stepper()?;
+        app.session = Session::Paused(stepper);
+        Ok(app)
+    }
+
+    fn new_stepper(&self) -> Result<Box<dyn Stepper>> {
+        Ok(if self.opts.gpu_physics {
+            Box::new(GpuStepper::new(self.ctx.clone(), self.model.clone())?)
+        } else {
+            Box::new(CpuStepper::new(self.model.clone()))
+        })
+    }
+
+    fn device(&self, t_s: f64) -> Result<Box<dyn HapticDevice>> {
+        Ok(match &self.opts.device {
+            ViewerDevice::Mouse => Box::new(MouseDevice::from_handle(
+                self.mouse.as_ref().expect("mouse handle"),
+            )),
+            ViewerDevice::Scripted => Box::new(
+                ScriptedDevice::replaying_tool(
+                    &self.opts.scene,
+                    &self.setup,
+                    DeviceSpecs::phantom_touch(),
+                )
+                .starting_at(t_s),
+            ),
+            ViewerDevice::OpenHaptics(path) => Box::new(OpenHapticsDevice::new(
+                path.as_ref().map(|p| p.display().to_string()),
+            )),
+        })
+    }
+
+    /// (Re)builds the scene view for `stepper` (after a reset the GPU stepper's buffer is
+    /// a new one).
+    fn rebuild_view(&mut self, stepper: &dyn Stepper) -> Result<()> {
+        let Some(gfx) = &self.gfx else { return Ok(()) };
+        let disp = match stepper.gpu_displacements() {
+            Some((_, buf)) => Displacements::Simulation(buf),
+            None => Displacements::Upload,
+        };
+        self.view = Some(SceneView::new(
+            &gfx.renderer,
+            &self.ctx.device,
+            &self.model,
+            disp,
+        )?);
+        self.control
+            .want_displacements
+            .store(self.uses_upload, Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn resume(&mut self) {
+        let Session::Paused(stepper) = std::mem::replace(&mut self.session, Session::Gone) else {
+            return;
+        };
+        let device = match self.device(stepper.time_s()) {
+            Ok(d) => d,
+            Err(e) => {
+                self.message = format!("cannot open the device: {e}");
+                self.session = Session::Paused(stepper);
+                return;
+            }
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let (scene, setup, control, s2) = (
+            self.opts.scene.clone(),
+            self.setup.clone(),
+            self.control.clone(),
+            stop.clone(),
+        );
+        let spawned = std::thread::Builder::new()
+            .name("rheotouch session".into())
+            .spawn(move || {
+                run_session_with(
+                    &scene,
+                    stepper,
+                    device,
+                    &setup,
+                    None,
+                    s2,
+                    false,
+                    Some(control),
+                )
+            });
+        match spawned {
+            Ok(thread) => {
+                self.session = Session::Running { thread, stop };
+                self.message = "running".into();
+            }
+            Err(e) => {
+                self.error = Some(Error::Device(format!("cannot start the session: {e}")));
+            }
+        }
+    }
+
+    fn pause(&mut self) {
+        if let Session::Running { stop, .. } = &self.session {
+            stop.store(true, Ordering::Relaxed);
+        }
+        self.collect_session(true);
+    }
+
+    /// Joins a session that ended (or, with `wait`, one told to stop).
+    fn collect_session(&mut self, wait: bool) {
+        let done = matches!(&self.session, Session::Running { thread, .. } if wait || thread.is_finished());
+        if !done {
+            return;
+        }
+        let Session::Running { thread, .. } = std::mem::replace(&mut self.session, Session::Gone)
+        else {
+            return;
+        };
+        match thread.join() {
+            Ok(Ok((report, stepper))) => {
+                if let Some(f) = report.stats.fault {
+                    self.message = format!("stopped: {f}");
+                    self.fault = Some(f);
+                } else {
+                    self.message = "paused".into();
+                }
+                self.session = Session::Paused(stepper);
+            }
+            Ok(Err(e)) => self.error = Some(e),
+            Err(_) => self.error = Some(Error::Device("the session thread panicked".into())),
+        }
+    }
+
+    fn step_once(&mut self) {
+        let Session::Paused(st) = &mut self.session else {
+            return;
+        };
+        let steps = self.opts.scene.steps_per_sample();
+        let r = st.advance_sampled(steps).and_then(|_| st.finish());
+        match r {
+            Ok(()) => {
+                for s in st.poll_samples() {
+                    if let Ok(mut rec) = self.control.record.lock() {
+                        rec.push((s.time_s, s.tool_force_n.clone()));
+                    }
+                    if let Ok(mut l) = self.control.latest.lock() {
+                        *l = Some(s);
+                    }
+                }
+                self.message = format!("stepped to t = {:.3} s", st.time_s());
+            }
+            Err(e) => self.message = format!("step failed: {e}"),
+        }
+    }
+
+    fn reset(&mut self) {
+        let was_running = matches!(self.session, Session::Running { .. });
+        self.pause();
+        match self.new_stepper() {
+            Ok(mut st) => {
+                let _ = st.set_live_parameters(&self.live);
+                if let Err(e) = self.rebuild_view(st.as_ref()) {
+                    self.error = Some(e);
+                    return;
+                }
+                self.session = Session::Paused(st);
+                if let Ok(mut r) = self.control.record.lock() {
+                    r.clear();
+                }
+                if let Ok(mut l) = self.control.latest.lock() {
+                    *l = None;
+                }
+                self.fault = None;
+                self.message = "reset".into();
+                if was_running {
+                    self.resume();
+                }
+            }
+            Err(e) => self.error = Some(e),
+        }
+    }
+
+    fn write_csv(&mut self) {
+        let rec = self
+            .control
+            .record
+            .lock()
+            .map(|r| r.clone())
+            .unwrap_or_default();
+        let names = self.model.tool_names();
+        let mut text = String::from("t");
+        for n in &names {
+            text.push_str(&format!(",{n}_fx,{n}_fy,{n}_fz"));
+        }
+        text.push('\n');
+        for (t, f) in &rec {
+            text.push_str(&format!("{t:e}"));
+            for v in f {
+                text.push_str(&format!(",{:e},{:e},{:e}", v[0], v[1], v[2]));
+            }
+            text.push('\n');
+        }
+        self.message = match std::fs::write(&self.opts.csv_path, text) {
+            Ok(()) => format!(
+                "wrote {} rows to {}",
+                rec.len(),
+                self.opts.csv_path.display()
+            ),
+            Err(e) => format!("cannot write {}: {e}", self.opts.csv_path.display()),
+        };
+    }
+
+    fn finish(mut self) -> Result<ViewerReport> {
+        self.pause();
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        let wall = self.opened.elapsed().as_secs_f64().max(1e-9);
+        let backend = match &self.session {
+            Session::Paused(s) => s.backend_name(),
+            _ => String::new(),
+        };
+        Ok(ViewerReport {
+            frames: self.frames,
+            wall_s: wall,
+            fps: self.frames as f64 / wall,
+            servo_hz: self.control.ticks.load(Ordering::Relaxed) as f64 / wall,
+            physics_hz: self.control.samples.load(Ordering::Relaxed) as f64 / wall,
+            backend,
+            adapter: self.ctx.describe(),
+            fault: self.fault.take(),
+        })
+    }
+
+    fn create_gfx(&mut self, el: &ActiveEventLoop) -> Result<()> {
+        let attrs = Window::default_attributes()
+            .with_title("rheotouch")
+            .with_inner_size(winit::dpi::LogicalSize::new(
+                self.opts.size.0,
+                self.opts.size.1,
+            ));
+        let window = Arc::new(
+            el.create_window(attrs)
+                .map_err(|e| Error::NoDisplay(format!("cannot open a window: {e}")))?,
+        );
+        let surface = self
+            .ctx
+            .instance
+            .create_surface(window.clone())
+            .map_err(|e| Error::Gpu(format!("cannot draw into the window: {e}")))?;
+        let size = window.inner_size();
+        let mut config = surface
+            .get_default_config(&self.ctx.adapter, size.width.max(1), size.height.max(1))
+            .ok_or_else(|| {
+                Error::Gpu(format!(
+                    "the adapter {} cannot present to this window",
+                    self.ctx.info.name
+                ))
+            })?;
+        let caps = surface.get_capabilities(&self.ctx.adapter);
+        if let Some(f) = caps.formats.iter().find(|f| f.is_srgb()) {
+            config.format = *f;
+        }
+        surface.configure(&self.ctx.device, &config);
+        let renderer = Renderer::new(&self.ctx.device, config.format);
+        let egui_state = egui_winit::State::new(
+            self.egui.clone(),
+            egui::ViewportId::ROOT,
+            &window,
+            Some(window.scale_factor() as f32),
+            None,
+            Some(self.ctx.limits.max_texture_dimension_2d as usize),
+        );
+        let egui_renderer =
+            egui_wgpu::Renderer::new(&self.ctx.device, config.format, Default::default());
+        let depth = depth_view(&self.ctx.device, config.width, config.height);
+        self.gfx = Some(Gfx {
+            window,
+            surface,
+            config,
+            depth,
+            renderer,
+            egui_state,
+            egui_renderer,
+        });
+        let Session::Paused(st) = std::mem::replace(&mut self.session, Session::Gone) else {
+            return Ok(());
+        };
+        let r = self.rebuild_view(st.as_ref());
+        self.session = Session::Paused(st);
+        r?;
+        self.ctx.take_error()?;
+        self.resume();
+        Ok(())
+    }
+
+    fn resize(&mut self, w: u32, h: u32) {
+        if let Some(g) = &mut self.gfx
+            && w > 0
+            && h > 0
+        {
+            g.config.width = w;
+            g.config.height = h;
+            g.surface.configure(&self.ctx.device, &g.config);
+            g.depth = depth_view(&self.ctx.device, w, h);
+        }
+    }
+
+    /// The overlay panel.
+    fn ui(&mut self, ui: &mut egui::Ui, actions: &mut Vec<Action>) {
+        let wall = self.opened.elapsed().as_secs_f64().max(1e-9);
+        egui::Panel::right("rheotouch panel").default_size(300.0).show(ui, |ui| {
+            ui.heading("rheotouch");
+            let running = matches!(self.session, Session::Running { .. });
+            let latest = self.control.latest.lock().ok().and_then(|l| l.clone());
+            let t = latest.as_ref().map_or(0.0, |s| s.time_s);
+            ui.label(format!("t = {t:.3} s   {}", if running { "running" } else { "paused" }));
+            // Force against time: the driven tool's force magnitude, last 5 s.
+            let rec = self
+                .control
+                .record
+                .lock()
+                .map(|r| {
+                    let from = r.partition_point(|x| x.0 < t - 5.0);
+                    r[from..]
+                        .iter()
+                        .map(|(t, f)| {
+                            let v = f.get(self.setup.tool).copied().unwrap_or([0.0; 3]);
+                            (*t, DVec3::from_array(v).length())
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .unwrap_or_default();
+            let fmax = rec.iter().map(|x| x.1).fold(1e-3, f64::max);
+            ui.label(format!(
+                "{} force: {:.3} N (plot: last 5 s, top = {fmax:.3} N)",
+                self.model.tool_names()[self.setup.tool],
+                rec.last().map_or(0.0, |x| x.1)
+            ));
+            let (rect, _) =
+                ui.allocate_exact_size(egui::vec2(280.0, 110.0), egui::Sense::hover());
+            let painter = ui.painter_at(rect);
+            painter.rect_filled(rect, 2.0, egui::Color32::from_gray(250));
+            if rec.len() > 1 {
+                let t0 = t - 5.0;
+                let pts: Vec<egui::Pos2> = rec
+                    .iter()
+                    .step_by((rec.len() / 560).max(1))
+                    .map(|(tt, f)| {
+                        egui::pos2(
+                            rect.left() + rect.width() * ((tt - t0) / 5.0) as f32,
+                            rect.bottom() - rect.height() * (f / fmax) as f32,
+                        )
+                    })
+                    .collect();
+                painter.add(egui::Shape::line(
+                    pts,
+                    egui::Stroke::new(1.5, egui::Color32::from_rgb(200, 30, 30)),
+                ));
+            }
+            ui.separator();
+            let ticks = self.control.ticks.load(Ordering::Relaxed) as f64;
+            let samples = self.control.samples.load(Ordering::Relaxed) as f64;
+            ui.label(format!(
+                "servo {:.0} Hz, physics {:.0} samples/s (means), lag {:.2} ms",
+                ticks / wall,
+                samples / wall,
+                1e3 * self.control.lag_s()
+            ));
+            ui.label(format!(
+                "frame rate {:.1} fps",
+                self.frames as f64 / wall
+            ));
+            ui.separator();
+            ui.label("material and penalty (live)");
+            let mut changed = false;
+            let mut field = |ui: &mut egui::Ui, label: &str, v: &mut f64, unit: &str| {
+                ui.horizontal(|ui| {
+                    ui.label(label);
+                    let speed = (*v * 0.01).max(1e-6);
+                    changed |= ui
+                        .add(
+                            egui::DragValue::new(v)
+                                .speed(speed)
+                                .range(0.0..=f64::MAX),
+                        )
+                        .changed();
+                    ui.label(unit);
+                });
+            };
+            field(ui, "k", &mut self.live.link.k, "N/m");
+            field(ui, "c1", &mut self.live.link.c1, "N*s/m");
+            field(ui, "c2", &mut self.live.link.c2, "N*s/m");
+            field(ui, "lambda", &mut self.live.lambda, "(tool)");
+            field(ui, "mu", &mut self.live.mu, "N*s/m");
+            if changed {
+                actions.push(Action::Params);
+            }
+            ui.separator();
+            ui.horizontal(|ui| {
+                if ui.button(if running { "Pause" } else { "Resume" }).clicked() {
+                    actions.push(Action::TogglePause);
+                }
+                if ui.add_enabled(!running, egui::Button::new("Step")).clicked() {
+                    actions.push(Action::Step);
+                }
+                if ui.button("Reset").clicked() {
+                    actions.push(Action::Reset);
+                }
+            });
+            ui.horizontal(|ui| {
+                ui.checkbox(&mut self.options.wireframe, "wireframe");
+                ui.checkbox(&mut self.options.highlight, "contact");
+                ui.checkbox(&mut self.options.tools, "tools");
+            });
+            if ui.button("Write force record (CSV)").clicked() {
+                actions.push(Action::Csv);
+            }
+            if let Some(e) = self.control.params_error.lock().ok().and_then(|mut e| e.take()) {
+                self.message = format!("parameters refused: {e}");
+            }
+            ui.label(&self.message);
+            ui.separator();
+            ui.small("left drag: move tool | shift+wheel: tool depth | right drag: orbit | middle drag: pan | wheel: zoom | R: reset view | space: pause | S: step | W: wireframe");
+        });
+    }
+
+    fn act(&mut self, a: Action) {
+        match a {
+            Action::TogglePause => {
+                if matches!(self.session, Session::Running { .. }) {
+                    self.pause();
+                } else {
+                    self.resume();
+                }
+            }
+            Action::Step => self.step_once(),
+            Action::Reset => self.reset(),
+            Action::Csv => self.write_csv(),
+            Action::Params => {
+                if let Session::Paused(st) = &mut self.session {
+                    if let Err(e) = st.set_live_parameters(&self.live) {
+                        self.message = format!("parameters refused: {e}");
+                    }
+                } else if let Ok(mut p) = self.control.params.lock() {
+                    *p = Some(self.live);
+                }
+                let _ = self.live.apply(&mut self.model);
+            }
+        }
+    }
+
+    fn redraw(&mut self) -> Result<()> {
+        self.collect_session(false);
+        // Displacements for the CPU path.
+        if self.uses_upload {
+            let disp = match &mut self.session {
+                Session::Paused(st) => {
+                    let rest = &self.model.lattice.rest_m;
+                    Some(
+                        st.positions_m()
+                            .iter()
+                            .zip(rest)
+                            .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
+                            .collect::<Vec<_>>(),
+                    )
+                }
+                _ => self
+                    .control
+                    .displacements
+                    .lock()
+                    .ok()
+                    .map(|d| d.1.clone())
+                    .filter(|d| !d.is_empty()),
+            };
+            if let (Some(d), Some(v)) = (disp, self.view.as_mut()) {
+                v.upload_displacements(&self.ctx.queue, &d)?;
+            }
+        }
+        let latest = self.control.latest.lock().ok().and_then(|l| l.clone());
+        let t = latest.as_ref().map_or(0.0, |s| s.time_s);
+        let mut positions = vec![None; self.model.tool_count()];
+        positions[self.setup.tool] = self.control.tool_position.lock().ok().and_then(|p| *p);
+        let overlay = overlay_at(
+            &self.model,
+            t,
+            latest.as_ref(),
+            &positions,
+            super::ARROW_M_PER_N,
+        );
+
+        let mut actions = Vec::new();
+        let Some(mut gfx) = self.gfx.take() else {
+            return Ok(());
+        };
+        let raw = gfx.egui_state.take_egui_input(&gfx.window);
+        let egui_ctx = self.egui.clone();
+        let out = egui_ctx.run_ui(raw, |ui| self.ui(ui, &mut actions));
+        gfx.egui_state
+            .handle_platform_output(&gfx.window, out.platform_output.clone());
+        let result = self.present(&mut gfx, &overlay, out);
+        self.gfx = Some(gfx);
+        for a in actions {
+            self.act(a);
+        }
+        self.frames += 1;
+        result
+    }
+
+    fn present(
+        &mut self,
+        gfx: &mut Gfx,
+        overlay: &super::render::Overlay,
+        mut out: egui::FullOutput,
+    ) -> Result<()> {
+        // egui's texture changes are applied (and its freed textures dropped) whether or
+        // not this frame reaches the screen.
+        let mut deltas = std::mem::take(&mut out.textures_delta);
+        for (id, list) in deltas.set.drain() {
+            for delta in &list {
+                gfx.egui_renderer
+                    .update_texture(&self.ctx.device, &self.ctx.queue, id, delta);
+            }
+        }
+        for id in deltas.free.drain() {
+            gfx.egui_renderer.free_texture(&id);
+        }
+        let frame = match gfx.surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(f)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(f) => f,
+            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                gfx.surface.configure(&self.ctx.device, &gfx.config);
+                return Ok(());
+            }
+            _ => return Ok(()),
+        };
+        let (w, h) = (gfx.config.width, gfx.config.height);
+        let colour = frame.texture.create_view(&Default::default());
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("viewer frame"),
+            });
+        if let Some(view) = &mut self.view {
+            view.update(
+                &self.ctx.queue,
+                &self.camera,
+                w as f64 / h.max(1) as f64,
+                overlay,
+                self.options,
+            );
+            view.draw(&gfx.renderer, &mut enc, &colour, &gfx.depth, self.options);
+        }
+        let ppp = out.pixels_per_point;
+        let jobs = self.egui.tessellate(out.shapes, ppp);
+        let sd = egui_wgpu::ScreenDescriptor {
+            size_in_pixels: [w, h],
+            pixels_per_point: ppp,
+        };
+        let extra = gfx.egui_renderer.update_buffers(
+            &self.ctx.device,
+            &self.ctx.queue,
+            &mut enc,
+            &jobs,
+            &sd,
+        );
+        {
+            let mut pass = enc
+                .begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("viewer overlay"),
+                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                        view: &colour,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Load,
+                            store: wgpu::StoreOp::Store,
+                        },
+                    })],
+                    depth_stencil_attachment: None,
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                })
+                .forget_lifetime();
+            gfx.egui_renderer.render(&mut pass, &jobs, &sd);
+        }
+        self.ctx
+            .queue
+            .submit(extra.into_iter().chain([enc.finish()]));
+        self.ctx.queue.present(frame);
+        self.ctx.take_error()
+    }
+
+    fn on_pointer(&mut self, x: f64, y: f64) {
+        let Some((px, py)) = self.cursor.replace((x, y)) else {
+            return;
+        };
+        let (dx, dy) = (x - px, y - py);
+        let (w, h) = self.gfx.as_ref().map_or((1.0, 1.0), |g| {
+            (g.config.width as f64, g.config.height as f64)
+        });
+        if self.buttons[0]
+            && let Some(m) = &self.mouse
+        {
+            let (right, up) = self.camera.right_up();
+            let m_per_px = 2.0 * self.camera.distance_m * (0.5 * self.camera.fov_y).tan() / h;
+            m.move_scene((dx * right - dy * up) * m_per_px);
+        }
+        if self.buttons[1] {
+            self.camera.orbit(dx, dy, w);
+        }
+        if self.buttons[2] {
+            self.camera.pan(dx, dy, h);
+        }
+    }
+}
+
+enum Action {
+    TogglePause,
+    Step,
+    Reset,
+    Csv,
+    Params,
+}
+
+fn depth_view(device: &wgpu::Device, w: u32, h: u32) -> wgpu::TextureView {
+    device
+        .create_texture(&wgpu::TextureDescriptor {
+            label: Some("viewer depth"),
+            size: wgpu::Extent3d {
+                width: w.max(1),
+                height: h.max(1),
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: DEPTH_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        })
+        .create_view(&Default::default())
+}
+
+impl ApplicationHandler for App {
+    fn resumed(&mut self, el: &ActiveEventLoop) {
+        if self.gfx.is_none()
+            && let Err(e) = self.create_gfx(el)
+        {
+            self.error = Some(e);
+            el.exit();
+        }
+    }
+
+    fn window_event(&mut self, el: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
+        let consumed = match &mut self.gfx {
+            Some(g) => g.egui_state.on_window_event(&g.window, &event).consumed,
+            None => false,
+        };
+        match event {
+            WindowEvent::CloseRequested => el.exit(),
+            WindowEvent::Resized(s) => self.resize(s.width, s.height),
+            WindowEvent::RedrawRequested => {
+                if let Err(e) = self.redraw() {
+                    self.error = Some(e);
+                    el.exit();
+                }
+                if self.opts.frames_limit.is_some_and(|n| self.frames >= n) {
+                    el.exit();
+                }
+            }
+            WindowEvent::ModifiersChanged(m) => self.modifiers = m.state(),
+            WindowEvent::CursorMoved { position, .. } => self.on_pointer(position.x, position.y),
+            WindowEvent::CursorLeft { .. } => self.cursor = None,
+            WindowEvent::MouseInput { state, button, .. } => {
+                let down = state == ElementState::Pressed && !consumed;
+                let i = match button {
+                    MouseButton::Left => 0,
+                    MouseButton::Right => 1,
+                    MouseButton::Middle => 2,
+                    _ => return,
+                };
+                self.buttons[i] = down;
+            }
+            WindowEvent::MouseWheel { delta, .. } if !consumed => {
+                let steps = match delta {
+                    MouseScrollDelta::LineDelta(_, y) => y as f64,
+                    MouseScrollDelta::PixelDelta(p) => p.y / 40.0,
+                };
+                if self.modifiers.shift_key() {
+                    if let Some(m) = &self.mouse {
+                        let size = DVec3::from_array(box_size_m(&self.model)).max_element();
+                        m.move_scene(-self.camera.back() * steps * 0.01 * size);
+                    }
+                } else {
+                    self.camera.zoom(steps);
+                }
+            }
+            WindowEvent::KeyboardInput { event, .. }
+                if !consumed && event.state == ElementState::Pressed =>
+            {
+                match event.logical_key.as_ref() {
+                    Key::Named(NamedKey::Space) => self.act(Action::TogglePause),
+                    Key::Character(c) if c.eq_ignore_ascii_case("r") => {
+                        self.camera = Camera::framing(box_size_m(&self.model));
+                    }
+                    Key::Character(c) if c.eq_ignore_ascii_case("s") => self.act(Action::Step),
+                    Key::Character(c) if c.eq_ignore_ascii_case("w") => {
+                        self.options.wireframe = !self.options.wireframe;
+                    }
+                    _ => {}
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn about_to_wait(&mut self, _el: &ActiveEventLoop) {
+        if let Some(g) = &self.gfx {
+            g.window.request_redraw();
+        }
+    }
+}
