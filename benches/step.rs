@@ -60,5 +60,30 @@ fn gpu_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cpu_step, gpu_step);
+/// One implicit step of the default scene at dt = 1 ms, and of its lattice refined twice
+/// (the sweep's 4 % lattice), on the CPU: the cost behind the README's sweep table.
+fn cpu_implicit_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("cpu_implicit_step_1ms");
+    g.sample_size(10);
+    for refine in [1.0, 2.0] {
+        let mut scene = rheotouch::sweep::refine(&rheotouch::Scene::default_scene(), refine)
+            .expect("refined default scene");
+        scene.simulation.dt = 1e-3;
+        scene.simulation.integrator = rheotouch::scene::IntegratorKind::Implicit;
+        let model = rheotouch::Model::from_scene(&scene).expect("model");
+        let nodes = model.lattice.node_count();
+        let mut st = rheotouch::CpuStepper::new(model);
+        // Into the press, so contact and the solve are representative.
+        st.advance(300).expect("implicit press stays bounded");
+        g.throughput(Throughput::Elements(nodes as u64));
+        g.bench_with_input(
+            BenchmarkId::from_parameter(format!("{nodes} nodes")),
+            &refine,
+            |b, _| b.iter(|| st.advance(1).expect("implicit press stays bounded")),
+        );
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cpu_step, gpu_step, cpu_implicit_step);
 criterion_main!(benches);
