@@ -14,6 +14,10 @@
 //!    then symplectic Euler `v += h F / m; u += h v`; then constrained nodes take their
 //!    prescribed state for `t_n + h`.
 //!
+//! With `integrator = "implicit"`, kernel 3 is replaced by the backward-Euler solve of
+//! `implicit.rs` (predicted link forces, conjugate gradients, update), the same kernels as
+//! the GPU's `implicit_*` and `cg_*`.
+//!
 //! Layout (structure of arrays, for SIMD): displacements and velocities are one plane per
 //! component; link state is one plane per forward offset `o` (node-major within it), with
 //! `pad` zeros in front so that backward reads never leave the plane. Slots without a link
