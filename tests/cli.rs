@@ -514,10 +514,17 @@ fn view_says_when_there_is_no_display_and_opens_a_window_under_xvfb() {
     let Some(x) = xvfb() else { return };
     let d = tmp("view");
     let stats = d.join("view.json");
+    // The smoke test is about the window, not real time: a loaded CI machine running the
+    // debug build may fall behind the servo loop's default 0.1 s lag limit.
+    let scene = short_default(&d, 5.0);
+    let mut text = std::fs::read_to_string(&scene).unwrap();
+    text.push_str("\n[haptic]\nmax_lag = 30.0\n");
+    std::fs::write(&scene, text).unwrap();
     for device in ["mouse", "scripted"] {
         let out = bin()
+            .arg("view")
+            .arg(&scene)
             .args([
-                "view",
                 "--device",
                 device,
                 "--frames-limit",
