@@ -93,7 +93,7 @@ fn render_shaders_validate_and_their_frame_matches_the_host() {
     files.sort();
     assert_eq!(
         files,
-        ["lines.wgsl", "surface.wgsl"],
+        ["common.wgsl", "lines.wgsl", "surface.wgsl"],
         "a render shader is not validated"
     );
     for (name, src, entries) in [

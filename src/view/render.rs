@@ -60,10 +60,19 @@ pub struct LineVertex {
     pub colour: [f32; 3],
 }
 
-/// The WGSL sources of the render pipelines.
-pub const SURFACE_WGSL: &str = include_str!("../../shaders/render/surface.wgsl");
+/// The WGSL sources of the render pipelines, each appended to `shaders/render/common.wgsl`
+/// (the frame uniform, the displacement binding, rest positions). The surface:
+pub const SURFACE_WGSL: &str = concat!(
+    include_str!("../../shaders/render/common.wgsl"),
+    "\n",
+    include_str!("../../shaders/render/surface.wgsl")
+);
 /// Lines: the links' wireframe and free segments.
-pub const LINES_WGSL: &str = include_str!("../../shaders/render/lines.wgsl");
+pub const LINES_WGSL: &str = concat!(
+    include_str!("../../shaders/render/common.wgsl"),
+    "\n",
+    include_str!("../../shaders/render/lines.wgsl")
+);
 
 /// Render pipelines for one colour format (stateless; built once per device and format).
 #[derive(Debug)]
