@@ -96,6 +96,12 @@ fn linear_id(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
     return (wid.y * nwg.x + wid.x) * WG + lid;
 }
 
+// First kinematics vec4 of constraint `c` (1-based, as node_info.y) in this step: its
+// displacement (m) at the step's end, then its velocity (m/s).
+fn constraint_kin(c: u32) -> u32 {
+    return step_info.kin_base + 2u * params.counts.y + 2u * (c - 1u);
+}
+
 fn rest_position(i: u32) -> vec3<f32> {
     let px = params.points.x;
     let py = params.points.y;

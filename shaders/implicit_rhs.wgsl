@@ -20,7 +20,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let v = vel[i].xyz;
     let h = params.spacing_h.w;
     if (info.y != 0u) {
-        let k = step_info.kin_base + 2u * params.counts.y + 2u * (info.y - 1u);
+        let k = constraint_kin(info.y);
         let dv = (kin[k].xyz - u.xyz) / h - v;
         cg_vec[sec_x() + i] = vec4<f32>(dv, 0.0);
         cg_vec[sec_p() + i] = vec4<f32>(dv, 0.0);

@@ -37,7 +37,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     let info = node_info[i];
     if (info.y != 0u) {
-        let k = step_info.kin_base + 2u * params.counts.y + 2u * (info.y - 1u);
+        let k = constraint_kin(info.y);
         disp[i] = vec4<f32>(kin[k].xyz, disp[i].w);
         vel[i] = vec4<f32>(kin[k + 1u].xyz, 0.0);
         note_reach(kin[k].xyz);

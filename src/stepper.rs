@@ -163,6 +163,16 @@ pub trait Stepper: Send {
     /// Current node velocities, m/s. May block.
     fn velocities_m_s(&mut self) -> Vec<[f64; 3]>;
 
+    /// Current node displacements from rest, m ([`Stepper::positions_m`] minus the rest
+    /// positions). May block.
+    fn displacements_m(&mut self) -> Vec<[f64; 3]> {
+        let pos = self.positions_m();
+        pos.iter()
+            .zip(&self.model().lattice.rest_m)
+            .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
+            .collect()
+    }
+
     /// Changes the link parameters and the penalty of one tool while running (the
     /// viewer's live fields). Values are checked first: finite, non-negative,
     /// `c1 + c2 > 0`.

@@ -289,7 +289,6 @@ fn physics_loop(
     let mut samples = Vec::new();
     // The stepper's time when the session started: device times are counted from then.
     let offset = stepper.time_s();
-    let rest = stepper.model().lattice.rest_m.clone();
     let mut next_copy = offset;
     let mut in_flight: VecDeque<(u64, PoseMsg)> = VecDeque::new();
     let mut history: VecDeque<PoseMsg> = VecDeque::new();
@@ -380,12 +379,7 @@ fn physics_loop(
             && stepper.time_s() >= next_copy
         {
             next_copy = stepper.time_s() + 0.01;
-            let pos = stepper.positions_m();
-            let disp: Vec<[f64; 3]> = pos
-                .iter()
-                .zip(&rest)
-                .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
-                .collect();
+            let disp = stepper.displacements_m();
             if let Ok(mut d) = c.displacements.lock() {
                 *d = (stepper.time_s(), disp);
             }

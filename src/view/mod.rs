@@ -32,7 +32,6 @@ pub struct FrameWriter {
     dir: PathBuf,
     /// Files written so far.
     pub written: u32,
-    rest_m: Vec<[f64; 3]>,
     uploads: bool,
 }
 
@@ -78,7 +77,6 @@ impl FrameWriter {
         Ok(FrameWriter {
             camera: Camera::framing(render::box_size_m(model)),
             options: DrawOptions::default(),
-            rest_m: model.lattice.rest_m.clone(),
             ctx,
             renderer,
             view,
@@ -97,12 +95,7 @@ impl FrameWriter {
         sample: Option<&Sample>,
     ) -> Result<Vec<u8>> {
         if self.uploads {
-            let pos = stepper.positions_m();
-            let disp: Vec<[f64; 3]> = pos
-                .iter()
-                .zip(&self.rest_m)
-                .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
-                .collect();
+            let disp = stepper.displacements_m();
             self.view.upload_displacements(&self.ctx.queue, &disp)?;
         }
         let model: &Model = stepper.model();

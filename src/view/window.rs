@@ -655,16 +655,7 @@ impl App {
         // Displacements for the CPU path.
         if self.uses_upload {
             let disp = match &mut self.session {
-                Session::Paused(st) => {
-                    let rest = &self.model.lattice.rest_m;
-                    Some(
-                        st.positions_m()
-                            .iter()
-                            .zip(rest)
-                            .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
-                            .collect::<Vec<_>>(),
-                    )
-                }
+                Session::Paused(st) => Some(st.displacements_m()),
                 _ => self
                     .control
                     .displacements
