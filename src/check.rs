@@ -95,7 +95,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
         })
         .fold(0.0, f64::max);
     let contact_jump = 2.0 * max_mu * (node_speed + tool_speed);
-    let (pc, pg) = (cpu.positions_m(), gpu.positions_m());
+    let (pc, pg) = (cpu.positions_m()?, gpu.positions_m()?);
     let dp = max_position_deviation_m(&pc, &pg);
     Ok(CheckReport {
         adapter,

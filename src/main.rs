@@ -493,9 +493,9 @@ fn run(args: RunArgs) -> Result<()> {
                     &path,
                     t,
                     points,
-                    &st.positions_m(),
+                    &st.positions_m()?,
                     &rest,
-                    &st.velocities_m_s(),
+                    &st.velocities_m_s()?,
                 )?;
                 vtk_index += 1;
             }

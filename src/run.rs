@@ -94,12 +94,12 @@ pub fn run_scene(
         }
         let steps = if k < n { per } else { 0 };
         let queued = stepper.advance_sampled(steps);
-        deliver(stepper.poll_samples(), &mut summary)?;
+        deliver(stepper.poll_samples()?, &mut summary)?;
         queued?;
         bar.inc(1);
     }
     let finished = stepper.finish();
-    deliver(stepper.poll_samples(), &mut summary)?;
+    deliver(stepper.poll_samples()?, &mut summary)?;
     finished?;
     bar.finish_and_clear();
     summary.steps = stepper.step_count() - first_step;

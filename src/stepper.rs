@@ -149,28 +149,32 @@ pub trait Stepper: Send {
     fn advance(&mut self, steps: u64) -> Result<()>;
     /// Queues a sample of the forces at the current time, then advances `steps` steps.
     fn advance_sampled(&mut self, steps: u64) -> Result<()>;
-    /// The samples finished since the last call, in order, without blocking.
-    fn poll_samples(&mut self) -> Vec<Sample>;
+    /// The samples finished since the last call, in order, without blocking. An error
+    /// (a failed readback, a GPU fault) is returned, not dropped.
+    fn poll_samples(&mut self) -> Result<Vec<Sample>>;
     /// Blocks until every queued sample is finished (see [`Stepper::poll_samples`]).
     fn finish(&mut self) -> Result<()>;
-    /// The newest finished sample, if any, without blocking.
-    fn latest_sample(&mut self) -> Option<Sample>;
+    /// The newest finished sample, if any, without blocking; an error as for
+    /// [`Stepper::poll_samples`].
+    fn latest_sample(&mut self) -> Result<Option<Sample>>;
     /// Overrides tool `tool`'s keyframes with an externally driven pose (`None` returns the
     /// tool to its keyframes). Never blocks; takes effect from the next step queued.
     fn set_tool_state(&mut self, tool: usize, state: Option<ToolState>);
-    /// Current node positions, m (rest position plus displacement). May block.
-    fn positions_m(&mut self) -> Vec<[f64; 3]>;
-    /// Current node velocities, m/s. May block.
-    fn velocities_m_s(&mut self) -> Vec<[f64; 3]>;
+    /// Current node positions, m (rest position plus displacement). May block; a failed
+    /// readback is an error.
+    fn positions_m(&mut self) -> Result<Vec<[f64; 3]>>;
+    /// Current node velocities, m/s. May block; a failed readback is an error.
+    fn velocities_m_s(&mut self) -> Result<Vec<[f64; 3]>>;
 
     /// Current node displacements from rest, m ([`Stepper::positions_m`] minus the rest
     /// positions). May block.
-    fn displacements_m(&mut self) -> Vec<[f64; 3]> {
-        let pos = self.positions_m();
-        pos.iter()
+    fn displacements_m(&mut self) -> Result<Vec<[f64; 3]>> {
+        let pos = self.positions_m()?;
+        Ok(pos
+            .iter()
             .zip(&self.model().lattice.rest_m)
             .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
-            .collect()
+            .collect())
     }
 
     /// Changes the link parameters and the penalty of one tool while running (the
@@ -178,17 +182,16 @@ pub trait Stepper: Send {
     /// `c1 + c2 > 0`.
     fn set_live_parameters(&mut self, p: &LiveParams) -> crate::Result<()>;
 
-    /// The GPU device and the node displacement buffer (vec4 per node, m) the stepper
-    /// writes, for a renderer on the same device to read directly; `None` for the CPU.
-    fn gpu_displacements(&self) -> Option<(std::sync::Arc<crate::gpu::GpuContext>, wgpu::Buffer)> {
-        None
-    }
+    /// The concrete stepper, for a consumer that can use a backend's own data (the
+    /// renderer reads a GPU stepper's displacement buffer in place:
+    /// `as_any().downcast_ref::<GpuStepper>()`).
+    fn as_any(&self) -> &dyn std::any::Any;
 
     /// The forces at the current time, blocking until they are known.
     fn sample(&mut self) -> Result<Sample> {
         self.advance_sampled(0)?;
         self.finish()?;
-        self.poll_samples()
+        self.poll_samples()?
             .pop()
             .ok_or_else(|| Error::Gpu("a queued sample did not come back".into()))
     }
@@ -263,4 +266,43 @@ impl LiveParams {
         }
         Ok(())
     }
+}
+
+/// Checks a full state's lengths against `model` before it is set: one displacement (m)
+/// and one velocity (m/s) per node, one Voigt extension (m) per link slot (or none, to
+/// keep the current ones), all finite.
+pub fn check_state_lengths(
+    model: &crate::Model,
+    disp_m: &[[f64; 3]],
+    vel_m_s: &[[f64; 3]],
+    voigt_ext_m: &[f64],
+) -> Result<()> {
+    let nodes = model.lattice.node_count();
+    let slots = model.lattice.slot_count();
+    for (what, got, want) in [
+        ("displacements", disp_m.len(), nodes),
+        ("velocities", vel_m_s.len(), nodes),
+    ] {
+        if got != want {
+            return Err(Error::invalid(
+                "state",
+                format!("{got} {what} given for a lattice of {want} nodes"),
+            ));
+        }
+    }
+    if !voigt_ext_m.is_empty() && voigt_ext_m.len() != slots {
+        return Err(Error::invalid(
+            "state",
+            format!(
+                "{} Voigt extensions given for a lattice of {slots} link slots",
+                voigt_ext_m.len()
+            ),
+        ));
+    }
+    let finite = disp_m.iter().chain(vel_m_s).flatten().all(|v| v.is_finite())
+        && voigt_ext_m.iter().all(|v| v.is_finite());
+    if !finite {
+        return Err(Error::invalid("state", "holds a NaN or infinite value"));
+    }
+    Ok(())
 }

@@ -46,7 +46,7 @@ fn free_lattice_conserves_momentum_and_dissipates_energy() {
     let m = st.model().lattice.mass_kg[0];
     let v0 = random_velocities(n, 0.01, 7);
     let ext0 = vec![0.0; st.model().lattice.slot_count()];
-    st.set_state(&vec![[0.0; 3]; n], &v0, &ext0);
+    st.set_state(&vec![[0.0; 3]; n], &v0, &ext0).unwrap();
     let p0 = st.momentum_kg_m_s();
     let scale: f64 = v0
         .iter()
@@ -117,7 +117,7 @@ fn lattice_at_rest_stays_at_rest() {
         ));
         let mut st = stepper(&s);
         st.advance(2000).unwrap();
-        let vel = st.velocities_m_s();
+        let vel = st.velocities_m_s().unwrap();
         let worst = st
             .displacements_m()
             .iter()
@@ -176,7 +176,7 @@ fn run_big(threads: usize) -> (Vec<Vec<f64>>, Vec<[f64; 3]>) {
             .iter()
             .map(|x| rheotouch::output::csv_out::row(&s, x))
             .collect();
-        (rows, st.positions_m())
+        (rows, st.positions_m().unwrap())
     })
 }
 

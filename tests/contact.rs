@@ -5,7 +5,7 @@
 mod common;
 
 use glam::DVec3;
-use rheotouch::contact::geom::bilinear_weights;
+use rheotouch::cpu::kernels::contact_common::bilinear_weights;
 use rheotouch::{CpuStepper, Model, Scene, Stepper};
 
 use common::{SIDE, block_scene};
@@ -215,7 +215,7 @@ fn deformed(tool: &str) -> (CpuStepper, rheotouch::Sample) {
     let v: Vec<[f64; 3]> = (0..n)
         .map(|_| std::array::from_fn(|_| 0.05 * rng.next_signed()))
         .collect();
-    st.set_state(&u, &v, &vec![0.0; slots]);
+    st.set_state(&u, &v, &vec![0.0; slots]).unwrap();
     let smp = st.sample().unwrap();
     (st, smp)
 }
@@ -495,7 +495,7 @@ fn the_proxy_keeps_its_face_when_deep_and_hands_over_when_sliding() {
         st.advance_sampled(10).unwrap();
     }
     st.finish().unwrap();
-    for smp in st.poll_samples() {
+    for smp in st.poll_samples().unwrap() {
         let f = f3(smp.tool_force_n[0]);
         assert!(
             (f - DVec3::new(0.0, 0.0, 400.0 * depth)).length() < 1e-12,

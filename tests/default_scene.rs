@@ -65,7 +65,7 @@ fn default_scene_is_symmetric_loads_relaxes_and_keeps_a_dent() {
     );
 
     // ...and keeps a residual dent after the plates go back.
-    let pos = st.positions_m();
+    let pos = st.positions_m().unwrap();
     let xmin = pos.iter().map(|p| p[0]).fold(f64::MAX, f64::min);
     let xmax = pos.iter().map(|p| p[0]).fold(f64::MIN, f64::max);
     let length = xmax - xmin;

@@ -56,7 +56,7 @@ fn compare(
     let mut gpu = GpuStepper::with_pipelines(ctx.clone(), pipes, model, max_groups).unwrap();
     if let Some((d, v)) = init {
         let ext = vec![0.0; cpu.model().lattice.slot_count()];
-        cpu.set_state(d, v, &ext);
+        cpu.set_state(d, v, &ext).unwrap();
         gpu.set_state(d, v, &ext).unwrap();
     }
     for _ in 0..steps / every {
@@ -64,14 +64,14 @@ fn compare(
         gpu.advance_sampled(every).unwrap();
     }
     gpu.finish().unwrap();
-    let (a, b) = (cpu.poll_samples(), gpu.poll_samples());
+    let (a, b) = (cpu.poll_samples().unwrap(), gpu.poll_samples().unwrap());
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.step, y.step);
     }
     let peak = a.iter().map(|x| x.peak_force_n()).fold(0.0, f64::max);
     let df = max_force_deviation_n(&a, &b);
-    let dp = max_position_deviation_m(&cpu.positions_m(), &gpu.positions_m());
+    let dp = max_position_deviation_m(&cpu.positions_m().unwrap(), &gpu.positions_m().unwrap());
     (dp, df, peak, a.len())
 }
 
@@ -201,7 +201,7 @@ fn gpu_is_identical_run_to_run() {
             .iter()
             .map(|x| rheotouch::output::csv_out::row(&s, x))
             .collect();
-        (rows, g.positions_m())
+        (rows, g.positions_m().unwrap())
     };
     let (r1, p1) = run();
     let (r2, p2) = run();

@@ -130,7 +130,7 @@ fn every_shape_agrees_with_cpu_on_a_deformed_lattice() {
         let n = cpu.model().lattice.node_count();
         let (u, v) = random_state(n, 11);
         let ext = vec![0.0; cpu.model().lattice.slot_count()];
-        cpu.set_state(&u, &v, &ext);
+        cpu.set_state(&u, &v, &ext).unwrap();
         gpu.set_state(&u, &v, &ext).unwrap();
         let (a, b) = (cpu.sample().unwrap(), gpu.sample().unwrap());
         let (fa, fb) = (f3(a.tool_force_n[0]), f3(b.tool_force_n[0]));
@@ -163,7 +163,7 @@ fn every_shape_agrees_with_cpu_on_a_deformed_lattice() {
         // Per-node reactions, through one step: F_i = m_i (v_i' - v_i) / h on each node.
         cpu.advance(1).unwrap();
         gpu.advance(1).unwrap();
-        let (va, vb) = (cpu.velocities_m_s(), gpu.velocities_m_s());
+        let (va, vb) = (cpu.velocities_m_s().unwrap(), gpu.velocities_m_s().unwrap());
         let m = &cpu.model().lattice.mass_kg;
         let h = cpu.model().h_s;
         let worst = (0..n)
@@ -199,7 +199,7 @@ fn pressing_runs_agree_with_cpu_over_time() {
         }
         cpu.finish().unwrap();
         gpu.finish().unwrap();
-        let (a, b) = (cpu.poll_samples(), gpu.poll_samples());
+        let (a, b) = (cpu.poll_samples().unwrap(), gpu.poll_samples().unwrap());
         assert_eq!(a.len(), b.len());
         for (x, y) in a.iter().zip(&b) {
             let (fx, fy) = (f3(x.tool_force_n[0]), f3(y.tool_force_n[0]));

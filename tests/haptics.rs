@@ -282,26 +282,29 @@ impl Stepper for Slow {
         std::thread::sleep(std::time::Duration::from_millis(20));
         self.0.advance_sampled(steps)
     }
-    fn poll_samples(&mut self) -> Vec<Sample> {
+    fn poll_samples(&mut self) -> rheotouch::Result<Vec<Sample>> {
         self.0.poll_samples()
     }
     fn finish(&mut self) -> rheotouch::Result<()> {
         self.0.finish()
     }
-    fn latest_sample(&mut self) -> Option<Sample> {
+    fn latest_sample(&mut self) -> rheotouch::Result<Option<Sample>> {
         self.0.latest_sample()
     }
     fn set_tool_state(&mut self, tool: usize, state: Option<rheotouch::stepper::ToolState>) {
         self.0.set_tool_state(tool, state)
     }
-    fn positions_m(&mut self) -> Vec<[f64; 3]> {
+    fn positions_m(&mut self) -> rheotouch::Result<Vec<[f64; 3]>> {
         self.0.positions_m()
     }
-    fn velocities_m_s(&mut self) -> Vec<[f64; 3]> {
+    fn velocities_m_s(&mut self) -> rheotouch::Result<Vec<[f64; 3]>> {
         self.0.velocities_m_s()
     }
     fn set_live_parameters(&mut self, p: &rheotouch::LiveParams) -> rheotouch::Result<()> {
         self.0.set_live_parameters(p)
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
     }
 }
 

@@ -64,7 +64,7 @@ fn floor_holds_the_weight() {
     let mut st = stepper(&s);
     st.advance(20_000).unwrap();
     let depth = 0.01 * 9.81 / 500.0;
-    let vel = st.velocities_m_s();
+    let vel = st.velocities_m_s().unwrap();
     for (u, v) in st.displacements_m().iter().zip(vel) {
         assert!(
             (u[2] + depth).abs() < 1e-9,
@@ -242,7 +242,8 @@ fn critical_step_estimate_separates_stable_from_unstable() {
             &vec![[0.0; 3]; n],
             &v,
             &vec![0.0; st.model().lattice.slot_count()],
-        );
+        )
+        .unwrap();
         st.advance(2000)
     };
     assert!(

@@ -124,7 +124,7 @@ fn default_scene_frames_show_the_object_and_the_dent() {
     eprintln!("{changed} pixels changed between t = 0 and the hold");
     assert!(changed > 200, "{changed}");
     // The frame files are written as PNG.
-    let last = st.latest_sample();
+    let last = st.latest_sample().unwrap();
     let p = fw.write(&mut st, last.as_ref()).unwrap();
     let bytes = std::fs::read(&p).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
@@ -160,7 +160,7 @@ fn the_vertex_stage_reads_the_displacements_the_physics_wrote() {
     let mut gpu = GpuStepper::new(ctx, model.clone()).unwrap();
     gpu.set_state(&disp, &zero, &ext).unwrap();
     let mut cpu = CpuStepper::new(model);
-    cpu.set_state(&disp, &zero, &ext);
+    cpu.set_state(&disp, &zero, &ext).unwrap();
     let dir = std::env::temp_dir().join(format!("rheotouch-view-known-{}", std::process::id()));
     for st in [&mut gpu as &mut dyn Stepper, &mut cpu] {
         let mut fw = FrameWriter::new(st, &dir, W, H).unwrap();

@@ -80,7 +80,7 @@ pub fn cpu_bench_stepper(scene: &Scene) -> Result<CpuStepper> {
     let mut st = CpuStepper::new(crate::Model::from_scene(scene)?);
     let n = st.model().lattice.node_count();
     let ext = vec![0.0; st.model().lattice.slot_count()];
-    st.set_state(&vec![[0.0; 3]; n], &bench_velocities(n), &ext);
+    st.set_state(&vec![[0.0; 3]; n], &bench_velocities(n), &ext)?;
     Ok(st)
 }
 

@@ -1,170 +1,29 @@
 //! The GPU path: WGSL compute kernels through wgpu, f32, cross-checked against the CPU
 //! reference path.
 //!
-//! [`GpuContext`] finds an adapter (honouring `WGPU_BACKEND` and `WGPU_ADAPTER_NAME`) and
-//! opens a device; [`GpuPipelines`] holds the stateless compute pipelines, built once per
-//! device; [`GpuState`] holds one scene's buffers and bind groups; [`GpuStepper`] ties them
-//! to the [`crate::Stepper`] interface.
+//! Rooms: [`context`] finds an adapter (honouring `WGPU_BACKEND` and `WGPU_ADAPTER_NAME`)
+//! and opens a device; [`shaders`] holds the WGSL sources and [`bindings`] reads their
+//! bind-group layouts by naga reflection; [`pipelines`] holds the stateless compute
+//! pipelines (one [`pipelines::ComputeKernel`] per kernel), built once per device;
+//! [`state`] holds one scene's buffers and bind groups; [`readback`] the staging ring;
+//! [`limits`] checks a scene against the adapter before anything is allocated;
+//! [`stepper`] ties them to the [`crate::Stepper`] interface. [`layout`] has the host
+//! mirrors of the WGSL structs.
 
+pub mod bindings;
 mod buffer;
+pub mod context;
 pub mod layout;
+pub mod limits;
+pub mod pipelines;
+pub mod readback;
 pub mod shaders;
-mod stepper;
+pub mod state;
+pub mod stepper;
 
 pub use buffer::GpuBuffer;
-pub use stepper::{
-    GPU_BYTES_PER_NODE, GPU_BYTES_PER_SLOT, GpuPipelines, GpuState, GpuStepper, MAX_BATCH,
-    check_fits, check_scene,
-};
-
-use std::sync::{Arc, Mutex};
-
-use crate::error::{Error, Result};
-
-/// An open device and its queue, with what was chosen and why.
-pub struct GpuContext {
-    /// The instance the adapter came from (a window's surface must come from it too).
-    pub instance: wgpu::Instance,
-    /// The adapter (a window's surface configuration asks it).
-    pub adapter: wgpu::Adapter,
-    /// The wgpu device.
-    pub device: wgpu::Device,
-    /// Its queue.
-    pub queue: wgpu::Queue,
-    /// The adapter chosen.
-    pub info: wgpu::AdapterInfo,
-    /// The device's limits (the adapter's own: everything it offers is requested).
-    pub limits: wgpu::Limits,
-    errors: Arc<Mutex<Vec<String>>>,
-}
-
-impl std::fmt::Debug for GpuContext {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "GpuContext({})", self.describe())
-    }
-}
-
-impl GpuContext {
-    /// Finds an adapter and opens a device. `WGPU_BACKEND` (e.g. `vulkan`, `metal`, `dx12`,
-    /// `gl`) restricts the backends searched; `WGPU_ADAPTER_NAME` picks the first adapter
-    /// whose name contains it (case-insensitive). Without a name, a discrete GPU is
-    /// preferred over an integrated, virtual or software one. Fails with
-    /// [`Error::NoAdapter`] listing what was found when nothing matches.
-    pub fn new() -> Result<GpuContext> {
-        GpuContext::with_display(None)
-    }
-
-    /// As [`GpuContext::new`], for an instance that will also present to windows of
-    /// `display` (a windowing system's display handle).
-    pub fn with_display(
-        display: Option<Box<dyn wgpu::wgt::WgpuHasDisplayHandle>>,
-    ) -> Result<GpuContext> {
-        let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
-        let mut desc = match display {
-            Some(d) => wgpu::InstanceDescriptor::new_with_display_handle(d),
-            None => wgpu::InstanceDescriptor::new_without_display_handle(),
-        };
-        desc.backends = backends;
-        let instance = wgpu::Instance::new(desc);
-        let adapters = pollster::block_on(instance.enumerate_adapters(backends));
-        let wanted = std::env::var("WGPU_ADAPTER_NAME")
-            .ok()
-            .filter(|s| !s.is_empty());
-        let found: Vec<String> = adapters
-            .iter()
-            .map(|a| {
-                let i = a.get_info();
-                format!("{} ({:?})", i.name, i.backend)
-            })
-            .collect();
-        let rank = |t: wgpu::DeviceType| match t {
-            wgpu::DeviceType::DiscreteGpu => 0,
-            wgpu::DeviceType::IntegratedGpu => 1,
-            wgpu::DeviceType::VirtualGpu => 2,
-            wgpu::DeviceType::Cpu => 3,
-            wgpu::DeviceType::Other => 4,
-        };
-        let adapter = match &wanted {
-            Some(name) => {
-                let lower = name.to_lowercase();
-                adapters
-                    .into_iter()
-                    .find(|a| a.get_info().name.to_lowercase().contains(&lower))
-                    .ok_or_else(|| {
-                        Error::NoAdapter(format!(
-                            "WGPU_ADAPTER_NAME={name:?} matches none of the adapters found: {}",
-                            list(&found)
-                        ))
-                    })?
-            }
-            None => adapters
-                .into_iter()
-                .min_by_key(|a| rank(a.get_info().device_type))
-                .ok_or_else(|| {
-                    Error::NoAdapter(format!(
-                        "no adapter found for backends {backends:?} (on Linux without a GPU, \
-                         install Mesa's lavapipe: apt-get install mesa-vulkan-drivers)"
-                    ))
-                })?,
-        };
-        let info = adapter.get_info();
-        let limits = adapter.limits();
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("rheotouch device"),
-            required_features: wgpu::Features::empty(),
-            required_limits: limits.clone(),
-            ..Default::default()
-        }))
-        .map_err(|e| Error::NoAdapter(format!("{} refused a device: {e}", info.name)))?;
-        let errors = Arc::new(Mutex::new(Vec::new()));
-        let sink = errors.clone();
-        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            if let Ok(mut v) = sink.lock() {
-                v.push(e.to_string());
-            }
-        }));
-        Ok(GpuContext {
-            instance,
-            adapter,
-            device,
-            queue,
-            info,
-            limits,
-            errors,
-        })
-    }
-
-    /// `name (backend, driver driver_info)`.
-    pub fn describe(&self) -> String {
-        let i = &self.info;
-        format!(
-            "{} ({:?}, {} {})",
-            i.name, i.backend, i.driver, i.driver_info
-        )
-        .trim_end()
-        .to_string()
-    }
-
-    /// The first GPU error reported since the last call, if any.
-    pub fn take_error(&self) -> Result<()> {
-        let mut v = self
-            .errors
-            .lock()
-            .map_err(|_| Error::Gpu("error log poisoned".into()))?;
-        if v.is_empty() {
-            Ok(())
-        } else {
-            let all = v.join("; ");
-            v.clear();
-            Err(Error::Gpu(all))
-        }
-    }
-}
-
-fn list(v: &[String]) -> String {
-    if v.is_empty() {
-        "none".into()
-    } else {
-        v.join(", ")
-    }
-}
+pub use context::GpuContext;
+pub use limits::{check_fits, check_scene};
+pub use pipelines::GpuPipelines;
+pub use state::GpuState;
+pub use stepper::{GPU_BYTES_PER_NODE, GPU_BYTES_PER_SLOT, GpuStepper, MAX_BATCH};

@@ -345,7 +345,18 @@ fn physics_loop(
                 break;
             }
         }
-        for s in stepper.poll_samples() {
+        let polled = match stepper.poll_samples() {
+            Ok(v) => v,
+            Err(e) => {
+                forces.write(ForceMsg {
+                    seq,
+                    fault: Some(e.to_string()),
+                    ..ForceMsg::default()
+                });
+                break;
+            }
+        };
+        for s in polled {
             while in_flight.len() > 1 && in_flight[0].0 < s.step {
                 in_flight.pop_front();
             }
@@ -379,15 +390,26 @@ fn physics_loop(
             && stepper.time_s() >= next_copy
         {
             next_copy = stepper.time_s() + 0.01;
-            let disp = stepper.displacements_m();
-            if let Ok(mut d) = c.displacements.lock() {
-                *d = (stepper.time_s(), disp);
+            match stepper.displacements_m() {
+                Ok(disp) => {
+                    if let Ok(mut d) = c.displacements.lock() {
+                        *d = (stepper.time_s(), disp);
+                    }
+                }
+                Err(e) => {
+                    forces.write(ForceMsg {
+                        seq,
+                        fault: Some(e.to_string()),
+                        ..ForceMsg::default()
+                    });
+                    break;
+                }
             }
         }
     }
     let _ = stepper.finish();
     if record {
-        samples.extend(stepper.poll_samples());
+        samples.extend(stepper.poll_samples().unwrap_or_default());
     }
     samples
 }

@@ -10,7 +10,7 @@
 //! forward links by offset), which makes every sum deterministic; the GPU kernels use the
 //! same layout and order.
 
-use crate::scene::{MassDistribution, Neighbourhood};
+use super::kinds::{MassDistribution, Neighbourhood};
 
 /// The forward neighbour offsets of a neighbourhood (3, 9 or 13 of them): axis links
 /// first, then face diagonals, then body diagonals.

@@ -4,9 +4,13 @@
 //! files: keys may be added, never renamed. Unknown keys are an error that names the key
 //! and its line.
 
+mod build;
+pub mod load;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+pub use crate::model::{IntegratorKind, MassDistribution, Neighbourhood};
 
 /// The embedded default scene (the paper's compression experiment), with comments.
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../scenes/default.toml");
@@ -43,6 +47,10 @@ pub struct Scene {
     /// file's folder, or the working directory for a scene given as text.
     #[serde(skip)]
     pub base_dir: Option<std::path::PathBuf>,
+    /// Tool meshes already read (shared by clones), so that building the model twice
+    /// (once for `substeps = "auto"`, once to run) reads each file once.
+    #[serde(skip)]
+    pub meshes: load::MeshCache,
 }
 
 /// `[object]`: a box from the origin to `size`, split into `divisions` intervals.
@@ -61,32 +69,6 @@ pub struct ObjectSpec {
     /// How the mass is shared over the points.
     #[serde(default)]
     pub mass_distribution: MassDistribution,
-}
-
-/// Which lattice neighbours a point is linked to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Neighbourhood {
-    /// The 6 axis neighbours (no shear resistance).
-    Axis,
-    /// Axis plus the 12 in-plane (face) diagonals: 18 neighbours.
-    Face,
-    /// Face plus the 8 body diagonals: 26 neighbours.
-    #[default]
-    Full,
-}
-
-/// How the object's mass is shared over its points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MassDistribution {
-    /// Every point gets `mass / points` (the paper's choice).
-    #[default]
-    Equal,
-    /// Every point gets the mass of the volume it represents: along each axis with
-    /// divisions, end points weigh half of interior points (so a corner of a 3D lattice
-    /// holds 1/8 of an interior point). Refines consistently.
-    Volume,
 }
 
 /// `[material]`: either per-link `k`, `c1`, `c2`, or moduli `young`, `eta1`, `eta2`.
@@ -352,27 +334,6 @@ pub struct SimulationSpec {
     pub max_iterations: Option<u32>,
 }
 
-/// `simulation.integrator`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum IntegratorKind {
-    /// Symplectic (semi-implicit) Euler: explicit, stable below the critical step.
-    #[default]
-    Symplectic,
-    /// Backward Euler linearised once per step: links, plates and the floor implicit.
-    Implicit,
-}
-
-impl IntegratorKind {
-    /// The scene-file word.
-    pub fn name(&self) -> &'static str {
-        match self {
-            IntegratorKind::Symplectic => "symplectic",
-            IntegratorKind::Implicit => "implicit",
-        }
-    }
-}
-
 /// Default relative tolerance of the implicit integrator's linear solve.
 pub const DEFAULT_TOLERANCE: f64 = 1e-6;
 /// Default iteration cap of the implicit integrator's linear solve.
@@ -468,20 +429,15 @@ pub struct OutputSpec {
 }
 
 impl Scene {
-    /// Parses and validates a scene. `source_name` (a path or `<default>`) goes into
-    /// error messages.
+    /// Parses and validates a scene given as text (relative paths in it are taken from the
+    /// working directory). `source_name` (a path or `<default>`) goes into error messages.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Scene> {
-        let mut scene: Scene = toml::from_str(text).map_err(|e| Error::SceneParse {
-            source_name: source_name.to_string(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
-        scene.validate()?;
-        scene.resolve_substeps()?;
-        Ok(scene)
+        load::from_text(text, source_name, None)
     }
 
     /// Replaces `substeps = "auto"` by the fewest substeps that keep the explicit step under
-    /// 0.9 of the critical step estimated from the lattice (`model::stability`).
+    /// 0.9 of the critical step estimated from the lattice (`model::stability`). The
+    /// loader ([`load`]) calls it once the scene's paths are resolved.
     pub fn resolve_substeps(&mut self) -> Result<()> {
         if !matches!(self.simulation.substeps, Substeps::Auto(_)) {
             return Ok(());
@@ -505,12 +461,9 @@ impl Scene {
         Ok(())
     }
 
-    /// Reads, parses and validates a scene file.
+    /// Reads, parses and validates a scene file (see [`load::load`]).
     pub fn from_path(path: &std::path::Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let mut scene = Scene::from_toml_str(&text, &path.display().to_string())?;
-        scene.base_dir = path.parent().map(|p| p.to_path_buf());
-        Ok(scene)
+        load::load(path)
     }
 
     /// The embedded default scene.

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::gpu::GpuContext;
+use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
 use crate::stepper::{Sample, Stepper};
 use camera::Camera;
@@ -53,7 +53,11 @@ impl FrameWriter {
     /// will do) and uploads positions per frame.
     pub fn new(stepper: &dyn Stepper, dir: &Path, width: u32, height: u32) -> Result<FrameWriter> {
         let model = stepper.model();
-        let (ctx, disp) = match stepper.gpu_displacements() {
+        let gpu = stepper
+            .as_any()
+            .downcast_ref::<GpuStepper>()
+            .map(GpuStepper::displacement_buffer);
+        let (ctx, disp) = match gpu {
             Some((ctx, buf)) => (ctx, Displacements::Simulation(buf)),
             None => (
                 Arc::new(GpuContext::new().map_err(|e| {
@@ -95,7 +99,7 @@ impl FrameWriter {
         sample: Option<&Sample>,
     ) -> Result<Vec<u8>> {
         if self.uploads {
-            let disp = stepper.displacements_m();
+            let disp = stepper.displacements_m()?;
             self.view.upload_displacements(&self.ctx.queue, &disp)?;
         }
         let model: &Model = stepper.model();

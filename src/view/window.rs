@@ -239,7 +239,11 @@ impl App {
     /// a new one).
     fn rebuild_view(&mut self, stepper: &dyn Stepper) -> Result<()> {
         let Some(gfx) = &self.gfx else { return Ok(()) };
-        let disp = match stepper.gpu_displacements() {
+        let gpu = stepper
+            .as_any()
+            .downcast_ref::<GpuStepper>()
+            .map(GpuStepper::displacement_buffer);
+        let disp = match gpu {
             Some((_, buf)) => Displacements::Simulation(buf),
             None => Displacements::Upload,
         };
@@ -336,10 +340,13 @@ impl App {
             return;
         };
         let steps = self.opts.scene.steps_per_sample();
-        let r = st.advance_sampled(steps).and_then(|_| st.finish());
+        let r = st
+            .advance_sampled(steps)
+            .and_then(|_| st.finish())
+            .and_then(|_| st.poll_samples());
         match r {
-            Ok(()) => {
-                for s in st.poll_samples() {
+            Ok(samples) => {
+                for s in samples {
                     if let Ok(mut rec) = self.control.record.lock() {
                         rec.push((s.time_s, s.tool_force_n.clone()));
                     }
@@ -655,7 +662,7 @@ impl App {
         // Displacements for the CPU path.
         if self.uses_upload {
             let disp = match &mut self.session {
-                Session::Paused(st) => Some(st.displacements_m()),
+                Session::Paused(st) => Some(st.displacements_m()?),
                 _ => self
                     .control
                     .displacements

@@ -1,11 +1,12 @@
-//! The volume penalty (PAPER.md section 3), by voxel overlap.
+//! CPU twin of `shaders/voxel_overlap.wgsl`: the volume penalty (PAPER.md section 3), by
+//! voxel overlap; steps 1 and 2 here, step 3 in [`super::contact_force`].
 //!
 //! A tool is voxelised once, in its own frame ([`ToolVoxels`]). Each evaluation
 //! (`voxel_overlap.wgsl` and `contact_force.wgsl` do the same in f32):
 //! 1. Skip the tool when its world bounding box misses the object's rest box grown by the
 //!    largest node displacement (no node can be outside that): a tool far from the object
 //!    costs one box test.
-//! 2. [`voxel_pass`]: each voxel's centre is moved to the world by the tool's pose and
+//! 2. [`voxel_overlap`]: each voxel's centre is moved to the world by the tool's pose and
 //!    located in the deformed lattice ([`geom::locate`]). A voxel counts with its
 //!    occupancy ([`geom::occupancy`]: 1 inside, ramping from 1 to 0 across the half voxel
 //!    on either side of the object's surface): the overlap count `N`, the sum of the
@@ -13,7 +14,7 @@
 //!    indices (the centroid) grow by it, and the cell's eight corners receive the voxel's
 //!    trilinear weights times it. The work is one walk per tool voxel:
 //!    it grows with the tool and the voxel size, not with the lattice.
-//! 3. [`VolumeState::finalize`]: `V = N voxel^3`. The force on the object acts along
+//! 3. [`VolumeState::finalize_volume`](super::contact_force::VolumeState::finalize_volume): `V = N voxel^3`. The force on the object acts along
 //!    `g = dV/dx_tool`, the derivative of the overlap with respect to the tool's
 //!    position: `dV/dx = integral over the tool's boundary inside the object of its outward
 //!    normal`, which the voxels give as the vector area of their boundary faces inside the
@@ -27,9 +28,10 @@
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
-use super::ToolPose;
-use super::geom::{self, Grid, NodeField};
-use super::shape::{ToolVoxel, ToolVoxels};
+use super::contact_common::{self as geom, NodeField};
+use crate::contact::ToolPose;
+use crate::contact::shape::{ToolVoxel, ToolVoxels};
+use crate::model::Grid;
 
 /// Sums of one voxel pass, each voxel weighted by its [`geom::occupancy`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -62,7 +64,7 @@ pub fn may_touch(grid: &Grid, bounds: (DVec3, DVec3), reach_m: f64) -> bool {
 /// `reach_m`, m, the largest node displacement, are skipped without a walk). Adds each overlapping voxel's trilinear
 /// weights to `node_w` (indexed by node; the nodes first given weight are appended to
 /// `touched`).
-pub fn voxel_pass(
+pub fn voxel_overlap(
     grid: &Grid,
     field: &(impl NodeField + Sync),
     voxels: &ToolVoxels,
@@ -129,97 +131,5 @@ pub fn voxel_pass(
     sums
 }
 
-/// Voxels per work item of [`voxel_pass`].
+/// Voxels per work item of [`voxel_overlap`].
 pub const VOXEL_CHUNK: usize = 512;
-
-/// A volume tool's memory between evaluations.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct VolumeState {
-    /// The last well-defined force direction (into the object).
-    pub last_dir: Option<DVec3>,
-}
-
-/// The outcome of [`VolumeState::finalize`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VolumeHit {
-    /// Overlap volume, m^3.
-    pub volume_m3: f64,
-    /// Overlap centroid, m.
-    pub centroid_m: DVec3,
-    /// Unit direction of the force on the object.
-    pub direction: DVec3,
-    /// Force on the object, N.
-    pub force_on_object_n: DVec3,
-    /// Force per overlapping voxel, N (`force / N`).
-    pub per_voxel_n: DVec3,
-}
-
-impl VolumeState {
-    /// Step 3 from a pass's sums; `None` without overlap. `lambda` N/m^3, `mu` N*s/m.
-    #[allow(clippy::too_many_arguments)]
-    pub fn finalize(
-        &mut self,
-        grid: &Grid,
-        field: &impl NodeField,
-        voxels: &ToolVoxels,
-        pose: &ToolPose,
-        sums: &VolumeSums,
-        lambda: f64,
-        mu: f64,
-    ) -> Option<VolumeHit> {
-        if sums.count <= 0.0 {
-            return None;
-        }
-        let n = sums.count;
-        let volume = n * voxels.voxel_volume_m3();
-        let mean_idx = DVec3::from_array(sums.index) / n;
-        let dims = DVec3::new(
-            voxels.dims[0] as f64,
-            voxels.dims[1] as f64,
-            voxels.dims[2] as f64,
-        );
-        let local = (mean_idx + DVec3::splat(0.5) - 0.5 * dims) * voxels.voxel_m;
-        let centroid = pose.position_m + pose.rotation * local;
-        let b = DVec3::from_array(sums.boundary);
-        let dir = if b.length_squared() > 1e-12 {
-            (pose.rotation * b).normalize()
-        } else if let Some(d) = self.last_dir {
-            d
-        } else {
-            nearest_side_inward(grid, centroid)
-        };
-        self.last_dir = Some(dir);
-        let at = geom::locate(grid, field, centroid);
-        let v_obj = geom::velocity_at(grid, field, &at);
-        let closing = (pose.velocity_m_s - v_obj).dot(dir);
-        let mag = (lambda * volume + mu * closing).max(0.0);
-        let force = mag * dir;
-        Some(VolumeHit {
-            volume_m3: volume,
-            centroid_m: centroid,
-            direction: dir,
-            force_on_object_n: force,
-            per_voxel_n: force / n,
-        })
-    }
-}
-
-/// Inward normal of the side of the rest box nearest to `p` (ties: the lowest side in
-/// the order -x, +x, -y, +y, -z, +z).
-pub fn nearest_side_inward(grid: &Grid, p: DVec3) -> DVec3 {
-    let mut best = (f64::INFINITY, DVec3::X);
-    for s in 0..geom::SIDES {
-        let (a, _, _, sign) = geom::side_axes(s);
-        let d = if sign > 0.0 {
-            grid.size_m[a] - p[a]
-        } else {
-            p[a]
-        };
-        if d < best.0 {
-            let mut n = DVec3::ZERO;
-            n[a] = -sign;
-            best = (d, n);
-        }
-    }
-    best.1
-}

@@ -2,8 +2,8 @@
 //! its inverse (the inside test), a walk that finds the cell holding a point, the
 //! boundary faces as bilinear patches, and the bilinear projection of a point onto one.
 //!
-//! Every function here has a twin of the same name in `shaders/contact_common.wgsl`
-//! (f32 there, f64 here) with the same iteration counts and tolerances, so that the CPU
+//! The CPU twin of `shaders/contact_common.wgsl`: every function here has a twin of the
+//! same name there (f32 there, f64 here) with the same iteration counts and tolerances, so that the CPU
 //! reference and the GPU path take the same decisions.
 //!
 //! Cell `c = [cx, cy, cz]` (each `< divisions`) has corner `k = dx + 2 dy + 4 dz` at grid
@@ -15,7 +15,7 @@
 
 use glam::{DMat3, DVec3};
 
-use crate::model::Lattice;
+use crate::model::Grid;
 
 /// Newton iterations of the inverse trilinear map.
 pub const NEWTON_ITERS: u32 = 8;
@@ -34,54 +34,6 @@ pub trait NodeField {
     fn pos(&self, i: usize) -> DVec3;
     /// Velocity of node `i`, m/s.
     fn vel(&self, i: usize) -> DVec3;
-}
-
-/// The structured grid of a 3D lattice (every axis with divisions).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Grid {
-    /// Intervals (cells) per axis.
-    pub cells: [u32; 3],
-    /// Points per axis.
-    pub points: [u32; 3],
-    /// Spacing per axis, m.
-    pub spacing_m: DVec3,
-    /// The box's edge lengths, m.
-    pub size_m: DVec3,
-    /// `1 / spacing_m`, 1/m.
-    pub inv_spacing: DVec3,
-}
-
-impl Grid {
-    /// The grid of `lat`; `None` for a flat or line lattice (contact tools need a solid).
-    pub fn of(lat: &Lattice) -> Option<Grid> {
-        if lat.divisions.contains(&0) {
-            return None;
-        }
-        let s = DVec3::from_array(lat.spacing_m);
-        let cells = lat.divisions.map(|d| d as u32);
-        Some(Grid {
-            cells,
-            points: lat.points,
-            spacing_m: s,
-            inv_spacing: DVec3::ONE / s,
-            size_m: s * DVec3::new(cells[0] as f64, cells[1] as f64, cells[2] as f64),
-        })
-    }
-
-    /// Node index of grid point `g`.
-    #[inline]
-    pub fn node(&self, g: [u32; 3]) -> usize {
-        (g[0] + self.points[0] * (g[1] + self.points[1] * g[2])) as usize
-    }
-
-    /// The eight corner nodes of cell `c`, corner `k = dx + 2 dy + 4 dz`.
-    #[inline]
-    pub fn cell_corners(&self, c: [u32; 3]) -> [usize; 8] {
-        std::array::from_fn(|k| {
-            let k = k as u32;
-            self.node([c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)])
-        })
-    }
 }
 
 /// Trilinear shape functions at `xi`, corner `k = dx + 2 dy + 4 dz`; they sum to 1.
@@ -337,19 +289,29 @@ impl Grid {
         (SIDES - 1, 0, 0)
     }
 
-    /// Corner nodes of face `(s, i, j)` in the order `(0,0), (1,0), (1,1), (0,1)` of its
-    /// parameters `(u, v)` along its two in-face axes.
-    pub fn face_corners(&self, s: u32, i: u32, j: u32) -> [usize; 4] {
+    /// Corner node `k` of face `(s, i, j)`, corners in the order `(0,0), (1,0), (1,1),
+    /// (0,1)` of its parameters `(u, v)` along its two in-face axes.
+    pub fn face_corner(&self, s: u32, i: u32, j: u32, k: u32) -> usize {
         let (a, b, c, sign) = side_axes(s);
-        let fixed = if sign > 0.0 { self.cells[a] } else { 0 };
-        [(0, 0), (1, 0), (1, 1), (0, 1)].map(|(di, dj)| {
-            let mut g = [0u32; 3];
-            g[a] = fixed;
-            g[b] = i + di;
-            g[c] = j + dj;
-            self.node(g)
-        })
+        let mut g = [0u32; 3];
+        if sign > 0.0 {
+            g[a] = self.cells[a];
+        }
+        let (di, dj) = [(0, 0), (1, 0), (1, 1), (0, 1)][k as usize];
+        g[b] = i + di;
+        g[c] = j + dj;
+        self.node(g)
     }
+
+    /// The four corner nodes of face `(s, i, j)` ([`Grid::face_corner`] for k = 0..4).
+    pub fn face_corners(&self, s: u32, i: u32, j: u32) -> [usize; 4] {
+        [0, 1, 2, 3].map(|k| self.face_corner(s, i, j, k))
+    }
+}
+
+/// Positions of the four corners of face `(s, i, j)` in `field`, m.
+pub fn face_points(grid: &Grid, field: &impl NodeField, s: u32, i: u32, j: u32) -> [DVec3; 4] {
+    grid.face_corners(s, i, j).map(|n| field.pos(n))
 }
 
 /// Bilinear weights of the corners `(0,0), (1,0), (1,1), (0,1)` at `(u, v)`: each corner's
@@ -360,7 +322,7 @@ pub fn bilinear_weights(u: f64, v: f64) -> [f64; 4] {
 }
 
 /// Point and (unnormalised) tangents of a bilinear patch at `(u, v)`.
-fn patch(x: &[DVec3; 4], u: f64, v: f64) -> (DVec3, DVec3, DVec3) {
+fn bilinear_patch(x: &[DVec3; 4], u: f64, v: f64) -> (DVec3, DVec3, DVec3) {
     let w = bilinear_weights(u, v);
     let p = w[0] * x[0] + w[1] * x[1] + w[2] * x[2] + w[3] * x[3];
     let du = (1.0 - v) * (x[1] - x[0]) + v * (x[2] - x[3]);
@@ -373,7 +335,7 @@ fn patch(x: &[DVec3; 4], u: f64, v: f64) -> (DVec3, DVec3, DVec3) {
 pub fn project_bilinear(x: &[DVec3; 4], p: DVec3) -> (f64, f64) {
     let (mut u, mut v) = (0.5, 0.5);
     for _ in 0..PROJECT_ITERS {
-        let (q, du, dv) = patch(x, u, v);
+        let (q, du, dv) = bilinear_patch(x, u, v);
         let r = p - q;
         let (a, b, c) = (du.dot(du), du.dot(dv), dv.dot(dv));
         let det = a * c - b * b;
@@ -394,8 +356,8 @@ pub fn project_bilinear(x: &[DVec3; 4], p: DVec3) -> (f64, f64) {
 
 /// Point and outward unit normal of face patch `x` on a side with outward sign `sign`, at
 /// `(u, v)`.
-pub fn patch_point_normal(x: &[DVec3; 4], u: f64, v: f64, sign: f64) -> (DVec3, DVec3) {
-    let (p, du, dv) = patch(x, u, v);
+pub fn patch_normal(x: &[DVec3; 4], u: f64, v: f64, sign: f64) -> (DVec3, DVec3) {
+    let (p, du, dv) = bilinear_patch(x, u, v);
     let n = du.cross(dv);
     let len = n.length();
     let n = if len > 0.0 {
@@ -466,7 +428,7 @@ mod tests {
         ];
         let (u, v) = project_bilinear(&x, DVec3::new(0.5, 1.5, -3.0));
         assert!((u - 0.25).abs() < 1e-12 && (v - 0.75).abs() < 1e-12);
-        let (p, n) = patch_point_normal(&x, u, v, 1.0);
+        let (p, n) = patch_normal(&x, u, v, 1.0);
         assert!((p - DVec3::new(0.5, 1.5, 0.0)).length() < 1e-12);
         assert!((n - DVec3::Z).length() < 1e-12);
     }

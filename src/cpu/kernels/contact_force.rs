@@ -1,9 +1,11 @@
-//! The distance penalty (PAPER.md section 3): the tool is a point; it is in contact while
+//! CPU twin of `shaders/contact_force.wgsl`: the distance and volume tools' forces.
+//!
+//! **Distance** (PAPER.md section 3): the tool is a point; it is in contact while
 //! it is below the surface face it entered through, and that face is kept (a haptic
 //! proxy) while the contact lasts, handed over to a neighbour face on the same side of the
 //! box as the point slides past an edge of the face.
 //!
-//! Each evaluation (`distance_contact.wgsl` does the same in f32):
+//! Each evaluation (`contact_force.wgsl` does the same in f32):
 //! 1. Without a face: if the point is inside the deformed object ([`geom::locate`]), the
 //!    face is the first one the segment from the previous point to this one crosses
 //!    inwards (triangles `(0,1,2)` and `(0,2,3)` of each face near the segment in lattice
@@ -23,7 +25,14 @@
 
 use glam::DVec3;
 
-use super::geom::{self, Grid, NodeField};
+use super::contact_common::{self as geom, NodeField};
+use super::voxel_overlap::VolumeSums;
+use crate::contact::ToolPose;
+use crate::contact::shape::ToolVoxels;
+use super::voxel_overlap;
+use crate::contact::ContactResult;
+use crate::cpu::{CpuField, CpuStepper};
+use crate::model::{ContactKind, Grid};
 
 /// Face hand-overs per evaluation at most.
 pub const MAX_HANDOVER: u32 = 8;
@@ -58,7 +67,7 @@ pub struct DistanceHit {
 
 impl DistanceProxy {
     /// One evaluation for the tool point `p` (m); see the module docs.
-    pub fn update(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Option<DistanceHit> {
+    pub fn distance_update(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Option<DistanceHit> {
         let prev = self.prev_m.replace(p);
         let here = geom::locate(grid, field, p);
         if !here.inside {
@@ -76,7 +85,7 @@ impl DistanceProxy {
         for k in 0..=MAX_HANDOVER {
             let (s, i, j) = grid.face_of_id(face);
             corners = grid.face_corners(s, i, j);
-            x = corners.map(|n| field.pos(n));
+            x = geom::face_points(grid, field, s, i, j);
             (u, v) = geom::project_bilinear(&x, p);
             if k == MAX_HANDOVER {
                 break;
@@ -99,7 +108,7 @@ impl DistanceProxy {
         let (s, _, _) = grid.face_of_id(face);
         let sign = geom::side_axes(s).3;
         let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
-        let (surface, normal) = geom::patch_point_normal(&x, u, v, sign);
+        let (surface, normal) = geom::patch_normal(&x, u, v, sign);
         let depth = (surface - p).dot(normal);
         if depth <= 0.0 || normal == DVec3::ZERO {
             self.face = None;
@@ -180,7 +189,7 @@ fn entry_face(
                     let x = grid
                         .face_corners(s, i as u32, j as u32)
                         .map(|n| field.pos(n));
-                    let (_, n) = geom::patch_point_normal(&x, 0.5, 0.5, sign);
+                    let (_, n) = geom::patch_normal(&x, 0.5, 0.5, sign);
                     if (p - p0).dot(n) >= 0.0 {
                         continue;
                     }
@@ -224,4 +233,182 @@ pub fn nearest_side_face(grid: &Grid, g: DVec3) -> u32 {
     let (_, b, c, _) = geom::side_axes(s);
     let pick = |ax: usize| (g[ax].floor().max(0.0) as u32).min(grid.cells[ax] - 1);
     grid.face_id(s, pick(b), pick(c))
+}
+
+/// A volume tool's memory between evaluations.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VolumeState {
+    /// The last well-defined force direction (into the object).
+    pub last_dir: Option<DVec3>,
+}
+
+/// The outcome of [`VolumeState::finalize`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VolumeHit {
+    /// Overlap volume, m^3.
+    pub volume_m3: f64,
+    /// Overlap centroid, m.
+    pub centroid_m: DVec3,
+    /// Unit direction of the force on the object.
+    pub direction: DVec3,
+    /// Force on the object, N.
+    pub force_on_object_n: DVec3,
+    /// Force per overlapping voxel, N (`force / N`).
+    pub per_voxel_n: DVec3,
+}
+
+impl VolumeState {
+    /// Step 3 from a pass's sums; `None` without overlap. `lambda` N/m^3, `mu` N*s/m.
+    #[allow(clippy::too_many_arguments)]
+    pub fn finalize_volume(
+        &mut self,
+        grid: &Grid,
+        field: &impl NodeField,
+        voxels: &ToolVoxels,
+        pose: &ToolPose,
+        sums: &VolumeSums,
+        lambda: f64,
+        mu: f64,
+    ) -> Option<VolumeHit> {
+        if sums.count <= 0.0 {
+            return None;
+        }
+        let n = sums.count;
+        let volume = n * voxels.voxel_volume_m3();
+        let mean_idx = DVec3::from_array(sums.index) / n;
+        let dims = DVec3::new(
+            voxels.dims[0] as f64,
+            voxels.dims[1] as f64,
+            voxels.dims[2] as f64,
+        );
+        let local = (mean_idx + DVec3::splat(0.5) - 0.5 * dims) * voxels.voxel_m;
+        let centroid = pose.position_m + pose.rotation * local;
+        let b = DVec3::from_array(sums.boundary);
+        let dir = if b.length_squared() > 1e-12 {
+            (pose.rotation * b).normalize()
+        } else if let Some(d) = self.last_dir {
+            d
+        } else {
+            nearest_side_inward(grid, centroid)
+        };
+        self.last_dir = Some(dir);
+        let at = geom::locate(grid, field, centroid);
+        let v_obj = geom::velocity_at(grid, field, &at);
+        let closing = (pose.velocity_m_s - v_obj).dot(dir);
+        let mag = (lambda * volume + mu * closing).max(0.0);
+        let force = mag * dir;
+        Some(VolumeHit {
+            volume_m3: volume,
+            centroid_m: centroid,
+            direction: dir,
+            force_on_object_n: force,
+            per_voxel_n: force / n,
+        })
+    }
+}
+
+/// Inward normal of the side of the rest box nearest to `p` (ties: the lowest side in
+/// the order -x, +x, -y, +y, -z, +z).
+pub fn nearest_side_inward(grid: &Grid, p: DVec3) -> DVec3 {
+    let mut best = (f64::INFINITY, DVec3::X);
+    for s in 0..geom::SIDES {
+        let (a, _, _, sign) = geom::side_axes(s);
+        let d = if sign > 0.0 {
+            grid.size_m[a] - p[a]
+        } else {
+            p[a]
+        };
+        if d < best.0 {
+            let mut n = DVec3::ZERO;
+            n[a] = -sign;
+            best = (d, n);
+        }
+    }
+    best.1
+}
+
+impl CpuStepper {
+    /// The distance and volume tools' contact at the current time (the CPU twin of
+    /// `voxel_overlap.wgsl` and `contact_force.wgsl`): results per tool, and the reactions
+    /// spread over the nodes in `contact.extra`, tool by tool.
+    pub(crate) fn contact_force(&mut self) {
+        if self.model.contact_tools.is_empty() {
+            return;
+        }
+        let c = &mut self.contact;
+        for &n in &c.extra_touched {
+            c.extra.set(n as usize, [0.0; 3]);
+        }
+        c.extra_touched.clear();
+        let Some(grid) = self.model.grid else {
+            return;
+        };
+        let field = CpuField {
+            rest: &self.model.lattice.rest_m,
+            disp: &self.disp,
+            vel: &self.vel,
+        };
+        for (j, tool) in self.model.contact_tools.iter().enumerate() {
+            let pose = c.poses[j];
+            c.results[j] = ContactResult::default();
+            match &tool.kind {
+                ContactKind::Distance => {
+                    let Some(hit) = c.proxies[j].distance_update(&grid, &field, pose.position_m) else {
+                        continue;
+                    };
+                    let f = hit.force_on_object_n(&field, pose.velocity_m_s, tool.lambda, tool.mu);
+                    for k in 0..4 {
+                        c.add_extra(hit.corners[k], hit.weights[k] * f);
+                    }
+                    c.results[j] = ContactResult {
+                        force_on_object_n: f,
+                        penetration: hit.depth_m,
+                        point_m: Some(hit.surface_point_m),
+                    };
+                }
+                ContactKind::Volume(vox) => {
+                    let bounds = voxel_overlap::world_bounds(tool.shape.half_extents_m(), &pose);
+                    let sums = if voxel_overlap::may_touch(&grid, bounds, c.max_disp_m) {
+                        voxel_overlap::voxel_overlap(
+                            &grid,
+                            &field,
+                            vox,
+                            &pose,
+                            c.max_disp_m,
+                            &mut c.node_w,
+                            &mut c.touched,
+                        )
+                    } else {
+                        Default::default()
+                    };
+                    let hit = c.vstates[j].finalize_volume(
+                        &grid,
+                        &field,
+                        vox,
+                        &pose,
+                        &sums,
+                        tool.lambda,
+                        tool.mu,
+                    );
+                    let touched = std::mem::take(&mut c.touched);
+                    for &n in &touched {
+                        let w = std::mem::take(&mut c.node_w[n as usize]);
+                        if let Some(h) = &hit {
+                            c.add_extra(n as usize, w * h.per_voxel_n);
+                        }
+                    }
+                    c.touched = touched;
+                    c.touched.clear();
+                    if let Some(h) = hit {
+                        c.results[j] = ContactResult {
+                            force_on_object_n: h.force_on_object_n,
+                            penetration: h.volume_m3,
+                            point_m: Some(h.centroid_m),
+                        };
+                    }
+                }
+            }
+        }
+    }
+
 }

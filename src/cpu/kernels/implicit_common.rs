@@ -1,0 +1,210 @@
+//! CPU twin of `shaders/implicit_common.wgsl`: the implicit integrator's work space, the
+//! fixed-order sums (the twin of `wg_sum` and `partials_sum`), the link term of the
+//! system (`link_apply`), the plates' predicted penalty (`plate_linear`, per plane) and
+//! the step driver that runs the implicit kernels in the GPU's order.
+//!
+//! Backward Euler for the CPU stepper (`implicit_links.rs`, `implicit_rhs.rs`, `cg.rs`,
+//! `implicit_finish.rs`, kernel for kernel).
+//!
+//! The unknown is the velocity change `dv` over the step; positions follow as
+//! `u' = u + h (v + dv)`. Forces are taken at the step's end, linearised once about its
+//! start:
+//!
+//! - A link's tension at the end, with its length rate `r` held over the step and the Voigt
+//!   extension on its exact update, is `T = c r + t_ext x_keep x` with
+//!   `c = t_rate + t_ext x_rate` ([`LinkCoeffs::implicit_damping_n_s_per_m`]): a damper
+//!   (bounded by `C2`, however stiff `K`) plus a constant. Its direction turns with the
+//!   ends' relative velocity; for a link in tension that adds the geometric stiffness
+//!   `T / len` across it (links in compression leave it out, which keeps the system
+//!   positive definite: buckling stays explicit).
+//! - Plates and the floor on surface nodes: the penalty at the predicted end-of-step
+//!   depth, with `lambda h + mu` along the normal in the system (active set from the
+//!   prediction).
+//! - Distance and volume tools and gravity: explicit (their step limit is what
+//!   [`crate::model::stability`] still reports).
+//!
+//! So `(M + h C + h^2 K_g + h B) dv = h F*`, symmetric positive definite, solved by
+//! conjugate gradients with a Jacobi (diagonal) preconditioner, matrix-free: each product
+//! visits every node's links from both ends, as the GPU does. Constrained nodes take their
+//! prescribed velocity change and drop out of the solve (projected CG). The solve stops at
+//! `|r| <= tolerance * max(|b|, |r0|)` or after `max_iterations`; an unconverged iterate is
+//! used as it is and counted in [`SolveStats`].
+//!
+//! [`LinkCoeffs::implicit_damping_n_s_per_m`]: crate::model::LinkCoeffs::implicit_damping_n_s_per_m
+
+use rayon::prelude::*;
+
+use crate::cpu::{CHUNK, CpuStepper, Vec3};
+/// What the last implicit solve did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SolveStats {
+    /// Conjugate-gradient iterations of the last step.
+    pub iterations: u32,
+    /// Its final residual relative to the right-hand side.
+    pub relative_residual: f64,
+    /// Whether it reached the tolerance.
+    pub converged: bool,
+    /// Iterations over every step so far.
+    pub total_iterations: u64,
+    /// Steps that stopped at the iteration cap.
+    pub unconverged_steps: u64,
+}
+
+/// The implicit integrator's work space.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Implicit {
+    /// Per link slot `a * F + o`: unit direction from `a` to `b`, and the geometric
+    /// stiffness `max(T, 0) / len` (N/m) in `w`; zero for slots without a link.
+    pub(crate) jac: Vec<[f64; 4]>,
+    /// Per link slot: the force on end `a` predicted for the step's end, N.
+    pub(crate) rhs_link: Vec<Vec3>,
+    /// Per node: right-hand side `h F*` (kg*m/s), unknown `dv` (m/s), residual, search
+    /// direction, matrix product, preconditioned residual.
+    pub(crate) b: Vec<Vec3>,
+    pub(crate) x: Vec<Vec3>,
+    pub(crate) r: Vec<Vec3>,
+    pub(crate) p: Vec<Vec3>,
+    pub(crate) ap: Vec<Vec3>,
+    pub(crate) z: Vec<Vec3>,
+    /// Inverse of the system's diagonal, 1/kg; zero on constrained nodes.
+    pub(crate) inv_diag: Vec<Vec3>,
+    /// Surface nodes in plate or floor contact: `h (lambda h + mu) n n^T` summed over the
+    /// contacts (kg; xx, yy, zz, xy, xz, yz).
+    pub(crate) blocks: Vec<(u32, [f64; 6])>,
+    pub(crate) stats: SolveStats,
+}
+
+impl Implicit {
+    pub(crate) fn new(nodes: usize, slots: usize) -> Implicit {
+        let v = || vec![[0.0; 3]; nodes];
+        Implicit {
+            jac: vec![[0.0; 4]; slots],
+            rhs_link: vec![[0.0; 3]; slots],
+            b: v(),
+            x: v(),
+            r: v(),
+            p: v(),
+            ap: v(),
+            z: v(),
+            inv_diag: v(),
+            blocks: Vec::new(),
+            stats: SolveStats::default(),
+        }
+    }
+}
+
+#[inline]
+pub(crate) fn dot(a: Vec3, b: Vec3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+pub(crate) fn scale(a: Vec3, s: f64) -> Vec3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+#[inline]
+pub(crate) fn sub(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// Sum of `f(i)` over `0..n` in a fixed order (chunk partials, then in sequence), so the
+/// result does not depend on the thread count.
+pub(crate) fn fixed_sum(n: usize, par: bool, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    let chunk = |k: usize| {
+        let lo = k * CHUNK;
+        (lo..(lo + CHUNK).min(n)).map(&f).sum::<f64>()
+    };
+    let chunks = n.div_ceil(CHUNK);
+    if par {
+        let parts: Vec<f64> = (0..chunks).into_par_iter().map(chunk).collect();
+        parts.iter().sum()
+    } else {
+        (0..chunks).map(chunk).sum()
+    }
+}
+
+/// Runs `f(first index, chunk)` over `CHUNK`-sized pieces of `out`, in parallel when `par`.
+pub(crate) fn for_chunks<T: Send>(out: &mut [T], per: usize, par: bool, f: impl Fn(usize, &mut [T]) + Sync) {
+    let size = CHUNK * per;
+    if par {
+        out.par_chunks_mut(size)
+            .enumerate()
+            .for_each(|(k, c)| f(k * CHUNK, c));
+    } else {
+        out.chunks_mut(size)
+            .enumerate()
+            .for_each(|(k, c)| f(k * CHUNK, c));
+    }
+}
+
+/// The system's constant parts for a matrix product: per-link damping `h c` (kg/s... times
+/// h: kg) and the step.
+#[derive(Clone, Copy)]
+pub(crate) struct SysCoeffs {
+    /// `h c`, kg: the link damping's share of the system.
+    pub(crate) hc: f64,
+    /// `h^2`, s^2: multiplies the geometric stiffness.
+    pub(crate) h2: f64,
+}
+
+impl CpuStepper {
+    /// One backward-Euler step from the state at the current time (the link planes hold
+    /// the current Voigt extensions; contact tools were evaluated), replacing the node
+    /// kernel of the symplectic step.
+    pub(crate) fn implicit_nodes(&mut self) {
+        let mut im = self.implicit.take().expect("implicit work space");
+        self.implicit_links(&mut im);
+        self.implicit_rhs(&mut im);
+        self.cg_solve(&mut im);
+        self.implicit_finish(&im);
+        self.implicit = Some(im);
+    }
+
+    /// The plates' positions at `t_s` (keyframed, or the externally set pose moved on
+    /// along its velocity), m.
+    pub(crate) fn plate_positions_at(&self, t_s: f64) -> Vec<Vec3> {
+        let mut out = vec![[0.0; 3]; self.model.plates.len()];
+        for (k, slot) in self.model.tool_slots.iter().enumerate() {
+            if let crate::model::ToolSlot::Plate(i) = *slot {
+                out[i] = match self.tool_override[k] {
+                    Some(s) => s.position_at(t_s),
+                    None => self.model.plates[i].track.at(t_s),
+                };
+            }
+        }
+        out
+    }
+
+    /// The last implicit solve's statistics (`None` with the symplectic integrator).
+    pub fn solve_stats(&self) -> Option<SolveStats> {
+        self.implicit.as_ref().map(|im| im.stats)
+    }
+}
+
+/// The plane penalty predicted for the end of a step of `h_s` seconds (the twin of `plate_linear`, one plane
+/// at a time; [`CpuStepper::implicit_rhs`] sums them and builds the block): the plane moves from `point` to `point_next` over the
+/// step and the node keeps its velocity. Returns the force on the node (N) for a node in
+/// contact now or by the prediction. Its derivative with respect to the node's velocity
+/// change is `-(lambda h + mu) n n^T`. The force is linear over the step (it may pull a
+/// little on a node that is leaving, for that one step): an active set that switched on
+/// the predicted force's sign would make a node that was pushed out fast lose contact
+/// every other step and chatter.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn plane_penalty_predicted(
+    normal: [f64; 3],
+    point: [f64; 3],
+    point_next: [f64; 3],
+    node_pos: [f64; 3],
+    node_vel: [f64; 3],
+    lambda: f64,
+    mu: f64,
+    h_s: f64,
+) -> Option<[f64; 3]> {
+    let now = super::common::dot(super::common::sub(point, node_pos), normal);
+    let plane_vel = super::common::dot(super::common::sub(point_next, point), normal) / h_s;
+    let closing = plane_vel - super::common::dot(node_vel, normal);
+    let depth = now + h_s * closing;
+    let mag = lambda * depth + mu * closing;
+    (now > 0.0 || depth > 0.0).then(|| [normal[0] * mag, normal[1] * mag, normal[2] * mag])
+}

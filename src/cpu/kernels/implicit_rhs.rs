@@ -1,0 +1,148 @@
+//! CPU twin of `shaders/implicit_rhs.wgsl`.
+
+use rayon::prelude::*;
+
+use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
+use crate::stepper::Stepper;
+use super::implicit_common::plane_penalty_predicted;
+use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
+
+impl CpuStepper {
+    /// `implicit_rhs.wgsl`: per node the right-hand side `h F*`, the diagonal's inverse,
+    /// plate and floor blocks, and the starting guess: the prescribed velocity change on
+    /// constrained nodes, the previous step's solution elsewhere (a warm start: the
+    /// velocity change varies slowly from step to step).
+    pub(crate) fn implicit_rhs(&self, im: &mut Implicit) {
+        let m = &self.model;
+        let lat = &m.lattice;
+        let (n, f) = (lat.node_count(), lat.slots_per_node());
+        let h = m.h_s;
+        let sc = SysCoeffs {
+            hc: h * m.coeffs.implicit_damping_n_s_per_m(),
+            h2: h * h,
+        };
+        let par = n * f.max(1) >= PAR_MIN;
+        // Plate and floor contacts (surface nodes only: few).
+        im.blocks.clear();
+        let mut contact_f: Vec<(u32, Vec3)> = Vec::new();
+        let next_plate = self.plate_positions_at(self.time_s() + h);
+        if m.has_contact() {
+            for &s in &lat.surface {
+                let i = s as usize;
+                let pos = add(lat.rest_m[i], self.disp.get(i));
+                let v = self.vel.get(i);
+                let mut fsum = [0.0; 3];
+                let mut blk = [0.0; 6];
+                let mut any = false;
+                let mut plane = |normal: Vec3, point: Vec3, next: Vec3, lambda: f64, mu: f64| {
+                    if let Some(fp) =
+                        plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)
+                    {
+                        fsum = add(fsum, fp);
+                        let w = h * (lambda * h + mu);
+                        let nn = [
+                            normal[0] * normal[0],
+                            normal[1] * normal[1],
+                            normal[2] * normal[2],
+                            normal[0] * normal[1],
+                            normal[0] * normal[2],
+                            normal[1] * normal[2],
+                        ];
+                        for (b, x) in blk.iter_mut().zip(nn) {
+                            *b += w * x;
+                        }
+                        any = true;
+                    }
+                };
+                for (t, p) in m.plates.iter().enumerate() {
+                    plane(p.normal, self.tool_pos_m[t], next_plate[t], p.lambda, p.mu);
+                }
+                if let Some(fl) = &m.floor {
+                    plane(fl.normal, fl.point, fl.point, fl.lambda, fl.mu);
+                }
+                if any {
+                    im.blocks.push((s, blk));
+                    contact_f.push((s, fsum));
+                }
+            }
+        }
+        let t_next = self.time_s() + h;
+        let extra = (!m.contact_tools.is_empty()).then_some(&self.contact.extra);
+        let (jac, rhs_link) = (&im.jac, &im.rhs_link);
+        let (disp, vel, mass) = (&self.disp, &self.vel, &self.mass_kg);
+        let node = |i: usize| -> (Vec3, Option<Vec3>, Vec3) {
+            let mut acc = [0.0; 3];
+            let mut diag = [mass[i]; 3];
+            let mask = lat.node_mask[i];
+            for o in 0..f {
+                let mut visit = |s: usize, sign: f64| {
+                    acc = add(acc, scale(rhs_link[s], sign));
+                    let j = jac[s];
+                    for (a, d) in diag.iter_mut().enumerate() {
+                        *d += (sc.hc - sc.h2 * j[3]) * j[a] * j[a] + sc.h2 * j[3];
+                    }
+                };
+                if mask & (1 << o) != 0 {
+                    visit(i * f + o, 1.0);
+                }
+                if mask & (1 << (f + o)) != 0 {
+                    let b = (i as i64 - lat.offset_delta[o]) as usize;
+                    visit(b * f + o, -1.0);
+                }
+            }
+            if let Some(e) = extra {
+                acc = add(acc, e.get(i));
+            }
+            if let Some(g) = m.gravity {
+                acc = add(acc, scale(g, mass[i]));
+            }
+            let c = m.node_constraint[i];
+            if c != 0 {
+                let target = m.constraints[c as usize - 1].track.at(t_next);
+                let dv = sub(scale(sub(target, disp.get(i)), 1.0 / h), vel.get(i));
+                return ([0.0; 3], Some(dv), [0.0; 3]);
+            }
+            (scale(acc, h), None, diag)
+        };
+        let b = &mut im.b;
+        let x = &mut im.x;
+        let inv = &mut im.inv_diag;
+        let fill = |i0: usize, bs: &mut [Vec3], xs: &mut [Vec3], ds: &mut [Vec3]| {
+            for k in 0..bs.len() {
+                let (bb, xx, dd) = node(i0 + k);
+                bs[k] = bb;
+                if let Some(x) = xx {
+                    xs[k] = x;
+                }
+                ds[k] = dd;
+            }
+        };
+        if par {
+            b.par_chunks_mut(CHUNK)
+                .zip(x.par_chunks_mut(CHUNK))
+                .zip(inv.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(k, ((bs, xs), ds))| fill(k * CHUNK, bs, xs, ds));
+        } else {
+            b.chunks_mut(CHUNK)
+                .zip(x.chunks_mut(CHUNK))
+                .zip(inv.chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(k, ((bs, xs), ds))| fill(k * CHUNK, bs, xs, ds));
+        }
+        for (&(s, fc), &(_, blk)) in contact_f.iter().zip(&im.blocks) {
+            let i = s as usize;
+            if m.node_constraint[i] == 0 {
+                im.b[i] = add(im.b[i], scale(fc, h));
+                for (d, b) in im.inv_diag[i].iter_mut().zip(blk) {
+                    *d += b;
+                }
+            }
+        }
+        for d in im.inv_diag.iter_mut() {
+            for a in d.iter_mut() {
+                *a = if *a > 0.0 { 1.0 / *a } else { 0.0 };
+            }
+        }
+    }
+}

@@ -1,0 +1,210 @@
+//! CPU twin of `shaders/links.wgsl`: per link slot, the length rate, the exact update
+//! of the Voigt extension (equation 3) and the tension as the force on end `a`
+//! (`link_update` in `common.wgsl`, inlined in [`link_row`] so that it vectorises).
+
+use rayon::prelude::*;
+
+use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3};
+use crate::model::{LinkCoeffs, Model};
+
+impl CpuStepper {
+    /// Kernel 1 over every link plane; `advance` first brings the stored Voigt extensions
+    /// from the previous step to the current one (see [`link_row`]).
+    ///
+    /// Plane `o` is processed as one contiguous run over every node `a` whose `a + delta`
+    /// is a node index (long runs vectorise); the few slots in it that are not links
+    /// (wrapping around a row or layer) are zeroed afterwards.
+    pub(crate) fn links(&mut self, advance: bool) {
+        let lat = &self.model.lattice;
+        let f = lat.slots_per_node();
+        if f == 0 {
+            return;
+        }
+        let n = lat.node_count();
+        let ctx = LinkCtx {
+            model: &self.model,
+            disp: &self.disp,
+            vel: &self.vel,
+        };
+        let (stride, pad) = (self.stride, self.pad);
+        // Work items: (offset, first node, the item's slices of the ext and force planes).
+        let mut items = Vec::new();
+        let planes = self
+            .ext
+            .chunks_mut(stride)
+            .zip(self.force.x.chunks_mut(stride))
+            .zip(self.force.y.chunks_mut(stride))
+            .zip(self.force.z.chunks_mut(stride));
+        for (o, (((e, fx), fy), fz)) in planes.enumerate() {
+            let (lo, hi) = run_range(n, lat.offset_delta[o]);
+            let r = pad + lo..pad + hi;
+            let body = e[r.clone()]
+                .chunks_mut(CHUNK)
+                .zip(fx[r.clone()].chunks_mut(CHUNK))
+                .zip(fy[r.clone()].chunks_mut(CHUNK))
+                .zip(fz[r].chunks_mut(CHUNK));
+            for (k, (((e, fx), fy), fz)) in body.enumerate() {
+                items.push((o, lo + k * CHUNK, LinkOut { ext: e, fx, fy, fz }));
+            }
+        }
+        let not_links = &self.not_links;
+        let run = |(o, a0, out): (usize, usize, LinkOut)| {
+            let len = out.ext.len();
+            ctx.run(
+                o,
+                a0,
+                advance,
+                LinkOut {
+                    ext: &mut *out.ext,
+                    fx: &mut *out.fx,
+                    fy: &mut *out.fy,
+                    fz: &mut *out.fz,
+                },
+            );
+            // Zero the slots of this item that are not links, while they are in cache.
+            let list = &not_links[o];
+            let first = list.partition_point(|&a| (a as usize) < a0);
+            for &a in list[first..]
+                .iter()
+                .take_while(|&&a| (a as usize) < a0 + len)
+            {
+                let j = a as usize - a0;
+                out.ext[j] = 0.0;
+                out.fx[j] = 0.0;
+                out.fy[j] = 0.0;
+                out.fz[j] = 0.0;
+            }
+        };
+        if n * f < PAR_MIN {
+            items.into_iter().for_each(run);
+        } else {
+            items.into_par_iter().for_each(run);
+        }
+    }
+}
+
+/// What the link kernel reads.
+struct LinkCtx<'a> {
+    model: &'a Model,
+    disp: &'a Planes3,
+    vel: &'a Planes3,
+}
+
+/// One row's slice of one link plane.
+struct LinkOut<'a> {
+    ext: &'a mut [f64],
+    fx: &'a mut [f64],
+    fy: &'a mut [f64],
+    fz: &'a mut [f64],
+}
+
+impl LinkCtx<'_> {
+    /// Kernel 1 on the slots `(a0 .. a0 + out.len(), o)`.
+    fn run(&self, o: usize, a0: usize, advance: bool, out: LinkOut) {
+        let lat = &self.model.lattice;
+        let len = out.ext.len();
+        let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
+        let args = RowArgs {
+            c: self.model.coeffs,
+            r: lat.offset_rest_vec_m[o],
+            eps: 1e-12 * lat.offset_rest_len_m[o],
+            ua: self.disp.run(a0, len),
+            ub: self.disp.run(b0, len),
+            va: self.vel.run(a0, len),
+            vb: self.vel.run(b0, len),
+        };
+        link_row_dispatch(&args, out, advance);
+    }
+}
+
+/// The nodes `a` with `0 <= a + delta < n`: `lo..hi`.
+pub(crate) fn run_range(n: usize, delta: i64) -> (usize, usize) {
+    let lo = (-delta).max(0) as usize;
+    let hi = (n as i64 - delta.max(0)).max(lo as i64) as usize;
+    (lo.min(hi), hi)
+}
+
+/// Inputs of one contiguous run of links along one offset.
+struct RowArgs<'a> {
+    c: LinkCoeffs,
+    r: Vec3,
+    eps: f64,
+    ua: [&'a [f64]; 3],
+    ub: [&'a [f64]; 3],
+    va: [&'a [f64]; 3],
+    vb: [&'a [f64]; 3],
+}
+
+/// Runs [`link_row`] with AVX2 where the processor has it (the arithmetic is the same
+/// IEEE operations either way, so results do not depend on it).
+fn link_row_dispatch(a: &RowArgs, out: LinkOut, advance: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2, checked just above.
+            unsafe {
+                if advance {
+                    link_row_avx2::<true>(a, out)
+                } else {
+                    link_row_avx2::<false>(a, out)
+                }
+            }
+            return;
+        }
+    }
+    if advance {
+        link_row::<true>(a, out)
+    } else {
+        link_row::<false>(a, out)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn link_row_avx2<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
+    link_row::<ADVANCE>(a, out)
+}
+
+/// Kernel 1 for a contiguous run: the link from `a` to `b`, its rest vector plus the
+/// displacement difference, the length rate along it, the tension (equation 2 with
+/// equation 3 eliminated) as a force on end `a`, and the exact Voigt update. A link
+/// collapsed to (almost) zero length has no direction and carries no force.
+#[inline(always)]
+fn link_row<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
+    let n = out.ext.len();
+    let (c, r, eps) = (a.c, a.r, a.eps);
+    let (uax, uay, uaz) = (&a.ua[0][..n], &a.ua[1][..n], &a.ua[2][..n]);
+    let (ubx, uby, ubz) = (&a.ub[0][..n], &a.ub[1][..n], &a.ub[2][..n]);
+    let (vax, vay, vaz) = (&a.va[0][..n], &a.va[1][..n], &a.va[2][..n]);
+    let (vbx, vby, vbz) = (&a.vb[0][..n], &a.vb[1][..n], &a.vb[2][..n]);
+    let (ext, fx, fy, fz) = (
+        &mut out.ext[..n],
+        &mut out.fx[..n],
+        &mut out.fy[..n],
+        &mut out.fz[..n],
+    );
+    for j in 0..n {
+        let dx = r[0] + (ubx[j] - uax[j]);
+        let dy = r[1] + (uby[j] - uay[j]);
+        let dz = r[2] + (ubz[j] - uaz[j]);
+        let len = (dx * dx + dy * dy + dz * dz).sqrt();
+        // Branch-free (so that it vectorises): 1 / len, or 0 for a collapsed link.
+        let inv = ((len > eps) as u8 as f64) / len.max(eps);
+        let ldot = ((vbx[j] - vax[j]) * dx + (vby[j] - vay[j]) * dy + (vbz[j] - vaz[j]) * dz) * inv;
+        // The stored extension is the one at the previous step; advance it over that step
+        // with the rate that actually happened (the velocities that moved the nodes to
+        // their current positions), so that it tracks the geometry.
+        let x = if ADVANCE {
+            let x = c.x_keep * ext[j] + c.x_rate * ldot;
+            ext[j] = x;
+            x
+        } else {
+            ext[j]
+        };
+        let tension = c.t_rate * ldot + c.t_ext * x;
+        let t = tension * inv;
+        fx[j] = t * dx;
+        fy[j] = t * dy;
+        fz[j] = t * dz;
+    }
+}

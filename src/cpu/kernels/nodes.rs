@@ -1,0 +1,226 @@
+//! CPU twin of `shaders/nodes.wgsl`: per node, gather the incident links
+//! (`gather_links` in `common.wgsl`: per offset the forward link minus the backward one),
+//! add plate and floor contact on surface nodes ([`NodeCtx::contact_force`]), the
+//! distance and volume tools' reactions and gravity, then symplectic Euler
+//! `v += h F / m; u += h v`.
+
+use rayon::prelude::*;
+
+use super::common::plane_penalty;
+use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
+use crate::model::Model;
+use crate::model::lattice::SURFACE_BIT;
+
+impl CpuStepper {
+    /// Kernel 3 over every node, then the constrained nodes' kinematics for the new time.
+    pub(crate) fn nodes(&mut self) {
+        let n = self.model.lattice.node_count();
+        let ctx = NodeCtx {
+            model: &self.model,
+            force: &self.force,
+            stride: self.stride,
+            pad: self.pad,
+            mass: &self.mass_kg,
+            tool_pos: &self.tool_pos_m,
+            tool_vel: &self.tool_vel_m_s,
+            extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
+        };
+        // (Built field by field: `self.disp` and `self.vel` are borrowed mutably below.)
+        let d = &mut self.disp;
+        let v = &mut self.vel;
+        let chunks =
+            d.x.chunks_mut(CHUNK)
+                .zip(d.y.chunks_mut(CHUNK))
+                .zip(d.z.chunks_mut(CHUNK))
+                .zip(v.x.chunks_mut(CHUNK))
+                .zip(v.y.chunks_mut(CHUNK))
+                .zip(v.z.chunks_mut(CHUNK))
+                .enumerate()
+                .map(|(k, (((((ux, uy), uz), vx), vy), vz))| (k * CHUNK, [ux, uy, uz, vx, vy, vz]));
+        let max_u2 = if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
+            chunks
+                .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
+                .fold(0.0, f64::max)
+        } else {
+            chunks
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
+                .reduce(|| 0.0, f64::max)
+        };
+        self.contact.max_disp_m = max_u2.sqrt();
+    }
+
+    /// What the node kernel reads, at the current state.
+    pub(crate) fn node_ctx(&self) -> NodeCtx<'_> {
+        NodeCtx {
+            model: &self.model,
+            force: &self.force,
+            stride: self.stride,
+            pad: self.pad,
+            mass: &self.mass_kg,
+            tool_pos: &self.tool_pos_m,
+            tool_vel: &self.tool_vel_m_s,
+            extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
+        }
+    }
+}
+
+/// What the node kernel reads.
+pub(crate) struct NodeCtx<'a> {
+    pub(crate) model: &'a Model,
+    pub(crate) force: &'a Planes3,
+    pub(crate) stride: usize,
+    pub(crate) pad: usize,
+    pub(crate) mass: &'a [f64],
+    pub(crate) tool_pos: &'a [Vec3],
+    pub(crate) tool_vel: &'a [Vec3],
+    /// Reactions of the distance and volume tools per node, when the scene has any.
+    pub(crate) extra: Option<&'a Planes3>,
+}
+
+impl NodeCtx<'_> {
+    /// Contact force on a surface node at `pos` (m) moving at `vel` (m/s), N.
+    pub(crate) fn contact_force(&self, pos: Vec3, vel: Vec3) -> Vec3 {
+        let mut f = [0.0; 3];
+        for (t, p) in self.model.plates.iter().enumerate() {
+            if let Some((fp, _)) = plane_penalty(
+                p.normal,
+                self.tool_pos[t],
+                self.tool_vel[t],
+                pos,
+                vel,
+                p.lambda,
+                p.mu,
+            ) {
+                f = add(f, fp);
+            }
+        }
+        if let Some(fl) = &self.model.floor
+            && let Some((fp, _)) =
+                plane_penalty(fl.normal, fl.point, [0.0; 3], pos, vel, fl.lambda, fl.mu)
+        {
+            f = add(f, fp);
+        }
+        f
+    }
+
+    /// Total force on node `i` (N), in the kernel's order: per offset the forward link
+    /// minus the backward one, then contact (surface nodes), then gravity.
+    pub(crate) fn node_force(&self, i: usize, disp: Vec3, vel: Vec3) -> Vec3 {
+        let lat = &self.model.lattice;
+        let f = lat.slots_per_node();
+        let mut acc = [0.0; 3];
+        for o in 0..f {
+            let fw = o * self.stride + self.pad + i;
+            let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+            acc = [
+                acc[0] + (self.force.x[fw] - self.force.x[bw]),
+                acc[1] + (self.force.y[fw] - self.force.y[bw]),
+                acc[2] + (self.force.z[fw] - self.force.z[bw]),
+            ];
+        }
+        if lat.node_mask[i] & SURFACE_BIT != 0 && self.model.has_contact() {
+            acc = add(acc, self.contact_force(add(lat.rest_m[i], disp), vel));
+        }
+        if let Some(extra) = self.extra {
+            acc = add(acc, extra.get(i));
+        }
+        if let Some(g) = self.model.gravity {
+            let m = self.mass[i];
+            acc = add(acc, [m * g[0], m * g[1], m * g[2]]);
+        }
+        acc
+    }
+}
+
+/// [`nodes_chunk_body`] with AVX2 where the processor has it (same IEEE operations);
+/// returns the chunk's largest squared displacement, m^2.
+fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2, checked just above.
+            return unsafe { nodes_chunk_avx2(ctx, i0, s) };
+        }
+    }
+    nodes_chunk_body(ctx, i0, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
+    nodes_chunk_body(ctx, i0, s)
+}
+
+/// Kernel 3 on nodes `i0..i0 + len`: gather (vectorised over the chunk, plane by plane),
+/// contact, gravity, symplectic Euler. Constrained nodes are integrated too and then
+/// overwritten by their prescribed state. Returns the largest squared displacement, m^2.
+#[inline(always)]
+fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
+    let [ux, uy, uz, vx, vy, vz] = s;
+    let n = ux.len();
+    let lat = &ctx.model.lattice;
+    let f = lat.slots_per_node();
+    let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+    let (ax, ay, az) = (&mut ax[..n], &mut ay[..n], &mut az[..n]);
+    for o in 0..f {
+        let fw = o * ctx.stride + ctx.pad + i0;
+        let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+        let [fx, fy, fz] = ctx.force.run(fw, n);
+        let [bx, by, bz] = ctx.force.run(bw, n);
+        for j in 0..n {
+            ax[j] += fx[j] - bx[j];
+            ay[j] += fy[j] - by[j];
+            az[j] += fz[j] - bz[j];
+        }
+    }
+    if ctx.model.has_contact() {
+        for j in 0..n {
+            let i = i0 + j;
+            if lat.node_mask[i] & SURFACE_BIT != 0 {
+                let c = ctx.contact_force(
+                    add(lat.rest_m[i], [ux[j], uy[j], uz[j]]),
+                    [vx[j], vy[j], vz[j]],
+                );
+                ax[j] += c[0];
+                ay[j] += c[1];
+                az[j] += c[2];
+            }
+        }
+    }
+    if let Some(extra) = ctx.extra {
+        let [ex, ey, ez] = extra.run(i0, n);
+        for j in 0..n {
+            ax[j] += ex[j];
+            ay[j] += ey[j];
+            az[j] += ez[j];
+        }
+    }
+    let m = &ctx.mass[i0..i0 + n];
+    if let Some(g) = ctx.model.gravity {
+        for j in 0..n {
+            ax[j] += m[j] * g[0];
+            ay[j] += m[j] * g[1];
+            az[j] += m[j] * g[2];
+        }
+    }
+    let h = ctx.model.h_s;
+    for j in 0..n {
+        let w = h / m[j];
+        vx[j] += w * ax[j];
+        vy[j] += w * ay[j];
+        vz[j] += w * az[j];
+        ux[j] += h * vx[j];
+        uy[j] += h * vy[j];
+        uz[j] += h * vz[j];
+    }
+    // Only the volume tools' skip test needs it (see `volume::may_touch`).
+    let mut max_u2 = 0.0f64;
+    if ctx.extra.is_some() {
+        for j in 0..n {
+            max_u2 = max_u2.max(ux[j] * ux[j] + uy[j] * uy[j] + uz[j] * uz[j]);
+        }
+    }
+    max_u2
+}

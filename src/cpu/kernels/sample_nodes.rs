@@ -1,0 +1,59 @@
+//! CPU twin of `shaders/sample_nodes.wgsl`: at a sample time, each plate's penalty on
+//! every surface node ([`plate_on`]) and each constraint's reaction on its nodes (the force
+//! the rest of the lattice puts on them), summed in ascending node order as `reduce.wgsl`
+//! sums the GPU's entries.
+
+use super::common::plane_penalty;
+use crate::cpu::{CpuStepper, Vec3, add};
+
+impl CpuStepper {
+    /// Plate `t`'s penalty on a node at `pos` (m) moving at `v` (m/s): the force on the
+    /// node (N) and its depth (m), when it is past the plate.
+    pub(crate) fn plate_on(&self, t: usize, pos: Vec3, v: Vec3) -> Option<(Vec3, f64)> {
+        let p = &self.model.plates[t];
+        plane_penalty(
+            p.normal,
+            self.tool_pos_m[t],
+            self.tool_vel_m_s[t],
+            pos,
+            v,
+            p.lambda,
+            p.mu,
+        )
+    }
+
+    /// Per plate the force on the tool (N) and the deepest node (m); per constraint the
+    /// reaction on its nodes (N). The link planes must hold the forces at this time.
+    pub(crate) fn sample_nodes(&self) -> (Vec<(Vec3, f64)>, Vec<Vec3>) {
+        let lat = &self.model.lattice;
+        let mut plate_force = Vec::with_capacity(self.model.plates.len());
+        for ti in 0..self.model.plates.len() {
+            let mut total = [0.0; 3];
+            let mut deepest = 0.0f64;
+            for &n in &lat.surface {
+                let i = n as usize;
+                let pos = add(lat.rest_m[i], self.disp.get(i));
+                if let Some((f, depth)) = self.plate_on(ti, pos, self.vel.get(i)) {
+                    total = add(total, f);
+                    deepest = deepest.max(depth);
+                }
+            }
+            plate_force.push(([-total[0], -total[1], -total[2]], deepest));
+        }
+        let ctx = self.node_ctx();
+        let constraint_force = self
+            .model
+            .constraints
+            .iter()
+            .map(|c| {
+                let mut f = [0.0; 3];
+                for &n in &c.nodes {
+                    let i = n as usize;
+                    f = add(f, ctx.node_force(i, self.disp.get(i), self.vel.get(i)));
+                }
+                f
+            })
+            .collect();
+        (plate_force, constraint_force)
+    }
+}

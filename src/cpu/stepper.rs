@@ -1,0 +1,418 @@
+//! The CPU stepper's life cycle: construction, state access, one step (the kernels of
+//! [`super::kernels`] in the GPU's order), divergence checks and the [`Stepper`]
+//! implementation.
+
+use std::collections::VecDeque;
+
+use glam::DVec3;
+
+use super::kernels::links::run_range;
+use super::{CpuContact, CpuStepper, Planes3, Vec3, add};
+use crate::contact::ContactResult;
+use crate::error::{Error, Result};
+use crate::model::{Model, ToolSlot};
+use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
+use super::kernels::contact_force::{DistanceProxy, VolumeState};
+
+/// Steps between divergence checks inside [`Stepper::advance`].
+const CHECK_EVERY: u64 = 16;
+
+impl CpuStepper {
+    /// A stepper at rest at t = 0.
+    pub fn new(model: Model) -> CpuStepper {
+        let n = model.lattice.node_count();
+        let f = model.lattice.slots_per_node();
+        let pad = model
+            .lattice
+            .offset_delta
+            .iter()
+            .map(|&d| d.unsigned_abs() as usize)
+            .max()
+            .unwrap_or(0);
+        let stride = pad + n + pad;
+        let tools = model.plates.len();
+        let contact = CpuContact::new(&model);
+        let extent = model.lattice.extent_m();
+        let lat = &model.lattice;
+        let not_links = (0..f)
+            .map(|o| {
+                let (lo, hi) = run_range(n, lat.offset_delta[o]);
+                (lo..hi)
+                    .filter(|&a| lat.node_mask[a] & (1 << o) == 0)
+                    .map(|a| a as u32)
+                    .collect()
+            })
+            .collect();
+        let mut s = CpuStepper {
+            not_links,
+            disp: Planes3::zeros(n),
+            vel: Planes3::zeros(n),
+            ext: vec![0.0; f * stride],
+            force: Planes3::zeros(f * stride),
+            stride,
+            pad,
+            mass_kg: model.lattice.mass_kg.clone(),
+            tool_pos_m: vec![[0.0; 3]; tools],
+            tool_vel_m_s: vec![[0.0; 3]; tools],
+            tool_override: vec![None; model.tool_count()],
+            contact,
+            step: 0,
+            forces_current: false,
+            ext_current: true,
+            latest: None,
+            pending: VecDeque::new(),
+            limits: HealthLimits::new(extent, model.h_s),
+            implicit: model
+                .integrator
+                .is_implicit()
+                .then(|| super::kernels::implicit_common::Implicit::new(n, n * f)),
+            model,
+        };
+        s.constraint_kinematics();
+        s
+    }
+
+    /// Index of slot `(a, o)` in the link planes.
+    #[inline]
+    pub(crate) fn slot(&self, a: usize, o: usize) -> usize {
+        o * self.stride + self.pad + a
+    }
+
+    /// Node displacements from rest, m.
+    pub fn displacements_m(&self) -> Vec<Vec3> {
+        (0..self.model.lattice.node_count())
+            .map(|i| self.disp.get(i))
+            .collect()
+    }
+
+    /// Voigt extensions `l_v - L` in slot order `a * F + o` (see
+    /// [`crate::model::Lattice`]), m; empty slots are 0. After [`Stepper::sample`] they are
+    /// those of the current time; after [`Stepper::advance`], those of the step before (a
+    /// link's extension is brought up to date at the start of the next step).
+    pub fn voigt_extensions_m(&self) -> Vec<f64> {
+        let f = self.model.lattice.slots_per_node();
+        (0..self.model.lattice.node_count() * f)
+            .map(|s| self.ext[self.slot(s / f.max(1), s % f.max(1))])
+            .collect()
+    }
+
+    /// Sets the full state: displacements (m), velocities (m/s) and Voigt extensions (m,
+    /// one per link slot in slot order `a * F + o`, or none to keep the current ones).
+    /// Constrained nodes keep their prescribed state. Lengths that do not match the
+    /// lattice, or a non-finite value, are an error and change nothing.
+    pub fn set_state(
+        &mut self,
+        disp_m: &[Vec3],
+        vel_m_s: &[Vec3],
+        voigt_ext_m: &[f64],
+    ) -> Result<()> {
+        crate::stepper::check_state_lengths(&self.model, disp_m, vel_m_s, voigt_ext_m)?;
+        let f = self.model.lattice.slots_per_node();
+        for i in 0..self.model.lattice.node_count() {
+            self.disp.set(i, disp_m[i]);
+            self.vel.set(i, vel_m_s[i]);
+            if !voigt_ext_m.is_empty() {
+                for o in 0..f {
+                    let s = self.slot(i, o);
+                    self.ext[s] = voigt_ext_m[i * f + o];
+                }
+            }
+        }
+        self.constraint_kinematics();
+        self.forces_current = false;
+        self.ext_current = true;
+        self.contact.max_disp_m = disp_m
+            .iter()
+            .map(|u| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt())
+            .fold(0.0, f64::max);
+        Ok(())
+    }
+
+    /// Constrained nodes' prescribed displacements count towards the largest displacement
+    /// (the node kernel integrated them before they were overwritten).
+    pub(crate) fn note_constraint_reach(&mut self) {
+        if self.model.contact_tools.is_empty() {
+            return;
+        }
+        let t = self.time_s();
+        for c in &self.model.constraints {
+            let d = c.track.at(t);
+            let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            self.contact.max_disp_m = self.contact.max_disp_m.max(r);
+        }
+    }
+
+    /// Kinetic energy plus the energy stored in the Voigt springs, J.
+    pub fn mechanical_energy_j(&self) -> f64 {
+        let ke: f64 = (0..self.mass_kg.len())
+            .map(|i| {
+                let v = self.vel.get(i);
+                0.5 * self.mass_kg[i] * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            })
+            .sum();
+        let pe: f64 = self
+            .ext
+            .iter()
+            .map(|x| 0.5 * self.model.params.k * x * x)
+            .sum();
+        ke + pe
+    }
+
+    /// Total linear momentum, kg*m/s.
+    pub fn momentum_kg_m_s(&self) -> Vec3 {
+        let mut p = [0.0; 3];
+        for i in 0..self.mass_kg.len() {
+            let v = self.vel.get(i);
+            for a in 0..3 {
+                p[a] += self.mass_kg[i] * v[a];
+            }
+        }
+        p
+    }
+
+    /// Constrained nodes take their prescribed displacement at the current time and, as
+    /// symplectic Euler's velocities mean, the chord velocity over the step that brought
+    /// them there.
+    pub(crate) fn constraint_kinematics(&mut self) {
+        let t = self.time_s();
+        let h = self.model.h_s;
+        for c in &self.model.constraints {
+            let d = c.track.at(t);
+            let v = c.track.chord_velocity(t - h, h);
+            for &n in &c.nodes {
+                self.disp.set(n as usize, d);
+                self.vel.set(n as usize, v);
+            }
+        }
+    }
+
+    /// Tools take their pose at the current time (or the externally set one).
+    pub(crate) fn tool_kinematics(&mut self) {
+        let t = self.time_s();
+        let h = self.model.h_s;
+        for (k, slot) in self.model.tool_slots.iter().enumerate() {
+            let over = self.tool_override[k];
+            match *slot {
+                ToolSlot::Plate(i) => {
+                    let p = &self.model.plates[i];
+                    let (pos, vel) = match over {
+                        Some(s) => (s.position_at(t), s.velocity_m_s),
+                        None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
+                    };
+                    self.tool_pos_m[i] = pos;
+                    self.tool_vel_m_s[i] = vel;
+                }
+                ToolSlot::Contact(i) => {
+                    let mut pose = self.model.contact_tools[i].pose_at(t, h);
+                    if let Some(s) = over {
+                        pose.position_m = DVec3::from_array(s.position_at(t));
+                        pose.velocity_m_s = DVec3::from_array(s.velocity_m_s);
+                    }
+                    self.contact.poses[i] = pose;
+                }
+            }
+        }
+    }
+
+    /// Evaluates the distance and volume tools' contact at the current state, as every step
+    /// does (for benchmarks of the contact alone; the state does not change, a distance
+    /// tool's proxy keeps its face).
+    pub fn evaluate_contact(&mut self) {
+        self.tool_kinematics();
+        self.contact_force();
+    }
+
+    /// The latest contact results of the distance and volume tools, in their order.
+    pub fn contact_results(&self) -> &[ContactResult] {
+        &self.contact.results
+    }
+
+    /// The contact force each node receives from the distance and volume tools, N.
+    pub fn contact_node_forces_n(&self) -> Vec<Vec3> {
+        (0..self.model.lattice.node_count())
+            .map(|i| {
+                if self.contact.extra.x.is_empty() {
+                    [0.0; 3]
+                } else {
+                    self.contact.extra.get(i)
+                }
+            })
+            .collect()
+    }
+
+    /// One full step; with `sample`, the forces at the step's start are queued.
+    fn step_once(&mut self, sample: bool) -> Result<()> {
+        self.tool_kinematics();
+        self.links(!self.ext_current);
+        self.ext_current = false;
+        self.contact_force();
+        if sample {
+            self.reduce()?;
+        }
+        if self.implicit.is_some() {
+            self.implicit_nodes();
+        } else {
+            self.nodes();
+        }
+        self.step += 1;
+        self.forces_current = false;
+        self.constraint_kinematics();
+        self.note_constraint_reach();
+        Ok(())
+    }
+
+
+    /// Checks that the state is finite and bounded.
+    fn check(&self) -> Result<()> {
+        let (d, v) = self.health();
+        let probe = Sample {
+            time_s: self.time_s(),
+            step: self.step,
+            max_displacement_m: d,
+            max_speed_m_s: v,
+            ..Sample::default()
+        };
+        self.limits.check(&probe)?;
+        if self.ext.iter().any(|x| !x.is_finite()) {
+            return Err(Error::Diverged {
+                step: self.step,
+                time_s: self.time_s(),
+                what: "a link's internal state became non-finite".into(),
+                dt_s: self.model.h_s,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl CpuContact {
+    pub(crate) fn new(model: &Model) -> CpuContact {
+        let nt = model.contact_tools.len();
+        let n = if nt > 0 {
+            model.lattice.node_count()
+        } else {
+            0
+        };
+        CpuContact {
+            poses: model
+                .contact_tools
+                .iter()
+                .map(|t| t.pose_at(0.0, model.h_s))
+                .collect(),
+            proxies: vec![DistanceProxy::default(); nt],
+            vstates: vec![VolumeState::default(); nt],
+            results: vec![ContactResult::default(); nt],
+            extra: Planes3::zeros(n),
+            extra_touched: Vec::new(),
+            node_w: vec![0.0; n],
+            touched: Vec::new(),
+            max_disp_m: 0.0,
+        }
+    }
+
+    pub(crate) fn add_extra(&mut self, n: usize, f: DVec3) {
+        let old = self.extra.get(n);
+        if old == [0.0; 3] {
+            self.extra_touched.push(n as u32);
+        }
+        self.extra
+            .set(n, [old[0] + f.x, old[1] + f.y, old[2] + f.z]);
+    }
+}
+
+impl Stepper for CpuStepper {
+    fn backend_name(&self) -> String {
+        format!("cpu (f64, {} threads)", rayon::current_num_threads())
+    }
+
+    fn model(&self) -> &Model {
+        &self.model
+    }
+
+    fn time_s(&self) -> f64 {
+        self.step as f64 * self.model.h_s
+    }
+
+    fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    fn step_s(&self) -> f64 {
+        self.model.h_s
+    }
+
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        for s in 0..steps {
+            self.step_once(false)?;
+            if (s + 1) % CHECK_EVERY == 0 || s + 1 == steps {
+                self.check()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn advance_sampled(&mut self, steps: u64) -> Result<()> {
+        if steps == 0 {
+            if !self.forces_current {
+                self.tool_kinematics();
+                self.links(!self.ext_current);
+                self.ext_current = true;
+                self.contact_force();
+                self.forces_current = true;
+            }
+            return self.reduce();
+        }
+        self.step_once(true)?;
+        self.advance(steps - 1)?;
+        if steps == 1 {
+            self.check()?;
+        }
+        Ok(())
+    }
+
+    fn poll_samples(&mut self) -> Result<Vec<Sample>> {
+        Ok(self.pending.drain(..).collect())
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        Ok(())
+    }
+
+    fn latest_sample(&mut self) -> Result<Option<Sample>> {
+        Ok(self.latest.clone())
+    }
+
+    fn set_tool_state(&mut self, tool: usize, state: Option<ToolState>) {
+        if let Some(slot) = self.tool_override.get_mut(tool) {
+            *slot = state;
+            self.forces_current = false;
+        }
+    }
+
+    fn set_live_parameters(&mut self, p: &crate::stepper::LiveParams) -> Result<()> {
+        p.apply(&mut self.model)
+    }
+
+    fn positions_m(&mut self) -> Result<Vec<Vec3>> {
+        Ok(self
+            .model
+            .lattice
+            .rest_m
+            .iter()
+            .enumerate()
+            .map(|(i, r)| add(*r, self.disp.get(i)))
+            .collect())
+    }
+
+    fn velocities_m_s(&mut self) -> Result<Vec<Vec3>> {
+        Ok((0..self.mass_kg.len()).map(|i| self.vel.get(i)).collect())
+    }
+
+    fn displacements_m(&mut self) -> Result<Vec<Vec3>> {
+        Ok(CpuStepper::displacements_m(self))
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}

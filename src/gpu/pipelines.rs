@@ -1,0 +1,285 @@
+//! The compute pipelines: stateless, built once per device, shared by every scene on it
+//! (`Arc<GpuPipelines>`). One [`ComputeKernel`] per WGSL kernel owns its pipeline and its
+//! dispatch; the bind-group layouts come from the shaders by naga reflection
+//! ([`super::bindings`]).
+
+use super::GpuContext;
+use super::bindings::{self, BindGroupSpec};
+use super::shaders::{self, Kernel};
+use super::state::{Dispatch, GpuState};
+use crate::error::{Error, Result};
+
+/// One compute kernel: its pipeline and what it is dispatched over.
+#[derive(Debug)]
+pub struct ComputeKernel {
+    /// The kernel's name (its file stem in `shaders/`).
+    pub name: &'static str,
+    pipeline: wgpu::ComputePipeline,
+    over: Dispatch,
+}
+
+impl ComputeKernel {
+    fn build(
+        d: &wgpu::Device,
+        k: &Kernel,
+        layout: &wgpu::PipelineLayout,
+        over: Dispatch,
+    ) -> ComputeKernel {
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(k.name),
+            source: wgpu::ShaderSource::Wgsl(k.module_source().into()),
+        });
+        let pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(k.name),
+            layout: Some(layout),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        ComputeKernel {
+            name: k.name,
+            pipeline,
+            over,
+        }
+    }
+
+    /// Records this kernel over its threads for `state` (nothing when there are none).
+    pub fn dispatch(&self, state: &GpuState, pass: &mut wgpu::ComputePass<'_>) {
+        let (x, y) = state.groups(self.over);
+        if x > 0 {
+            pass.set_pipeline(&self.pipeline);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+    }
+}
+
+/// The uniform bound at a dynamic offset (one [`super::layout::GpuStepInfo`] per step).
+const DYNAMIC: &[&str] = &["step_info"];
+
+/// The bind-group layouts of the kernels, with the shaders' specs they were made from.
+#[derive(Debug)]
+pub struct Layouts {
+    /// Group 0 of the lattice kernels: constants and lattice state.
+    pub lattice: (BindGroupSpec, wgpu::BindGroupLayout),
+    /// Group 1: per-step kinematics, sample entries and contact.
+    pub step: (BindGroupSpec, wgpu::BindGroupLayout),
+    /// Group 0 of `reduce`.
+    pub reduce: (BindGroupSpec, wgpu::BindGroupLayout),
+    /// Group 2 of the implicit kernels: the solver's vectors (when the adapter has them).
+    pub implicit: Option<(BindGroupSpec, wgpu::BindGroupLayout)>,
+}
+
+/// The compute pipelines and bind group layouts; independent of any scene.
+#[derive(Debug)]
+pub struct GpuPipelines {
+    pub(super) links: ComputeKernel,
+    pub(super) nodes: ComputeKernel,
+    pub(super) sample_nodes: ComputeKernel,
+    pub(super) health: ComputeKernel,
+    pub(super) reduce: ComputeKernel,
+    pub(super) voxel_overlap: ComputeKernel,
+    pub(super) contact_force: ComputeKernel,
+    pub(super) layouts: Layouts,
+    /// The implicit integrator's kernels (`None` on an adapter that cannot bind their
+    /// storage buffers).
+    pub(super) implicit: Option<ImplicitPipelines>,
+    /// Storage buffers per shader stage the implicit kernels bind.
+    pub(super) implicit_storage_buffers: u32,
+}
+
+/// The implicit integrator's pipelines (`shaders/implicit_*.wgsl`, `shaders/cg/`).
+#[derive(Debug)]
+pub struct ImplicitPipelines {
+    pub(super) links: ComputeKernel,
+    pub(super) rhs: ComputeKernel,
+    pub(super) matvec: ComputeKernel,
+    pub(super) start: ComputeKernel,
+    pub(super) begin: ComputeKernel,
+    pub(super) alpha: ComputeKernel,
+    pub(super) update: ComputeKernel,
+    pub(super) beta: ComputeKernel,
+    pub(super) direction: ComputeKernel,
+    pub(super) finish: ComputeKernel,
+}
+
+/// The bindings every kernel of `kernels` declares, merged by group (naga reflection of
+/// the WGSL; no GPU needed).
+pub fn reflect_kernels(kernels: &[Kernel]) -> Result<bindings::GroupSpecs> {
+    let mut all = Vec::with_capacity(kernels.len());
+    for k in kernels {
+        let src = k.module_source();
+        let module = naga::front::wgsl::parse_str(&src)
+            .map_err(|e| Error::Gpu(format!("{}: {}", k.name, e.emit_to_string(&src))))?;
+        all.push(bindings::reflect(&module));
+    }
+    bindings::merge(all).map_err(Error::Gpu)
+}
+
+/// The lattice kernels (groups 0 and 1; the implicit ones add group 2).
+pub fn lattice_kernels() -> Vec<Kernel> {
+    shaders::ALL
+        .iter()
+        .copied()
+        .filter(|k| k.uses_common)
+        .collect()
+}
+
+impl GpuPipelines {
+    /// Compiles every kernel for `ctx`'s device.
+    pub fn new(ctx: &GpuContext) -> Result<GpuPipelines> {
+        let d = &ctx.device;
+        let lattice_specs = reflect_kernels(&lattice_kernels())?;
+        let reduce_specs = reflect_kernels(&[shaders::REDUCE])?;
+        let group = |specs: &bindings::GroupSpecs, g: u32| {
+            specs.get(&g).cloned().ok_or_else(|| {
+                Error::Gpu(format!("the kernels declare no @group({g}) bindings"))
+            })
+        };
+        let (lat0, lat1, lat2) = (
+            group(&lattice_specs, 0)?,
+            group(&lattice_specs, 1)?,
+            group(&lattice_specs, 2)?,
+        );
+        let red0 = group(&reduce_specs, 0)?;
+        let need = lat0.storage_count() + lat1.storage_count();
+        let implicit_need = need + lat2.storage_count();
+        let have = ctx.limits.max_storage_buffers_per_shader_stage;
+        if have < need {
+            return Err(Error::Gpu(format!(
+                "the adapter {} binds {have} storage buffers per shader stage; the kernels need {need}",
+                ctx.info.name
+            )));
+        }
+        let make = |label: &str, spec: BindGroupSpec| {
+            let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(label),
+                entries: &spec.layout_entries(DYNAMIC),
+            });
+            (spec, layout)
+        };
+        let lattice = make("lattice state layout", lat0);
+        let step = make("per-step kinematics and sample layout", lat1);
+        let reduce = make("sample reduction layout", red0);
+        let implicit_layout = (have >= implicit_need).then(|| make("implicit solver layout", lat2));
+        let lattice_pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("lattice kernels"),
+            bind_group_layouts: &[Some(&lattice.1), Some(&step.1)],
+            immediate_size: 0,
+        });
+        let reduce_pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("reduce kernel"),
+            bind_group_layouts: &[Some(&reduce.1)],
+            immediate_size: 0,
+        });
+        let build = |k: &Kernel, pl: &wgpu::PipelineLayout, over| ComputeKernel::build(d, k, pl, over);
+        let implicit = implicit_layout.as_ref().map(|(_, il)| {
+            let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("implicit integrator kernels"),
+                bind_group_layouts: &[Some(&lattice.1), Some(&step.1), Some(il)],
+                immediate_size: 0,
+            });
+            ImplicitPipelines {
+                links: build(&shaders::IMPLICIT_LINKS, &pl, Dispatch::Slots),
+                rhs: build(&shaders::IMPLICIT_RHS, &pl, Dispatch::Nodes),
+                matvec: build(&shaders::CG_MATVEC, &pl, Dispatch::Nodes),
+                start: build(&shaders::CG_START, &pl, Dispatch::Nodes),
+                begin: build(&shaders::CG_BEGIN, &pl, Dispatch::One),
+                alpha: build(&shaders::CG_ALPHA, &pl, Dispatch::One),
+                update: build(&shaders::CG_UPDATE, &pl, Dispatch::Nodes),
+                beta: build(&shaders::CG_BETA, &pl, Dispatch::One),
+                direction: build(&shaders::CG_DIRECTION, &pl, Dispatch::Nodes),
+                finish: build(&shaders::IMPLICIT_FINISH, &pl, Dispatch::Nodes),
+            }
+        });
+        let p = GpuPipelines {
+            implicit,
+            links: build(&shaders::LINKS, &lattice_pl, Dispatch::Slots),
+            nodes: build(&shaders::NODES, &lattice_pl, Dispatch::Nodes),
+            sample_nodes: build(&shaders::SAMPLE_NODES, &lattice_pl, Dispatch::Entries),
+            health: build(&shaders::HEALTH, &lattice_pl, Dispatch::Nodes),
+            reduce: build(&shaders::REDUCE, &reduce_pl, Dispatch::OutSlots),
+            voxel_overlap: build(&shaders::VOXEL_OVERLAP, &lattice_pl, Dispatch::Voxels),
+            contact_force: build(&shaders::CONTACT_FORCE, &lattice_pl, Dispatch::ContactTools),
+            layouts: Layouts {
+                lattice,
+                step,
+                reduce,
+                implicit: implicit_layout,
+            },
+            implicit_storage_buffers: implicit_need,
+        };
+        ctx.take_error()?;
+        Ok(p)
+    }
+
+    /// Encodes `steps` steps starting at batch-local kinematics slot 0; when `sample` is
+    /// set, the forces at the first step's start are reduced into the sample buffer (with
+    /// `steps == 0`, using the reserved no-commit step slot).
+    pub(super) fn encode(
+        &self,
+        state: &GpuState,
+        encoder: &mut wgpu::CommandEncoder,
+        steps: usize,
+        sample: bool,
+    ) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(if sample {
+                "sampled step batch"
+            } else {
+                "step batch"
+            }),
+            timestamp_writes: None,
+        });
+        pass.set_bind_group(0, &state.lattice_bg, &[]);
+        let runs = steps.max(sample as usize);
+        for j in 0..runs {
+            let slot = if steps == 0 { super::MAX_BATCH } else { j };
+            let offset = (slot as u64 * state.step_stride) as u32;
+            pass.set_bind_group(1, &state.step_bg, &[offset]);
+            self.links.dispatch(state, &mut pass);
+            self.voxel_overlap.dispatch(state, &mut pass);
+            self.contact_force.dispatch(state, &mut pass);
+            if sample && j == 0 {
+                self.sample_nodes.dispatch(state, &mut pass);
+                self.health.dispatch(state, &mut pass);
+                pass.set_bind_group(0, &state.reduce_bg, &[]);
+                self.reduce.dispatch(state, &mut pass);
+                pass.set_bind_group(0, &state.lattice_bg, &[]);
+            }
+            if let (Some(ip), Some(cg), true) = (&self.implicit, &state.cg, steps > 0) {
+                pass.set_bind_group(2, &cg.bind_group, &[]);
+                ip.encode_step(state, cg.max_iterations, &mut pass);
+                continue;
+            }
+            // Without a step, the node kernel only clears the volume tools' node sums.
+            if steps > 0 || state.groups(Dispatch::Voxels).0 > 0 {
+                self.nodes.dispatch(state, &mut pass);
+            }
+        }
+    }
+}
+
+impl ImplicitPipelines {
+    /// The implicit integrator's part of one step (after the links, contact and sample
+    /// kernels): predicted forces, the conjugate-gradient solve (every iteration is
+    /// encoded; those after convergence exit at once) and the update.
+    fn encode_step(&self, state: &GpuState, max_iterations: u32, pass: &mut wgpu::ComputePass<'_>) {
+        self.links.dispatch(state, pass);
+        for k in [&self.rhs, &self.matvec, &self.start, &self.begin] {
+            k.dispatch(state, pass);
+        }
+        for _ in 0..max_iterations {
+            for k in [
+                &self.matvec,
+                &self.alpha,
+                &self.update,
+                &self.beta,
+                &self.direction,
+            ] {
+                k.dispatch(state, pass);
+            }
+        }
+        self.finish.dispatch(state, pass);
+    }
+}

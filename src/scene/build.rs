@@ -1,0 +1,243 @@
+//! The model a scene describes: [`Model::from_scene`] (links, masses, plates, contact
+//! tools, constraints, floor, integrator) and the node selectors of constraints.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+
+use super::{ConstraintKind, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec};
+use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape};
+use crate::error::{Error, Result};
+use crate::keyframes::{OrientationTrack, Track};
+use crate::model::{
+    Constraint, ContactKind, ContactTool, Floor, Integrator, Lattice, LinkParams, Model, Plate,
+    ToolSlot, Grid, IntegratorKind, LinkCoeffs, lattice, neighbourhood_factor,
+};
+
+impl Model {
+    /// Builds the model, refusing lattices over the scene's memory budget before
+    /// allocating anything large.
+    pub fn from_scene(scene: &Scene) -> Result<Model> {
+        let o = &scene.object;
+        let counts = lattice::counts(o.divisions, o.neighbours);
+        let mut needed = lattice::memory_estimate_bytes(counts.0, counts.2);
+        if scene.simulation.integrator == IntegratorKind::Implicit {
+            // The implicit work space: per link slot its system data and predicted force,
+            // per node seven solver vectors (src/cpu/implicit.rs).
+            needed += (counts.2 * 56 + counts.0 * 7 * 24) as f64;
+        }
+        let budget = scene.memory_budget_bytes();
+        if needed > budget || counts.0 >= u32::MAX as u64 || counts.2 >= u32::MAX as u64 {
+            return Err(Error::TooLarge {
+                nodes: counts.0,
+                links: counts.1,
+                needed_mib: needed / 1048576.0,
+                budget_mib: budget / 1048576.0,
+            });
+        }
+        let lattice = Lattice::new(
+            o.size,
+            o.divisions,
+            o.neighbours,
+            o.mass,
+            o.mass_distribution,
+        );
+        let m = &scene.material;
+        let params = match (m.k, m.c1, m.c2) {
+            (Some(k), Some(c1), Some(c2)) => LinkParams { k, c1, c2 },
+            _ => {
+                let h = lattice.mean_spacing_m();
+                let beta = neighbourhood_factor(o.neighbours);
+                let f = h / beta;
+                LinkParams {
+                    k: m.young.unwrap_or(0.0) * f,
+                    c1: m.eta1.unwrap_or(0.0) * f,
+                    c2: m.eta2.unwrap_or(0.0) * f,
+                }
+            }
+        };
+
+        let mut node_constraint = vec![0u32; lattice.node_count()];
+        let mut constraints = Vec::new();
+        for (ci, c) in scene.constraints.iter().enumerate() {
+            let nodes = lattice.select(&c.nodes);
+            for &n in &nodes {
+                let slot = &mut node_constraint[n as usize];
+                if *slot != 0 {
+                    let other = &scene.constraints[*slot as usize - 1].name;
+                    return Err(Error::invalid(
+                        format!("constraint[{ci}] ({}).nodes", c.name),
+                        format!(
+                            "node {n} is already constrained by {other:?}; a node may belong to one constraint only"
+                        ),
+                    ));
+                }
+                *slot = ci as u32 + 1;
+            }
+            let track = match c.kind {
+                ConstraintKind::Fixed => Track::constant([0.0; 3]),
+                ConstraintKind::Moving => Track::new(c.keyframes.as_deref().unwrap_or(&[])),
+            };
+            constraints.push(Constraint {
+                name: c.name.clone(),
+                nodes,
+                track,
+            });
+        }
+        let mut plates = Vec::new();
+        let mut contact_tools = Vec::new();
+        let mut tool_slots = Vec::new();
+        for (i, t) in scene.tools.iter().enumerate() {
+            if let ShapeSpec::Plate { normal } = t.shape {
+                tool_slots.push(ToolSlot::Plate(plates.len()));
+                plates.push(Plate {
+                    name: t.name.clone(),
+                    normal: normalise(normal),
+                    track: Track::new(&t.keyframes),
+                    lambda: t.lambda,
+                    mu: t.mu,
+                });
+            } else {
+                tool_slots.push(ToolSlot::Contact(contact_tools.len()));
+                contact_tools.push(contact_tool(scene, i, t)?);
+            }
+        }
+        let floor = scene.floor.as_ref().map(|f| Floor {
+            point: f.point,
+            normal: normalise(f.normal),
+            lambda: f.lambda,
+            mu: f.mu,
+        });
+        Ok(Model {
+            grid: Grid::of(&lattice),
+            lattice,
+            coeffs: LinkCoeffs::new(&params, scene.step_s()),
+            params,
+            constraints,
+            plates,
+            contact_tools,
+            tool_slots,
+            floor,
+            gravity: scene.simulation.gravity.acceleration(),
+            h_s: scene.step_s(),
+            node_constraint,
+            integrator: Integrator {
+                kind: scene.simulation.integrator,
+                tolerance: scene
+                    .simulation
+                    .tolerance
+                    .unwrap_or(crate::scene::DEFAULT_TOLERANCE),
+                max_iterations: scene
+                    .simulation
+                    .max_iterations
+                    .unwrap_or(crate::scene::DEFAULT_MAX_ITERATIONS),
+            },
+        })
+    }
+}
+
+fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
+    let field = format!("tool[{i}] ({})", t.name);
+    let shape = match &t.shape {
+        ShapeSpec::Plate { .. } => unreachable!("plates are built apart"),
+        ShapeSpec::Point => Shape::Point,
+        ShapeSpec::Box { size } => Shape::Box {
+            half_m: 0.5 * DVec3::from_array(*size),
+        },
+        ShapeSpec::Sphere { radius } => Shape::Sphere { radius_m: *radius },
+        ShapeSpec::Capsule { radius, length } => Shape::Capsule {
+            radius_m: *radius,
+            half_length_m: 0.5 * length,
+        },
+        ShapeSpec::Mesh { path, scale } => {
+            let mesh = scene
+                .meshes
+                .get(&scene.resolve_path(path), scale.unwrap_or(1.0))?;
+            Shape::Mesh(mesh)
+        }
+    };
+    let kind = match t.penalty {
+        PenaltyKind::Volume => {
+            let voxel = t.voxel.unwrap_or(f64::NAN);
+            let dims = shape.voxel_dims(voxel);
+            let total = dims.iter().fold(1u64, |a, &d| a.saturating_mul(d));
+            if total > MAX_TOOL_VOXELS || dims.iter().any(|&d| d > MAX_VOXELS_PER_AXIS) {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!(
+                        "{voxel} m gives a {}x{}x{} voxel grid, over the limit of {MAX_TOOL_VOXELS} \
+                         voxels ({MAX_VOXELS_PER_AXIS} per axis): use a larger voxel",
+                        dims[0], dims[1], dims[2]
+                    ),
+                ));
+            }
+            if let Shape::Mesh(m) = &shape
+                && (m.triangles.len() as u64).saturating_mul(total) > 20_000_000_000
+            {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!(
+                        "voxelising {} triangles into {total} voxels is too slow: use a larger \
+                         voxel or a simpler mesh",
+                        m.triangles.len()
+                    ),
+                ));
+            }
+            let voxels = shape.voxelise(voxel);
+            if voxels.voxels.is_empty() {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!("{voxel} m is too coarse: no voxel centre falls inside the tool"),
+                ));
+            }
+            ContactKind::Volume(Arc::new(voxels))
+        }
+        _ => ContactKind::Distance,
+    };
+    Ok(ContactTool {
+        name: t.name.clone(),
+        shape,
+        kind,
+        track: Track::new(&t.keyframes),
+        orientation: t
+            .orientation
+            .as_deref()
+            .map(OrientationTrack::new)
+            .unwrap_or_else(OrientationTrack::identity),
+        lambda: t.lambda,
+        mu: t.mu,
+    })
+}
+
+fn normalise(n: [f64; 3]) -> [f64; 3] {
+    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    [n[0] / l, n[1] / l, n[2] / l]
+}
+
+impl Lattice {
+    /// The nodes a selector names, ascending without duplicates.
+    pub fn select(&self, sel: &NodeSelector) -> Vec<u32> {
+        let n = self.divisions;
+        let mut out: Vec<u32> = match sel {
+            NodeSelector::Indices(ix) => ix.iter().map(|&i| i as u32).collect(),
+            NodeSelector::Named(name) => {
+                let (axis, at_max) = match name.as_str() {
+                    "-x" => (0, false),
+                    "+x" => (0, true),
+                    "-y" => (1, false),
+                    "+y" => (1, true),
+                    "-z" => (2, false),
+                    "+z" => (2, true),
+                    _ => return (0..self.node_count() as u32).collect(),
+                };
+                let want = if at_max { n[axis] as u32 } else { 0 };
+                (0..self.node_count() as u32)
+                    .filter(|&i| self.grid_index(i)[axis] == want)
+                    .collect()
+            }
+        };
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}

@@ -1,0 +1,93 @@
+//! The scene loader: text or file -> a validated [`Scene`] whose relative paths are
+//! resolved (against the scene file's folder) *before* anything uses them, and whose
+//! `substeps = "auto"` is resolved last, from the model the scene builds.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use super::{Scene, ShapeSpec};
+use crate::contact::mesh::TriMesh;
+use crate::error::{Error, Result};
+
+/// Reads, parses and validates the scene file at `path`: relative tool mesh paths are
+/// made absolute against the file's folder, then `substeps = "auto"` is resolved.
+pub fn load(path: &Path) -> Result<Scene> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let dir = path
+        .parent()
+        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(Path::to_path_buf);
+    from_text(&text, &path.display().to_string(), dir)
+}
+
+/// Parses and validates `text` (named `source_name` in errors); relative paths are taken
+/// from `base_dir` (the working directory when `None`).
+pub fn from_text(text: &str, source_name: &str, base_dir: Option<PathBuf>) -> Result<Scene> {
+    let mut scene: Scene = toml::from_str(text).map_err(|e| Error::SceneParse {
+        source_name: source_name.to_string(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    scene.base_dir = base_dir;
+    resolve_paths(&mut scene);
+    scene.validate()?;
+    scene.resolve_substeps()?;
+    Ok(scene)
+}
+
+/// Makes every relative path in `scene` absolute against its `base_dir`.
+fn resolve_paths(scene: &mut Scene) {
+    let Some(dir) = scene.base_dir.clone() else {
+        return;
+    };
+    let dir = std::path::absolute(&dir).unwrap_or(dir);
+    for t in &mut scene.tools {
+        if let ShapeSpec::Mesh { path, .. } = &mut t.shape
+            && Path::new(path.as_str()).is_relative()
+        {
+            *path = dir.join(&*path).display().to_string();
+        }
+    }
+}
+
+/// Tool meshes read so far, by path and scale, shared by a scene's clones.
+#[derive(Clone, Default)]
+pub struct MeshCache(Arc<Mutex<HashMap<(PathBuf, u64), Arc<TriMesh>>>>);
+
+impl MeshCache {
+    /// The mesh at `path` scaled by `scale`, read on first use.
+    pub fn get(&self, path: &Path, scale: f64) -> Result<Arc<TriMesh>> {
+        let key = (path.to_path_buf(), scale.to_bits());
+        if let Some(m) = self.0.lock().ok().and_then(|c| c.get(&key).cloned()) {
+            return Ok(m);
+        }
+        let mesh = Arc::new(crate::contact::mesh::load_stl(path, scale)?);
+        if let Ok(mut c) = self.0.lock() {
+            c.insert(key, mesh.clone());
+        }
+        Ok(mesh)
+    }
+
+    /// Meshes held.
+    pub fn len(&self) -> usize {
+        self.0.lock().map(|c| c.len()).unwrap_or(0)
+    }
+
+    /// Whether none is held.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl std::fmt::Debug for MeshCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "MeshCache({} meshes)", self.len())
+    }
+}
+
+/// A cache is not part of a scene's value: two scenes compare equal whatever they read.
+impl PartialEq for MeshCache {
+    fn eq(&self, _: &MeshCache) -> bool {
+        true
+    }
+}
