@@ -28,20 +28,131 @@ fn every_kernel_validates() {
         // The host sizes its dispatches by this workgroup size.
         assert_eq!(main.workgroup_size, [WORKGROUP, 1, 1], "{}", k.name);
     }
-    // Every file in shaders/ is one of the kernels (or a common file).
-    let mut files: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders"))
-        .unwrap()
-        .map(|e| e.unwrap())
-        .filter(|e| e.file_type().unwrap().is_file())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
+    // Every file in shaders/ (but the render shaders) is one of the kernels or a common file.
+    let mut files = wgsl_files();
     files.sort();
-    let mut known: Vec<String> = ALL.iter().map(|k| format!("{}.wgsl", k.name)).collect();
-    known.push("common.wgsl".into());
-    known.push("contact_common.wgsl".into());
-    known.push("implicit_common.wgsl".into());
+    let mut known: Vec<String> = ALL.iter().map(|k| k.path.to_string()).collect();
+    known.extend(COMMONS.iter().map(|c| format!("{c}.wgsl")));
     known.sort();
     assert_eq!(files, known, "a shader file is not validated by this test");
+}
+
+/// The `*_common.wgsl` files.
+const COMMONS: [&str; 3] = ["common", "contact_common", "implicit_common"];
+
+/// WGSL helper functions with no CPU function of their name, and why.
+const GPU_ONLY: &[(&str, &str)] = &[
+    ("linear_id", "a thread's index from its workgroup ids"),
+    ("constraint_kin", "indexes the per-step kinematics buffer"),
+    ("rest_position", "the CPU stores rest positions (Lattice::rest_m)"),
+    ("link_update", "inlined in links.rs's link_row, so that it vectorises"),
+    ("gather_links", "inlined in nodes.rs's nodes_chunk_body and NodeCtx::node_force"),
+    ("cells", "Grid::cells"),
+    ("node_of", "Grid::node"),
+    ("node_pos", "NodeField::pos"),
+    ("quat_rotate", "glam's DQuat * DVec3"),
+    ("tool_header", "indexes the contact accumulator"),
+    ("tool_kin", "indexes the per-step kinematics buffer"),
+    ("corner_of", "Grid::cell_corners"),
+    ("read_u64_f32", "64-bit fixed-point atomics; the CPU sums in f64"),
+    ("add_u64", "64-bit fixed-point atomics; the CPU sums in f64"),
+    ("contact_tools_force", "the CPU keeps the tools' node forces in CpuContact::extra"),
+    ("note_reach", "the CPU takes the largest displacement in the node kernel"),
+    ("store_none", "writes an empty result slot"),
+    ("sec_x", "offsets into the solver's vector buffer"),
+    ("sec_r", "offsets into the solver's vector buffer"),
+    ("sec_p", "offsets into the solver's vector buffer"),
+    ("sec_ap", "offsets into the solver's vector buffer"),
+    ("sec_di", "offsets into the solver's vector buffer"),
+    ("cg_finished", "the CPU loop stops instead"),
+    ("wg_sum", "workgroup reduction: fixed_sum"),
+    ("partials_sum", "workgroup reduction: fixed_sum"),
+    ("write_partial", "workgroup reduction: fixed_sum"),
+    ("plate_linear", "per plane: plane_penalty_predicted, summed in implicit_rhs"),
+    ("combine", "the CPU sums each slot in order as it goes"),
+];
+
+/// Every `.wgsl` file under `shaders/` but `render/`, relative to it.
+fn wgsl_files() -> Vec<String> {
+    let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders"));
+    let mut out = Vec::new();
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                if p.file_name().unwrap() != "render" {
+                    dirs.push(p);
+                }
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_string_lossy().replace('\\', "/");
+                out.push(rel);
+            }
+        }
+    }
+    out
+}
+
+/// Names of the functions `wgsl` defines (but the entry point `main`).
+fn wgsl_functions(wgsl: &str) -> Vec<String> {
+    wgsl.lines()
+        .filter_map(|l| l.strip_prefix("fn "))
+        .filter_map(|l| l.split('(').next())
+        .map(str::trim)
+        .filter(|n| *n != "main")
+        .map(String::from)
+        .collect()
+}
+
+fn twin_path(wgsl_path: &str) -> String {
+    let stem = match wgsl_path.split_once('/') {
+        Some((folder, _)) => folder,
+        None => wgsl_path.trim_end_matches(".wgsl"),
+    };
+    format!("{}/src/cpu/kernels/{stem}.rs", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn every_kernel_has_its_cpu_twin_with_its_functions() {
+    let read = |p: &str| {
+        std::fs::read_to_string(p).unwrap_or_else(|_| panic!("no CPU twin {p} for its shader"))
+    };
+    let mut missing = Vec::new();
+    let mut check = |wgsl_path: &str, wgsl: &str, entry: Option<&str>| {
+        let twin_file = twin_path(wgsl_path);
+        let twin = read(&twin_file);
+        let has = |name: &str| {
+            twin.contains(&format!("fn {name}(")) || twin.contains(&format!("fn {name}<"))
+        };
+        for name in entry.into_iter().map(String::from).chain(wgsl_functions(wgsl)) {
+            if !has(&name) && !GPU_ONLY.iter().any(|(g, _)| *g == name) {
+                missing.push(format!("{wgsl_path}: fn {name} not in {twin_file}"));
+            }
+        }
+    };
+    for k in ALL {
+        check(k.path, k.source, Some(k.name));
+    }
+    for (c, src) in COMMONS.iter().zip([
+        shaders::COMMON,
+        shaders::CONTACT_COMMON,
+        shaders::IMPLICIT_COMMON,
+    ]) {
+        check(&format!("{c}.wgsl"), src, None);
+    }
+    assert!(missing.is_empty(), "kernels without a CPU twin:\n{}", missing.join("\n"));
+    // Every exemption is still a WGSL function (no stale entries).
+    let all_wgsl: String = ALL
+        .iter()
+        .map(|k| k.source)
+        .chain([shaders::COMMON, shaders::CONTACT_COMMON, shaders::IMPLICIT_COMMON])
+        .collect();
+    for (g, why) in GPU_ONLY {
+        assert!(
+            wgsl_functions(&all_wgsl).iter().any(|f| f == g),
+            "GPU_ONLY lists {g} ({why}), which no shader defines"
+        );
+    }
 }
 
 #[test]
@@ -74,6 +185,7 @@ fn host_structs_match_wgsl_layout() {
 fn a_broken_shader_is_reported_with_its_line() {
     let broken = shaders::Kernel {
         name: "broken",
+        path: "broken.wgsl",
         source: "@compute @workgroup_size(64)\nfn main() { let x: f32 = 1u; }\n",
         uses_common: false,
         implicit: false,

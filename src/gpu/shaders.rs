@@ -1,4 +1,5 @@
-//! The WGSL sources, one file per kernel, each appended to `common.wgsl`.
+//! The WGSL sources, one file per kernel (the conjugate-gradient solve's small kernels in
+//! `shaders/cg/`), each appended to `common.wgsl`.
 
 /// Structs, bindings and functions shared by the lattice kernels.
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
@@ -10,8 +11,10 @@ pub const IMPLICIT_COMMON: &str = include_str!("../../shaders/implicit_common.wg
 /// A compute kernel's source.
 #[derive(Debug, Clone, Copy)]
 pub struct Kernel {
-    /// Name (the physics phase it implements).
+    /// Name (the physics phase it implements; the file stem).
     pub name: &'static str,
+    /// Its file under `shaders/`, e.g. `links.wgsl` or `cg/cg_alpha.wgsl`.
+    pub path: &'static str,
     /// The kernel file's text.
     pub source: &'static str,
     /// Whether it is appended to `common.wgsl` and `contact_common.wgsl`.
@@ -40,6 +43,7 @@ impl Kernel {
 /// Three-element link update, per link slot.
 pub const LINKS: Kernel = Kernel {
     name: "links",
+    path: "links.wgsl",
     source: include_str!("../../shaders/links.wgsl"),
     uses_common: true,
     implicit: false,
@@ -47,6 +51,7 @@ pub const LINKS: Kernel = Kernel {
 /// Gather, contact, gravity and symplectic Euler, per node.
 pub const NODES: Kernel = Kernel {
     name: "nodes",
+    path: "nodes.wgsl",
     source: include_str!("../../shaders/nodes.wgsl"),
     uses_common: true,
     implicit: false,
@@ -54,6 +59,7 @@ pub const NODES: Kernel = Kernel {
 /// Per-entry tool penalties and constraint reactions at a sample time.
 pub const SAMPLE_NODES: Kernel = Kernel {
     name: "sample_nodes",
+    path: "sample_nodes.wgsl",
     source: include_str!("../../shaders/sample_nodes.wgsl"),
     uses_common: true,
     implicit: false,
@@ -61,6 +67,7 @@ pub const SAMPLE_NODES: Kernel = Kernel {
 /// Per-workgroup largest displacement and speed at a sample time.
 pub const HEALTH: Kernel = Kernel {
     name: "health",
+    path: "health.wgsl",
     source: include_str!("../../shaders/health.wgsl"),
     uses_common: true,
     implicit: false,
@@ -68,6 +75,7 @@ pub const HEALTH: Kernel = Kernel {
 /// Fixed-order reduction of contributions into the sample's slots.
 pub const REDUCE: Kernel = Kernel {
     name: "reduce",
+    path: "reduce.wgsl",
     source: include_str!("../../shaders/reduce.wgsl"),
     uses_common: false,
     implicit: false,
@@ -76,6 +84,7 @@ pub const REDUCE: Kernel = Kernel {
 /// Volume tools: locate every tool voxel, sum the overlap, spread its weights.
 pub const VOXEL_OVERLAP: Kernel = Kernel {
     name: "voxel_overlap",
+    path: "voxel_overlap.wgsl",
     source: include_str!("../../shaders/voxel_overlap.wgsl"),
     uses_common: true,
     implicit: false,
@@ -83,6 +92,7 @@ pub const VOXEL_OVERLAP: Kernel = Kernel {
 /// Distance and volume tools: the proxy, and the overlap's volume, direction and force.
 pub const CONTACT_FORCE: Kernel = Kernel {
     name: "contact_force",
+    path: "contact_force.wgsl",
     source: include_str!("../../shaders/contact_force.wgsl"),
     uses_common: true,
     implicit: false,
@@ -91,6 +101,7 @@ pub const CONTACT_FORCE: Kernel = Kernel {
 /// Implicit integrator: link directions, geometric stiffness and predicted tensions, per link slot.
 pub const IMPLICIT_LINKS: Kernel = Kernel {
     name: "implicit_links",
+    path: "implicit_links.wgsl",
     source: include_str!("../../shaders/implicit_links.wgsl"),
     uses_common: true,
     implicit: true,
@@ -98,6 +109,7 @@ pub const IMPLICIT_LINKS: Kernel = Kernel {
 /// Implicit integrator: right-hand side, diagonal and starting guess, per node.
 pub const IMPLICIT_RHS: Kernel = Kernel {
     name: "implicit_rhs",
+    path: "implicit_rhs.wgsl",
     source: include_str!("../../shaders/implicit_rhs.wgsl"),
     uses_common: true,
     implicit: true,
@@ -105,55 +117,63 @@ pub const IMPLICIT_RHS: Kernel = Kernel {
 /// Implicit integrator: the matrix-free product `A p`, per node.
 pub const CG_MATVEC: Kernel = Kernel {
     name: "cg_matvec",
-    source: include_str!("../../shaders/cg_matvec.wgsl"),
+    path: "cg/cg_matvec.wgsl",
+    source: include_str!("../../shaders/cg/cg_matvec.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: the starting residual and search direction, per node.
 pub const CG_START: Kernel = Kernel {
     name: "cg_start",
-    source: include_str!("../../shaders/cg_start.wgsl"),
+    path: "cg/cg_start.wgsl",
+    source: include_str!("../../shaders/cg/cg_start.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: the solve's starting scalars (one workgroup).
 pub const CG_BEGIN: Kernel = Kernel {
     name: "cg_begin",
-    source: include_str!("../../shaders/cg_begin.wgsl"),
+    path: "cg/cg_begin.wgsl",
+    source: include_str!("../../shaders/cg/cg_begin.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: the step length (one workgroup).
 pub const CG_ALPHA: Kernel = Kernel {
     name: "cg_alpha",
-    source: include_str!("../../shaders/cg_alpha.wgsl"),
+    path: "cg/cg_alpha.wgsl",
+    source: include_str!("../../shaders/cg/cg_alpha.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: iterate and residual update, per node.
 pub const CG_UPDATE: Kernel = Kernel {
     name: "cg_update",
-    source: include_str!("../../shaders/cg_update.wgsl"),
+    path: "cg/cg_update.wgsl",
+    source: include_str!("../../shaders/cg/cg_update.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: convergence test and beta (one workgroup).
 pub const CG_BETA: Kernel = Kernel {
     name: "cg_beta",
-    source: include_str!("../../shaders/cg_beta.wgsl"),
+    path: "cg/cg_beta.wgsl",
+    source: include_str!("../../shaders/cg/cg_beta.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: the next search direction, per node.
 pub const CG_DIRECTION: Kernel = Kernel {
     name: "cg_direction",
-    source: include_str!("../../shaders/cg_direction.wgsl"),
+    path: "cg/cg_direction.wgsl",
+    source: include_str!("../../shaders/cg/cg_direction.wgsl"),
     uses_common: true,
     implicit: true,
 };
 /// Implicit integrator: velocities and positions at the step's end, per node.
 pub const IMPLICIT_FINISH: Kernel = Kernel {
     name: "implicit_finish",
+    path: "implicit_finish.wgsl",
     source: include_str!("../../shaders/implicit_finish.wgsl"),
     uses_common: true,
     implicit: true,

@@ -259,6 +259,12 @@ pub fn side_axes(s: u32) -> (usize, usize, usize, f64) {
     )
 }
 
+/// The outward sign of side `s` (-1 on the low side of its axis, +1 on the high side).
+#[inline]
+pub fn side_sign(s: u32) -> f64 {
+    side_axes(s).3
+}
+
 impl Grid {
     /// Faces on side `s`: `(along first axis, along second axis)`.
     pub fn side_faces(&self, s: u32) -> (u32, u32) {

@@ -91,7 +91,6 @@ impl DistanceProxy {
                 break;
             }
             let (ni, nj) = grid.side_faces(s);
-            let over = |t: f64| (-t).max(t - 1.0).max(0.0);
             let step = |t: f64| if t < 0.0 { -1i64 } else { 1 };
             let try_u = (over(u) > 0.0)
                 .then(|| i as i64 + step(u))
@@ -147,6 +146,19 @@ impl DistanceHit {
 }
 
 /// The face the point `p`, now inside (`here`), came in through (module docs, step 1).
+/// How far a face parameter `t` lies outside `[0, 1]` (0 inside).
+#[inline]
+fn over(t: f64) -> f64 {
+    (-t).max(t - 1.0).max(0.0)
+}
+
+/// A located point's lattice coordinates (cell index plus local coordinates), clamped
+/// to one cell beyond the grid.
+fn lattice_coords(grid: &Grid, l: &geom::Located) -> DVec3 {
+    (DVec3::new(l.cell[0] as f64, l.cell[1] as f64, l.cell[2] as f64) + l.xi)
+        .clamp(DVec3::splat(-1.0), DVec3::splat(1.0) + grid_cells(grid))
+}
+
 fn entry_face(
     grid: &Grid,
     field: &impl NodeField,
@@ -154,13 +166,9 @@ fn entry_face(
     p: DVec3,
     here: &geom::Located,
 ) -> u32 {
-    let lattice_coords = |l: &geom::Located| -> DVec3 {
-        (DVec3::new(l.cell[0] as f64, l.cell[1] as f64, l.cell[2] as f64) + l.xi)
-            .clamp(DVec3::splat(-1.0), DVec3::splat(1.0) + grid_cells(grid))
-    };
-    let gp = lattice_coords(here);
+    let gp = lattice_coords(grid, here);
     if let Some(p0) = prev.filter(|&p0| p0 != p) {
-        let g0 = lattice_coords(&geom::locate(grid, field, p0));
+        let g0 = lattice_coords(grid, &geom::locate(grid, field, p0));
         let lo = gp.min(g0) - DVec3::ONE;
         let hi = gp.max(g0) + DVec3::ONE;
         let mut best: Option<(f64, u32)> = None;

@@ -34,7 +34,7 @@
 
 use rayon::prelude::*;
 
-use crate::cpu::{CHUNK, CpuStepper, Vec3};
+use crate::cpu::{CHUNK, CpuStepper, Vec3, add};
 /// What the last implicit solve did.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SolveStats {
@@ -136,6 +136,16 @@ pub(crate) fn for_chunks<T: Send>(out: &mut [T], per: usize, par: bool, f: impl 
             .enumerate()
             .for_each(|(k, c)| f(k * CHUNK, c));
     }
+}
+
+/// One link's term of the product `A v` at a node: the link damping `h c` along its
+/// direction and the geometric stiffness `h^2 T / len` across it, for the relative
+/// velocity `delta` (m/s) of the node to the link's other end; kg*m/s.
+#[inline]
+pub(crate) fn link_apply(jac: [f64; 4], delta: Vec3, sc: SysCoeffs) -> Vec3 {
+    let d = [jac[0], jac[1], jac[2]];
+    let along = (sc.hc - sc.h2 * jac[3]) * dot(d, delta);
+    add(scale(d, along), scale(delta, sc.h2 * jac[3]))
 }
 
 /// The system's constant parts for a matrix product: per-link damping `h c` (kg/s... times
