@@ -17,6 +17,7 @@ pub mod gpu;
 pub mod haptics;
 pub mod identify;
 pub mod keyframes;
+pub mod kinematics;
 pub mod model;
 pub mod output;
 pub mod run;

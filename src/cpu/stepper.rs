@@ -9,6 +9,7 @@ use glam::DVec3;
 use super::kernels::links::run_range;
 use super::{CpuContact, CpuStepper, Planes3, Vec3, add};
 use crate::contact::ContactResult;
+use crate::kinematics;
 use crate::error::{Error, Result};
 use crate::model::{Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
@@ -135,8 +136,8 @@ impl CpuStepper {
             return;
         }
         let t = self.time_s();
-        for c in &self.model.constraints {
-            let d = c.track.at(t);
+        for c in 0..self.model.constraints.len() {
+            let d = kinematics::constraint_position(&self.model, c, t);
             let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             self.contact.max_disp_m = self.contact.max_disp_m.max(r);
         }
@@ -176,9 +177,8 @@ impl CpuStepper {
     pub(crate) fn constraint_kinematics(&mut self) {
         let t = self.time_s();
         let h = self.model.h_s;
-        for c in &self.model.constraints {
-            let d = c.track.at(t);
-            let v = c.track.chord_velocity(t - h, h);
+        for (ci, c) in self.model.constraints.iter().enumerate() {
+            let (d, v) = kinematics::constraint_state(&self.model, ci, t, t - h);
             for &n in &c.nodes {
                 self.disp.set(n as usize, d);
                 self.vel.set(n as usize, v);
@@ -189,26 +189,15 @@ impl CpuStepper {
     /// Tools take their pose at the current time (or the externally set one).
     pub(crate) fn tool_kinematics(&mut self) {
         let t = self.time_s();
-        let h = self.model.h_s;
         for (k, slot) in self.model.tool_slots.iter().enumerate() {
-            let over = self.tool_override[k];
+            let live = self.tool_override[k];
             match *slot {
                 ToolSlot::Plate(i) => {
-                    let p = &self.model.plates[i];
-                    let (pos, vel) = match over {
-                        Some(s) => (s.position_at(t), s.velocity_m_s),
-                        None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
-                    };
-                    self.tool_pos_m[i] = pos;
-                    self.tool_vel_m_s[i] = vel;
+                    (self.tool_pos_m[i], self.tool_vel_m_s[i]) =
+                        kinematics::plate_state(&self.model, live, i, t);
                 }
                 ToolSlot::Contact(i) => {
-                    let mut pose = self.model.contact_tools[i].pose_at(t, h);
-                    if let Some(s) = over {
-                        pose.position_m = DVec3::from_array(s.position_at(t));
-                        pose.velocity_m_s = DVec3::from_array(s.velocity_m_s);
-                    }
-                    self.contact.poses[i] = pose;
+                    self.contact.poses[i] = kinematics::contact_pose(&self.model, live, i, t);
                 }
             }
         }

@@ -19,6 +19,7 @@ use super::pipelines::GpuPipelines;
 use super::readback::read_buffer;
 use super::state::{GpuState, v4};
 use crate::error::{Error, Result};
+use crate::kinematics;
 use crate::model::{Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
@@ -188,9 +189,8 @@ impl GpuStepper {
         let t = self.time_s();
         let h = self.model.h_s;
         let q = &self.ctx.queue;
-        for c in &self.model.constraints {
-            let d = c.track.at(t);
-            let v = c.track.chord_velocity(t - h, h);
+        for (ci, c) in self.model.constraints.iter().enumerate() {
+            let (d, v) = kinematics::constraint_state(&self.model, ci, t, t - h);
             for &n in &c.nodes {
                 let m = self.model.lattice.mass_kg[n as usize];
                 self.state.disp.write(
@@ -198,47 +198,38 @@ impl GpuStepper {
                     n as usize,
                     &[[d[0] as f32, d[1] as f32, d[2] as f32, (1.0 / m) as f32]],
                 );
-                self.state.vel.write(
-                    q,
-                    n as usize,
-                    &[[v[0] as f32, v[1] as f32, v[2] as f32, 0.0]],
-                );
+                self.state.vel.write(q, n as usize, &[v4(v)]);
             }
         }
     }
 
     /// Fills the host kinematics for `steps` steps from the current one into slot 0..,
-    /// or (for `steps == 0`) the reserved sample slot, and uploads them.
+    /// or (for `steps == 0`) the reserved sample slot, and uploads them (layout:
+    /// [`super::state::kin_stride`]).
     fn upload_kinematics(&mut self, steps: usize) {
         let stride = self.state.kin_stride;
         let h = self.model.h_s;
+        let m = &self.model;
         let runs = steps.max(1);
         self.kin_host.clear();
         self.kin_host.reserve(runs * stride);
         for j in 0..runs {
             let t = (self.step + j as u64) as f64 * h;
-            for (k, slot) in self.model.tool_slots.iter().enumerate() {
+            for (k, slot) in m.tool_slots.iter().enumerate() {
                 if let ToolSlot::Plate(i) = *slot {
-                    let p = &self.model.plates[i];
-                    let (pos, vel) = match self.tool_override[k] {
-                        Some(s) => (s.position_at(t), s.velocity_m_s),
-                        None => (p.track.at(t), p.track.chord_velocity(t - h, h)),
-                    };
+                    let (pos, vel) = kinematics::plate_state(m, self.tool_override[k], i, t);
                     self.kin_host.push(v4(pos));
                     self.kin_host.push(v4(vel));
                 }
             }
-            for c in &self.model.constraints {
-                self.kin_host.push(v4(c.track.at(t + h)));
-                self.kin_host.push(v4(c.track.chord_velocity(t, h)));
+            for c in 0..m.constraints.len() {
+                let (d, v) = kinematics::constraint_state(m, c, t + h, t);
+                self.kin_host.push(v4(d));
+                self.kin_host.push(v4(v));
             }
-            for (k, slot) in self.model.tool_slots.iter().enumerate() {
+            for (k, slot) in m.tool_slots.iter().enumerate() {
                 if let ToolSlot::Contact(i) = *slot {
-                    let mut pose = self.model.contact_tools[i].pose_at(t, h);
-                    if let Some(s) = self.tool_override[k] {
-                        pose.position_m = glam::DVec3::from_array(s.position_at(t));
-                        pose.velocity_m_s = glam::DVec3::from_array(s.velocity_m_s);
-                    }
+                    let pose = kinematics::contact_pose(m, self.tool_override[k], i, t);
                     let q = pose.rotation;
                     self.kin_host.push(v4(pose.position_m.to_array()));
                     self.kin_host.push(v4(pose.velocity_m_s.to_array()));
@@ -246,13 +237,10 @@ impl GpuStepper {
                         .push([q.x as f32, q.y as f32, q.z as f32, q.w as f32]);
                 }
             }
-            if self.model.integrator.is_implicit() {
-                for (k, slot) in self.model.tool_slots.iter().enumerate() {
+            if m.integrator.is_implicit() {
+                for (k, slot) in m.tool_slots.iter().enumerate() {
                     if let ToolSlot::Plate(i) = *slot {
-                        let next = match self.tool_override[k] {
-                            Some(s) => s.position_at(t + h),
-                            None => self.model.plates[i].track.at(t + h),
-                        };
+                        let next = kinematics::plate_position(m, self.tool_override[k], i, t + h);
                         self.kin_host.push(v4(next));
                     }
                 }

@@ -174,16 +174,7 @@ impl CpuStepper {
     /// The plates' positions at `t_s` (keyframed, or the externally set pose moved on
     /// along its velocity), m.
     pub(crate) fn plate_positions_at(&self, t_s: f64) -> Vec<Vec3> {
-        let mut out = vec![[0.0; 3]; self.model.plates.len()];
-        for (k, slot) in self.model.tool_slots.iter().enumerate() {
-            if let crate::model::ToolSlot::Plate(i) = *slot {
-                out[i] = match self.tool_override[k] {
-                    Some(s) => s.position_at(t_s),
-                    None => self.model.plates[i].track.at(t_s),
-                };
-            }
-        }
-        out
+        crate::kinematics::plate_positions(&self.model, &self.tool_override, t_s)
     }
 
     /// The last implicit solve's statistics (`None` with the symplectic integrator).

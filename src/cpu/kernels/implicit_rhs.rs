@@ -98,7 +98,7 @@ impl CpuStepper {
             }
             let c = m.node_constraint[i];
             if c != 0 {
-                let target = m.constraints[c as usize - 1].track.at(t_next);
+                let target = crate::kinematics::constraint_position(m, c as usize - 1, t_next);
                 let dv = sub(scale(sub(target, disp.get(i)), 1.0 / h), vel.get(i));
                 return ([0.0; 3], Some(dv), [0.0; 3]);
             }
