@@ -299,7 +299,11 @@ pub fn check_state_lengths(
             ),
         ));
     }
-    let finite = disp_m.iter().chain(vel_m_s).flatten().all(|v| v.is_finite())
+    let finite = disp_m
+        .iter()
+        .chain(vel_m_s)
+        .flatten()
+        .all(|v| v.is_finite())
         && voigt_ext_m.iter().all(|v| v.is_finite());
     if !finite {
         return Err(Error::invalid("state", "holds a NaN or infinite value"));

@@ -142,7 +142,8 @@ fn release_error(h: f64) -> f64 {
     let mut st = stepper(&s);
     let s0 = 0.005;
     // Released from a held stretch carried by the Voigt part: x(0) = s(0), at rest.
-    st.set_state(&[[0.0; 3], [s0, 0.0, 0.0]], &[[0.0; 3]; 2], &[s0, 0.0]).unwrap();
+    st.set_state(&[[0.0; 3], [s0, 0.0, 0.0]], &[[0.0; 3]; 2], &[s0, 0.0])
+        .unwrap();
     let inv = 1.0 / (c1 + c2);
     let a = [
         [0.0, 1.0, 0.0],

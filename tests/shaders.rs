@@ -44,9 +44,18 @@ const COMMONS: [&str; 3] = ["common", "contact_common", "implicit_common"];
 const GPU_ONLY: &[(&str, &str)] = &[
     ("linear_id", "a thread's index from its workgroup ids"),
     ("constraint_kin", "indexes the per-step kinematics buffer"),
-    ("rest_position", "the CPU stores rest positions (Lattice::rest_m)"),
-    ("link_update", "inlined in links.rs's link_row, so that it vectorises"),
-    ("gather_links", "inlined in nodes.rs's nodes_chunk_body and NodeCtx::node_force"),
+    (
+        "rest_position",
+        "the CPU stores rest positions (Lattice::rest_m)",
+    ),
+    (
+        "link_update",
+        "inlined in links.rs's link_row, so that it vectorises",
+    ),
+    (
+        "gather_links",
+        "inlined in nodes.rs's nodes_chunk_body and NodeCtx::node_force",
+    ),
     ("cells", "Grid::cells"),
     ("node_of", "Grid::node"),
     ("node_pos", "NodeField::pos"),
@@ -54,10 +63,19 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("tool_header", "indexes the contact accumulator"),
     ("tool_kin", "indexes the per-step kinematics buffer"),
     ("corner_of", "Grid::cell_corners"),
-    ("read_u64_f32", "64-bit fixed-point atomics; the CPU sums in f64"),
+    (
+        "read_u64_f32",
+        "64-bit fixed-point atomics; the CPU sums in f64",
+    ),
     ("add_u64", "64-bit fixed-point atomics; the CPU sums in f64"),
-    ("contact_tools_force", "the CPU keeps the tools' node forces in CpuContact::extra"),
-    ("note_reach", "the CPU takes the largest displacement in the node kernel"),
+    (
+        "contact_tools_force",
+        "the CPU keeps the tools' node forces in CpuContact::extra",
+    ),
+    (
+        "note_reach",
+        "the CPU takes the largest displacement in the node kernel",
+    ),
     ("store_none", "writes an empty result slot"),
     ("sec_x", "offsets into the solver's vector buffer"),
     ("sec_r", "offsets into the solver's vector buffer"),
@@ -68,7 +86,10 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("wg_sum", "workgroup reduction: fixed_sum"),
     ("partials_sum", "workgroup reduction: fixed_sum"),
     ("write_partial", "workgroup reduction: fixed_sum"),
-    ("plate_linear", "per plane: plane_penalty_predicted, summed in implicit_rhs"),
+    (
+        "plate_linear",
+        "per plane: plane_penalty_predicted, summed in implicit_rhs",
+    ),
     ("combine", "the CPU sums each slot in order as it goes"),
 ];
 
@@ -85,7 +106,11 @@ fn wgsl_files() -> Vec<String> {
                     dirs.push(p);
                 }
             } else {
-                let rel = p.strip_prefix(root).unwrap().to_string_lossy().replace('\\', "/");
+                let rel = p
+                    .strip_prefix(root)
+                    .unwrap()
+                    .to_string_lossy()
+                    .replace('\\', "/");
                 out.push(rel);
             }
         }
@@ -124,7 +149,11 @@ fn every_kernel_has_its_cpu_twin_with_its_functions() {
         let has = |name: &str| {
             twin.contains(&format!("fn {name}(")) || twin.contains(&format!("fn {name}<"))
         };
-        for name in entry.into_iter().map(String::from).chain(wgsl_functions(wgsl)) {
+        for name in entry
+            .into_iter()
+            .map(String::from)
+            .chain(wgsl_functions(wgsl))
+        {
             if !has(&name) && !GPU_ONLY.iter().any(|(g, _)| *g == name) {
                 missing.push(format!("{wgsl_path}: fn {name} not in {twin_file}"));
             }
@@ -140,12 +169,20 @@ fn every_kernel_has_its_cpu_twin_with_its_functions() {
     ]) {
         check(&format!("{c}.wgsl"), src, None);
     }
-    assert!(missing.is_empty(), "kernels without a CPU twin:\n{}", missing.join("\n"));
+    assert!(
+        missing.is_empty(),
+        "kernels without a CPU twin:\n{}",
+        missing.join("\n")
+    );
     // Every exemption is still a WGSL function (no stale entries).
     let all_wgsl: String = ALL
         .iter()
         .map(|k| k.source)
-        .chain([shaders::COMMON, shaders::CONTACT_COMMON, shaders::IMPLICIT_COMMON])
+        .chain([
+            shaders::COMMON,
+            shaders::CONTACT_COMMON,
+            shaders::IMPLICIT_COMMON,
+        ])
         .collect();
     for (g, why) in GPU_ONLY {
         assert!(

@@ -38,11 +38,11 @@ use std::collections::VecDeque;
 
 use glam::DVec3;
 
+use crate::contact::{ContactResult, ToolPose};
 use crate::model::Model;
 use crate::stepper::{HealthLimits, Sample, ToolState};
 use kernels::contact_common::NodeField;
 use kernels::contact_force::{DistanceProxy, VolumeState};
-use crate::contact::{ContactResult, ToolPose};
 
 type Vec3 = [f64; 3];
 

@@ -6,14 +6,14 @@ use std::collections::VecDeque;
 
 use glam::DVec3;
 
+use super::kernels::contact_force::{DistanceProxy, VolumeState};
 use super::kernels::links::run_range;
 use super::{CpuContact, CpuStepper, Planes3, Vec3, add};
 use crate::contact::ContactResult;
-use crate::kinematics;
 use crate::error::{Error, Result};
+use crate::kinematics;
 use crate::model::{Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
-use super::kernels::contact_force::{DistanceProxy, VolumeState};
 
 /// Steps between divergence checks inside [`Stepper::advance`].
 const CHECK_EVERY: u64 = 16;
@@ -249,7 +249,6 @@ impl CpuStepper {
         self.note_constraint_reach();
         Ok(())
     }
-
 
     /// Checks that the state is finite and bounded.
     fn check(&self) -> Result<()> {

@@ -137,4 +137,3 @@ pub fn contact_acc_words(model: &Model) -> u64 {
     let h = CACC_HEADER as u64;
     h + h * model.contact_tools.len() as u64 + 2 * model.lattice.node_count() as u64 * nvol
 }
-

@@ -132,9 +132,10 @@ impl GpuPipelines {
         let lattice_specs = reflect_kernels(&lattice_kernels())?;
         let reduce_specs = reflect_kernels(&[shaders::REDUCE])?;
         let group = |specs: &bindings::GroupSpecs, g: u32| {
-            specs.get(&g).cloned().ok_or_else(|| {
-                Error::Gpu(format!("the kernels declare no @group({g}) bindings"))
-            })
+            specs
+                .get(&g)
+                .cloned()
+                .ok_or_else(|| Error::Gpu(format!("the kernels declare no @group({g}) bindings")))
         };
         let (lat0, lat1, lat2) = (
             group(&lattice_specs, 0)?,
@@ -172,7 +173,8 @@ impl GpuPipelines {
             bind_group_layouts: &[Some(&reduce.1)],
             immediate_size: 0,
         });
-        let build = |k: &Kernel, pl: &wgpu::PipelineLayout, over| ComputeKernel::build(d, k, pl, over);
+        let build =
+            |k: &Kernel, pl: &wgpu::PipelineLayout, over| ComputeKernel::build(d, k, pl, over);
         let implicit = implicit_layout.as_ref().map(|(_, il)| {
             let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("implicit integrator kernels"),

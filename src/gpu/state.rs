@@ -150,8 +150,11 @@ impl GpuState {
         model: &Model,
         max_dim: u32,
     ) -> Result<GpuState> {
-        let too_small =
-            || Error::Gpu(format!("the dispatch limit {max_dim} is too small for this lattice"));
+        let too_small = || {
+            Error::Gpu(format!(
+                "the dispatch limit {max_dim} is too small for this lattice"
+            ))
+        };
         let d = &ctx.device;
         let lat = &model.lattice;
         let n = lat.node_count();
@@ -217,12 +220,8 @@ impl GpuState {
             plan.entries.len() + plan.health_partials,
             U::STORAGE,
         );
-        let ctools_buf = GpuBuffer::from_slice(
-            d,
-            "contact tools",
-            &tables.tools,
-            U::STORAGE | U::COPY_DST,
-        );
+        let ctools_buf =
+            GpuBuffer::from_slice(d, "contact tools", &tables.tools, U::STORAGE | U::COPY_DST);
         let voxels_buf =
             GpuBuffer::from_slice(d, "contact tool voxels", &tables.voxels, U::STORAGE);
         let cacc = GpuBuffer::zeroed(
@@ -421,7 +420,10 @@ impl SamplePlan {
             });
         };
         for t in 0..nt {
-            push(&mut entries, &mut lat.surface.iter().map(|&i| [i, t as u32]));
+            push(
+                &mut entries,
+                &mut lat.surface.iter().map(|&i| [i, t as u32]),
+            );
         }
         // Per distance or volume tool: its result (force and penetration), then its point.
         const CONTACT_CODE: u32 = 0x4000_0000;

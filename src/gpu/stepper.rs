@@ -382,7 +382,6 @@ fn clone_diverged(e: &Error) -> Option<Error> {
     }
 }
 
-
 impl Stepper for GpuStepper {
     fn backend_name(&self) -> String {
         format!("gpu (f32, {})", self.ctx.describe())
@@ -531,8 +530,7 @@ fn decode(model: &Model, v: &[f32], step: u64) -> Sample {
             ToolSlot::Plate(i) => (i, None),
             ToolSlot::Contact(i) => {
                 let k = np + 2 * i;
-                let p =
-                    (at(k + 1, 3) > 0.0).then(|| [at(k + 1, 0), at(k + 1, 1), at(k + 1, 2)]);
+                let p = (at(k + 1, 3) > 0.0).then(|| [at(k + 1, 0), at(k + 1, 1), at(k + 1, 2)]);
                 (k, p)
             }
         };

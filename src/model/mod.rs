@@ -21,7 +21,6 @@ use crate::contact::ToolPose;
 use crate::contact::shape::{Shape, ToolVoxels};
 use crate::keyframes::{OrientationTrack, Track};
 
-
 /// Neighbourhood factor `beta` such that a cubic lattice with equal per-link springs `k`
 /// and spacing `h` has the uniaxial Young's modulus `E = beta * k / h` (derived from the
 /// lattice's elastic tensor `C_ijkl = (1/h^3) sum_links k L^2 n_i n_j n_k n_l`; see README).

@@ -10,8 +10,8 @@ use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape};
 use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
 use crate::model::{
-    Constraint, ContactKind, ContactTool, Floor, Integrator, Lattice, LinkParams, Model, Plate,
-    ToolSlot, Grid, IntegratorKind, LinkCoeffs, lattice, neighbourhood_factor,
+    Constraint, ContactKind, ContactTool, Floor, Grid, Integrator, IntegratorKind, Lattice,
+    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, lattice, neighbourhood_factor,
 };
 
 impl Model {

@@ -16,7 +16,13 @@ pub fn load(path: &Path) -> Result<Scene> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let dir = path
         .parent()
-        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
         .map(Path::to_path_buf);
     from_text(&text, &path.display().to_string(), dir)
 }
@@ -50,9 +56,12 @@ fn resolve_paths(scene: &mut Scene) {
     }
 }
 
+/// Meshes by path and the bits of their scale.
+type Meshes = HashMap<(PathBuf, u64), Arc<TriMesh>>;
+
 /// Tool meshes read so far, by path and scale, shared by a scene's clones.
 #[derive(Clone, Default)]
-pub struct MeshCache(Arc<Mutex<HashMap<(PathBuf, u64), Arc<TriMesh>>>>);
+pub struct MeshCache(Arc<Mutex<Meshes>>);
 
 impl MeshCache {
     /// The mesh at `path` scaled by `scale`, read on first use.

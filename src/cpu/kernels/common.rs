@@ -40,7 +40,6 @@ pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -26,11 +26,11 @@
 use glam::DVec3;
 
 use super::contact_common::{self as geom, NodeField};
+use super::voxel_overlap;
 use super::voxel_overlap::VolumeSums;
+use crate::contact::ContactResult;
 use crate::contact::ToolPose;
 use crate::contact::shape::ToolVoxels;
-use super::voxel_overlap;
-use crate::contact::ContactResult;
 use crate::cpu::{CpuField, CpuStepper};
 use crate::model::{ContactKind, Grid};
 
@@ -67,7 +67,12 @@ pub struct DistanceHit {
 
 impl DistanceProxy {
     /// One evaluation for the tool point `p` (m); see the module docs.
-    pub fn distance_update(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Option<DistanceHit> {
+    pub fn distance_update(
+        &mut self,
+        grid: &Grid,
+        field: &impl NodeField,
+        p: DVec3,
+    ) -> Option<DistanceHit> {
         let prev = self.prev_m.replace(p);
         let here = geom::locate(grid, field, p);
         if !here.inside {
@@ -361,7 +366,8 @@ impl CpuStepper {
             c.results[j] = ContactResult::default();
             match &tool.kind {
                 ContactKind::Distance => {
-                    let Some(hit) = c.proxies[j].distance_update(&grid, &field, pose.position_m) else {
+                    let Some(hit) = c.proxies[j].distance_update(&grid, &field, pose.position_m)
+                    else {
                         continue;
                     };
                     let f = hit.force_on_object_n(&field, pose.velocity_m_s, tool.lambda, tool.mu);
@@ -418,5 +424,4 @@ impl CpuStepper {
             }
         }
     }
-
 }

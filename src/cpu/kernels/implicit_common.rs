@@ -125,7 +125,12 @@ pub(crate) fn fixed_sum(n: usize, par: bool, f: impl Fn(usize) -> f64 + Sync) ->
 }
 
 /// Runs `f(first index, chunk)` over `CHUNK`-sized pieces of `out`, in parallel when `par`.
-pub(crate) fn for_chunks<T: Send>(out: &mut [T], per: usize, par: bool, f: impl Fn(usize, &mut [T]) + Sync) {
+pub(crate) fn for_chunks<T: Send>(
+    out: &mut [T],
+    per: usize,
+    par: bool,
+    f: impl Fn(usize, &mut [T]) + Sync,
+) {
     let size = CHUNK * per;
     if par {
         out.par_chunks_mut(size)

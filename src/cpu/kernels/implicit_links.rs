@@ -60,5 +60,4 @@ impl CpuStepper {
                 .for_each(|(k, (j, t))| work(k * CHUNK, j, t));
         }
     }
-
 }

@@ -2,10 +2,10 @@
 
 use rayon::prelude::*;
 
-use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
-use crate::stepper::Stepper;
 use super::implicit_common::plane_penalty_predicted;
+use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
+use crate::stepper::Stepper;
 
 impl CpuStepper {
     /// `implicit_rhs.wgsl`: per node the right-hand side `h F*`, the diagonal's inverse,

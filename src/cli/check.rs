@@ -1,0 +1,41 @@
+//! `rheotouch check`: one scene on both backends, deviations against tolerances.
+
+use std::path::PathBuf;
+
+use super::*;
+use anyhow::Result;
+use clap::Args;
+
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// Scene file (TOML). Default: the embedded paper experiment.
+    pub scene: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn check(args: CheckArgs) -> Result<()> {
+    let (scene, name) = load_scene(&args.scene)?;
+    let ctx = open_gpu(false, "")?.context("no GPU adapter")?;
+    let r = rheotouch::check::compare_backends(&scene, ctx)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("check {name} on {} ({} steps)", r.adapter, r.steps);
+        println!(
+            "  node positions: max deviation {:.3e} m, tolerance {:.3e} m",
+            r.max_position_dev_m, r.position_tol_m
+        );
+        println!(
+            "  forces: max deviation {:.3e} N, tolerance {:.3e} N (1e-3 of the {:.4} N peak, plus two contact flips)",
+            r.max_force_dev_n, r.force_tol_n, r.peak_force_n
+        );
+        println!("  {}", if r.pass() { "PASS" } else { "FAIL" });
+    }
+    if r.pass() {
+        Ok(())
+    } else {
+        anyhow::bail!("GPU and CPU results differ beyond the tolerances")
+    }
+}

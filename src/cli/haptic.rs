@@ -1,0 +1,191 @@
+//! `rheotouch haptic`: a haptic device driving a tool through the 1 kHz servo loop.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+
+use super::*;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DeviceArg {
+    /// Replays the driven tool's keyframes (or --trajectory) in real time.
+    Scripted,
+    /// A PHANToM / Geomagic Touch through OpenHaptics (libHD.so, loaded at run time).
+    Openhaptics,
+}
+
+#[derive(Args, Debug)]
+pub struct HapticArgs {
+    /// Scene file. Default: the paper's experiment (the device drives plate_left).
+    pub scene: Option<PathBuf>,
+    /// The haptic device.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Scripted)]
+    pub device: DeviceArg,
+    /// Servo rate, Hz (overrides the scene's haptic.rate).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Stop after this many seconds (default: the scene's duration for a scripted device,
+    /// until Ctrl-C for a real one).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the loop statistics here as one JSON object.
+    #[arg(long, value_name = "FILE.json")]
+    pub stats: Option<PathBuf>,
+    /// Write the per-tick record (time, device and scene position, force sent) here.
+    #[arg(long, value_name = "FILE.csv")]
+    pub ticks: Option<PathBuf>,
+    /// Scripted device: a trajectory CSV (t, x, y, z in s and m, device frame) instead of
+    /// the tool's keyframes.
+    #[arg(long, value_name = "FILE.csv")]
+    pub trajectory: Option<PathBuf>,
+    /// OpenHaptics: the HD library to load (default libHD.so, or RHEOTOUCH_LIBHD).
+    #[arg(long, value_name = "PATH")]
+    pub libhd: Option<String>,
+    /// Where the physics runs.
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    pub backend: Backend,
+}
+
+/// Set by Ctrl-C during a haptic session.
+pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+pub extern "C" fn on_sigint(_: libc::c_int) {
+    INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
+}
+
+pub fn haptic(args: HapticArgs) -> Result<()> {
+    use rheotouch::haptics::{
+        DeviceSpecs, HapticDevice, HapticSetup, OpenHapticsDevice, ScriptedDevice, run_session,
+    };
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let (mut scene, name) = load_scene(&args.scene)?;
+    if let Some(r) = args.rate {
+        scene.haptic.get_or_insert_with(Default::default).rate = Some(r);
+        scene.validate()?;
+    }
+    if let Some(d) = args.duration
+        && !(d > 0.0 && d.is_finite())
+    {
+        anyhow::bail!("--duration must be a positive number of seconds");
+    }
+    let mut device: Box<dyn HapticDevice> = match args.device {
+        DeviceArg::Openhaptics => {
+            let mut d = OpenHapticsDevice::new(args.libhd.clone());
+            // Open now to learn the specs (the session opens it again for its clock).
+            d.open()?;
+            d.close()?;
+            Box::new(d)
+        }
+        DeviceArg::Scripted => Box::new(ScriptedDevice::new(
+            rheotouch::keyframes::Track::constant([0.0; 3]),
+            DeviceSpecs::phantom_touch(),
+        )),
+    };
+    let setup = HapticSetup::new(&scene, &device.specs())?;
+    if args.device == DeviceArg::Scripted {
+        let specs = device.specs();
+        device = Box::new(match &args.trajectory {
+            Some(p) => ScriptedDevice::from_csv(p, specs)?,
+            None => ScriptedDevice::replaying_tool(&scene, &setup, specs),
+        });
+    }
+    let duration = args.duration.or(match args.device {
+        DeviceArg::Scripted => Some(scene.simulation.duration),
+        DeviceArg::Openhaptics => None,
+    });
+    let stepper = make_stepper(args.backend, &scene)?;
+    println!("scene: {name}");
+    println!(
+        "device: {} driving tool {:?}; backend: {}; servo {} Hz; press Ctrl-C to stop",
+        device.specs().name,
+        scene.tools[setup.tool].name,
+        stepper.backend_name(),
+        setup.settings.rate_hz
+    );
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, on_sigint as *const () as libc::sighandler_t);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let watcher_stop = stop.clone();
+    let watcher = std::thread::spawn(move || {
+        while !watcher_stop.load(Ordering::Relaxed) {
+            if INTERRUPTED.load(Ordering::Relaxed) {
+                watcher_stop.store(true, Ordering::Relaxed);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    });
+    let report = run_session(
+        &scene,
+        stepper,
+        device,
+        &setup,
+        duration,
+        stop.clone(),
+        args.ticks.is_some(),
+    );
+    stop.store(true, Ordering::Relaxed);
+    let _ = watcher.join();
+    let report = report?;
+    let st = &report.stats;
+    println!(
+        "servo: {:.1} Hz achieved of {:.0} Hz over {:.2} s, {} ticks; period jitter p50 {:.1} us, \
+         p99 {:.1} us, max {:.1} us; {} overruns ({:.1} per minute)",
+        st.achieved_rate_hz,
+        st.target_rate_hz,
+        st.duration_s,
+        st.ticks,
+        st.jitter_p50_us,
+        st.jitter_p99_us,
+        st.jitter_max_us,
+        st.overruns,
+        st.overruns_per_min
+    );
+    println!(
+        "physics: {:.0} steps/s, {:.0} force updates/s; pose-to-force lag p50 {:.2} ms, p99 \
+         {:.2} ms, max {:.2} ms; {} clamped, {} rate-limited ticks",
+        st.physics_steps_per_s,
+        st.physics_updates_per_s,
+        st.lag_p50_ms,
+        st.lag_p99_ms,
+        st.lag_max_ms,
+        st.clamp_events,
+        st.rate_limit_events
+    );
+    if let Some(p) = &args.stats {
+        std::fs::write(p, serde_json::to_string_pretty(st)? + "\n")
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let Some(p) = &args.ticks {
+        let mut w =
+            csv::Writer::from_path(p).with_context(|| format!("cannot write {}", p.display()))?;
+        w.write_record([
+            "t", "dev_x", "dev_y", "dev_z", "x", "y", "z", "fx", "fy", "fz",
+        ])?;
+        for t in &report.ticks {
+            let mut r = vec![t.time_s];
+            r.extend(t.device_position_m);
+            r.extend(t.scene_position_m);
+            r.extend(t.force_n);
+            w.write_record(r.iter().map(|v| format!("{v:e}")))?;
+        }
+        w.flush()?;
+    }
+    match &st.fault {
+        Some(f) => {
+            if INTERRUPTED.load(Ordering::Relaxed) {
+                println!("stopped by Ctrl-C; force zeroed");
+            }
+            anyhow::bail!("the session stopped the force: {f}")
+        }
+        None => {
+            if INTERRUPTED.load(Ordering::Relaxed) {
+                println!("stopped by Ctrl-C; force zeroed");
+            }
+            Ok(())
+        }
+    }
+}

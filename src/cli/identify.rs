@@ -1,0 +1,156 @@
+//! `rheotouch identify` and `rheotouch synth`: fitting a measured force waveform, and writing a synthetic one.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use super::*;
+
+#[derive(Args, Debug)]
+pub struct IdentifyArgs {
+    /// The measured waveform: CSV with a header row (time, force, optionally distance).
+    pub measured: PathBuf,
+    /// The experiment's scene. Default: the paper's experiment.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Write the fitted scene here (runnable with `rheotouch run`).
+    #[arg(long, default_value = "fitted.toml")]
+    pub out: PathBuf,
+    /// Write report.md and fit.svg into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// Time column (header name or 0-based index).
+    #[arg(long)]
+    pub time_col: Option<String>,
+    /// Force column (header name or 0-based index).
+    #[arg(long)]
+    pub force_col: Option<String>,
+    /// Displacement column (header name or 0-based index).
+    #[arg(long)]
+    pub disp_col: Option<String>,
+    /// The tool whose force was measured (name). Default: the first tool.
+    #[arg(long)]
+    pub tool: Option<String>,
+    /// Nelder-Mead iterations per stage and start.
+    #[arg(long, default_value_t = 200)]
+    pub iters: u64,
+    /// Take the phases from the data (displacement or force) instead of the scene's motion.
+    #[arg(long)]
+    pub phases_from_data: bool,
+    /// Hold these parameters at the scene's values (comma-separated: lambda, mu, k, c1,
+    /// c2, mass), e.g. `--fix mass` for a weighed object.
+    #[arg(long, value_delimiter = ',')]
+    pub fix: Vec<String>,
+}
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Scene to simulate. Default: the paper's experiment.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Output CSV (`Time (s),Force (N),Distance (mm)`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Standard deviation of added Gaussian noise, N.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    pub rate: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Record until this time, s (default: the scene's duration).
+    #[arg(long)]
+    pub until: Option<f64>,
+}
+
+pub fn identify(args: IdentifyArgs) -> Result<()> {
+    use rheotouch::identify::{Columns, FitOptions, Measured, fit, phases, report};
+    let (scene, _) = load_scene(&args.scene)?;
+    let cols = Columns {
+        time: args.time_col.clone(),
+        force: args.force_col.clone(),
+        displacement: args.disp_col.clone(),
+    };
+    let m = Measured::from_path(&args.measured, &cols)?;
+    let end = *m.time_s.last().expect("at least two samples");
+    let ph = if args.phases_from_data {
+        phases::from_data(&m)
+    } else {
+        phases::from_scene(&scene, end).unwrap_or_else(|| phases::from_data(&m))
+    };
+    println!(
+        "phases: loading {:.3}-{:.3} s, holding {:.3}-{:.3} s ({} samples)",
+        ph.loading.0,
+        ph.loading.1,
+        ph.holding.0,
+        ph.holding.1,
+        m.time_s.len()
+    );
+    let fixed = args
+        .fix
+        .iter()
+        .map(|n| {
+            fit::PARAM_NAMES
+                .iter()
+                .position(|p| p.eq_ignore_ascii_case(n.trim()))
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--fix {n:?}: not a parameter; use {:?}", fit::PARAM_NAMES)
+                })
+        })
+        .collect::<Result<Vec<usize>>>()?;
+    let opts = FitOptions {
+        tool: tool_index(&scene, &args.tool)?,
+        max_iters: args.iters,
+        progress: std::io::stderr().is_terminal(),
+        fixed,
+    };
+    let start = std::time::Instant::now();
+    let f = rheotouch::identify::identify(&scene, &m, &ph, &opts)?;
+    let wall = start.elapsed().as_secs_f64();
+    let fitted = fit::with_params(&scene, &f.params);
+    let name = args.measured.display().to_string();
+    let header = format!(
+        "# Fitted by `rheotouch identify` to {name}: mean absolute force error {:.4} N over \
+         loading and holding.\n",
+        f.mae_overall_n
+    );
+    std::fs::write(&args.out, header + &fitted.to_toml())
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    print!("{}", report::markdown(&f, &name, wall));
+    println!("\nwrote the fitted scene to {}", args.out.display());
+    if let Some(dir) = &args.report {
+        report::write(dir, &scene, &m, &f, opts.tool, &name, wall)?;
+        println!(
+            "wrote {} and {}",
+            dir.join("report.md").display(),
+            dir.join("fit.svg").display()
+        );
+    }
+    Ok(())
+}
+
+pub fn synth(args: SynthArgs) -> Result<()> {
+    use rheotouch::identify::synth::{SynthOptions, synthesize, write_csv};
+    let (scene, name) = load_scene(&args.scene)?;
+    let m = synthesize(
+        &scene,
+        &SynthOptions {
+            rate_hz: args.rate,
+            noise_n: args.noise,
+            seed: args.seed,
+            tool: 0,
+            until_s: args.until,
+        },
+    )?;
+    write_csv(&m, &args.out)?;
+    println!(
+        "wrote {} samples of {name} to {}",
+        m.time_s.len(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,144 @@
+//! The `rheotouch` command line, one file per command; [`backend`] opens the backend a
+//! command asked for. Errors reach the user as one `error: ...` line (anyhow, at this
+//! edge only).
+
+mod backend;
+mod bench;
+mod check;
+mod haptic;
+mod identify;
+mod run;
+mod sweep;
+mod view;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+use rheotouch::Scene;
+use rheotouch::scene::DEFAULT_SCENE_TOML;
+
+pub use backend::*;
+pub use bench::*;
+pub use check::*;
+pub use haptic::*;
+pub use identify::*;
+pub use run::*;
+pub use sweep::*;
+pub use view::*;
+
+/// Simulate soft rheological objects (dough, clay) pressed by rigid tools. With no
+/// command, runs the embedded default scene (the paper's compression experiment).
+#[derive(Parser, Debug)]
+#[command(name = "rheotouch", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a scene (the embedded default when none is given) and report its forces.
+    Run(RunArgs),
+    /// Print the default scene as commented TOML, a starting point for your own.
+    Scene,
+    /// Step bench lattices on each backend and print throughput.
+    Bench(BenchArgs),
+    /// Run a scene on both backends and compare positions and forces against tolerances.
+    Check(CheckArgs),
+    /// Watch the object deform live and drive a tool with the mouse (or a haptic device).
+    View(ViewArgs),
+    /// Speed against error: run scenes over lattice refinements, steps, integrators, voxel
+    /// sizes and backends; write a Markdown and CSV table and a plot with the Pareto front.
+    Sweep(SweepArgs),
+    /// Fit lambda, mu, k, c1, c2 and the mass to a measured force waveform (CSV).
+    Identify(IdentifyArgs),
+    /// Write a synthetic measurement (CSV) from a scene, optionally with noise.
+    Synth(SynthArgs),
+    /// Drive a tool with a haptic device (1 kHz servo loop) and feel the contact force.
+    Haptic(HapticArgs),
+}
+
+pub fn main() -> ExitCode {
+    // Piping into `head` closes stdout early: end quietly, as other Unix tools do, instead
+    // of panicking on the broken pipe.
+    #[cfg(unix)]
+    // SAFETY: restoring the default SIGPIPE disposition before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => run(RunArgs {
+            vtk_every: 0.1,
+            ..RunArgs::default()
+        }),
+        Some(Command::Run(args)) => run(args),
+        Some(Command::Scene) => {
+            print!("{DEFAULT_SCENE_TOML}");
+            Ok(())
+        }
+        Some(Command::Bench(args)) => bench(args),
+        Some(Command::Check(args)) => check(args),
+        Some(Command::Sweep(args)) => sweep(args),
+        Some(Command::View(args)) => view(args),
+        Some(Command::Identify(args)) => identify(args),
+        Some(Command::Synth(args)) => synth(args),
+        Some(Command::Haptic(args)) => haptic(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let bad =
+        || anyhow::anyhow!("--frame-size {s:?}: expected WIDTHxHEIGHT in pixels, e.g. 960x540");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    ))
+}
+
+pub fn parse_divisions(s: &str) -> Result<[u64; 3]> {
+    let v: Vec<u64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<u64>())
+        .collect::<std::result::Result<_, _>>()
+        .with_context(|| format!("--divisions {s:?}: expected three integers NX,NY,NZ"))?;
+    match v.as_slice() {
+        [a, b, c] => Ok([*a, *b, *c]),
+        _ => anyhow::bail!("--divisions {s:?}: expected three integers NX,NY,NZ"),
+    }
+}
+
+pub fn load_scene(p: &Option<PathBuf>) -> Result<(Scene, String)> {
+    Ok(match p {
+        Some(p) => (Scene::from_path(p)?, p.display().to_string()),
+        None => (
+            Scene::default_scene(),
+            "<default: paper experiment>".to_string(),
+        ),
+    })
+}
+
+pub fn tool_index(scene: &Scene, name: &Option<String>) -> Result<usize> {
+    match name {
+        None => Ok(0),
+        Some(n) => scene
+            .tools
+            .iter()
+            .position(|t| &t.name == n)
+            .ok_or_else(|| {
+                let names: Vec<&str> = scene.tools.iter().map(|t| t.name.as_str()).collect();
+                anyhow::anyhow!("no tool named {n:?} in the scene; its tools are {names:?}")
+            }),
+    }
+}

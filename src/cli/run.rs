@@ -1,0 +1,254 @@
+//! `rheotouch run` (and the bare `rheotouch`): a scene on the chosen backend, its summary, table, CSV, plot, VTK snapshots and frames.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use rheotouch::Scene;
+use rheotouch::output::{ForceCsv, csv_out, plot, vtk};
+use rheotouch::run::run_scene;
+
+use super::*;
+
+#[derive(Args, Debug, Default)]
+pub struct RunArgs {
+    /// Scene file (TOML). Default: the embedded paper experiment.
+    pub scene: Option<PathBuf>,
+    /// Write the force record as CSV (t, then <name>_fx,_fy,_fz[,_pen] in N and m).
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: Option<PathBuf>,
+    /// Write lattice snapshots as VTK files into this folder (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub vtk: Option<PathBuf>,
+    /// Simulated time between VTK snapshots, s.
+    #[arg(long, value_name = "S", default_value_t = 0.1)]
+    pub vtk_every: f64,
+    /// Draw the force waveform into an SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Render PNG frames of the run into this folder (offscreen, no window; needs a GPU
+    /// adapter, lavapipe will do).
+    #[arg(long, value_name = "DIR")]
+    pub frames: Option<PathBuf>,
+    /// Frames per simulated second for --frames.
+    #[arg(long, value_name = "HZ", default_value_t = 30.0)]
+    pub frame_rate: f64,
+    /// Frame size for --frames, pixels.
+    #[arg(long, value_name = "WxH", default_value = "960x540")]
+    pub frame_size: String,
+    /// Draw the links as a wireframe in the frames.
+    #[arg(long)]
+    pub wireframe: bool,
+    /// Print only the summary line.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Which stepper: the GPU when a hardware adapter exists, else the CPU with a notice
+    /// (auto); the GPU or fail, software adapters included (gpu); the f64 CPU reference
+    /// (cpu).
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    pub backend: Backend,
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let (scene, name) = match &args.scene {
+        Some(p) => (Scene::from_path(p)?, p.display().to_string()),
+        None => (
+            Scene::default_scene(),
+            "<default: paper experiment>".to_string(),
+        ),
+    };
+    if !(args.vtk_every > 0.0 && args.vtk_every.is_finite()) {
+        anyhow::bail!("--vtk-every must be a positive number of seconds");
+    }
+    let stepper_result = make_stepper(args.backend, &scene);
+    let mut stepper = stepper_result?;
+    let lattice = &stepper.model().lattice;
+    let (nodes, links) = (lattice.node_count(), lattice.link_count());
+    let rest = lattice.rest_m.clone();
+    println!(
+        "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
+        scene.object.neighbours,
+        scene.step_s(),
+        scene.simulation.duration
+    );
+    println!("backend: {}", stepper.backend_name());
+
+    let mut csv = match &args.out {
+        Some(p) => Some(ForceCsv::create(p, &scene)?),
+        None => None,
+    };
+    if let Some(dir) = &args.vtk {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the VTK folder {}", dir.display()))?;
+    }
+    let columns = csv_out::header(&scene);
+    let mut record: Vec<Vec<f64>> = Vec::new();
+    let mut vtk_index = 0u32;
+    let points = scene.points_per_axis();
+    let progress = std::io::stderr().is_terminal() && !args.quiet;
+
+    let vtk_dir = args.vtk.clone();
+    let mut frames = match &args.frames {
+        Some(dir) => {
+            if !(args.frame_rate > 0.0 && args.frame_rate.is_finite()) {
+                anyhow::bail!("--frame-rate must be a positive number of frames per second");
+            }
+            let (w, h) = parse_size(&args.frame_size)?;
+            let mut fw = rheotouch::view::FrameWriter::new(stepper.as_ref(), dir, w, h)?;
+            fw.options.wireframe = args.wireframe;
+            Some(fw)
+        }
+        None => None,
+    };
+    let frame_every = 1.0 / args.frame_rate;
+    let snapshot_every = match (&vtk_dir, &frames) {
+        (Some(_), Some(_)) => Some(args.vtk_every.min(frame_every)),
+        (Some(_), None) => Some(args.vtk_every),
+        (None, Some(_)) => Some(frame_every),
+        (None, None) => None,
+    };
+    let (mut next_vtk, mut next_frame) = (0.0f64, 0.0f64);
+    let last_sample: std::cell::RefCell<Option<rheotouch::Sample>> = Default::default();
+    let outcome = run_scene(
+        &scene,
+        stepper.as_mut(),
+        progress,
+        snapshot_every,
+        |t, st| {
+            if let Some(fw) = frames.as_mut()
+                && t + 1e-9 >= next_frame
+            {
+                fw.write(st, last_sample.borrow().as_ref())?;
+                while next_frame <= t + 1e-9 {
+                    next_frame += frame_every;
+                }
+            }
+            if let Some(dir) = &vtk_dir
+                && t + 1e-9 >= next_vtk
+            {
+                while next_vtk <= t + 1e-9 {
+                    next_vtk += args.vtk_every;
+                }
+                let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
+                vtk::write_snapshot(
+                    &path,
+                    t,
+                    points,
+                    &st.positions_m()?,
+                    &rest,
+                    &st.velocities_m_s()?,
+                )?;
+                vtk_index += 1;
+            }
+            Ok(())
+        },
+        |s| {
+            *last_sample.borrow_mut() = Some(s.clone());
+            if let Some(c) = csv.as_mut() {
+                c.write(s)?;
+            }
+            record.push(csv_out::row(&scene, s));
+            Ok(())
+        },
+    );
+    if let Some(c) = csv.as_mut() {
+        c.flush()?;
+    }
+    let summary = match outcome {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(p) = &args.out {
+                eprintln!(
+                    "note: the {} rows computed before the error are kept in {}",
+                    record.len(),
+                    p.display()
+                );
+            }
+            return Err(e.into());
+        }
+    };
+
+    println!(
+        "steps {}, wall {:.3} s, {:.0} steps/s ({:.1} M link-updates/s), peak force {:.4} N at t = {:.3} s",
+        summary.steps,
+        summary.wall_s,
+        summary.steps_per_s(),
+        summary.steps_per_s() * links as f64 / 1e6,
+        summary.peak_force_n,
+        summary.peak_time_s
+    );
+    if !args.quiet {
+        print_table(&columns, &record, 0.5);
+    }
+    if let Some(p) = &args.out {
+        println!("wrote {} rows to {}", record.len(), p.display());
+    } else if !args.quiet {
+        println!("(use `rheotouch run --out FILE.csv` to save the whole force record)");
+    }
+    if let Some(dir) = &args.vtk {
+        println!("wrote {vtk_index} VTK snapshots to {}", dir.display());
+    }
+    if let (Some(fw), Some(dir)) = (&frames, &args.frames) {
+        println!("wrote {} PNG frames to {}", fw.written, dir.display());
+    }
+    if let Some(p) = &args.plot {
+        write_plot(p, &name, &columns, &record)?;
+        println!("wrote plot {}", p.display());
+    }
+    Ok(())
+}
+
+/// Prints the magnitude of each tool and constraint force every `every_s` seconds.
+pub fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) {
+    let groups: Vec<(String, usize)> = columns
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.strip_suffix("_fx").map(|n| (n.to_string(), i)))
+        .collect();
+    if groups.is_empty() {
+        return;
+    }
+    let mut line = format!("{:>8}", "t (s)");
+    for (n, _) in &groups {
+        line += &format!(" {:>16}", format!("|{n}| (N)"));
+    }
+    println!("{line}");
+    let mut next = 0.0;
+    for r in record {
+        if r[0] + 1e-9 < next {
+            continue;
+        }
+        next += every_s;
+        let mut line = format!("{:>8.3}", r[0]);
+        for &(_, i) in &groups {
+            let m = (r[i] * r[i] + r[i + 1] * r[i + 1] + r[i + 2] * r[i + 2]).sqrt();
+            line += &format!(" {m:>16.5}");
+        }
+        println!("{line}");
+    }
+}
+
+pub fn write_plot(path: &Path, name: &str, columns: &[String], record: &[Vec<f64>]) -> Result<()> {
+    let force_cols: Vec<usize> = columns
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.ends_with("_fx") || c.ends_with("_fy") || c.ends_with("_fz"))
+        .map(|(i, _)| i)
+        .collect();
+    let peak = |i: usize| record.iter().map(|r| r[i].abs()).fold(0.0, f64::max);
+    let global = force_cols.iter().map(|&i| peak(i)).fold(0.0, f64::max);
+    let series: Vec<(String, Vec<(f64, f64)>)> = force_cols
+        .into_iter()
+        .filter(|&i| peak(i) > 1e-6 * global && global > 0.0)
+        .map(|i| {
+            (
+                columns[i].clone(),
+                record.iter().map(|r| (r[0], r[i])).collect(),
+            )
+        })
+        .collect();
+    plot::force_plot(path, &format!("rheotouch: {name}"), &series)?;
+    Ok(())
+}

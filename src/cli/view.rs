@@ -1,0 +1,92 @@
+//! `rheotouch view`: the live viewer.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use super::*;
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ViewDeviceArg {
+    /// Drag the tool with the mouse; the force is shown, not felt.
+    Mouse,
+    /// Replays the driven tool's keyframes in real time.
+    Scripted,
+    /// A PHANToM / Geomagic Touch through OpenHaptics (libHD.so, loaded at run time).
+    Openhaptics,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ViewBackend {
+    /// The CPU stepper (f64); positions uploaded once per frame.
+    Cpu,
+    /// The GPU stepper on the window's adapter; the vertex stage reads its buffer.
+    Gpu,
+}
+
+#[derive(Args, Debug)]
+pub struct ViewArgs {
+    /// Scene file. Default: the paper's experiment (the device drives plate_left).
+    pub scene: Option<PathBuf>,
+    /// The device driving the scene's `[haptic]` tool.
+    #[arg(long, value_enum, default_value_t = ViewDeviceArg::Mouse)]
+    pub device: ViewDeviceArg,
+    /// Physics backend.
+    #[arg(long, value_enum, default_value_t = ViewBackend::Cpu)]
+    pub backend: ViewBackend,
+    /// OpenHaptics: path of libHD (default: RHEOTOUCH_LIBHD or libHD.so).
+    #[arg(long)]
+    pub libhd: Option<PathBuf>,
+    /// Close the window after this many frames (smoke tests, frame-rate measurements).
+    #[arg(long, value_name = "N")]
+    pub frames_limit: Option<u64>,
+    /// Where the overlay's CSV button writes the force record.
+    #[arg(long, default_value = "view_forces.csv")]
+    pub csv: PathBuf,
+    /// Window size in logical pixels, WxH.
+    #[arg(long, default_value = "1280x800")]
+    pub size: String,
+    /// Write the frame rate and loop rates as JSON here when the window closes.
+    #[arg(long, value_name = "FILE.json")]
+    pub stats: Option<PathBuf>,
+}
+
+pub fn view(args: ViewArgs) -> Result<()> {
+    use rheotouch::view::window::{ViewerDevice, ViewerOptions, run_viewer};
+    let (scene, _) = load_scene(&args.scene)?;
+    let size = parse_size(&args.size)?;
+    let device = match args.device {
+        ViewDeviceArg::Mouse => ViewerDevice::Mouse,
+        ViewDeviceArg::Scripted => ViewerDevice::Scripted,
+        ViewDeviceArg::Openhaptics => ViewerDevice::OpenHaptics(args.libhd.clone()),
+    };
+    let report = run_viewer(ViewerOptions {
+        scene,
+        device,
+        gpu_physics: args.backend == ViewBackend::Gpu,
+        frames_limit: args.frames_limit,
+        csv_path: args.csv.clone(),
+        size,
+    })?;
+    println!(
+        "view: {} frames in {:.1} s ({:.1} fps) on {}; physics {} at {:.0} samples/s, servo {:.0} Hz{}",
+        report.frames,
+        report.wall_s,
+        report.fps,
+        report.adapter,
+        report.backend,
+        report.physics_hz,
+        report.servo_hz,
+        report
+            .fault
+            .as_ref()
+            .map(|f| format!("; stopped: {f}"))
+            .unwrap_or_default()
+    );
+    if let Some(p) = &args.stats {
+        std::fs::write(p, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
