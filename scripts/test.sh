@@ -23,12 +23,17 @@ cargo clippy --all-targets -- -D warnings
 # The criterion benches once each in test mode (a smoke test that they still run).
 cargo test --benches
 # Every unit and integration test; the closing line sums them up.
+# GPU tests without an adapter (outside CI) record themselves as skipped there.
+skipped_list=target/tmp/gpu_skipped.txt
+rm -f "$skipped_list"
 log=$(mktemp)
 set +e
 cargo test --lib --bins --tests 2>&1 | tee "$log"
 status=${PIPESTATUS[0]}
 set -e
-awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^failed/) f += $(i-1) } }
-     END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
+skipped=0
+[ -f "$skipped_list" ] && skipped=$(sort -u "$skipped_list" | wc -l)
+awk -v s="$skipped" '/^test result:/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^failed/) f += $(i-1) } }
+     END { printf "tests: %d passed, %d failed, %d skipped\n", p - s, f, s }' "$log"
 rm -f "$log"
 exit "$status"

@@ -2,11 +2,15 @@
 //!
 //! A box object is a lattice of mass points joined by three-element links (a spring `K`
 //! in parallel with a damper `C1`, in series with a damper `C2`); rigid tools press into it
-//! through a penalty force. SI units throughout (m, kg, s, N). See README.md for the model,
-//! the scene format and the outputs.
+//! through a penalty force. SI units throughout (m, kg, s, N). See README.md and docs/ for
+//! the model, the scene format and the outputs.
 //!
-//! Data flows one way: [`scene`] (TOML) -> [`model`] (lattice, links) -> a [`Stepper`]
-//! ([`cpu::CpuStepper`]) -> [`Sample`]s -> [`output`].
+//! Data flows one way: [`scene`] (TOML, loaded with its paths resolved, builds the
+//! [`Model`]) -> [`model`] (lattice, grid, links; knows nothing of scenes or GPUs) ->
+//! [`kinematics`] (tool and constraint motion per step) -> a [`Stepper`]
+//! ([`cpu::CpuStepper`] or [`gpu::GpuStepper`]; the trait has no wgpu types) ->
+//! [`Sample`]s -> [`output`], the viewer or the haptic thread. The CPU twins of the
+//! shaders are in [`cpu::kernels`], one file per WGSL kernel.
 
 pub mod bench;
 pub mod check;

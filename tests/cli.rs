@@ -149,12 +149,26 @@ fn divergence_stops_with_advice_and_keeps_good_rows() {
 #[test]
 fn no_command_runs_the_default_scene() {
     let d = tmp("plain");
-    let out = bin().current_dir(&d).output().unwrap();
+    // Without XDG_RUNTIME_DIR (as under sudo or in CI) Mesa's loader would print two
+    // `error:` lines on a successful run; the binary gives it a folder of its own.
+    let out = bin()
+        .current_dir(&d)
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success());
     assert!(
         stdout.contains("paper experiment") && stdout.contains("steps 50000"),
         "{stdout}"
+    );
+    assert!(
+        !stderr
+            .lines()
+            .chain(stdout.lines())
+            .any(|l| l.starts_with("error")),
+        "a successful run printed an error line:\n{stderr}"
     );
 }
 
@@ -166,7 +180,7 @@ fn have_gpu() -> bool {
                 std::env::var_os("CI").is_none(),
                 "CI must have a GPU adapter: {e}"
             );
-            eprintln!("skipping: {e}");
+            eprintln!("skipped: the GPU half (no GPU adapter: {e})");
             false
         }
     }

@@ -5,25 +5,10 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{SplitMix, scene};
+use common::{SplitMix, gpu, scene};
 use rheotouch::check::{max_force_deviation_n, max_position_deviation_m};
 use rheotouch::gpu::{GpuContext, GpuPipelines, GpuStepper};
 use rheotouch::{CpuStepper, Error, Model, Scene, Stepper};
-
-fn gpu() -> Option<Arc<GpuContext>> {
-    match GpuContext::new() {
-        Ok(c) => Some(Arc::new(c)),
-        Err(e) => {
-            if std::env::var_os("CI").is_some() {
-                panic!(
-                    "CI must have a GPU adapter (lavapipe: apt-get install mesa-vulkan-drivers): {e}"
-                );
-            }
-            eprintln!("skipping GPU test: {e}");
-            None
-        }
-    }
-}
 
 /// Initial displacements (m) and velocities (m/s).
 type InitialState<'a> = (&'a [[f64; 3]], &'a [[f64; 3]]);
@@ -272,4 +257,59 @@ fn divergence_is_caught_on_the_gpu() {
     .unwrap_err();
     assert!(matches!(err, Error::Diverged { .. }), "{err}");
     assert!(good > 0 && good < 500, "{good} good samples");
+}
+
+#[test]
+fn set_state_refuses_a_short_state_on_both_backends_alike() {
+    let model = Model::from_scene(&random_scene(3, [3, 2, 2], "full").0).unwrap();
+    let n = model.lattice.node_count();
+    let slots = model.lattice.slot_count();
+    let mut cpu = CpuStepper::new(model.clone());
+    let short = vec![[0.0; 3]; n - 1];
+    let full = vec![[0.0; 3]; n];
+    let ext = vec![0.0; slots];
+    let e_cpu = cpu.set_state(&short, &full, &ext).unwrap_err().to_string();
+    assert!(
+        e_cpu.contains(&format!("{} displacements", n - 1)),
+        "{e_cpu}"
+    );
+    let e_ext = cpu
+        .set_state(&full, &full, &ext[1..])
+        .unwrap_err()
+        .to_string();
+    assert!(e_ext.contains("Voigt extensions"), "{e_ext}");
+    let nan = vec![[f64::NAN, 0.0, 0.0]; n];
+    assert!(cpu.set_state(&full, &nan, &ext).is_err());
+    // Nothing changed: the stepper still runs from rest.
+    cpu.advance(10).unwrap();
+    let Some(ctx) = gpu() else { return };
+    let mut g = GpuStepper::new(ctx, model).unwrap();
+    let e_gpu = g.set_state(&short, &full, &ext).unwrap_err().to_string();
+    assert_eq!(e_cpu, e_gpu);
+}
+
+#[test]
+fn gpu_faults_and_failed_readbacks_are_errors_not_data() {
+    let Some(ctx) = gpu() else { return };
+    // A buffer that cannot be copied from: the readback must fail, not return zeros.
+    let buf = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("not copyable"),
+        size: 64,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    assert!(rheotouch::gpu::readback::read_buffer(&ctx, &buf, 64).is_err());
+    // A GPU validation error while running surfaces from poll_samples.
+    let model = Model::from_scene(&random_scene(3, [3, 2, 2], "full").0).unwrap();
+    let mut g = GpuStepper::new(ctx.clone(), model).unwrap();
+    g.advance_sampled(4).unwrap();
+    g.finish().unwrap();
+    let _bad = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("invalid usage"),
+        size: 64,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    let e = g.poll_samples().unwrap_err().to_string();
+    assert!(e.to_lowercase().contains("usage"), "{e}");
 }

@@ -7,23 +7,10 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{SIDE, SplitMix, block_scene};
+use common::{SIDE, SplitMix, block_scene, gpu};
 use glam::DVec3;
 use rheotouch::gpu::{GpuContext, GpuPipelines, GpuStepper};
 use rheotouch::{CpuStepper, Model, Scene, Stepper};
-
-fn gpu() -> Option<Arc<GpuContext>> {
-    match GpuContext::new() {
-        Ok(c) => Some(Arc::new(c)),
-        Err(e) => {
-            if std::env::var_os("CI").is_some() {
-                panic!("CI must have a GPU adapter (lavapipe): {e}");
-            }
-            eprintln!("skipping GPU test: {e}");
-            None
-        }
-    }
-}
 
 const TOP: f64 = SIDE;
 const LAMBDA_V: f64 = 1e6;

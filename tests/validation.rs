@@ -242,3 +242,38 @@ fn errors_are_the_library_enum() {
     let e = Scene::from_toml_str("[object]\n", "x").unwrap_err();
     assert!(matches!(e, Error::SceneParse { .. }));
 }
+
+#[test]
+fn a_relative_mesh_path_is_the_scene_files_and_the_mesh_is_read_once() {
+    // The scene and its mesh in a folder of their own; the working directory is elsewhere.
+    let dir = std::env::temp_dir().join(format!("rheotouch_mesh_rel_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mesh = dir.join("cube.stl");
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cube_10mm.stl"),
+        &mesh,
+    )
+    .unwrap();
+    let mut text = rheotouch::scene::DEFAULT_SCENE_TOML.to_string();
+    text = text.replacen("substeps = 1", "substeps = \"auto\"", 1);
+    text.push_str(
+        "\n[[tool]]\nname = \"stamp\"\nshape = { kind = \"mesh\", path = \"cube.stl\", scale = 0.001 }\n\
+         penalty = \"volume\"\nvoxel = 0.002\nlambda = 1e6\nmu = 0.5\n\
+         keyframes = [[0.0, 0.05, 0.025, 0.08]]\n",
+    );
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, &text).unwrap();
+    let scene = rheotouch::Scene::from_path(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert!(scene.simulation.substeps_auto);
+    // Resolved before use: against the scene's folder, not the working directory.
+    let rheotouch::scene::ShapeSpec::Mesh { path: p, .. } = &scene.tools.last().unwrap().shape
+    else {
+        panic!("not a mesh")
+    };
+    assert_eq!(std::path::Path::new(p), mesh.as_path());
+    // Read once, by the loader's "auto" step: the model builds with the file gone.
+    assert_eq!(scene.meshes.len(), 1);
+    std::fs::remove_file(&mesh).unwrap();
+    rheotouch::Model::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::remove_dir_all(&dir).ok();
+}

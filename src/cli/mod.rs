@@ -69,6 +69,7 @@ pub fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    quiet_mesa_loader();
     let cli = Cli::parse();
     let result = match cli.command {
         None => run(RunArgs {
@@ -140,5 +141,43 @@ pub fn tool_index(scene: &Scene, name: &Option<String>) -> Result<usize> {
                 let names: Vec<&str> = scene.tools.iter().map(|t| t.name.as_str()).collect();
                 anyhow::anyhow!("no tool named {n:?} in the scene; its tools are {names:?}")
             }),
+    }
+}
+
+/// Mesa's Vulkan loader prints `error: XDG_RUNTIME_DIR is invalid or not set in the
+/// environment.` (twice) on stderr whenever that variable is missing, as it is under a
+/// plain `sudo`, in containers and in CI, though nothing fails. Give it a private folder
+/// of its own (mode 0700, as the XDG spec asks), so that a successful run prints no line
+/// that starts with `error`.
+fn quiet_mesa_loader() {
+    let valid = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(PathBuf::from)
+        .is_some_and(|d| d.is_absolute() && d.is_dir());
+    if valid {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        // SAFETY: getuid has no preconditions.
+        let uid = unsafe { libc::getuid() };
+        let dir = std::env::temp_dir().join(format!("rheotouch-runtime-{uid}"));
+        let made = std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&dir)
+            .or_else(|e| {
+                if e.kind() == std::io::ErrorKind::AlreadyExists {
+                    Ok(())
+                } else {
+                    Err(e)
+                }
+            })
+            .is_ok();
+        let private = std::fs::symlink_metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0);
+        if made && private {
+            // SAFETY: called first thing in main, before any other thread exists.
+            unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+        }
     }
 }

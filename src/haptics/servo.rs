@@ -163,8 +163,9 @@ pub struct ServoCore {
     seq: u64,
     last_tick_s: Option<f64>,
     first_tick_s: Option<f64>,
-    periods_s: Vec<f64>,
-    lags_s: Vec<f64>,
+    /// Bounded statistics of the periods and lags (the same memory for an hour as for a
+    /// minute; recording allocates nothing).
+    timing: TickTiming,
     last_force_seq: u64,
     last_force_at_s: f64,
     prev: Option<ForceMsg>,
@@ -204,8 +205,7 @@ impl ServoCore {
             seq: 0,
             last_tick_s: None,
             first_tick_s: None,
-            periods_s: Vec::new(),
-            lags_s: Vec::new(),
+            timing: TickTiming::new(),
             last_force_seq: 0,
             last_force_at_s: 0.0,
             prev: None,
@@ -232,7 +232,7 @@ impl ServoCore {
     pub fn tick(&mut self, reading: Result<DeviceState>) -> ([f64; 3], bool) {
         let wall = self.clock.elapsed().as_secs_f64();
         if let Some(last) = self.last_tick_s {
-            self.periods_s.push(wall - last);
+            self.timing.period(wall - last, 1.0 / self.settings.rate_hz);
         }
         self.last_tick_s = Some(wall);
         self.first_tick_s.get_or_insert(wall);
@@ -274,7 +274,7 @@ impl ServoCore {
             self.updates += 1;
             self.steps = msg.steps;
             if msg.pose.seq > 0 {
-                self.lags_s.push(state.time_s - msg.pose.time_s);
+                self.timing.lag(state.time_s - msg.pose.time_s);
             }
             self.update_stiffness(&msg);
             self.prev = self.current.replace(msg);
@@ -379,37 +379,103 @@ impl ServoCore {
     /// The statistics so far.
     pub fn stats(&self) -> LoopStats {
         let mut st = self.stats.clone();
-        let period = 1.0 / self.settings.rate_hz;
         let span = match (self.first_tick_s, self.last_tick_s) {
             (Some(a), Some(b)) if b > a => b - a,
             _ => 0.0,
         };
         st.duration_s = span;
         if span > 0.0 {
-            st.achieved_rate_hz = self.periods_s.len() as f64 / span;
+            st.achieved_rate_hz = self.timing.periods as f64 / span;
             st.physics_steps_per_s = self.steps as f64 / span;
             st.physics_updates_per_s = self.updates as f64 / span;
         }
-        let mut jitter: Vec<f64> = self.periods_s.iter().map(|p| (p - period).abs()).collect();
-        st.overruns = self.periods_s.iter().filter(|&&p| p > 1.5 * period).count() as u64;
+        st.overruns = self.timing.overruns;
         if span > 0.0 {
             st.overruns_per_min = st.overruns as f64 * 60.0 / span;
         }
-        let (p50, p99, max) = percentiles(&mut jitter);
-        (st.jitter_p50_us, st.jitter_p99_us, st.jitter_max_us) = (p50 * 1e6, p99 * 1e6, max * 1e6);
-        let mut lags = self.lags_s.clone();
-        let (p50, p99, max) = percentiles(&mut lags);
-        (st.lag_p50_ms, st.lag_p99_ms, st.lag_max_ms) = (p50 * 1e3, p99 * 1e3, max * 1e3);
+        let (p50, p99, max) = percentiles_ns(&self.timing.jitter_ns);
+        (st.jitter_p50_us, st.jitter_p99_us, st.jitter_max_us) =
+            (p50 * 1e-3, p99 * 1e-3, max * 1e-3);
+        let (p50, p99, max) = percentiles_ns(&self.timing.lag_ns);
+        (st.lag_p50_ms, st.lag_p99_ms, st.lag_max_ms) = (p50 * 1e-6, p99 * 1e-6, max * 1e-6);
         st
+    }
+
+    /// The timing statistics' memory, bytes (fixed when the core is made).
+    pub fn timing_memory_bytes(&self) -> usize {
+        self.timing.memory_bytes()
     }
 }
 
-/// Median, 99th percentile and maximum (zeros when empty).
-fn percentiles(v: &mut [f64]) -> (f64, f64, f64) {
-    if v.is_empty() {
+/// Largest period deviation or lag recorded exactly, ns (1000 s); larger ones count as
+/// this much.
+const MAX_RECORDED_NS: u64 = 1_000_000_000_000;
+
+/// Periods and lags of the servo loop as fixed-size histograms (3 significant digits, 1 ns
+/// to [`MAX_RECORDED_NS`]): recording a value is a counter increment, no allocation.
+struct TickTiming {
+    /// `|period - target|`, ns.
+    jitter_ns: hdrhistogram::Histogram<u64>,
+    /// Pose-to-force lag, ns.
+    lag_ns: hdrhistogram::Histogram<u64>,
+    /// Periods recorded.
+    periods: u64,
+    /// Periods longer than 1.5 targets.
+    overruns: u64,
+}
+
+impl TickTiming {
+    fn new() -> TickTiming {
+        let h = || {
+            let mut h = hdrhistogram::Histogram::new_with_bounds(1, MAX_RECORDED_NS, 3)
+                .expect("valid histogram bounds");
+            h.auto(false);
+            h
+        };
+        TickTiming {
+            jitter_ns: h(),
+            lag_ns: h(),
+            periods: 0,
+            overruns: 0,
+        }
+    }
+
+    /// One period of `period_s` s against the target `target_s` s.
+    fn period(&mut self, period_s: f64, target_s: f64) {
+        self.periods += 1;
+        self.overruns += (period_s > 1.5 * target_s) as u64;
+        self.jitter_ns
+            .saturating_record(to_ns((period_s - target_s).abs()));
+    }
+
+    /// One pose-to-force lag, s.
+    fn lag(&mut self, lag_s: f64) {
+        self.lag_ns.saturating_record(to_ns(lag_s));
+    }
+
+    fn memory_bytes(&self) -> usize {
+        (self.jitter_ns.distinct_values() + self.lag_ns.distinct_values()) * 8
+    }
+}
+
+/// Seconds to whole nanoseconds, clamped to `[0, MAX_RECORDED_NS]` (NaN counts as 0).
+fn to_ns(s: f64) -> u64 {
+    let ns = s * 1e9;
+    if ns.is_nan() || ns <= 0.0 {
+        0
+    } else {
+        (ns as u64).min(MAX_RECORDED_NS)
+    }
+}
+
+/// Median, 99th percentile and maximum of `h`, ns (zeros when empty).
+fn percentiles_ns(h: &hdrhistogram::Histogram<u64>) -> (f64, f64, f64) {
+    if h.is_empty() {
         return (0.0, 0.0, 0.0);
     }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-    (at(0.5), at(0.99), v[v.len() - 1])
+    (
+        h.value_at_quantile(0.5) as f64,
+        h.value_at_quantile(0.99) as f64,
+        h.max() as f64,
+    )
 }

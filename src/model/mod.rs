@@ -23,7 +23,7 @@ use crate::keyframes::{OrientationTrack, Track};
 
 /// Neighbourhood factor `beta` such that a cubic lattice with equal per-link springs `k`
 /// and spacing `h` has the uniaxial Young's modulus `E = beta * k / h` (derived from the
-/// lattice's elastic tensor `C_ijkl = (1/h^3) sum_links k L^2 n_i n_j n_k n_l`; see README).
+/// lattice's elastic tensor `C_ijkl = (1/h^3) sum_links k L^2 n_i n_j n_k n_l`; see docs/model.md).
 pub fn neighbourhood_factor(n: Neighbourhood) -> f64 {
     match n {
         Neighbourhood::Axis => 1.0,

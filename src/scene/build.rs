@@ -23,7 +23,7 @@ impl Model {
         let mut needed = lattice::memory_estimate_bytes(counts.0, counts.2);
         if scene.simulation.integrator == IntegratorKind::Implicit {
             // The implicit work space: per link slot its system data and predicted force,
-            // per node seven solver vectors (src/cpu/implicit.rs).
+            // per node seven solver vectors (src/cpu/kernels/implicit_common.rs).
             needed += (counts.2 * 56 + counts.0 * 7 * 24) as f64;
         }
         let budget = scene.memory_budget_bytes();

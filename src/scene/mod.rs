@@ -1,6 +1,6 @@
 //! Scene files: the TOML schema (serde), its validation and the embedded default scene.
 //!
-//! The key names and meanings documented in README.md are a stable contract with users'
+//! The key names and meanings documented in docs/scene-format.md are a stable contract with users'
 //! files: keys may be added, never renamed. Unknown keys are an error that names the key
 //! and its line.
 

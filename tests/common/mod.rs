@@ -67,9 +67,31 @@ impl SplitMix {
 }
 
 /// The GPU adapter, shared by the tests of one binary. In CI (the `CI` variable set) a
-/// missing adapter fails the test; elsewhere the GPU half of a test is skipped with a
-/// message.
+/// missing adapter fails the test; elsewhere the GPU half of a test is skipped: it says
+/// `skipped` on stderr and adds the test's name to `gpu_skipped.txt` in cargo's test
+/// scratch folder, which `scripts/test.sh` counts as skipped, not passed.
 pub fn gpu() -> Option<std::sync::Arc<rheotouch::gpu::GpuContext>> {
+    let ctx = adapter();
+    if ctx.is_none() {
+        let name = std::thread::current()
+            .name()
+            .unwrap_or("a GPU test")
+            .to_string();
+        eprintln!("skipped: {name} (no GPU adapter)");
+        let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("gpu_skipped.txt");
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+        {
+            use std::io::Write;
+            let _ = writeln!(f, "{name}");
+        }
+    }
+    ctx
+}
+
+fn adapter() -> Option<std::sync::Arc<rheotouch::gpu::GpuContext>> {
     static CTX: std::sync::OnceLock<Option<std::sync::Arc<rheotouch::gpu::GpuContext>>> =
         std::sync::OnceLock::new();
     CTX.get_or_init(|| match rheotouch::gpu::GpuContext::new() {
@@ -80,7 +102,7 @@ pub fn gpu() -> Option<std::sync::Arc<rheotouch::gpu::GpuContext>> {
                     "CI must have a GPU adapter (lavapipe: apt-get install mesa-vulkan-drivers): {e}"
                 );
             }
-            eprintln!("skipping the GPU half: {e}");
+            eprintln!("no GPU adapter, the GPU halves of tests are skipped: {e}");
             None
         }
     })
