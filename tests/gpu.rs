@@ -290,7 +290,11 @@ fn set_state_refuses_a_short_state_on_both_backends_alike() {
 
 #[test]
 fn gpu_faults_and_failed_readbacks_are_errors_not_data() {
-    let Some(ctx) = gpu() else { return };
+    if gpu().is_none() {
+        return;
+    }
+    // A device of its own: the errors provoked here must not reach the other tests.
+    let ctx = Arc::new(GpuContext::new().unwrap());
     // A buffer that cannot be copied from: the readback must fail, not return zeros.
     let buf = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("not copyable"),
@@ -310,6 +314,8 @@ fn gpu_faults_and_failed_readbacks_are_errors_not_data() {
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::STORAGE,
         mapped_at_creation: false,
     });
+    // The sample that came back is handed out; the error comes with the next call.
+    assert_eq!(g.poll_samples().unwrap().len(), 1);
     let e = g.poll_samples().unwrap_err().to_string();
     assert!(e.to_lowercase().contains("usage"), "{e}");
 }

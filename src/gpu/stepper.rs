@@ -436,6 +436,9 @@ impl Stepper for GpuStepper {
             }
             self.failed.get_or_insert(e);
         }
+        if self.finished.is_empty() {
+            self.fail_check()?;
+        }
         Ok(self.finished.drain(..).collect())
     }
 
