@@ -54,7 +54,7 @@ const CHUNK: usize = 1024;
 const PAR_MIN: usize = 16384;
 
 /// Three planes of f64, one per component.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub(crate) struct Planes3 {
     pub(crate) x: Vec<f64>,
     pub(crate) y: Vec<f64>,

@@ -274,6 +274,16 @@ pub fn run_session_with(
 
 /// The physics side (module docs). Returns every sample it took.
 #[allow(clippy::too_many_arguments)]
+/// Hands the servo loop a physics fault (it zeroes the force and latches it).
+fn send_fault(forces: &mut triple_buffer::Input<ForceMsg>, seq: &mut u64, e: &crate::Error) {
+    *seq += 1;
+    forces.write(ForceMsg {
+        seq: *seq,
+        fault: Some(e.to_string()),
+        ..ForceMsg::default()
+    });
+}
+
 fn physics_loop(
     stepper: &mut dyn Stepper,
     tool: usize,
@@ -336,23 +346,14 @@ fn physics_loop(
             let used = history.back().copied().unwrap_or_default();
             in_flight.push_back((stepper.step_count(), used));
             if let Err(e) = stepper.advance_sampled(steps_per_sample) {
-                seq += 1;
-                forces.write(ForceMsg {
-                    seq,
-                    fault: Some(e.to_string()),
-                    ..ForceMsg::default()
-                });
+                send_fault(&mut forces, &mut seq, &e);
                 break;
             }
         }
         let polled = match stepper.poll_samples() {
             Ok(v) => v,
             Err(e) => {
-                forces.write(ForceMsg {
-                    seq,
-                    fault: Some(e.to_string()),
-                    ..ForceMsg::default()
-                });
+                send_fault(&mut forces, &mut seq, &e);
                 break;
             }
         };
@@ -397,11 +398,7 @@ fn physics_loop(
                     }
                 }
                 Err(e) => {
-                    forces.write(ForceMsg {
-                        seq,
-                        fault: Some(e.to_string()),
-                        ..ForceMsg::default()
-                    });
+                    send_fault(&mut forces, &mut seq, &e);
                     break;
                 }
             }

@@ -12,11 +12,7 @@ impl CpuStepper {
         let m = &self.model;
         let lat = &m.lattice;
         let (n, f) = (lat.node_count(), lat.slots_per_node());
-        let h = m.h_s;
-        let sc = SysCoeffs {
-            hc: h * m.coeffs.implicit_damping_n_s_per_m(),
-            h2: h * h,
-        };
+        let sc = SysCoeffs::of(m);
         let jac = &im.jac;
         let mass = &self.mass_kg;
         let par = n * f.max(1) >= PAR_MIN;

@@ -163,6 +163,17 @@ pub(crate) struct SysCoeffs {
     pub(crate) h2: f64,
 }
 
+impl SysCoeffs {
+    /// The coefficients of `model`'s step.
+    pub(crate) fn of(model: &crate::model::Model) -> SysCoeffs {
+        let h = model.h_s;
+        SysCoeffs {
+            hc: h * model.coeffs.implicit_damping_n_s_per_m(),
+            h2: h * h,
+        }
+    }
+}
+
 impl CpuStepper {
     /// One backward-Euler step from the state at the current time (the link planes hold
     /// the current Voigt extensions; contact tools were evaluated), replacing the node

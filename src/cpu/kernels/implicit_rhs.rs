@@ -17,10 +17,7 @@ impl CpuStepper {
         let lat = &m.lattice;
         let (n, f) = (lat.node_count(), lat.slots_per_node());
         let h = m.h_s;
-        let sc = SysCoeffs {
-            hc: h * m.coeffs.implicit_damping_n_s_per_m(),
-            h2: h * h,
-        };
+        let sc = SysCoeffs::of(m);
         let par = n * f.max(1) >= PAR_MIN;
         // Plate and floor contacts (surface nodes only: few).
         im.blocks.clear();

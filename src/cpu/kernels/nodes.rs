@@ -15,19 +15,10 @@ impl CpuStepper {
     /// Kernel 3 over every node, then the constrained nodes' kinematics for the new time.
     pub(crate) fn nodes(&mut self) {
         let n = self.model.lattice.node_count();
-        let ctx = NodeCtx {
-            model: &self.model,
-            force: &self.force,
-            stride: self.stride,
-            pad: self.pad,
-            mass: &self.mass_kg,
-            tool_pos: &self.tool_pos_m,
-            tool_vel: &self.tool_vel_m_s,
-            extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
-        };
-        // (Built field by field: `self.disp` and `self.vel` are borrowed mutably below.)
-        let d = &mut self.disp;
-        let v = &mut self.vel;
+        // The planes it writes are taken out while the kernel reads the rest of the state.
+        let mut d = std::mem::take(&mut self.disp);
+        let mut v = std::mem::take(&mut self.vel);
+        let ctx = self.node_ctx();
         let chunks =
             d.x.chunks_mut(CHUNK)
                 .zip(d.y.chunks_mut(CHUNK))
@@ -48,6 +39,8 @@ impl CpuStepper {
                 .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
                 .reduce(|| 0.0, f64::max)
         };
+        self.disp = d;
+        self.vel = v;
         self.contact.max_disp_m = max_u2.sqrt();
     }
 
