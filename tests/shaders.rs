@@ -270,3 +270,66 @@ fn render_shaders_validate_and_their_frame_matches_the_host() {
         );
     }
 }
+
+#[test]
+fn bind_group_layouts_come_from_the_shaders() {
+    use rheotouch::gpu::pipelines::{lattice_kernels, reflect_kernels};
+    let lattice = reflect_kernels(&lattice_kernels()).unwrap();
+    let names = |g: u32| -> Vec<String> {
+        lattice[&g]
+            .bindings
+            .iter()
+            .map(|b| b.name.clone())
+            .collect()
+    };
+    // What `gpu/state.rs` binds, by name, in binding order.
+    assert_eq!(
+        names(0),
+        [
+            "params",
+            "disp",
+            "vel",
+            "link_force",
+            "link_ext",
+            "node_info"
+        ]
+    );
+    assert_eq!(
+        names(1),
+        [
+            "kin",
+            "step_info",
+            "entries",
+            "contrib",
+            "ctools",
+            "tool_voxels",
+            "cacc",
+            "cout"
+        ]
+    );
+    assert_eq!(names(2), ["cg_vec", "cg_scal"]);
+    // The storage buffers an adapter must bind per stage: 12, and 14 for the implicit kernels.
+    let storage = |g: u32| lattice[&g].storage_count();
+    assert_eq!(storage(0) + storage(1), 12);
+    assert_eq!(storage(0) + storage(1) + storage(2), 14);
+    let reduce = reflect_kernels(&[shaders::REDUCE]).unwrap();
+    let r: Vec<&str> = reduce[&0]
+        .bindings
+        .iter()
+        .map(|b| b.name.as_str())
+        .collect();
+    assert_eq!(r, ["ranges", "contrib", "sample_out"]);
+    // A binding declared differently by two kernels is refused.
+    let clash = shaders::Kernel {
+        name: "clash",
+        path: "clash.wgsl",
+        source: "@group(0) @binding(1) var<storage, read> other: array<f32>;\n\
+                 @compute @workgroup_size(64)\nfn main() { _ = other[0]; }\n",
+        uses_common: false,
+        implicit: false,
+    };
+    let mut kernels = lattice_kernels();
+    kernels.push(clash);
+    let e = reflect_kernels(&kernels).unwrap_err().to_string();
+    assert!(e.contains("@group(0) @binding(1)"), "{e}");
+}

@@ -62,17 +62,7 @@ pub fn reflect(module: &naga::Module) -> GroupSpecs {
             },
         );
     }
-    groups
-        .into_iter()
-        .map(|(g, b)| {
-            (
-                g,
-                BindGroupSpec {
-                    bindings: b.into_values().collect(),
-                },
-            )
-        })
-        .collect()
+    to_specs(groups)
 }
 
 /// The union of the groups of several kernels that share layouts; kernels that declare
@@ -98,7 +88,12 @@ pub fn merge(all: impl IntoIterator<Item = GroupSpecs>) -> std::result::Result<G
             }
         }
     }
-    Ok(out
+    Ok(to_specs(out))
+}
+
+/// Bindings by group and binding number, as specs in binding order.
+fn to_specs(groups: BTreeMap<u32, BTreeMap<u32, BindingSpec>>) -> GroupSpecs {
+    groups
         .into_iter()
         .map(|(g, b)| {
             (
@@ -108,7 +103,7 @@ pub fn merge(all: impl IntoIterator<Item = GroupSpecs>) -> std::result::Result<G
                 },
             )
         })
-        .collect())
+        .collect()
 }
 
 impl BindGroupSpec {
