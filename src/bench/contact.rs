@@ -14,10 +14,12 @@
 //! shape the paper's experiment used), so the distance penalty's error includes what a
 //! point cannot represent, as in the paper.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use crate::cpu::CpuStepper;
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, GpuPipelines, GpuStepper};
 use crate::model::Model;
 use crate::scene::{
     ConstraintKind, ConstraintSpec, MaterialSpec, NodeSelector, PenaltyKind, Scene, ShapeSpec,
@@ -171,4 +173,219 @@ pub fn eval_us_at(penalty: PenaltyKind, refine: u64, voxel_m: f64, min_s: f64) -
     let s = table1_scene(penalty, refine, voxel_m, Some(0.005))?;
     let mut st = CpuStepper::new(Model::from_scene(&s)?);
     Ok(cpu_contact_eval_s(&mut st, min_s) * 1e6)
+}
+
+/// Cost of one contact evaluation as the lattice grows around the same tool (CPU).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct GrowthRow {
+    /// Refinement of the default lattice per axis.
+    pub refine: u64,
+    /// Its nodes.
+    pub nodes: u64,
+    /// The distance tool's evaluation, us.
+    pub distance_eval_us: f64,
+    /// The volume tool's evaluation (1 mm voxels), us.
+    pub volume_eval_us: f64,
+}
+
+/// The whole Table 1 report: the reference, one row per case and backend, the growth.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Table1Report {
+    /// The reference's lattice intervals per axis.
+    pub reference_divisions: [u64; 3],
+    /// The reference's peak force, N.
+    pub reference_peak_n: f64,
+    /// The cases.
+    pub rows: Vec<Table1Row>,
+    /// Evaluation cost against lattice size.
+    pub growth: Vec<GrowthRow>,
+}
+
+fn penalty_name(p: PenaltyKind) -> &'static str {
+    if p == PenaltyKind::Volume {
+        "volume"
+    } else {
+        "distance"
+    }
+}
+
+/// Runs the Table 1 cases: the reference (the prism on the default lattice refined
+/// `reference_refine` times, 0.5 mm voxels, CPU f64), then the distance and volume
+/// penalties at 1x (1 mm and 0.5 mm voxels) and at `reference_refine` x on the CPU and,
+/// with `ctx`, at 1x on the GPU (the pipelines built once for all of them); then the
+/// growth of one evaluation's cost with the lattice. `min_time_s` bounds each timing.
+pub fn table1_report(
+    ctx: Option<Arc<GpuContext>>,
+    reference_refine: u64,
+    min_time_s: f64,
+) -> Result<Table1Report> {
+    if !(1..=4).contains(&reference_refine) {
+        return Err(Error::invalid("reference_refine", "must be 1 to 4"));
+    }
+    let rr = reference_refine;
+    let ref_scene = table1_scene(PenaltyKind::Volume, rr, 5e-4, None)?;
+    eprintln!(
+        "reference: prism, {:?} divisions, 0.5 mm voxels, {} substeps (CPU f64) ...",
+        ref_scene.object.divisions,
+        ref_scene.simulation.substeps.count()
+    );
+    let mut st = CpuStepper::new(Model::from_scene(&ref_scene)?);
+    let (reference, _) = press_force(&ref_scene, &mut st)?;
+    let gpu = match ctx {
+        Some(c) => Some((GpuPipelines::new(&c).map(Arc::new)?, c)),
+        None => None,
+    };
+    let gpu_stepper = |scene: &Scene| -> Result<Option<GpuStepper>> {
+        gpu.as_ref()
+            .map(|(p, c)| {
+                GpuStepper::with_pipelines(c.clone(), p.clone(), Model::from_scene(scene)?, None)
+            })
+            .transpose()
+    };
+    let cases = [
+        (PenaltyKind::Distance, 1, 1e-3),
+        (PenaltyKind::Volume, 1, 1e-3),
+        (PenaltyKind::Volume, 1, 5e-4),
+        (PenaltyKind::Distance, rr, 1e-3),
+        (PenaltyKind::Volume, rr, 1e-3),
+    ];
+    let mut rows = Vec::new();
+    for (pen, refine, voxel) in cases {
+        let scene = table1_scene(pen, refine, voxel, None)?;
+        let mut st = CpuStepper::new(Model::from_scene(&scene)?);
+        let (f, wall) = press_force(&scene, &mut st)?;
+        let (mean, max) = force_error(&f, &reference);
+        let eval = cpu_contact_eval_s(&mut st, 0.2 * min_time_s) * 1e6;
+        let peak = f.iter().copied().fold(0.0, f64::max);
+        let voxel_m = (pen == PenaltyKind::Volume).then_some(voxel);
+        rows.push(Table1Row {
+            penalty: penalty_name(pen).into(),
+            divisions: scene.object.divisions,
+            voxel_m,
+            backend: st.backend_name(),
+            contact_eval_us: eval,
+            wall_per_sim_s: wall / scene.simulation.duration,
+            mean_error_n: mean,
+            max_error_n: max,
+            peak_n: peak,
+        });
+        if refine != 1 {
+            continue;
+        }
+        let Some(mut g) = gpu_stepper(&scene)? else {
+            continue;
+        };
+        let (fg, wall_g) = press_force(&scene, &mut g)?;
+        let (mean, max) = force_error(&fg, &reference);
+        // The contact's share of a step: with the tool held 5 mm deep, minus without.
+        let held = table1_scene(pen, refine, voxel, Some(0.005))?;
+        let mut bare = held.clone();
+        bare.tools.clear();
+        let (mut with, mut without) = match (gpu_stepper(&held)?, gpu_stepper(&bare)?) {
+            (Some(a), Some(b)) => (a, b),
+            _ => continue,
+        };
+        let (n1, t1) = crate::bench::time_steps(&mut with, 64, min_time_s)?;
+        let (n0, t0) = crate::bench::time_steps(&mut without, 64, min_time_s)?;
+        rows.push(Table1Row {
+            penalty: penalty_name(pen).into(),
+            divisions: scene.object.divisions,
+            voxel_m,
+            backend: g.backend_name(),
+            contact_eval_us: ((t1 / n1 as f64) - (t0 / n0 as f64)).max(0.0) * 1e6,
+            wall_per_sim_s: wall_g / scene.simulation.duration,
+            mean_error_n: mean,
+            max_error_n: max,
+            peak_n: fg.iter().copied().fold(0.0, f64::max),
+        });
+    }
+    let mut growth = Vec::new();
+    for refine in [1, 2, 4] {
+        let nodes: u64 = Scene::default_scene()
+            .object
+            .divisions
+            .iter()
+            .map(|x| x * refine + 1)
+            .product();
+        growth.push(GrowthRow {
+            refine,
+            nodes,
+            distance_eval_us: eval_us_at(PenaltyKind::Distance, refine, 1e-3, 0.2 * min_time_s)?,
+            volume_eval_us: eval_us_at(PenaltyKind::Volume, refine, 1e-3, 0.2 * min_time_s)?,
+        });
+    }
+    Ok(Table1Report {
+        reference_divisions: ref_scene.object.divisions,
+        reference_peak_n: reference.iter().copied().fold(0.0, f64::max),
+        rows,
+        growth,
+    })
+}
+
+impl Table1Report {
+    /// The report as Markdown: the reference line, the table of cases, the growth table.
+    pub fn markdown(&self) -> String {
+        use std::fmt::Write;
+        let mut out = String::new();
+        let d = self.reference_divisions;
+        let _ = writeln!(
+            out,
+            "reference peak force {:.4} N (prism, {d:?} divisions, 0.5 mm voxels)\n",
+            self.reference_peak_n
+        );
+        out.push_str(
+            "| penalty | divisions | voxel (mm) | backend | us per contact evaluation | wall s per sim s | mean error (N) | max error (N) | peak (N) |\n",
+        );
+        out.push_str("|---|---|---|---|---|---|---|---|---|\n");
+        for r in &self.rows {
+            let d = r.divisions;
+            let _ = writeln!(
+                out,
+                "| {} | {}x{}x{} | {} | {} | {:.2} | {:.3} | {:.4} | {:.4} | {:.4} |",
+                r.penalty,
+                d[0],
+                d[1],
+                d[2],
+                r.voxel_m
+                    .map(|v| format!("{}", v * 1e3))
+                    .unwrap_or("-".into()),
+                r.backend.split(" (").next().unwrap_or(""),
+                r.contact_eval_us,
+                r.wall_per_sim_s,
+                r.mean_error_n,
+                r.max_error_n,
+                r.peak_n
+            );
+        }
+        out.push_str(
+            "\n| lattice | nodes | distance us/eval | volume us/eval (1 mm voxels) | ratio |\n",
+        );
+        out.push_str("|---|---|---|---|---|\n");
+        for g in &self.growth {
+            let _ = writeln!(
+                out,
+                "| default x{} | {} | {:.2} | {:.2} | {:.1} |",
+                g.refine,
+                g.nodes,
+                g.distance_eval_us,
+                g.volume_eval_us,
+                g.volume_eval_us / g.distance_eval_us.max(1e-9)
+            );
+        }
+        out
+    }
+
+    /// The report as JSON lines: one per case, then one per growth row.
+    pub fn json_lines(&self) -> String {
+        let mut out = String::new();
+        for r in &self.rows {
+            out.push_str(&serde_json::to_string(r).unwrap_or_default());
+            out.push('\n');
+        }
+        for g in &self.growth {
+            out.push_str(&serde_json::to_string(g).unwrap_or_default());
+            out.push('\n');
+        }
+        out
+    }
 }

@@ -3,8 +3,7 @@
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 
-use rheotouch::gpu::GpuStepper;
-use rheotouch::{CpuStepper, Model, Scene, Stepper};
+use rheotouch::Stepper;
 
 use super::*;
 
@@ -134,11 +133,6 @@ pub fn bench(args: BenchArgs) -> Result<()> {
 }
 
 pub fn contact_report(args: &BenchArgs) -> Result<()> {
-    use rheotouch::bench::contact::{
-        Table1Row, cpu_contact_eval_s, eval_us_at, force_error, press_force, table1_scene,
-    };
-    use rheotouch::bench::time_steps;
-    use rheotouch::scene::PenaltyKind;
     if !(1..=4).contains(&args.reference_refine) {
         anyhow::bail!("--reference-refine must be 1 to 4");
     }
@@ -146,139 +140,12 @@ pub fn contact_report(args: &BenchArgs) -> Result<()> {
         BenchBackend::Cpu => None,
         b => open_gpu(b == BenchBackend::Both, "the CPU backend only")?,
     };
-    let rr = args.reference_refine;
-    let ref_scene = table1_scene(PenaltyKind::Volume, rr, 5e-4, None)?;
-    eprintln!(
-        "reference: prism, {:?} divisions, 0.5 mm voxels, {} substeps (CPU f64) ...",
-        ref_scene.object.divisions,
-        ref_scene.simulation.substeps.count()
-    );
-    let mut st = CpuStepper::new(Model::from_scene(&ref_scene)?);
-    let (reference, _) = press_force(&ref_scene, &mut st)?;
-    let name = |p: PenaltyKind| {
-        if p == PenaltyKind::Volume {
-            "volume"
-        } else {
-            "distance"
-        }
-    };
-    let cases = [
-        (PenaltyKind::Distance, 1, 1e-3),
-        (PenaltyKind::Volume, 1, 1e-3),
-        (PenaltyKind::Volume, 1, 5e-4),
-        (PenaltyKind::Distance, rr, 1e-3),
-        (PenaltyKind::Volume, rr, 1e-3),
-    ];
-    let mut rows = Vec::new();
-    for (pen, refine, voxel) in cases {
-        let scene = table1_scene(pen, refine, voxel, None)?;
-        let mut st = CpuStepper::new(Model::from_scene(&scene)?);
-        let (f, wall) = press_force(&scene, &mut st)?;
-        let (mean, max) = force_error(&f, &reference);
-        let eval = cpu_contact_eval_s(&mut st, 0.2 * args.min_time) * 1e6;
-        let peak = f.iter().copied().fold(0.0, f64::max);
-        let voxel_m = (pen == PenaltyKind::Volume).then_some(voxel);
-        rows.push(Table1Row {
-            penalty: name(pen).into(),
-            divisions: scene.object.divisions,
-            voxel_m,
-            backend: st.backend_name(),
-            contact_eval_us: eval,
-            wall_per_sim_s: wall / scene.simulation.duration,
-            mean_error_n: mean,
-            max_error_n: max,
-            peak_n: peak,
-        });
-        if let Some(ctx) = &ctx
-            && refine == 1
-        {
-            let mut g = GpuStepper::new(ctx.clone(), Model::from_scene(&scene)?)?;
-            let (fg, wall_g) = press_force(&scene, &mut g)?;
-            let (mean, max) = force_error(&fg, &reference);
-            // The contact's share of a step: with the tool held 5 mm deep, minus without.
-            let held = table1_scene(pen, refine, voxel, Some(0.005))?;
-            let mut bare = held.clone();
-            bare.tools.clear();
-            let mut with = GpuStepper::new(ctx.clone(), Model::from_scene(&held)?)?;
-            let mut without = GpuStepper::new(ctx.clone(), Model::from_scene(&bare)?)?;
-            let (n1, t1) = time_steps(&mut with, 64, args.min_time)?;
-            let (n0, t0) = time_steps(&mut without, 64, args.min_time)?;
-            rows.push(Table1Row {
-                penalty: name(pen).into(),
-                divisions: scene.object.divisions,
-                voxel_m,
-                backend: g.backend_name(),
-                contact_eval_us: ((t1 / n1 as f64) - (t0 / n0 as f64)).max(0.0) * 1e6,
-                wall_per_sim_s: wall_g / scene.simulation.duration,
-                mean_error_n: mean,
-                max_error_n: max,
-                peak_n: fg.iter().copied().fold(0.0, f64::max),
-            });
-        }
-    }
-    let ref_peak = reference.iter().copied().fold(0.0, f64::max);
+    let report =
+        rheotouch::bench::contact::table1_report(ctx, args.reference_refine, args.min_time)?;
     if args.json {
-        for r in &rows {
-            println!("{}", serde_json::to_string(r)?);
-        }
+        print!("{}", report.json_lines());
     } else {
-        println!(
-            "reference peak force {ref_peak:.4} N (prism, {:?} divisions, 0.5 mm voxels)\n",
-            ref_scene.object.divisions
-        );
-        println!(
-            "| penalty | divisions | voxel (mm) | backend | us per contact evaluation | wall s per sim s | mean error (N) | max error (N) | peak (N) |"
-        );
-        println!("|---|---|---|---|---|---|---|---|---|");
-        for r in &rows {
-            let d = r.divisions;
-            println!(
-                "| {} | {}x{}x{} | {} | {} | {:.2} | {:.3} | {:.4} | {:.4} | {:.4} |",
-                r.penalty,
-                d[0],
-                d[1],
-                d[2],
-                r.voxel_m
-                    .map(|v| format!("{}", v * 1e3))
-                    .unwrap_or("-".into()),
-                r.backend.split(" (").next().unwrap_or(""),
-                r.contact_eval_us,
-                r.wall_per_sim_s,
-                r.mean_error_n,
-                r.max_error_n,
-                r.peak_n
-            );
-        }
-    }
-    // Cost of one evaluation as the lattice grows around the same tool (CPU).
-    let mut growth = Vec::new();
-    for refine in [1, 2, 4] {
-        let d = eval_us_at(PenaltyKind::Distance, refine, 1e-3, 0.2 * args.min_time)?;
-        let v = eval_us_at(PenaltyKind::Volume, refine, 1e-3, 0.2 * args.min_time)?;
-        let nodes: u64 = Scene::default_scene()
-            .object
-            .divisions
-            .iter()
-            .map(|x| x * refine + 1)
-            .product();
-        growth.push((refine, nodes, d, v));
-    }
-    if args.json {
-        for (refine, nodes, d, v) in &growth {
-            println!(
-                "{}",
-                serde_json::json!({"refine": refine, "nodes": nodes, "distance_eval_us": d, "volume_eval_us": v})
-            );
-        }
-    } else {
-        println!("\n| lattice | nodes | distance us/eval | volume us/eval (1 mm voxels) | ratio |");
-        println!("|---|---|---|---|---|");
-        for (refine, nodes, d, v) in growth {
-            println!(
-                "| default x{refine} | {nodes} | {d:.2} | {v:.2} | {:.1} |",
-                v / d.max(1e-9)
-            );
-        }
+        print!("{}", report.markdown());
     }
     Ok(())
 }

@@ -409,7 +409,8 @@ impl SamplePlan {
         let nt = model.plates.len();
         let mut entries: Vec<[u32; 2]> = Vec::new();
         let mut ranges: Vec<GpuRange> = Vec::new();
-        let mut push = |entries: &mut Vec<[u32; 2]>, new: &mut dyn Iterator<Item = [u32; 2]>| {
+        // One output slot summing the entries `new`.
+        let mut push = |new: &mut dyn Iterator<Item = [u32; 2]>| {
             let start = entries.len() as u32;
             entries.extend(new);
             ranges.push(GpuRange {
@@ -420,26 +421,20 @@ impl SamplePlan {
             });
         };
         for t in 0..nt {
-            push(
-                &mut entries,
-                &mut lat.surface.iter().map(|&i| [i, t as u32]),
-            );
+            push(&mut lat.surface.iter().map(|&i| [i, t as u32]));
         }
         // Per distance or volume tool: its result (force and penetration), then its point.
         const CONTACT_CODE: u32 = 0x4000_0000;
         for j in 0..model.contact_tools.len() {
             for part in 0..2u32 {
-                push(
-                    &mut entries,
-                    &mut std::iter::once([0, CONTACT_CODE + 2 * j as u32 + part]),
-                );
+                push(&mut std::iter::once([
+                    0,
+                    CONTACT_CODE + 2 * j as u32 + part,
+                ]));
             }
         }
         for (c, con) in model.constraints.iter().enumerate() {
-            push(
-                &mut entries,
-                &mut con.nodes.iter().map(|&i| [i, (nt + c) as u32]),
-            );
+            push(&mut con.nodes.iter().map(|&i| [i, (nt + c) as u32]));
         }
         let node_groups = groups_2d(lat.node_count() as u64, max_dim)?;
         let health_partials = node_groups.0 as usize * node_groups.1.max(1) as usize;

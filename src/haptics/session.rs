@@ -272,8 +272,6 @@ pub fn run_session_with(
     ))
 }
 
-/// The physics side (module docs). Returns every sample it took.
-#[allow(clippy::too_many_arguments)]
 /// Hands the servo loop a physics fault (it zeroes the force and latches it).
 fn send_fault(forces: &mut triple_buffer::Input<ForceMsg>, seq: &mut u64, e: &crate::Error) {
     *seq += 1;
@@ -284,6 +282,8 @@ fn send_fault(forces: &mut triple_buffer::Input<ForceMsg>, seq: &mut u64, e: &cr
     });
 }
 
+/// The physics side (module docs). Returns every sample it took.
+#[allow(clippy::too_many_arguments)]
 fn physics_loop(
     stepper: &mut dyn Stepper,
     tool: usize,
