@@ -3,6 +3,7 @@
 //! (`rheotouch view`, in the binary).
 
 pub mod camera;
+pub mod offscreen;
 pub mod render;
 pub mod window;
 
@@ -14,7 +15,8 @@ use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
 use crate::stepper::{Sample, Stepper};
 use camera::Camera;
-use render::{Displacements, DrawOptions, Offscreen, Renderer, SceneView, overlay_at};
+use offscreen::Offscreen;
+use render::{Displacements, DrawOptions, Renderer, SceneView, overlay_at};
 
 /// Default arrow length per newton, m/N.
 pub const ARROW_M_PER_N: f64 = 0.005;
@@ -127,7 +129,7 @@ impl FrameWriter {
     pub fn write(&mut self, stepper: &mut dyn Stepper, sample: Option<&Sample>) -> Result<PathBuf> {
         let rgba = self.render(stepper, sample)?;
         let path = self.dir.join(format!("frame_{:05}.png", self.written));
-        render::write_png(&path, self.offscreen.width, self.offscreen.height, &rgba)?;
+        offscreen::write_png(&path, self.offscreen.width, self.offscreen.height, &rgba)?;
         self.written += 1;
         Ok(path)
     }

@@ -1,0 +1,159 @@
+//! The viewer's egui overlay: the panel (title, rates, force plot, live parameters,
+//! buttons, help) and the actions its buttons ask for.
+
+use super::*;
+
+impl App {
+    /// The overlay panel.
+    pub(super) fn ui(&mut self, ui: &mut egui::Ui, actions: &mut Vec<Action>) {
+        let wall = self.opened.elapsed().as_secs_f64().max(1e-9);
+        egui::Panel::right("rheotouch panel").default_size(300.0).show(ui, |ui| {
+            ui.heading("rheotouch");
+            let running = matches!(self.session, Session::Running { .. });
+            let latest = self.control.latest.lock().ok().and_then(|l| l.clone());
+            let t = latest.as_ref().map_or(0.0, |s| s.time_s);
+            ui.label(format!("t = {t:.3} s   {}", if running { "running" } else { "paused" }));
+            // Force against time: the driven tool's force magnitude, last 5 s.
+            let rec = self
+                .control
+                .record
+                .lock()
+                .map(|r| {
+                    let from = r.partition_point(|x| x.0 < t - 5.0);
+                    r[from..]
+                        .iter()
+                        .map(|(t, f)| {
+                            let v = f.get(self.setup.tool).copied().unwrap_or([0.0; 3]);
+                            (*t, DVec3::from_array(v).length())
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .unwrap_or_default();
+            let fmax = rec.iter().map(|x| x.1).fold(1e-3, f64::max);
+            ui.label(format!(
+                "{} force: {:.3} N (plot: last 5 s, top = {fmax:.3} N)",
+                self.model.tool_names()[self.setup.tool],
+                rec.last().map_or(0.0, |x| x.1)
+            ));
+            let (rect, _) =
+                ui.allocate_exact_size(egui::vec2(280.0, 110.0), egui::Sense::hover());
+            let painter = ui.painter_at(rect);
+            painter.rect_filled(rect, 2.0, egui::Color32::from_gray(250));
+            if rec.len() > 1 {
+                let t0 = t - 5.0;
+                let pts: Vec<egui::Pos2> = rec
+                    .iter()
+                    .step_by((rec.len() / 560).max(1))
+                    .map(|(tt, f)| {
+                        egui::pos2(
+                            rect.left() + rect.width() * ((tt - t0) / 5.0) as f32,
+                            rect.bottom() - rect.height() * (f / fmax) as f32,
+                        )
+                    })
+                    .collect();
+                painter.add(egui::Shape::line(
+                    pts,
+                    egui::Stroke::new(1.5, egui::Color32::from_rgb(200, 30, 30)),
+                ));
+            }
+            ui.separator();
+            let ticks = self.control.ticks.load(Ordering::Relaxed) as f64;
+            let samples = self.control.samples.load(Ordering::Relaxed) as f64;
+            ui.label(format!(
+                "servo {:.0} Hz, physics {:.0} samples/s (means), lag {:.2} ms",
+                ticks / wall,
+                samples / wall,
+                1e3 * self.control.lag_s()
+            ));
+            ui.label(format!(
+                "frame rate {:.1} fps",
+                self.frames as f64 / wall
+            ));
+            ui.separator();
+            ui.label("material and penalty (live)");
+            let mut changed = false;
+            let mut field = |ui: &mut egui::Ui, label: &str, v: &mut f64, unit: &str| {
+                ui.horizontal(|ui| {
+                    ui.label(label);
+                    let speed = (*v * 0.01).max(1e-6);
+                    changed |= ui
+                        .add(
+                            egui::DragValue::new(v)
+                                .speed(speed)
+                                .range(0.0..=f64::MAX),
+                        )
+                        .changed();
+                    ui.label(unit);
+                });
+            };
+            field(ui, "k", &mut self.live.link.k, "N/m");
+            field(ui, "c1", &mut self.live.link.c1, "N*s/m");
+            field(ui, "c2", &mut self.live.link.c2, "N*s/m");
+            field(ui, "lambda", &mut self.live.lambda, "(tool)");
+            field(ui, "mu", &mut self.live.mu, "N*s/m");
+            if changed {
+                actions.push(Action::Params);
+            }
+            ui.separator();
+            ui.horizontal(|ui| {
+                if ui.button(if running { "Pause" } else { "Resume" }).clicked() {
+                    actions.push(Action::TogglePause);
+                }
+                if ui.add_enabled(!running, egui::Button::new("Step")).clicked() {
+                    actions.push(Action::Step);
+                }
+                if ui.button("Reset").clicked() {
+                    actions.push(Action::Reset);
+                }
+            });
+            ui.horizontal(|ui| {
+                ui.checkbox(&mut self.options.wireframe, "wireframe");
+                ui.checkbox(&mut self.options.highlight, "contact");
+                ui.checkbox(&mut self.options.tools, "tools");
+            });
+            if ui.button("Write force record (CSV)").clicked() {
+                actions.push(Action::Csv);
+            }
+            if let Some(e) = self.control.params_error.lock().ok().and_then(|mut e| e.take()) {
+                self.message = format!("parameters refused: {e}");
+            }
+            ui.label(&self.message);
+            ui.separator();
+            ui.small("left drag: move tool | shift+wheel: tool depth | right drag: orbit | middle drag: pan | wheel: zoom | R: reset view | space: pause | S: step | W: wireframe");
+        });
+    }
+
+    pub(super) fn act(&mut self, a: Action) {
+        match a {
+            Action::TogglePause => {
+                if matches!(self.session, Session::Running { .. }) {
+                    self.pause();
+                } else {
+                    self.resume();
+                }
+            }
+            Action::Step => self.step_once(),
+            Action::Reset => self.reset(),
+            Action::Csv => self.write_csv(),
+            Action::Params => {
+                if let Session::Paused(st) = &mut self.session {
+                    if let Err(e) = st.set_live_parameters(&self.live) {
+                        self.message = format!("parameters refused: {e}");
+                    }
+                } else if let Ok(mut p) = self.control.params.lock() {
+                    *p = Some(self.live);
+                }
+                let _ = self.live.apply(&mut self.model);
+            }
+        }
+    }
+}
+
+/// What the overlay's buttons ask the app to do.
+pub(super) enum Action {
+    TogglePause,
+    Step,
+    Reset,
+    Csv,
+    Params,
+}
