@@ -22,7 +22,7 @@ use std::time::Instant;
 
 use crate::cpu::CpuStepper;
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuPipelines, GpuStepper};
+use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::{Model, stability};
 use crate::scene::{IntegratorKind, MaterialSpec, PenaltyKind, Scene, Substeps};
 use crate::stepper::{Sample, Stepper};
@@ -258,12 +258,6 @@ pub fn sweep(
     if let Some(d) = grid.duration_s {
         check(d > 0.0 && d.is_finite(), "the duration must be positive")?;
     }
-    let pipelines = match &gpu {
-        Some(ctx) if grid.backends.contains(&SweepBackend::Gpu) => {
-            Some(Arc::new(GpuPipelines::new(ctx)?))
-        }
-        _ => None,
-    };
     let finest = grid.refinements.iter().copied().fold(0.0, f64::max);
     let smallest_dt = grid.steps_s.iter().copied().fold(f64::INFINITY, f64::min);
     let mut rows = Vec::new();
@@ -386,15 +380,11 @@ pub fn sweep(
                                         out
                                     }
                                     SweepBackend::Gpu => {
-                                        let (Some(ctx), Some(p)) = (&gpu, &pipelines) else {
+                                        let Some(ctx) = &gpu else {
                                             continue;
                                         };
-                                        match GpuStepper::with_pipelines(
-                                            ctx.clone(),
-                                            p.clone(),
-                                            model.clone(),
-                                            None,
-                                        ) {
+                                        // The device's pipelines are compiled once.
+                                        match GpuStepper::new(ctx.clone(), model.clone()) {
                                             Ok(mut g) => timed(&mut g),
                                             Err(e) => (Err(e), 0.0),
                                         }

@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use crate::cpu::CpuStepper;
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuPipelines, GpuStepper};
+use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
 use crate::scene::{
     ConstraintKind, ConstraintSpec, MaterialSpec, NodeSelector, PenaltyKind, Scene, ShapeSpec,
@@ -212,7 +212,7 @@ fn penalty_name(p: PenaltyKind) -> &'static str {
 /// Runs the Table 1 cases: the reference (the prism on the default lattice refined
 /// `reference_refine` times, 0.5 mm voxels, CPU f64), then the distance and volume
 /// penalties at 1x (1 mm and 0.5 mm voxels) and at `reference_refine` x on the CPU and,
-/// with `ctx`, at 1x on the GPU (the pipelines built once for all of them); then the
+/// with `ctx`, at 1x on the GPU (the device's pipelines, compiled once); then the
 /// growth of one evaluation's cost with the lattice. `min_time_s` bounds each timing.
 pub fn table1_report(
     ctx: Option<Arc<GpuContext>>,
@@ -231,15 +231,9 @@ pub fn table1_report(
     );
     let mut st = CpuStepper::new(Model::from_scene(&ref_scene)?);
     let (reference, _) = press_force(&ref_scene, &mut st)?;
-    let gpu = match ctx {
-        Some(c) => Some((GpuPipelines::new(&c).map(Arc::new)?, c)),
-        None => None,
-    };
     let gpu_stepper = |scene: &Scene| -> Result<Option<GpuStepper>> {
-        gpu.as_ref()
-            .map(|(p, c)| {
-                GpuStepper::with_pipelines(c.clone(), p.clone(), Model::from_scene(scene)?, None)
-            })
+        ctx.as_ref()
+            .map(|c| GpuStepper::new(c.clone(), Model::from_scene(scene)?))
             .transpose()
     };
     let cases = [

@@ -1,6 +1,8 @@
 //! The adapter and device: found once, described, and its uncaptured errors collected.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use super::pipelines::GpuPipelines;
 
 use crate::error::{Error, Result};
 
@@ -19,6 +21,9 @@ pub struct GpuContext {
     /// The device's limits (the adapter's own: everything it offers is requested).
     pub limits: wgpu::Limits,
     errors: Arc<Mutex<Vec<String>>>,
+    /// The compute pipelines, compiled on first use and shared by every stepper on this
+    /// device.
+    pipelines: OnceLock<Arc<GpuPipelines>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -114,6 +119,7 @@ impl GpuContext {
             info,
             limits,
             errors,
+            pipelines: OnceLock::new(),
         })
     }
 
@@ -126,6 +132,16 @@ impl GpuContext {
         )
         .trim_end()
         .to_string()
+    }
+
+    /// The compute pipelines for this device, compiled once (the first call) and shared.
+    pub fn pipelines(&self) -> Result<Arc<GpuPipelines>> {
+        if let Some(p) = self.pipelines.get() {
+            return Ok(p.clone());
+        }
+        let built = Arc::new(GpuPipelines::new(self)?);
+        // Two threads may race to build them; both get the one stored first.
+        Ok(self.pipelines.get_or_init(|| built).clone())
     }
 
     /// The first GPU error reported since the last call, if any.

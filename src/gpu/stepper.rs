@@ -63,7 +63,7 @@ impl GpuStepper {
     /// allocation) a lattice that does not fit the adapter's limits.
     pub fn new(ctx: Arc<GpuContext>, model: Model) -> Result<GpuStepper> {
         check_model(&ctx, &model)?;
-        let pipelines = Arc::new(GpuPipelines::new(&ctx)?);
+        let pipelines = ctx.pipelines()?;
         GpuStepper::with_pipelines(ctx, pipelines, model, None)
     }
 
