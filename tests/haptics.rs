@@ -582,9 +582,28 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
         .iter()
         .map(|s| s.tool_force_n[0][0].abs())
         .fold(0.0, f64::max);
-    let (mut worst, mut compared) = (0.0f64, 0);
+    // Where the physics ran past the newest pose it had (the servo thread stalled, or its
+    // pose came late: the OS did not run it), the session moved the tool on along the last
+    // pose's velocity, by design; the offline run interpolates, knowing the poses that came
+    // after. Those samples are not comparable, nor those right after while the surface
+    // nodes' difference decays: the plate penalty on one node is a damped oscillator of
+    // mass m and damping mu, whose envelope decays with time constant 2 m / mu; three of
+    // those after the chunk.
+    let model = Model::from_scene(&scene).unwrap();
+    let chunk_s = scene.sample_interval_s();
+    let settle_s = 3.0 * 2.0 * model.lattice.mass_kg[0] / model.plates[0].mu;
+    let stalls: Vec<(f64, f64)> = report
+        .extrapolated
+        .iter()
+        .map(|&(t, _)| (t, t + chunk_s + settle_s))
+        .collect();
+    let (mut worst, mut compared, mut excluded) = (0.0f64, 0, 0);
     for s in &report.physics {
         if s.time_s < 0.01 {
+            continue;
+        }
+        if stalls.iter().any(|&(a, b)| s.time_s >= a && s.time_s <= b) {
+            excluded += 1;
             continue;
         }
         if let Some(r) = by_step.get(&s.step) {
@@ -601,12 +620,17 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
     let w = 1.0 / rheotouch::haptics::mouse::FOLLOW_TAU_S;
     let tolerance = 1.5 * 1.0 * 48.0 * w * w * max_jump * 1e-3 + 1e-3 * peak;
     eprintln!(
-        "mouse vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N \
-         (largest jump {:.3} mm, tolerance {tolerance:.3} N)",
+        "mouse vs offline: {compared} samples ({excluded} after {} extrapolated chunks left out), worst \
+         {worst:.2e} N of peak {peak:.3} N (largest jump {:.3} mm, tolerance {tolerance:.3} N)",
+        stalls.len(),
         max_jump * 1e3
     );
     assert!(peak > 1.0, "the mouse never pressed: peak {peak} N");
     assert!(compared > 500, "only {compared} samples compared");
+    assert!(
+        excluded * 4 < compared,
+        "{excluded} samples in servo stalls against {compared} compared: the loop barely ran"
+    );
     assert!(worst < tolerance, "worst {worst} N against peak {peak} N");
     // The force it "sent" is there to be shown: the object pushing the plate back (-x),
     // zero at the end of the session.

@@ -3,7 +3,7 @@
 //!
 //! The physics thread keeps simulated time equal to the device clock: it advances one
 //! output sample's worth of steps at a time while it is behind, sleeps briefly while it is
-//! ahead, applies the device's pose at its simulated time (interpolated in the pose
+//! ahead (or before the device's first pose), applies the device's pose at its simulated time (interpolated in the pose
 //! history, extrapolated along the velocity past the newest pose, see [`pose_at`] and
 //! [`crate::stepper::ToolState`]) and publishes each finished sample's force on the driven
 //! tool with the newest pose it had seen (for the pose-to-force lag).
@@ -153,6 +153,11 @@ pub struct SessionReport {
     pub ticks: Vec<TickRecord>,
     /// Every physics sample, in order (when recording).
     pub physics: Vec<Sample>,
+    /// The physics chunks that ran more than one servo period past the newest pose they
+    /// had (the servo loop stalled or its pose came late), as `(stepper time at the
+    /// chunk's start, s; how far past, s)` (when recording). There the tool moved on along
+    /// the last pose's velocity, as the module docs say.
+    pub extrapolated: Vec<(f64, f64)>,
 }
 
 /// Runs a session until `stop` is set, `duration_s` of device time has passed or a fault
@@ -222,6 +227,7 @@ pub fn run_session_with(
                 epoch,
                 steps_per_sample,
                 h,
+                1.0 / rate,
                 &pstop,
                 pcontrol.as_deref(),
             );
@@ -258,7 +264,7 @@ pub fn run_session_with(
         .join()
         .map_err(|_| Error::Device("the servo thread panicked".into()))?;
     physics_stop.store(true, Ordering::Relaxed);
-    let (physics, stepper) = physics
+    let ((physics, extrapolated), stepper) = physics
         .join()
         .map_err(|_| Error::Device("the physics thread panicked".into()))?;
     served?;
@@ -267,6 +273,7 @@ pub fn run_session_with(
             stats: core.stats(),
             ticks: core.log,
             physics,
+            extrapolated,
         },
         stepper,
     ))
@@ -282,7 +289,8 @@ fn send_fault(forces: &mut triple_buffer::Input<ForceMsg>, seq: &mut u64, e: &cr
     });
 }
 
-/// The physics side (module docs). Returns every sample it took.
+/// The physics side (module docs). Returns every sample it took and the chunks it
+/// extrapolated (see [`SessionReport::extrapolated`]), when recording.
 #[allow(clippy::too_many_arguments)]
 fn physics_loop(
     stepper: &mut dyn Stepper,
@@ -293,10 +301,12 @@ fn physics_loop(
     epoch: Instant,
     steps_per_sample: u64,
     h: f64,
+    servo_period_s: f64,
     stop: &AtomicBool,
     control: Option<&SessionControl>,
-) -> Vec<Sample> {
+) -> (Vec<Sample>, Vec<(f64, f64)>) {
     let mut samples = Vec::new();
+    let mut extrapolated = Vec::new();
     // The stepper's time when the session started: device times are counted from then.
     let offset = stepper.time_s();
     let mut next_copy = offset;
@@ -327,12 +337,25 @@ fn physics_loop(
             target = target.min(offset + p.time_s + ToolState::MAX_EXTRAPOLATION_S);
         }
         let behind = target - stepper.time_s();
-        if behind < chunk_s {
-            std::thread::sleep(Duration::from_secs_f64((chunk_s - behind).min(2e-4)));
+        if history.is_empty() || behind < chunk_s {
+            // Ahead of the device, or before its first pose (the tool's motion is not
+            // known yet): wait.
+            let wait_s = if history.is_empty() {
+                2e-4
+            } else {
+                (chunk_s - behind).min(2e-4)
+            };
+            std::thread::sleep(Duration::from_secs_f64(wait_s));
         } else {
             // The device's pose at this chunk's simulated time, moving on along its
             // velocity through the chunk.
             let t = stepper.time_s();
+            if record
+                && let Some(p) = history.back()
+                && t - offset + chunk_s > p.time_s + servo_period_s
+            {
+                extrapolated.push((t, t - offset + chunk_s - p.time_s));
+            }
             let state = pose_at(&history, t - offset);
             if let Some(mut st) = state {
                 st.time_s += offset;
@@ -408,5 +431,5 @@ fn physics_loop(
     if record {
         samples.extend(stepper.poll_samples().unwrap_or_default());
     }
-    samples
+    (samples, extrapolated)
 }
