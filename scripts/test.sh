@@ -28,7 +28,7 @@ skipped_list=target/tmp/gpu_skipped.txt
 rm -f "$skipped_list"
 log=$(mktemp)
 set +e
-cargo test --lib --bins --tests 2>&1 | tee "$log"
+cargo test --lib --bins --tests --no-fail-fast 2>&1 | tee "$log"
 status=${PIPESTATUS[0]}
 set -e
 skipped=0

@@ -10,12 +10,18 @@ const WG: u32 = 64u;
 const MAX_OFFSETS: u32 = 13u;
 const MAX_PLATES: u32 = 16u;
 const SURFACE_BIT: u32 = 0x80000000u;
+// Bits BOUNDARY_SHIFT + 0, 1, 2 of a node mask: the node lies in a boundary plane of the
+// x, y, z axis (src/model/weights.rs).
+const BOUNDARY_SHIFT: u32 = 28u;
 
 struct Plate {
     // xyz: unit normal pointing into the object; w: lambda (N/m).
     normal_lambda: vec4<f32>,
-    // x: mu (N*s/m).
-    mu: vec4<f32>,
+    // mu (N*s/m).
+    mu: f32,
+    // The boundary bits that halve its penalty on a node (its share of the face).
+    share_bits: u32,
+    pad: vec2<u32>,
 }
 
 struct Params {
@@ -27,7 +33,8 @@ struct Params {
     flags: vec4<u32>,
     // xyz: lattice spacing (m); w: step h (s).
     spacing_h: vec4<f32>,
-    // Link-law coefficients (LinkCoeffs): t_rate N*s/m, t_ext N/m, x_rate s, x_keep 1.
+    // Link-law coefficients (LinkCoeffs): t_rate N*s/m, t_ext N/m, x_rate s, x_loss 1
+    // (1 - exp(-a h), kept apart from 1 so that f32 holds its digits).
     coeffs: vec4<f32>,
     // xyz: gravity (m/s^2).
     gravity: vec4<f32>,
@@ -49,6 +56,10 @@ struct Params {
     offsets: array<vec4<i32>, 13>,
     // Per forward offset: xyz rest vector (m), w: rest length L (m).
     offset_rest: array<vec4<f32>, 13>,
+    // Per forward offset: x the boundary bits that halve its links (cell weights); yzw 0.
+    offset_bits: array<vec4<u32>, 13>,
+    // x: the boundary bits that halve the floor's penalty on a node; yzw 0.
+    shares: vec4<u32>,
     plates: array<Plate, 16>,
 }
 
@@ -122,12 +133,21 @@ fn plane_penalty(normal: vec3<f32>, point: vec3<f32>, plane_vel: vec3<f32>, pos:
     return vec4<f32>(normal * mag, depth);
 }
 
+// A node's share for the boundary bits `bits` (src/model/weights.rs): 1/2 per bit set in
+// both the node's mask and `bits`, as a product of three factors (exact powers of two).
+fn share(mask: u32, bits: u32) -> f32 {
+    let m = (mask & bits) >> BOUNDARY_SHIFT;
+    return (1.0 - 0.5 * f32(m & 1u)) * (1.0 - 0.5 * f32((m >> 1u) & 1u))
+        * (1.0 - 0.5 * f32((m >> 2u) & 1u));
+}
+
 // One link (link_row in src/cpu): the stored Voigt extension `x` is the previous step's;
 // unless `advance` is 0 it is first brought up to date with the length rate of the step
-// that just ended (the velocities). Returns xyz the force on end a (N) at the current
-// time, w the current Voigt extension (m).
+// that just ended (the velocities). `w` is the link's cell weight (it scales K, C1, C2
+// alike, so only the tension). Returns xyz the force on end a (N) at the current time, w
+// the current Voigt extension (m).
 fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32>, x_prev: f32,
-               advance: bool) -> vec4<f32> {
+               advance: bool, w: f32) -> vec4<f32> {
     let rest = params.offset_rest[o];
     let d = rest.xyz + (ub - ua);
     let len = length(d);
@@ -139,9 +159,9 @@ fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32
     let c = params.coeffs;
     var x = x_prev;
     if (advance) {
-        x = c.w * x_prev + c.z * ldot;
+        x = x_prev - c.w * x_prev + c.z * ldot;
     }
-    let tension = c.x * ldot + c.y * x;
+    let tension = (c.x * ldot + c.y * x) * w;
     return vec4<f32>(d * (tension * inv_len), x);
 }
 

@@ -77,9 +77,10 @@ fn write_partial(lid: u32, wid: vec3<u32>, nwg: vec3<u32>, v: vec4<f32>) {
 }
 
 // One link's block of the system applied to `delta` = (this end's value - the other's):
-// h c (d.delta) d + h^2 kg (delta - (d.delta) d).
-fn link_apply(jac: vec4<f32>, delta: vec3<f32>) -> vec3<f32> {
-    let hc = params.implicit_f.y;
+// h c w (d.delta) d + h^2 kg (delta - (d.delta) d), w the link's cell weight (kg is
+// already weighted).
+fn link_apply(jac: vec4<f32>, delta: vec3<f32>, w: f32) -> vec3<f32> {
+    let hc = params.implicit_f.y * w;
     let iso = params.implicit_f.z * jac.w;
     return jac.xyz * ((hc - iso) * dot(jac.xyz, delta)) + delta * iso;
 }
@@ -91,10 +92,11 @@ struct PlateLinear {
     m: mat3x3<f32>,
 }
 
-// Plates and floor on a surface node at `pos` (m) moving at `v` (m/s), linearised over
-// the step (plane_penalty_predicted in src/contact): a node is in contact when it is now
-// or is predicted to be at the step's end.
-fn plate_linear(pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
+// Plates and floor on a surface node with mask `mask` at `pos` (m) moving at `v` (m/s),
+// linearised over the step (plane_penalty_predicted in src/contact), each times the
+// node's share of its face: a node is in contact when it is now or is predicted to be at
+// the step's end.
+fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
     var out = PlateLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
     let h = params.spacing_h.w;
     let base = step_info.kin_base;
@@ -108,8 +110,9 @@ fn plate_linear(pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
         if (t < np) {
             let p = params.plates[t];
             n = p.normal_lambda.xyz;
-            lambda = p.normal_lambda.w;
-            mu = p.mu.x;
+            let w = share(mask, p.share_bits);
+            lambda = p.normal_lambda.w * w;
+            mu = p.mu * w;
             point = kin[base + 2u * t].xyz;
             next = kin[base + params.implicit.w + t].xyz;
         } else {
@@ -117,8 +120,9 @@ fn plate_linear(pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
                 break;
             }
             n = params.floor_normal.xyz;
-            lambda = params.floor_point.w;
-            mu = params.floor_normal.w;
+            let w = share(mask, params.shares.x);
+            lambda = params.floor_point.w * w;
+            mu = params.floor_normal.w * w;
             point = params.floor_point.xyz;
             next = point;
         }

@@ -19,7 +19,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let o = s % nf;
     cg_vec[s] = vec4<f32>(0.0);
     link_force[s] = vec4<f32>(0.0);
-    if ((node_info[a].x & (1u << o)) == 0u) {
+    let mask = node_info[a].x;
+    if ((mask & (1u << o)) == 0u) {
         return;
     }
     let b = u32(i32(a) + params.offsets[o].w);
@@ -33,7 +34,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let w = vel[b].xyz - vel[a].xyz;
     let ldot = dot(w, dir);
     let c = params.coeffs;
-    let tension = (c.x + c.y * c.z) * ldot + c.y * c.w * link_ext[s];
+    let tension = ((c.x + c.y * c.z) * ldot + c.y * (1.0 - c.w) * link_ext[s])
+        * share(mask, params.offset_bits[o].x);
     let kg = max(tension, 0.0) / len;
     let across = w - dir * ldot;
     cg_vec[s] = vec4<f32>(dir, kg);

@@ -35,18 +35,19 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let hc = params.implicit_f.y;
     let h2 = params.implicit_f.z;
     for (var o = 0u; o < nf; o++) {
+        let hcw = hc * share(info.x, params.offset_bits[o].x);
         if ((info.x & (1u << o)) != 0u) {
             let j = cg_vec[i * nf + o];
-            diag += (hc - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
+            diag += (hcw - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
         }
         if ((info.x & (1u << (nf + o))) != 0u) {
             let b = u32(i32(i) - params.offsets[o].w);
             let j = cg_vec[b * nf + o];
-            diag += (hc - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
+            diag += (hcw - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
         }
     }
     if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
-        let pl = plate_linear(rest_position(i) + u.xyz, v);
+        let pl = plate_linear(info.x, rest_position(i) + u.xyz, v);
         f += pl.f;
         diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
     }

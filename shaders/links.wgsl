@@ -1,6 +1,7 @@
 // Kernel: the three-element link update, one thread per link slot: advances the stored
 // Voigt extension exactly over the step that just ended (equation 3 with dl/dt constant
-// over it) and writes the tension at the current time as a force on end a. Mirrors
+// over it) and writes the tension at the current time, times the link's cell weight, as a
+// force on end a. Mirrors
 // link_row in src/cpu.
 
 @compute @workgroup_size(WG)
@@ -13,12 +14,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     let a = s / nf;
     let o = s % nf;
-    if ((node_info[a].x & (1u << o)) == 0u) {
+    let mask = node_info[a].x;
+    if ((mask & (1u << o)) == 0u) {
         return;
     }
     let b = u32(i32(a) + params.offsets[o].w);
     let advance = step_info.ext_current == 0u;
-    let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s], advance);
+    let w = share(mask, params.offset_bits[o].x);
+    let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s], advance, w);
     link_force[s] = vec4<f32>(r.xyz, 0.0);
     if (advance && step_info.commit != 0u) {
         link_ext[s] = r.w;

@@ -23,7 +23,7 @@ use std::time::Instant;
 use crate::cpu::CpuStepper;
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, GpuStepper};
-use crate::model::{Model, stability};
+use crate::model::{LinkWeights, Model, stability};
 use crate::scene::{IntegratorKind, MaterialSpec, PenaltyKind, Scene, Substeps};
 use crate::stepper::{Sample, Stepper};
 
@@ -53,7 +53,15 @@ pub struct SweepGrid {
     pub duration_s: Option<f64>,
     /// The reference's refinement over the grid's finest (1 = the finest grid lattice).
     pub reference_refine: f64,
+    /// Link weightings to compare (empty: each scene's own). The reference always uses
+    /// cell weights, so every weighting is measured against the same converged run.
+    pub weights: Vec<LinkWeights>,
 }
+
+/// Seconds after a keyframe corner (a tool or constraint changing speed) left out of
+/// [`SweepRow::max_error_smooth`]: where the force changes steeply, a sample's error
+/// is mostly its timing.
+pub const CORNER_WINDOW_S: f64 = 0.010;
 
 /// One run of a sweep.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -86,6 +94,11 @@ pub struct SweepRow {
     pub max_error: Option<f64>,
     /// RMS force error, relative to the reference's peak.
     pub rms_error: Option<f64>,
+    /// Largest force error outside the [`CORNER_WINDOW_S`] after each keyframe corner,
+    /// relative to the reference's peak.
+    pub max_error_smooth: Option<f64>,
+    /// `cell` or `uniform` link weights.
+    pub link_weights: String,
     /// Mean conjugate-gradient iterations per step (CPU implicit runs).
     pub cg_iterations: Option<f64>,
     /// On the Pareto front of (wall time, largest error) over every row.
@@ -138,27 +151,52 @@ pub fn refine(scene: &Scene, f: f64) -> Result<Scene> {
             ..Default::default()
         };
     }
-    // The node-wise penalties act per surface node: keep their sum over the surface.
+    // The node-wise penalties act per surface node. With cell weights a node stands for
+    // its share of a cell face, so the penalty per area is kept: lambda and mu scale with
+    // the cell face across the plane's dominant axis. With uniform weights every surface
+    // node counts once, so their sum over the surface is kept.
+    let spacing = |sc: &Scene| -> [f64; 3] {
+        std::array::from_fn(|a| {
+            let d = sc.object.divisions[a];
+            if d == 0 {
+                1.0
+            } else {
+                sc.object.size[a] / d as f64
+            }
+        })
+    };
+    let (h0, h1) = (spacing(scene), spacing(&s));
+    let cell = scene.material.link_weights == crate::model::LinkWeights::Cell;
     let surface = |sc: &Scene| -> f64 {
-        let (n, _, _) = crate::model::lattice::counts(sc.object.divisions, sc.object.neighbours);
-        let inner: u64 = sc
-            .object
-            .divisions
-            .iter()
-            .map(|&d| d.saturating_sub(1))
-            .product();
+        let d = sc.object.divisions;
+        let (n, _, _) = crate::model::lattice::counts(d, sc.object.neighbours);
+        let inner: u64 = d.iter().map(|&d| d.saturating_sub(1)).product();
         (n - inner) as f64
     };
-    let area = surface(scene) / surface(&s);
+    let nodes_ratio = surface(scene) / surface(&s);
+    let ratio = |normal: [f64; 3]| -> f64 {
+        if !cell {
+            return nodes_ratio;
+        }
+        let bits = crate::model::weights::plane_share_bits(normal, crate::model::LinkWeights::Cell);
+        (0..3)
+            .filter(|&a| bits & crate::model::weights::boundary_bit(a) != 0)
+            .map(|a| h1[a] / h0[a])
+            .product()
+    };
     for t in &mut s.tools {
-        if t.penalty == PenaltyKind::Nodes {
-            t.lambda *= area;
-            t.mu *= area;
+        if let (PenaltyKind::Nodes, crate::scene::ShapeSpec::Plate { normal }) =
+            (t.penalty, &t.shape)
+        {
+            let r = ratio(*normal);
+            t.lambda *= r;
+            t.mu *= r;
         }
     }
     if let Some(fl) = &mut s.floor {
-        fl.lambda *= area;
-        fl.mu *= area;
+        let r = ratio(fl.normal);
+        fl.lambda *= r;
+        fl.mu *= r;
     }
     s.validate()?;
     Ok(s)
@@ -208,26 +246,68 @@ fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// Largest and RMS difference of `a` from `reference` (N), and the reference's peak (N).
-fn errors(a: &Record, reference: &Record) -> (f64, f64, f64) {
+/// The errors of a run against the reference.
+struct Errors {
+    /// Largest difference, N.
+    max: f64,
+    /// RMS difference, N.
+    rms: f64,
+    /// Largest difference outside the corner windows, N.
+    max_smooth: f64,
+    /// The reference's peak, N.
+    peak: f64,
+}
+
+/// Differences of `a` from `reference`; `corners_us` are the keyframe corners (us), the
+/// [`CORNER_WINDOW_S`] after each left out of [`Errors::max_smooth`].
+fn errors(a: &Record, reference: &Record, corners_us: &[i64]) -> Errors {
     let r: std::collections::HashMap<i64, &Vec<[f64; 3]>> =
         reference.iter().map(|(t, f)| (*t, f)).collect();
     let peak = reference
         .iter()
         .flat_map(|(_, f)| f.iter().map(|v| norm(*v)))
         .fold(0.0, f64::max);
-    let (mut max, mut sum, mut n) = (0.0f64, 0.0, 0usize);
+    let window = (CORNER_WINDOW_S * 1e6).round() as i64;
+    let (mut max, mut max_smooth, mut sum, mut n) = (0.0f64, 0.0f64, 0.0, 0usize);
     for (t, f) in a {
         if let Some(g) = r.get(t) {
+            let near = corners_us.iter().any(|&c| *t >= c && *t <= c + window);
             for (x, y) in f.iter().zip(g.iter()) {
                 let d = norm([x[0] - y[0], x[1] - y[1], x[2] - y[2]]);
                 max = max.max(d);
+                if !near {
+                    max_smooth = max_smooth.max(d);
+                }
                 sum += d * d;
                 n += 1;
             }
         }
     }
-    (max, (sum / n.max(1) as f64).sqrt(), peak)
+    Errors {
+        max,
+        rms: (sum / n.max(1) as f64).sqrt(),
+        max_smooth,
+        peak,
+    }
+}
+
+/// The keyframe times of a scene's tools and moving constraints, us.
+fn corner_times_us(scene: &Scene) -> Vec<i64> {
+    let mut t: Vec<i64> = scene
+        .tools
+        .iter()
+        .flat_map(|t| t.keyframes.iter().map(|k| k[0]))
+        .chain(
+            scene
+                .constraints
+                .iter()
+                .flat_map(|c| c.keyframes.iter().flatten().map(|k| k[0])),
+        )
+        .map(|t| (t * 1e6).round() as i64)
+        .collect();
+    t.sort_unstable();
+    t.dedup();
+    t
 }
 
 /// Runs every point of `grid` on every scene. `progress` gets one line per run.
@@ -296,7 +376,10 @@ pub fn sweep(
             }
         };
         // The reference.
-        let mut reference = refine(&base, finest * grid.reference_refine)?;
+        let corners = corner_times_us(&base);
+        let mut cell_base = base.clone();
+        cell_base.material.link_weights = LinkWeights::Cell;
+        let mut reference = refine(&cell_base, finest * grid.reference_refine)?;
         reference.simulation.dt = smallest_dt;
         reference.simulation.integrator = IntegratorKind::Symplectic;
         reference.simulation.substeps = Substeps::Auto(crate::scene::AutoWord::Auto);
@@ -322,100 +405,119 @@ pub fn sweep(
         let (samples, _) = crate::run::record_samples(&reference, &mut st)?;
         let fref = record_of(&samples, tools);
 
-        for &f in &grid.refinements {
-            for &voxel in &voxels {
-                for &integrator in &grid.integrators {
-                    for &dt in &grid.steps_s {
-                        let mut s = refine(&base, f)?;
-                        s.simulation.dt = dt;
-                        s.simulation.substeps = Substeps::Count(1);
-                        s.simulation.substeps_auto = false;
-                        s.simulation.integrator = integrator;
-                        with_voxel(&mut s, voxel);
-                        s.validate()?;
-                        let model = Model::from_scene(&s)?;
-                        for &backend in &grid.backends {
-                            let mut row = SweepRow {
-                                scene: name.clone(),
-                                penalty: penalties(&s),
-                                refinement: f,
-                                divisions: s.object.divisions,
-                                nodes: model.lattice.node_count(),
-                                integrator: integrator.name().into(),
-                                dt_s: dt,
-                                substeps: 1,
-                                voxel_m: voxel.or_else(|| {
-                                    s.tools.iter().find_map(|t| t.voxel).filter(|_| vol)
-                                }),
-                                backend: "cpu".into(),
-                                status: "ok".into(),
-                                wall_per_sim_s: None,
-                                max_error: None,
-                                rms_error: None,
-                                cg_iterations: None,
-                                pareto: false,
-                            };
-                            if backend == SweepBackend::Gpu {
-                                match &gpu {
-                                    Some(ctx) => row.backend = format!("gpu ({})", ctx.info.name),
-                                    None => continue,
-                                }
-                            }
-                            if stability::guard(&model, dt).is_some() {
-                                row.status = "unstable".into();
-                            } else {
-                                let timed = |st: &mut dyn Stepper| {
-                                    let t0 = Instant::now();
-                                    let r = crate::run::record_samples(&s, st);
-                                    (r, t0.elapsed().as_secs_f64())
+        let weightings = if grid.weights.is_empty() {
+            vec![base.material.link_weights]
+        } else {
+            grid.weights.clone()
+        };
+        for &weights in &weightings {
+            let mut base = base.clone();
+            base.material.link_weights = weights;
+            for &f in &grid.refinements {
+                for &voxel in &voxels {
+                    for &integrator in &grid.integrators {
+                        for &dt in &grid.steps_s {
+                            let mut s = refine(&base, f)?;
+                            s.simulation.dt = dt;
+                            s.simulation.substeps = Substeps::Count(1);
+                            s.simulation.substeps_auto = false;
+                            s.simulation.integrator = integrator;
+                            with_voxel(&mut s, voxel);
+                            s.validate()?;
+                            let model = Model::from_scene(&s)?;
+                            for &backend in &grid.backends {
+                                let mut row = SweepRow {
+                                    scene: name.clone(),
+                                    penalty: penalties(&s),
+                                    refinement: f,
+                                    divisions: s.object.divisions,
+                                    nodes: model.lattice.node_count(),
+                                    integrator: integrator.name().into(),
+                                    dt_s: dt,
+                                    substeps: 1,
+                                    voxel_m: voxel.or_else(|| {
+                                        s.tools.iter().find_map(|t| t.voxel).filter(|_| vol)
+                                    }),
+                                    backend: "cpu".into(),
+                                    status: "ok".into(),
+                                    wall_per_sim_s: None,
+                                    max_error: None,
+                                    rms_error: None,
+                                    max_error_smooth: None,
+                                    link_weights: weights.name().into(),
+                                    cg_iterations: None,
+                                    pareto: false,
                                 };
-                                let (outcome, wall) = match backend {
-                                    SweepBackend::Cpu => {
-                                        let mut c = CpuStepper::new(model.clone());
-                                        let out = timed(&mut c);
-                                        row.cg_iterations = c.solve_stats().map(|st| {
-                                            st.total_iterations as f64
-                                                / (c.step_count().max(1)) as f64
-                                        });
-                                        out
-                                    }
-                                    SweepBackend::Gpu => {
-                                        let Some(ctx) = &gpu else {
-                                            continue;
-                                        };
-                                        // The device's pipelines are compiled once.
-                                        match GpuStepper::new(ctx.clone(), model.clone()) {
-                                            Ok(mut g) => timed(&mut g),
-                                            Err(e) => (Err(e), 0.0),
+                                if backend == SweepBackend::Gpu {
+                                    match &gpu {
+                                        Some(ctx) => {
+                                            row.backend = format!("gpu ({})", ctx.info.name)
                                         }
+                                        None => continue,
                                     }
-                                };
-                                match outcome {
-                                    Ok((samples, _)) => {
-                                        row.wall_per_sim_s = Some(wall / s.simulation.duration);
-                                        let (max, rms, peak) =
-                                            errors(&record_of(&samples, tools), &fref);
-                                        let p = peak.max(1e-300);
-                                        row.max_error = Some(max / p);
-                                        row.rms_error = Some(rms / p);
-                                    }
-                                    Err(Error::Diverged { .. }) => row.status = "diverged".into(),
-                                    Err(e) => row.status = e.to_string(),
                                 }
+                                if stability::guard(&model, dt).is_some() {
+                                    row.status = "unstable".into();
+                                } else {
+                                    let timed = |st: &mut dyn Stepper| {
+                                        let t0 = Instant::now();
+                                        let r = crate::run::record_samples(&s, st);
+                                        (r, t0.elapsed().as_secs_f64())
+                                    };
+                                    let (outcome, wall) = match backend {
+                                        SweepBackend::Cpu => {
+                                            let mut c = CpuStepper::new(model.clone());
+                                            let out = timed(&mut c);
+                                            row.cg_iterations = c.solve_stats().map(|st| {
+                                                st.total_iterations as f64
+                                                    / (c.step_count().max(1)) as f64
+                                            });
+                                            out
+                                        }
+                                        SweepBackend::Gpu => {
+                                            let Some(ctx) = &gpu else {
+                                                continue;
+                                            };
+                                            // The device's pipelines are compiled once.
+                                            match GpuStepper::new(ctx.clone(), model.clone()) {
+                                                Ok(mut g) => timed(&mut g),
+                                                Err(e) => (Err(e), 0.0),
+                                            }
+                                        }
+                                    };
+                                    match outcome {
+                                        Ok((samples, _)) => {
+                                            row.wall_per_sim_s = Some(wall / s.simulation.duration);
+                                            let e = errors(
+                                                &record_of(&samples, tools),
+                                                &fref,
+                                                &corners,
+                                            );
+                                            let p = e.peak.max(1e-300);
+                                            row.max_error = Some(e.max / p);
+                                            row.rms_error = Some(e.rms / p);
+                                            row.max_error_smooth = Some(e.max_smooth / p);
+                                        }
+                                        Err(Error::Diverged { .. }) => {
+                                            row.status = "diverged".into()
+                                        }
+                                        Err(e) => row.status = e.to_string(),
+                                    }
+                                }
+                                progress(&format!(
+                                    "{name} x{f} {:?} {} dt {dt:e} {}: {}{}",
+                                    row.divisions,
+                                    row.integrator,
+                                    row.backend,
+                                    row.status,
+                                    match (row.wall_per_sim_s, row.max_error) {
+                                        (Some(w), Some(e)) =>
+                                            format!(", {w:.3} s per s, error {:.2} %", 100.0 * e),
+                                        _ => String::new(),
+                                    }
+                                ));
+                                rows.push(row);
                             }
-                            progress(&format!(
-                                "{name} x{f} {:?} {} dt {dt:e} {}: {}{}",
-                                row.divisions,
-                                row.integrator,
-                                row.backend,
-                                row.status,
-                                match (row.wall_per_sim_s, row.max_error) {
-                                    (Some(w), Some(e)) =>
-                                        format!(", {w:.3} s per s, error {:.2} %", 100.0 * e),
-                                    _ => String::new(),
-                                }
-                            ));
-                            rows.push(row);
                         }
                     }
                 }
@@ -448,14 +550,15 @@ fn opt(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
 /// keep 1 kHz real time under `max_error`, and the finest lattice that does.
 pub fn markdown(rows: &[SweepRow], max_error: f64, machine: &str) -> String {
     let mut s = String::new();
-    s.push_str(&format!("Sweep on {machine}. Error: largest force difference from the reference over the run, relative to its peak (RMS in brackets). `*`: on the Pareto front. `RT`: 1 kHz force updates (dt <= 1 ms) in real time with error under {:.0} %.\n\n", 100.0 * max_error));
-    s.push_str("| scene | penalty | divisions | nodes | integrator | dt (ms) | voxel (mm) | backend | s per sim s | error % (RMS) | CG it/step | status | |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str(&format!("Sweep on {machine}. Error: largest force difference from the reference over the run, relative to its peak (RMS in brackets); `off corners`: the largest outside the {:.0} ms after each keyframe corner. `*`: on the Pareto front. `RT`: 1 kHz force updates (dt <= 1 ms) in real time with error under {:.0} %.\n\n", CORNER_WINDOW_S * 1e3, 100.0 * max_error));
+    s.push_str("| scene | penalty | weights | divisions | nodes | integrator | dt (ms) | voxel (mm) | backend | s per sim s | error % (RMS) | off corners % | CG it/step | status | |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            "| {} | {} | {} | {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
             r.scene,
             r.penalty,
+            r.link_weights,
             r.divisions[0],
             r.divisions[1],
             r.divisions[2],
@@ -469,6 +572,7 @@ pub fn markdown(rows: &[SweepRow], max_error: f64, machine: &str) -> String {
                 (Some(m), Some(q)) => format!("{:.2} ({:.2})", 100.0 * m, 100.0 * q),
                 _ => "-".into(),
             },
+            opt(r.max_error_smooth, |e| format!("{:.2}", 100.0 * e)),
             opt(r.cg_iterations, |c| format!("{c:.1}")),
             r.status,
             if r.pareto { "*" } else { "" },
@@ -539,6 +643,8 @@ pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
         "wall_per_sim_s",
         "max_error",
         "rms_error",
+        "max_error_off_corners",
+        "link_weights",
         "cg_iterations",
         "pareto",
     ])
@@ -561,6 +667,8 @@ pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
             o(r.wall_per_sim_s),
             o(r.max_error),
             o(r.rms_error),
+            o(r.max_error_smooth),
+            r.link_weights.clone(),
             o(r.cg_iterations),
             r.pareto.to_string(),
         ])

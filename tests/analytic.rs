@@ -178,3 +178,70 @@ fn released_link_matches_exact_solution_at_first_order() {
         );
     }
 }
+
+/// The GPU's Voigt decay at small steps (f32). A single link ramped then held, against the
+/// closed form, at dt = 1e-5 s and 1e-6 s, where `exp(-a h)` is within 1e-5 and 1e-6 of 1:
+/// passed as f32 it would keep only the first digits of the loss `1 - exp(-a h)` (for the
+/// relaxation rates here, 4.4e-4 and 3.7e-3 of it, the worst that f32 rounding gives near
+/// these rates, which over one relaxation time is that much of the force). The kernels get
+/// `-expm1(-a h)` instead, so the loss keeps f32's relative precision.
+#[test]
+fn gpu_voigt_decay_holds_its_digits_at_small_steps() {
+    let Some(ctx) = common::gpu() else {
+        return;
+    };
+    const V: f64 = 0.02;
+    const K: f64 = 40.0;
+    const C1: f64 = 0.5;
+    // (step s, relaxation rate a 1/s, ramp s, end s): about 30 000 and 150 000 steps.
+    for (dt, a, ramp, end) in [(1e-5, 6.5, 0.05, 0.3), (1e-6, 7.0, 0.02, 0.15)] {
+        let c2 = K / a - C1;
+        let s = scene(&format!(
+            r#"
+            [object]
+            size = [0.1, 0.0, 0.0]
+            divisions = [1, 0, 0]
+            mass = 0.002
+            [material]
+            k = {K}
+            c1 = {C1}
+            c2 = {c2}
+            [[constraint]]
+            name = "anchor"
+            nodes = [0]
+            kind = "fixed"
+            [[constraint]]
+            name = "grip"
+            nodes = [1]
+            kind = "moving"
+            keyframes = [[0.0, 0.0, 0.0, 0.0], [{ramp}, {}, 0.0, 0.0]]
+            [simulation]
+            dt = {dt:e}
+            duration = {end}
+            [output]
+            every = 1e-3
+            "#,
+            V * ramp
+        ));
+        let model = rheotouch::Model::from_scene(&s).unwrap();
+        let mut st = rheotouch::gpu::GpuStepper::new(ctx.clone(), model).unwrap();
+        let (samples, _) = rheotouch::run::record_samples(&s, &mut st).unwrap();
+        let x_ramp = c2 * V / K * (1.0 - (-a * ramp).exp());
+        let peak = (C1 * c2 * V + c2 * K * x_ramp) / (C1 + c2);
+        let mut worst = 0.0f64;
+        for smp in &samples {
+            let t = smp.time_s;
+            let (ldot, x) = if t == 0.0 {
+                (0.0, 0.0)
+            } else if t <= ramp + 1e-12 {
+                (V, c2 * V / K * (1.0 - (-a * t).exp()))
+            } else {
+                (0.0, x_ramp * (-a * (t - ramp)).exp())
+            };
+            let tension = (C1 * c2 * ldot + c2 * K * x) / (C1 + c2);
+            worst = worst.max((smp.constraint_force_n[1][0] + tension).abs() / peak);
+        }
+        eprintln!("dt {dt:e}: worst force error {worst:.2e} of the peak {peak:.4} N");
+        assert!(worst < 1e-4, "dt {dt:e}: {worst:.2e} of the peak");
+    }
+}

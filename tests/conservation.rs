@@ -43,25 +43,44 @@ fn free_lattice_conserves_momentum_and_dissipates_energy() {
     let s = free_lattice(h);
     let mut st = stepper(&s);
     let n = st.model().lattice.node_count();
-    let m = st.model().lattice.mass_kg[0];
+    let mass = st.model().lattice.mass_kg.clone();
     let v0 = random_velocities(n, 0.01, 7);
     let ext0 = vec![0.0; st.model().lattice.slot_count()];
     st.set_state(&vec![[0.0; 3]; n], &v0, &ext0).unwrap();
     let p0 = st.momentum_kg_m_s();
     let scale: f64 = v0
         .iter()
-        .map(|v| m * (v[0].abs() + v[1].abs() + v[2].abs()))
+        .zip(&mass)
+        .map(|(v, m)| m * (v[0].abs() + v[1].abs() + v[2].abs()))
         .sum();
     let e0 = st.mechanical_energy_j();
 
     // Energy bound. Symplectic Euler keeps a modified energy H~ = H - (h/2) v.K u + O(h^2)
     // for the linearised undamped system, and |v.K u| <= omega_max H, so
     // H(t) <= H(0) (1 + h omega/2) / (1 - h omega/2); the links' dampers only lower it.
-    // omega_max^2 <= lambda_max(K)/m with the Gershgorin bound
-    // lambda_max <= 2 sqrt(3) k * (max links per node = 26), each link's stiffness being
-    // at most k (the Voigt spring sits behind the series damper).
+    // omega_max^2 is at most the largest row sum of M^-1 K (Gershgorin): per node
+    // 2 sqrt(3) k (sum of its links' cell weights) / m, each link's stiffness being at
+    // most w k (the Voigt spring sits behind the series damper). With cell weights and
+    // volume masses every node has the same ratio (a corner: 3.25 link weights, 1/8 of an
+    // interior node's mass; interior: 26 links).
     let k = st.model().params.k;
-    let omega = (2.0 * 3f64.sqrt() * k * 26.0 / m).sqrt();
+    let model = st.model().clone();
+    let lat = &model.lattice;
+    let f = lat.slots_per_node();
+    let omega2 = (0..n)
+        .map(|i| {
+            let mask = lat.node_mask[i];
+            let w: f64 = (0..f)
+                .map(|o| {
+                    let links = (mask >> o & 1) + (mask >> (f + o) & 1);
+                    links as f64
+                        * rheotouch::model::weights::share(mask, model.offset_share_bits[o])
+                })
+                .sum();
+            2.0 * 3f64.sqrt() * k * w / mass[i]
+        })
+        .fold(0.0, f64::max);
+    let omega = omega2.sqrt();
     let bound = (1.0 + h * omega / 2.0) / (1.0 - h * omega / 2.0);
     assert!(bound < 1.05, "bound {bound} too loose to mean anything");
 

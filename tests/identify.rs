@@ -8,16 +8,23 @@ use rheotouch::identify::{FitOptions, identify, phases};
 
 /// A coarse version of the paper's experiment (2 x 1 x 1 intervals, 1 ms steps) so that
 /// each of the ~1500 simulations of a fit takes milliseconds. Softer penalties than the
-/// default scene, so that the force depends on them measurably.
+/// default scene, so that the force depends on them measurably. The paper's literal
+/// lattice (uniform link weights, equal masses): these tests are of the optimiser, on a
+/// case where every parameter is known to be determined. With cell weights on 2 x 1 x 1
+/// cells (every link a boundary link) the penalty's share of the compliance falls and
+/// Nelder-Mead from these starts no longer finds `lambda` and `mu` (issue 16 takes the
+/// identification of the default model on).
 const SMALL: &str = r#"
 [object]
 size = [0.10, 0.05, 0.07]
 divisions = [2, 1, 1]
 mass = 0.510
+mass_distribution = "equal"
 [material]
 k = 40.0
 c1 = 0.5
 c2 = 30.0
+link_weights = "uniform"
 [[tool]]
 name = "left"
 shape = { kind = "plate", normal = [1.0, 0.0, 0.0] }

@@ -38,7 +38,9 @@ fn free_fall_is_exact() {
     }
 }
 
-/// Two points on a floor under gravity settle at the penalty's static depth `m g / lambda`.
+/// Two points on a floor under gravity settle at the penalty's static depth `m g / (w
+/// lambda)`, `w = 1/2` each: with cell weights a node's penalty is its share of the
+/// boundary (the one 5 cm cell's two ends hold half of it each).
 #[test]
 fn floor_holds_the_weight() {
     let s = scene(
@@ -63,7 +65,7 @@ fn floor_holds_the_weight() {
     );
     let mut st = stepper(&s);
     st.advance(20_000).unwrap();
-    let depth = 0.01 * 9.81 / 500.0;
+    let depth = 0.01 * 9.81 / (0.5 * 500.0);
     let vel = st.velocities_m_s().unwrap();
     for (u, v) in st.displacements_m().iter().zip(vel) {
         assert!(
@@ -202,9 +204,9 @@ fn moduli_converge_under_refinement() {
 }
 
 /// The critical-step estimate on a long, nearly undamped chain, where its Gershgorin bound
-/// is tight (the highest mode of a free chain of N links has w = 2 sqrt(k/m) sin(pi N /
-/// (2 (N + 1))), within 0.02 % of the bound for N = 100): stable just below the estimate,
-/// diverging (and caught) just above.
+/// is tight (with volume masses the chain's ends weigh m/2, and the highest mode of such a
+/// free chain, alternating +1, -1, has w = 2 sqrt(k/m) exactly): stable just below the
+/// estimate, diverging (and caught) just above.
 #[test]
 fn critical_step_estimate_separates_stable_from_unstable() {
     let chain = |dt: f64| {
@@ -213,7 +215,7 @@ fn critical_step_estimate_separates_stable_from_unstable() {
             [object]
             size = [1.0, 0.0, 0.0]
             divisions = [100, 0, 0]
-            mass = 0.101
+            mass = 0.1
             [material]
             k = 100.0
             c1 = 1e-4

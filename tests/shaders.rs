@@ -91,6 +91,10 @@ const GPU_ONLY: &[(&str, &str)] = &[
         "per plane: plane_penalty_predicted, summed in implicit_rhs",
     ),
     ("combine", "the CPU sums each slot in order as it goes"),
+    (
+        "share",
+        "rheotouch::model::weights::share, used by every CPU kernel",
+    ),
 ];
 
 /// Every `.wgsl` file under `shaders/` but `render/`, relative to it.

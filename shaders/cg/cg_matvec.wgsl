@@ -19,17 +19,19 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         let u = disp[i];
         var y = pi / u.w;
         for (var o = 0u; o < nf; o++) {
+            // Both ends of a link share its weight's boundary bits.
+            let w = share(info.x, params.offset_bits[o].x);
             if ((info.x & (1u << o)) != 0u) {
                 let j = u32(i32(i) + params.offsets[o].w);
-                y += link_apply(cg_vec[i * nf + o], pi - cg_vec[pp + j].xyz);
+                y += link_apply(cg_vec[i * nf + o], pi - cg_vec[pp + j].xyz, w);
             }
             if ((info.x & (1u << (nf + o))) != 0u) {
                 let j = u32(i32(i) - params.offsets[o].w);
-                y += link_apply(cg_vec[j * nf + o], pi - cg_vec[pp + j].xyz);
+                y += link_apply(cg_vec[j * nf + o], pi - cg_vec[pp + j].xyz, w);
             }
         }
         if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
-            y += plate_linear(rest_position(i) + u.xyz, vel[i].xyz).m * pi;
+            y += plate_linear(info.x, rest_position(i) + u.xyz, vel[i].xyz).m * pi;
         }
         cg_vec[sec_ap() + i] = vec4<f32>(y, 0.0);
         if (info.y == 0u) {

@@ -34,6 +34,10 @@ pub struct SweepArgs {
     /// The reference's refinement over the finest lattice of the grid.
     #[arg(long, default_value_t = 1.0)]
     pub reference_refine: f64,
+    /// Link weightings to compare side by side: cell, uniform (default: each scene's own).
+    /// The reference always uses cell weights.
+    #[arg(long, value_delimiter = ',')]
+    pub weights: Vec<String>,
     /// Error bound of the real-time summary, relative.
     #[arg(long, default_value_t = 0.05)]
     pub max_error: f64,
@@ -61,6 +65,15 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
             "cpu" => Ok(SweepBackend::Cpu),
             "gpu" => Ok(SweepBackend::Gpu),
             other => anyhow::bail!("--backend {other:?}: expected cpu or gpu"),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let weights = args
+        .weights
+        .iter()
+        .map(|w| match w.as_str() {
+            "cell" => Ok(rheotouch::model::LinkWeights::Cell),
+            "uniform" => Ok(rheotouch::model::LinkWeights::Uniform),
+            other => anyhow::bail!("--weights {other:?}: expected cell or uniform"),
         })
         .collect::<Result<Vec<_>>>()?;
     if !(args.max_error > 0.0 && args.max_error.is_finite()) {
@@ -93,6 +106,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         backends,
         duration_s: args.duration,
         reference_refine: args.reference_refine,
+        weights,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the folder {}", args.out.display()))?;

@@ -143,7 +143,8 @@ impl CpuStepper {
         }
     }
 
-    /// Kinetic energy plus the energy stored in the Voigt springs, J.
+    /// Kinetic energy plus the energy stored in the Voigt springs (each `w k x^2 / 2`, `w`
+    /// its cell weight), J.
     pub fn mechanical_energy_j(&self) -> f64 {
         let ke: f64 = (0..self.mass_kg.len())
             .map(|i| {
@@ -151,10 +152,13 @@ impl CpuStepper {
                 0.5 * self.mass_kg[i] * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
             })
             .sum();
-        let pe: f64 = self
-            .ext
-            .iter()
-            .map(|x| 0.5 * self.model.params.k * x * x)
+        let lat = &self.model.lattice;
+        let pe: f64 = (0..lat.slots_per_node())
+            .flat_map(|o| (0..lat.node_count()).map(move |a| (a, o)))
+            .map(|(a, o)| {
+                let x = self.ext[self.slot(a, o)];
+                0.5 * self.model.link_weight(a, o) * self.model.params.k * x * x
+            })
             .sum();
         ke + pe
     }

@@ -16,8 +16,12 @@ pub const WORKGROUP: u32 = 64;
 pub struct GpuPlate {
     /// xyz unit normal into the object; w lambda, N/m.
     pub normal_lambda: [f32; 4],
-    /// x mu, N*s/m; yzw padding.
-    pub mu: [f32; 4],
+    /// mu, N*s/m.
+    pub mu: f32,
+    /// The boundary bits that halve its penalty on a node (`Plate::share_bits`).
+    pub share_bits: u32,
+    /// Padding.
+    pub pad: [u32; 2],
 }
 
 /// Mirror of WGSL `Params`: the scene's constants, one uniform buffer.
@@ -32,7 +36,7 @@ pub struct GpuParams {
     pub flags: [u32; 4],
     /// xyz lattice spacing, m; w the step h, s.
     pub spacing_h: [f32; 4],
-    /// t_rate N*s/m, t_ext N/m, x_rate s, x_keep.
+    /// t_rate N*s/m, t_ext N/m, x_rate s, x_loss (`LinkCoeffs::x_loss`).
     pub coeffs: [f32; 4],
     /// xyz gravity, m/s^2.
     pub gravity: [f32; 4],
@@ -53,12 +57,16 @@ pub struct GpuParams {
     pub offsets: [[i32; 4]; MAX_OFFSETS],
     /// Per forward offset: rest vector xyz, m; w rest length, m.
     pub offset_rest: [[f32; 4]; MAX_OFFSETS],
+    /// Per forward offset: x the boundary bits that halve its links; yzw zero.
+    pub offset_bits: [[u32; 4]; MAX_OFFSETS],
+    /// x the boundary bits that halve the floor's penalty; yzw zero.
+    pub shares: [u32; 4],
     /// The plate tools.
     pub plates: [GpuPlate; MAX_PLATES],
 }
 
 const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 11 * 16 + 2 * 13 * 16 + 16 * 32);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 12 * 16 + 3 * 13 * 16 + 16 * 32);
 
 /// Words of the contact accumulator buffer before the first tool's header, and per tool
 /// header (`CACC_HEADER` in `contact_common.wgsl`).

@@ -540,7 +540,7 @@ fn scene_params(
             model.coeffs.t_rate as f32,
             model.coeffs.t_ext as f32,
             model.coeffs.x_rate as f32,
-            model.coeffs.x_keep as f32,
+            model.coeffs.x_loss as f32,
         ],
         gravity: v4(model.gravity.unwrap_or([0.0; 3])),
         floor_point: [0.0; 4],
@@ -565,6 +565,8 @@ fn scene_params(
         ],
         offsets: [[0; 4]; MAX_OFFSETS],
         offset_rest: [[0.0; 4]; MAX_OFFSETS],
+        offset_bits: [[0; 4]; MAX_OFFSETS],
+        shares: [model.floor.as_ref().map_or(0, |fl| fl.share_bits), 0, 0, 0],
         plates: [GpuPlate::default(); MAX_PLATES],
     };
     if let Some(fl) = &model.floor {
@@ -589,6 +591,7 @@ fn scene_params(
             dd[2] as i32,
             lat.offset_delta[o] as i32,
         ];
+        params.offset_bits[o] = [model.offset_share_bits[o], 0, 0, 0];
         let r = lat.offset_rest_vec_m[o];
         params.offset_rest[o] = [
             r[0] as f32,
@@ -605,7 +608,9 @@ fn scene_params(
                 p.normal[2] as f32,
                 p.lambda as f32,
             ],
-            mu: [p.mu as f32, 0.0, 0.0, 0.0],
+            mu: p.mu as f32,
+            share_bits: p.share_bits,
+            pad: [0; 2],
         };
     }
     params

@@ -481,13 +481,13 @@ impl Stepper for GpuStepper {
             m.coeffs.t_rate as f32,
             m.coeffs.t_ext as f32,
             m.coeffs.x_rate as f32,
-            m.coeffs.x_keep as f32,
+            m.coeffs.x_loss as f32,
         ];
         st.params_host.implicit_f[1] = (m.h_s * m.coeffs.implicit_damping_n_s_per_m()) as f32;
         match m.tool_slots[p.tool] {
             ToolSlot::Plate(i) => {
                 st.params_host.plates[i].normal_lambda[3] = p.lambda as f32;
-                st.params_host.plates[i].mu[0] = p.mu as f32;
+                st.params_host.plates[i].mu = p.mu as f32;
             }
             ToolSlot::Contact(i) => {
                 st.ctools_host[i].coeffs[0] = p.lambda as f32;

@@ -21,12 +21,40 @@ pub enum Neighbourhood {
 #[serde(rename_all = "lowercase")]
 pub enum MassDistribution {
     /// Every point gets `mass / points` (the paper's choice).
-    #[default]
     Equal,
     /// Every point gets the mass of the volume it represents: along each axis with
     /// divisions, end points weigh half of interior points (so a corner of a 3D lattice
-    /// holds 1/8 of an interior point). Refines consistently.
+    /// holds 1/8 of an interior point). Refines consistently; the default.
+    #[default]
     Volume,
+}
+
+/// `material.link_weights`: how a link's `k`, `c1`, `c2` follow from the material values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkWeights {
+    /// Cell-assembled (default): each link is the sum of the shares of the cells that
+    /// contain it (an edge gets 1/4 of the value from each of its cells, a face diagonal
+    /// 1/2, a body diagonal all of it), so interior links keep the material values and
+    /// links in a boundary plane get 1/2 or 1/4 of them; the node penalties of plates and
+    /// the floor take each surface node's share of its face likewise. A homogeneous
+    /// strain is then an exact equilibrium at any resolution (see docs/model.md).
+    #[default]
+    Cell,
+    /// Every link gets the material values and every surface node the full penalty: the
+    /// paper's literal choice, kept to reproduce it. Its surface is too stiff by a margin
+    /// that shrinks only as the spacing (first-order convergence).
+    Uniform,
+}
+
+impl LinkWeights {
+    /// The scene-file word.
+    pub fn name(&self) -> &'static str {
+        match self {
+            LinkWeights::Cell => "cell",
+            LinkWeights::Uniform => "uniform",
+        }
+    }
 }
 
 /// `simulation.integrator`.

@@ -101,12 +101,16 @@ pub struct Lattice {
     /// Nodes on the boundary of the box, ascending (all nodes of a flat or line lattice).
     pub surface: Vec<u32>,
     /// Per node: bit `o` set when the forward slot `o` holds a link, bit `F + o` when the
-    /// backward neighbour along offset `o` exists, bit [`SURFACE_BIT`] on surface nodes.
+    /// backward neighbour along offset `o` exists, bit [`SURFACE_BIT`] on surface nodes,
+    /// and the boundary bits of [`super::weights`] (bit `BOUNDARY_SHIFT + a` when the node
+    /// is in the first or last layer along axis `a`, an axis with divisions).
     pub node_mask: Vec<u32>,
 }
 
 /// The bit of [`Lattice::node_mask`] that marks a surface node.
 pub const SURFACE_BIT: u32 = 1 << 31;
+// The neighbour bits (at most 2 * 13) stay below the boundary bits.
+const _: () = assert!(2 * 13 <= super::weights::BOUNDARY_SHIFT);
 
 impl Lattice {
     /// Builds the lattice of a box `size_m` split into `divisions` intervals.
@@ -194,6 +198,11 @@ impl Lattice {
                 } else {
                     0
                 };
+                for a in 0..3 {
+                    if divisions[a] > 0 && (g[a] == 0 || g[a] as u64 == divisions[a]) {
+                        m |= super::weights::boundary_bit(a);
+                    }
+                }
                 for o in 0..f {
                     m |= (lattice.has_neighbour(g, o, 1) as u32) << o;
                     m |= (lattice.has_neighbour(g, o, -1) as u32) << (f + o);

@@ -50,6 +50,11 @@ pub struct LinkCoeffs {
     pub x_rate: f64,
     /// `1 - phi * K / (C1 + C2) = exp(-a h)`: Voigt extension kept over the step.
     pub x_keep: f64,
+    /// `1 - exp(-a h) = -expm1(-a h)`: the fraction of the Voigt extension lost over the
+    /// step, computed without cancellation. The update is written `x - x_loss x + ...`:
+    /// in f32 (the GPU) `x_keep` would hold only the first digits of the loss once `a h`
+    /// is small, which is what fine steps (`substeps = "auto"`) make it.
+    pub x_loss: f64,
 }
 
 impl LinkCoeffs {
@@ -67,6 +72,7 @@ impl LinkCoeffs {
             t_ext: p.c2 * p.k * inv,
             x_rate: phi * p.c2 * inv,
             x_keep: (-a * h_s).exp(),
+            x_loss: -(-a * h_s).exp_m1(),
         }
     }
 
@@ -86,7 +92,7 @@ impl LinkCoeffs {
     pub fn step(&self, x_m: f64, ldot_m_s: f64) -> (f64, f64) {
         (
             self.t_rate * ldot_m_s + self.t_ext * x_m,
-            self.x_keep * x_m + self.x_rate * ldot_m_s,
+            x_m - self.x_loss * x_m + self.x_rate * ldot_m_s,
         )
     }
 }

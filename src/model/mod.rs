@@ -6,9 +6,10 @@ pub mod kinds;
 pub mod lattice;
 pub mod link;
 pub mod stability;
+pub mod weights;
 
 pub use grid::Grid;
-pub use kinds::{IntegratorKind, MassDistribution, Neighbourhood};
+pub use kinds::{IntegratorKind, LinkWeights, MassDistribution, Neighbourhood};
 pub use lattice::Lattice;
 pub use link::{LinkCoeffs, LinkParams, three_element_step};
 
@@ -56,6 +57,8 @@ pub struct Plate {
     pub lambda: f64,
     /// Penalty damping per node, N*s/m.
     pub mu: f64,
+    /// The boundary bits that halve its penalty on a node ([`weights::plane_share_bits`]).
+    pub share_bits: u32,
 }
 
 /// How a [`ContactTool`] computes its penalty.
@@ -126,6 +129,8 @@ pub struct Floor {
     pub lambda: f64,
     /// Penalty damping per node, N*s/m.
     pub mu: f64,
+    /// The boundary bits that halve its penalty on a node ([`weights::plane_share_bits`]).
+    pub share_bits: u32,
 }
 
 /// Everything a stepper needs, derived once from a validated scene.
@@ -133,8 +138,14 @@ pub struct Floor {
 pub struct Model {
     /// Geometry, links, masses.
     pub lattice: Lattice,
-    /// Per-link three-element parameters (uniform over the lattice).
+    /// The three-element parameters of an interior link (boundary links get their cells'
+    /// shares of them, see [`weights`]).
     pub params: LinkParams,
+    /// How links and node penalties are weighted.
+    pub link_weights: LinkWeights,
+    /// Per forward offset, the boundary bits that halve its links
+    /// ([`weights::link_share_bits`]).
+    pub offset_share_bits: Vec<u32>,
     /// The link law's coefficients for `params` and `h_s`.
     pub coeffs: LinkCoeffs,
     /// Constraints in scene order.
@@ -178,6 +189,12 @@ impl Integrator {
 }
 
 impl Model {
+    /// The weight of the link in slot `(a, o)` (1 for an interior link).
+    #[inline]
+    pub fn link_weight(&self, a: usize, o: usize) -> f64 {
+        weights::share(self.lattice.node_mask[a], self.offset_share_bits[o])
+    }
+
     /// Whether any node-wise contact (a plate or the floor) acts on the surface nodes.
     pub fn has_contact(&self) -> bool {
         !self.plates.is_empty() || self.floor.is_some()

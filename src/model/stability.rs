@@ -28,15 +28,22 @@ pub fn critical_step_s(model: &Model) -> f64 {
         (p.k * share * share, p.damping_n_s_per_m())
     };
     let f = lat.slots_per_node();
-    let (mut contact_k, mut contact_c) = (0.0f64, 0.0f64);
-    for pl in model.plates.iter().filter(|_| !implicit) {
-        contact_k += pl.lambda;
-        contact_c += pl.mu;
-    }
-    if let Some(fl) = model.floor.as_ref().filter(|_| !implicit) {
-        contact_k += fl.lambda;
-        contact_c += fl.mu;
-    }
+    // Plates and the floor as (share bits, lambda N/m, mu N*s/m), each scaled per node.
+    let planes: Vec<(u32, f64, f64)> = if implicit {
+        Vec::new()
+    } else {
+        model
+            .plates
+            .iter()
+            .map(|pl| (pl.share_bits, pl.lambda, pl.mu))
+            .chain(
+                model
+                    .floor
+                    .iter()
+                    .map(|fl| (fl.share_bits, fl.lambda, fl.mu)),
+            )
+            .collect()
+    };
     // A distance tool can put its whole penalty on one corner; a volume tool's stiffness
     // on a node is about lambda (N/m^3) times the area the node stands for (a cell face),
     // its damping at most mu. Both can reach interior nodes (a tool deep inside).
@@ -55,12 +62,21 @@ pub fn critical_step_s(model: &Model) -> f64 {
     let mut h = f64::INFINITY;
     for i in 0..lat.node_count() {
         let mask = lat.node_mask[i];
-        let links = (0..2 * f).filter(|&b| mask & (1 << b) != 0).count() as f64;
+        // The node's links, each counted with its cell weight.
+        let links: f64 = (0..f)
+            .map(|o| {
+                let n = (mask & (1 << o) != 0) as u32 + (mask & (1 << (f + o)) != 0) as u32;
+                n as f64 * super::weights::share(mask, model.offset_share_bits[o])
+            })
+            .sum();
         let mut k = 2.0 * links * k_link;
         let mut c = 2.0 * links * c_link;
         if mask & super::lattice::SURFACE_BIT != 0 {
-            k += contact_k;
-            c += contact_c;
+            for &(bits, lambda, mu) in &planes {
+                let w = super::weights::share(mask, bits);
+                k += lambda * w;
+                c += mu * w;
+            }
         }
         k += tool_k;
         c += tool_c;

@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
 use crate::model::{
     Constraint, ContactKind, ContactTool, Floor, Grid, Integrator, IntegratorKind, Lattice,
-    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, lattice, neighbourhood_factor,
+    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, lattice, neighbourhood_factor, weights,
 };
 
 impl Model {
@@ -84,18 +84,26 @@ impl Model {
                 track,
             });
         }
+        let weights = scene.material.link_weights;
+        let offset_share_bits = lattice
+            .offsets
+            .iter()
+            .map(|&d| weights::link_share_bits(d, weights))
+            .collect();
         let mut plates = Vec::new();
         let mut contact_tools = Vec::new();
         let mut tool_slots = Vec::new();
         for (i, t) in scene.tools.iter().enumerate() {
             if let ShapeSpec::Plate { normal } = t.shape {
                 tool_slots.push(ToolSlot::Plate(plates.len()));
+                let normal = normalise(normal);
                 plates.push(Plate {
                     name: t.name.clone(),
-                    normal: normalise(normal),
+                    normal,
                     track: Track::new(&t.keyframes),
                     lambda: t.lambda,
                     mu: t.mu,
+                    share_bits: weights::plane_share_bits(normal, weights),
                 });
             } else {
                 tool_slots.push(ToolSlot::Contact(contact_tools.len()));
@@ -107,12 +115,15 @@ impl Model {
             normal: normalise(f.normal),
             lambda: f.lambda,
             mu: f.mu,
+            share_bits: weights::plane_share_bits(normalise(f.normal), weights),
         });
         Ok(Model {
             grid: Grid::of(&lattice),
             lattice,
             coeffs: LinkCoeffs::new(&params, scene.step_s()),
             params,
+            link_weights: weights,
+            offset_share_bits,
             constraints,
             plates,
             contact_tools,

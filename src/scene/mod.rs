@@ -11,7 +11,7 @@ mod validate;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-pub use crate::model::{IntegratorKind, MassDistribution, Neighbourhood};
+pub use crate::model::{IntegratorKind, LinkWeights, MassDistribution, Neighbourhood};
 
 /// The embedded default scene (the paper's compression experiment), with comments.
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../scenes/default.toml");
@@ -94,6 +94,10 @@ pub struct MaterialSpec {
     /// Viscosity of the series damper, Pa*s (resolution-independent form of `c2`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta2: Option<f64>,
+    /// How links in the boundary planes (and node penalties on the surface) are weighted:
+    /// `"cell"` (default) or `"uniform"` (the paper's literal choice).
+    #[serde(default)]
+    pub link_weights: LinkWeights,
 }
 
 /// A set of lattice nodes.

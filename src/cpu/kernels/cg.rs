@@ -5,6 +5,7 @@ use super::implicit_common::{
     Implicit, SysCoeffs, dot, fixed_sum, for_chunks, link_apply, scale, sub,
 };
 use crate::cpu::{CpuStepper, PAR_MIN, Vec3, add};
+use crate::model::weights::share;
 
 impl CpuStepper {
     /// `cg_matvec.wgsl`: `out = A v` (kg*m/s for v in m/s).
@@ -23,8 +24,10 @@ impl CpuStepper {
                 let mut acc = scale(vi, mass[i]);
                 let mask = lat.node_mask[i];
                 for o in 0..f {
+                    // Both ends of a link share its weight's boundary bits.
+                    let w = share(mask, m.offset_share_bits[o]);
                     let mut link = |s: usize, other: usize| {
-                        acc = add(acc, link_apply(jac[s], sub(vi, v[other]), sc));
+                        acc = add(acc, link_apply(jac[s], sub(vi, v[other]), sc, w));
                     };
                     let delta = lat.offset_delta[o];
                     if mask & (1 << o) != 0 {

@@ -11,7 +11,7 @@
 //! start:
 //!
 //! - A link's tension at the end, with its length rate `r` held over the step and the Voigt
-//!   extension on its exact update, is `T = c r + t_ext x_keep x` with
+//!   extension on its exact update, is `T = w (c r + t_ext x_keep x)` (`w` its cell weight) with
 //!   `c = t_rate + t_ext x_rate` ([`LinkCoeffs::implicit_damping_n_s_per_m`]): a damper
 //!   (bounded by `C2`, however stiff `K`) plus a constant. Its direction turns with the
 //!   ends' relative velocity; for a link in tension that adds the geometric stiffness
@@ -143,13 +143,14 @@ pub(crate) fn for_chunks<T: Send>(
     }
 }
 
-/// One link's term of the product `A v` at a node: the link damping `h c` along its
-/// direction and the geometric stiffness `h^2 T / len` across it, for the relative
-/// velocity `delta` (m/s) of the node to the link's other end; kg*m/s.
+/// One link's term of the product `A v` at a node: the link damping `h c w` along its
+/// direction and the geometric stiffness `h^2 T / len` across it (`T` already weighted),
+/// for the relative velocity `delta` (m/s) of the node to the link's other end, `w` the
+/// link's cell weight; kg*m/s.
 #[inline]
-pub(crate) fn link_apply(jac: [f64; 4], delta: Vec3, sc: SysCoeffs) -> Vec3 {
+pub(crate) fn link_apply(jac: [f64; 4], delta: Vec3, sc: SysCoeffs, w: f64) -> Vec3 {
     let d = [jac[0], jac[1], jac[2]];
-    let along = (sc.hc - sc.h2 * jac[3]) * dot(d, delta);
+    let along = (sc.hc * w - sc.h2 * jac[3]) * dot(d, delta);
     add(scale(d, along), scale(delta, sc.h2 * jac[3]))
 }
 

@@ -7,7 +7,8 @@ use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
 
 impl CpuStepper {
     /// `implicit_links.wgsl`: per link slot its direction, geometric stiffness and the
-    /// tension predicted for the step's end as a force on end `a`.
+    /// tension predicted for the step's end (times the link's cell weight) as a force on
+    /// end `a`.
     pub(crate) fn implicit_links(&self, im: &mut Implicit) {
         let lat = &self.model.lattice;
         let f = lat.slots_per_node();
@@ -17,7 +18,7 @@ impl CpuStepper {
         }
         let c = self.model.coeffs;
         let damping = c.implicit_damping_n_s_per_m();
-        let keep = c.t_ext * c.x_keep;
+        let keep = c.t_ext * (1.0 - c.x_loss);
         let h = self.model.h_s;
         let (disp, vel) = (&self.disp, &self.vel);
         let par = n * f >= PAR_MIN;
@@ -40,7 +41,8 @@ impl CpuStepper {
                 let dir = scale(d, 1.0 / len);
                 let w = sub(vel.get(b), vel.get(a));
                 let ldot = dot(w, dir);
-                let tension = damping * ldot + keep * self.ext[self.slot(a, o)];
+                let tension = (damping * ldot + keep * self.ext[self.slot(a, o)])
+                    * self.model.link_weight(a, o);
                 let kg = tension.max(0.0) / len;
                 let across = sub(w, scale(dir, ldot));
                 *j = [dir[0], dir[1], dir[2], kg];

@@ -5,6 +5,7 @@ use rayon::prelude::*;
 use super::implicit_common::plane_penalty_predicted;
 use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
+use crate::model::weights::share;
 use crate::stepper::Stepper;
 
 impl CpuStepper {
@@ -31,31 +32,49 @@ impl CpuStepper {
                 let mut fsum = [0.0; 3];
                 let mut blk = [0.0; 6];
                 let mut any = false;
-                let mut plane = |normal: Vec3, point: Vec3, next: Vec3, lambda: f64, mu: f64| {
-                    if let Some(fp) =
-                        plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)
-                    {
-                        fsum = add(fsum, fp);
-                        let w = h * (lambda * h + mu);
-                        let nn = [
-                            normal[0] * normal[0],
-                            normal[1] * normal[1],
-                            normal[2] * normal[2],
-                            normal[0] * normal[1],
-                            normal[0] * normal[2],
-                            normal[1] * normal[2],
-                        ];
-                        for (b, x) in blk.iter_mut().zip(nn) {
-                            *b += w * x;
+                let mask = lat.node_mask[i];
+                let mut plane =
+                    |normal: Vec3, point: Vec3, next: Vec3, bits: u32, lambda: f64, mu: f64| {
+                        let w = share(mask, bits);
+                        let (lambda, mu) = (lambda * w, mu * w);
+                        if let Some(fp) =
+                            plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)
+                        {
+                            fsum = add(fsum, fp);
+                            let w = h * (lambda * h + mu);
+                            let nn = [
+                                normal[0] * normal[0],
+                                normal[1] * normal[1],
+                                normal[2] * normal[2],
+                                normal[0] * normal[1],
+                                normal[0] * normal[2],
+                                normal[1] * normal[2],
+                            ];
+                            for (b, x) in blk.iter_mut().zip(nn) {
+                                *b += w * x;
+                            }
+                            any = true;
                         }
-                        any = true;
-                    }
-                };
+                    };
                 for (t, p) in m.plates.iter().enumerate() {
-                    plane(p.normal, self.tool_pos_m[t], next_plate[t], p.lambda, p.mu);
+                    plane(
+                        p.normal,
+                        self.tool_pos_m[t],
+                        next_plate[t],
+                        p.share_bits,
+                        p.lambda,
+                        p.mu,
+                    );
                 }
                 if let Some(fl) = &m.floor {
-                    plane(fl.normal, fl.point, fl.point, fl.lambda, fl.mu);
+                    plane(
+                        fl.normal,
+                        fl.point,
+                        fl.point,
+                        fl.share_bits,
+                        fl.lambda,
+                        fl.mu,
+                    );
                 }
                 if any {
                     im.blocks.push((s, blk));
@@ -72,11 +91,12 @@ impl CpuStepper {
             let mut diag = [mass[i]; 3];
             let mask = lat.node_mask[i];
             for o in 0..f {
+                let w = share(mask, m.offset_share_bits[o]);
                 let mut visit = |s: usize, sign: f64| {
                     acc = add(acc, scale(rhs_link[s], sign));
                     let j = jac[s];
                     for (a, d) in diag.iter_mut().enumerate() {
-                        *d += (sc.hc - sc.h2 * j[3]) * j[a] * j[a] + sc.h2 * j[3];
+                        *d += (sc.hc * w - sc.h2 * j[3]) * j[a] * j[a] + sc.h2 * j[3];
                     }
                 };
                 if mask & (1 << o) != 0 {

@@ -1,10 +1,13 @@
 //! CPU twin of `shaders/links.wgsl`: per link slot, the length rate, the exact update
-//! of the Voigt extension (equation 3) and the tension as the force on end `a`
-//! (`link_update` in `common.wgsl`, inlined in [`link_row`] so that it vectorises).
+//! of the Voigt extension (equation 3) and the tension, times the link's cell weight
+//! (`share` of end `a`'s boundary bits, see [`crate::model::weights`]), as the force on
+//! end `a` (`link_update` in `common.wgsl`, inlined in [`link_row`] so that it
+//! vectorises).
 
 use rayon::prelude::*;
 
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3};
+use crate::model::weights::share;
 use crate::model::{LinkCoeffs, Model};
 
 impl CpuStepper {
@@ -108,6 +111,8 @@ impl LinkCtx<'_> {
             c: self.model.coeffs,
             r: lat.offset_rest_vec_m[o],
             eps: 1e-12 * lat.offset_rest_len_m[o],
+            bits: self.model.offset_share_bits[o],
+            mask: &lat.node_mask[a0..a0 + len],
             ua: self.disp.run(a0, len),
             ub: self.disp.run(b0, len),
             va: self.vel.run(a0, len),
@@ -129,6 +134,10 @@ struct RowArgs<'a> {
     c: LinkCoeffs,
     r: Vec3,
     eps: f64,
+    /// The boundary bits that halve this offset's links.
+    bits: u32,
+    /// Node masks of the ends `a`.
+    mask: &'a [u32],
     ua: [&'a [f64]; 3],
     ub: [&'a [f64]; 3],
     va: [&'a [f64]; 3],
@@ -167,12 +176,15 @@ unsafe fn link_row_avx2<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
 
 /// Kernel 1 for a contiguous run: the link from `a` to `b`, its rest vector plus the
 /// displacement difference, the length rate along it, the tension (equation 2 with
-/// equation 3 eliminated) as a force on end `a`, and the exact Voigt update. A link
+/// equation 3 eliminated) times the link's cell weight as a force on end `a`, and the
+/// exact Voigt update (which the weight does not change: it scales `K`, `C1` and `C2`
+/// alike, so the rate `K / (C1 + C2)` stays). A link
 /// collapsed to (almost) zero length has no direction and carries no force.
 #[inline(always)]
 fn link_row<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
     let n = out.ext.len();
-    let (c, r, eps) = (a.c, a.r, a.eps);
+    let (c, r, eps, bits) = (a.c, a.r, a.eps, a.bits);
+    let mask = &a.mask[..n];
     let (uax, uay, uaz) = (&a.ua[0][..n], &a.ua[1][..n], &a.ua[2][..n]);
     let (ubx, uby, ubz) = (&a.ub[0][..n], &a.ub[1][..n], &a.ub[2][..n]);
     let (vax, vay, vaz) = (&a.va[0][..n], &a.va[1][..n], &a.va[2][..n]);
@@ -195,13 +207,13 @@ fn link_row<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
         // with the rate that actually happened (the velocities that moved the nodes to
         // their current positions), so that it tracks the geometry.
         let x = if ADVANCE {
-            let x = c.x_keep * ext[j] + c.x_rate * ldot;
+            let x = ext[j] - c.x_loss * ext[j] + c.x_rate * ldot;
             ext[j] = x;
             x
         } else {
             ext[j]
         };
-        let tension = c.t_rate * ldot + c.t_ext * x;
+        let tension = (c.t_rate * ldot + c.t_ext * x) * share(mask[j], bits);
         let t = tension * inv;
         fx[j] = t * dx;
         fy[j] = t * dy;

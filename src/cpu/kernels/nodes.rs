@@ -10,6 +10,7 @@ use super::common::plane_penalty;
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
 use crate::model::Model;
 use crate::model::lattice::SURFACE_BIT;
+use crate::model::weights::share;
 
 impl CpuStepper {
     /// Kernel 3 over every node, then the constrained nodes' kinematics for the new time.
@@ -73,27 +74,37 @@ pub(crate) struct NodeCtx<'a> {
 }
 
 impl NodeCtx<'_> {
-    /// Contact force on a surface node at `pos` (m) moving at `vel` (m/s), N.
-    pub(crate) fn contact_force(&self, pos: Vec3, vel: Vec3) -> Vec3 {
+    /// Contact force on a surface node with node mask `mask` at `pos` (m) moving at `vel`
+    /// (m/s), N: each plate's and the floor's penalty times the node's share of its face.
+    pub(crate) fn contact_force(&self, mask: u32, pos: Vec3, vel: Vec3) -> Vec3 {
         let mut f = [0.0; 3];
         for (t, p) in self.model.plates.iter().enumerate() {
+            let w = share(mask, p.share_bits);
             if let Some((fp, _)) = plane_penalty(
                 p.normal,
                 self.tool_pos[t],
                 self.tool_vel[t],
                 pos,
                 vel,
-                p.lambda,
-                p.mu,
+                p.lambda * w,
+                p.mu * w,
             ) {
                 f = add(f, fp);
             }
         }
-        if let Some(fl) = &self.model.floor
-            && let Some((fp, _)) =
-                plane_penalty(fl.normal, fl.point, [0.0; 3], pos, vel, fl.lambda, fl.mu)
-        {
-            f = add(f, fp);
+        if let Some(fl) = &self.model.floor {
+            let w = share(mask, fl.share_bits);
+            if let Some((fp, _)) = plane_penalty(
+                fl.normal,
+                fl.point,
+                [0.0; 3],
+                pos,
+                vel,
+                fl.lambda * w,
+                fl.mu * w,
+            ) {
+                f = add(f, fp);
+            }
         }
         f
     }
@@ -113,8 +124,9 @@ impl NodeCtx<'_> {
                 acc[2] + (self.force.z[fw] - self.force.z[bw]),
             ];
         }
-        if lat.node_mask[i] & SURFACE_BIT != 0 && self.model.has_contact() {
-            acc = add(acc, self.contact_force(add(lat.rest_m[i], disp), vel));
+        let mask = lat.node_mask[i];
+        if mask & SURFACE_BIT != 0 && self.model.has_contact() {
+            acc = add(acc, self.contact_force(mask, add(lat.rest_m[i], disp), vel));
         }
         if let Some(extra) = self.extra {
             acc = add(acc, extra.get(i));
@@ -171,8 +183,10 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
     if ctx.model.has_contact() {
         for j in 0..n {
             let i = i0 + j;
-            if lat.node_mask[i] & SURFACE_BIT != 0 {
+            let mask = lat.node_mask[i];
+            if mask & SURFACE_BIT != 0 {
                 let c = ctx.contact_force(
+                    mask,
                     add(lat.rest_m[i], [ux[j], uy[j], uz[j]]),
                     [vx[j], vy[j], vz[j]],
                 );

@@ -5,20 +5,23 @@
 
 use super::common::plane_penalty;
 use crate::cpu::{CpuStepper, Vec3, add};
+use crate::model::weights::share;
 
 impl CpuStepper {
-    /// Plate `t`'s penalty on a node at `pos` (m) moving at `v` (m/s): the force on the
-    /// node (N) and its depth (m), when it is past the plate.
-    pub(crate) fn plate_on(&self, t: usize, pos: Vec3, v: Vec3) -> Option<(Vec3, f64)> {
+    /// Plate `t`'s penalty on a node with mask `mask` at `pos` (m) moving at `v` (m/s),
+    /// scaled by the node's share of its face: the force on the node (N) and its depth
+    /// (m), when it is past the plate.
+    pub(crate) fn plate_on(&self, t: usize, mask: u32, pos: Vec3, v: Vec3) -> Option<(Vec3, f64)> {
         let p = &self.model.plates[t];
+        let w = share(mask, p.share_bits);
         plane_penalty(
             p.normal,
             self.tool_pos_m[t],
             self.tool_vel_m_s[t],
             pos,
             v,
-            p.lambda,
-            p.mu,
+            p.lambda * w,
+            p.mu * w,
         )
     }
 
@@ -33,7 +36,8 @@ impl CpuStepper {
             for &n in &lat.surface {
                 let i = n as usize;
                 let pos = add(lat.rest_m[i], self.disp.get(i));
-                if let Some((f, depth)) = self.plate_on(ti, pos, self.vel.get(i)) {
+                if let Some((f, depth)) = self.plate_on(ti, lat.node_mask[i], pos, self.vel.get(i))
+                {
                     total = add(total, f);
                     deepest = deepest.max(depth);
                 }
