@@ -148,6 +148,7 @@ pub fn refine(scene: &Scene, f: f64) -> Result<Scene> {
             young: Some(beta * k / h),
             eta1: Some(beta * c1 / h),
             eta2: Some(beta * c2 / h),
+            link_weights: m.link_weights,
             ..Default::default()
         };
     }
@@ -720,17 +721,28 @@ pub fn plot(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
         .y_desc("wall time per simulated second, s")
         .draw()
         .map_err(|e| err(e.to_string()))?;
-    let mut groups: Vec<String> = pts
+    // One colour per backend and integrator, and per weighting when the rows compare them.
+    let mut weightings: Vec<&str> = pts
         .iter()
-        .map(|(r, _, _)| format!("{} {}", r.backend, r.integrator))
+        .map(|(r, _, _)| r.link_weights.as_str())
         .collect();
+    weightings.sort();
+    weightings.dedup();
+    let key = |r: &SweepRow| {
+        if weightings.len() > 1 {
+            format!("{} {}, {} links", r.backend, r.integrator, r.link_weights)
+        } else {
+            format!("{} {}", r.backend, r.integrator)
+        }
+    };
+    let mut groups: Vec<String> = pts.iter().map(|(r, _, _)| key(r)).collect();
     groups.sort();
     groups.dedup();
     for (gi, g) in groups.iter().enumerate() {
         let colour = Palette99::pick(gi).to_rgba();
         let series: Vec<(f64, f64)> = pts
             .iter()
-            .filter(|(r, _, _)| &format!("{} {}", r.backend, r.integrator) == g)
+            .filter(|(r, _, _)| &key(r) == g)
             .map(|&(_, w, e)| (e, w))
             .collect();
         chart
@@ -765,4 +777,26 @@ pub fn plot(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
         .map_err(|e| err(e.to_string()))?;
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Refining keeps the weighting and, with cell weights, the plates' penalty per area
+    /// (a 2x refinement quarters the per-node value), with uniform weights their sum over
+    /// the surface nodes.
+    #[test]
+    fn refining_keeps_the_weighting_and_the_penalty_per_area() {
+        let mut base = Scene::default_scene();
+        let r = refine(&base, 2.0).unwrap();
+        assert_eq!(r.material.link_weights, LinkWeights::Cell);
+        assert!((r.tools[0].lambda / base.tools[0].lambda - 0.25).abs() < 1e-12);
+        base.material.link_weights = LinkWeights::Uniform;
+        let r = refine(&base, 2.0).unwrap();
+        assert_eq!(r.material.link_weights, LinkWeights::Uniform);
+        // The ratio of the surface node counts, 312 / 1242: a little over 1/4.
+        let ratio = r.tools[0].lambda / base.tools[0].lambda;
+        assert!(ratio > 0.25 && ratio < 0.3, "{ratio}");
+    }
 }

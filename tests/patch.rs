@@ -42,7 +42,7 @@ const MU_PER_AREA: f64 = 1e4;
 /// The plates' keyframes: a smooth ramp of the nominal strain (speed `1 - cos`, so the
 /// acceleration starts and ends at zero and excites no ringing), sampled every 1 ms (the
 /// keyframes are linear in between), then held.
-fn keyframes(left: bool, length: f64, strain: f64) -> String {
+fn keyframes(left: bool, length: f64, strain: f64, axis: usize) -> String {
     let travel = 0.5 * strain * length;
     let mut k = Vec::new();
     let steps = 200;
@@ -51,17 +51,30 @@ fn keyframes(left: bool, length: f64, strain: f64) -> String {
         let tau = std::f64::consts::TAU * t / LOAD_S;
         let d = travel * (t / LOAD_S - tau.sin() / std::f64::consts::TAU);
         let x = if left { d } else { length - d };
-        k.push(format!("[{t}, {x}, 0.025, 0.035]"));
+        k.push(format!("[{t}, {}]", point(x, axis)));
     }
     let x = if left { travel } else { length - travel };
-    k.push(format!("[{}, {x}, 0.025, 0.035]", LOAD_S + HOLD_S));
+    k.push(format!("[{}, {}]", LOAD_S + HOLD_S, point(x, axis)));
     k.join(", ")
+}
+
+/// A point on a plate across `axis` at coordinate `x` (m), as keyframe text.
+fn point(x: f64, axis: usize) -> String {
+    let p: [f64; 3] = std::array::from_fn(|a| if a == axis { x } else { 0.0 });
+    format!("{}, {}, {}", p[0], p[1], p[2])
 }
 
 /// A block of `divisions` cells of `cell` m compressed along x.
 fn patch_scene(divisions: [u64; 3], cell: [f64; 3], strain: f64) -> Scene {
+    patch_scene_along(divisions, cell, strain, 0)
+}
+
+/// A block of `divisions` cells of `cell` m compressed along `axis`.
+fn patch_scene_along(divisions: [u64; 3], cell: [f64; 3], strain: f64, axis: usize) -> Scene {
     let size: [f64; 3] = std::array::from_fn(|a| divisions[a] as f64 * cell[a]);
-    let face = cell[1] * cell[2];
+    let face = cell[(axis + 1) % 3] * cell[(axis + 2) % 3];
+    let normal = point(1.0, axis);
+    let back = point(-1.0, axis);
     let (lambda, mu) = (LAMBDA_PER_AREA * face, MU_PER_AREA * face);
     let text = format!(
         r#"
@@ -75,14 +88,14 @@ eta1 = {ETA1}
 eta2 = {ETA2}
 [[tool]]
 name = "left"
-shape = {{ kind = "plate", normal = [1.0, 0.0, 0.0] }}
+shape = {{ kind = "plate", normal = [{normal}] }}
 keyframes = [{}]
 penalty = "nodes"
 lambda = {lambda}
 mu = {mu}
 [[tool]]
 name = "right"
-shape = {{ kind = "plate", normal = [-1.0, 0.0, 0.0] }}
+shape = {{ kind = "plate", normal = [{back}] }}
 keyframes = [{}]
 penalty = "nodes"
 lambda = {lambda}
@@ -102,8 +115,8 @@ every = 1e-3
         divisions[1],
         divisions[2],
         DENSITY * size[0] * size[1] * size[2],
-        keyframes(true, size[0], strain),
-        keyframes(false, size[0], strain),
+        keyframes(true, size[axis], strain, axis),
+        keyframes(false, size[axis], strain, axis),
         LOAD_S + HOLD_S,
     );
     common::scene(&text)
@@ -152,6 +165,10 @@ impl PatchRun {
 }
 
 fn patch_run(scene: &Scene, st: &mut dyn rheotouch::Stepper) -> PatchRun {
+    patch_run_along(scene, st, 0)
+}
+
+fn patch_run_along(scene: &Scene, st: &mut dyn rheotouch::Stepper, axis: usize) -> PatchRun {
     let (samples, _) = rheotouch::run::record_samples(scene, st).unwrap_or_else(|e| panic!("{e}"));
     let model = st.model().clone();
     let size = model.lattice.rest_m.last().copied().unwrap();
@@ -160,10 +177,10 @@ fn patch_run(scene: &Scene, st: &mut dyn rheotouch::Stepper) -> PatchRun {
     let strain: Vec<(f64, f64)> = samples
         .iter()
         .map(|s| {
-            let l = model.plates[0].track.at(s.time_s)[0];
-            let r = model.plates[1].track.at(s.time_s)[0];
+            let l = model.plates[0].track.at(s.time_s)[axis];
+            let r = model.plates[1].track.at(s.time_s)[axis];
             let gap = (r + s.tool_penetration[1]) - (l - s.tool_penetration[0]);
-            (s.time_s, 1.0 - gap / size[0])
+            (s.time_s, 1.0 - gap / size[axis])
         })
         .collect();
     // The three-element law on the measured strain, exact for a strain linear between
@@ -173,7 +190,7 @@ fn patch_run(scene: &Scene, st: &mut dyn rheotouch::Stepper) -> PatchRun {
         c1: ETA1,
         c2: ETA2,
     };
-    let area = size[1] * size[2];
+    let area = size[(axis + 1) % 3] * size[(axis + 2) % 3];
     let mut x = 0.0;
     let mut expected = vec![0.0];
     for w in strain.windows(2) {
@@ -185,7 +202,7 @@ fn patch_run(scene: &Scene, st: &mut dyn rheotouch::Stepper) -> PatchRun {
         expected.push(area * (c.t_rate * rate + c.t_ext * x));
     }
     PatchRun {
-        force: samples.iter().map(|s| -s.tool_force_n[0][0]).collect(),
+        force: samples.iter().map(|s| -s.tool_force_n[0][axis]).collect(),
         expected,
     }
 }
@@ -251,4 +268,79 @@ fn a_one_percent_compression_is_the_same_at_every_resolution() {
         (ratio / (STRAIN / SMALL_STRAIN) - 1.0).abs() < 0.1,
         "the departure from the linear law does not scale with the strain: {ratio}"
     );
+}
+
+/// The uniaxial moduli (Pa) of the lattice's elastic tensor for cells `cell` (m) with every
+/// link of a full neighbourhood at the spring `k` (N/m): `C_ijkl = (1/V) sum k d_i d_j
+/// d_k d_l / L^2` over one node's 13 forward links, inverted in Voigt notation.
+fn lattice_moduli(cell: [f64; 3], k: f64) -> [f64; 3] {
+    let offsets = rheotouch::model::lattice::forward_offsets(rheotouch::model::Neighbourhood::Full);
+    let pairs = [(0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)];
+    let volume = cell[0] * cell[1] * cell[2];
+    let mut c = [[0.0f64; 6]; 6];
+    for o in offsets {
+        let d: [f64; 3] = std::array::from_fn(|a| o[a] as f64 * cell[a]);
+        let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        for (p, &(i, j)) in pairs.iter().enumerate() {
+            for (q, &(m, n)) in pairs.iter().enumerate() {
+                c[p][q] += k * d[i] * d[j] * d[m] * d[n] / l2 / volume;
+            }
+        }
+    }
+    // The normal block (a central-force lattice's shear block is decoupled from it here:
+    // every mixed term vanishes by the offsets' symmetry).
+    let m = [
+        [c[0][0], c[0][1], c[0][2]],
+        [c[1][0], c[1][1], c[1][2]],
+        [c[2][0], c[2][1], c[2][2]],
+    ];
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    // E_a = 1 / S_aa, S = m^-1: S_aa = cofactor_aa / det.
+    let cof = |a: usize| {
+        let (b, c2) = ((a + 1) % 3, (a + 2) % 3);
+        m[b][b] * m[c2][c2] - m[b][c2] * m[c2][b]
+    };
+    std::array::from_fn(|a| det / cof(a))
+}
+
+/// Non-cubic cells: `beta` is derived for cubes, so the three axial moduli are not `young`.
+/// Measured by compressing a block along each axis (CPU, small strain) and checked against
+/// the lattice's own elastic tensor within 1e-3: the departure from `young` is the
+/// lattice's, not the integration's. The numbers are in docs/model.md.
+#[test]
+fn non_cubic_cells_measure_beta() {
+    let cell: [f64; 3] = [0.01, 0.005, 0.007];
+    let h = (cell[0] * cell[1] * cell[2]).powf(1.0 / 3.0);
+    let k =
+        YOUNG * h / rheotouch::model::neighbourhood_factor(rheotouch::model::Neighbourhood::Full);
+    let predicted = lattice_moduli(cell, k);
+    // A cube's moduli are young exactly (the tensor check of beta itself).
+    let cube = lattice_moduli([H; 3], YOUNG * H / 2.7);
+    for e in cube {
+        assert!((e / YOUNG - 1.0).abs() < 1e-12, "cubic modulus {e}");
+    }
+    for (axis, &expected_modulus) in predicted.iter().enumerate() {
+        let scene = patch_scene_along([2, 2, 2], cell, SMALL_STRAIN, axis);
+        let run = patch_run_along(&scene, &mut common::stepper(&scene), axis);
+        // The run's modulus: its force over the linear law's with young, at the peak.
+        let (i, _) = run
+            .expected
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |b, (i, &e)| if e > b.1 { (i, e) } else { b });
+        let measured = YOUNG * run.force[i] / run.expected[i];
+        eprintln!(
+            "cells {cell:?} m, along axis {axis}: modulus {measured:.1} Pa = {:.4} young \
+             (lattice tensor {:.4})",
+            measured / YOUNG,
+            expected_modulus / YOUNG
+        );
+        assert!(
+            (measured / expected_modulus - 1.0).abs() < 1e-3,
+            "axis {axis}: {measured} Pa against the tensor's {} Pa",
+            expected_modulus
+        );
+    }
 }
