@@ -9,23 +9,34 @@ const K: f64 = 40.0;
 const C1: f64 = 2.0;
 const C2: f64 = 30.0;
 
-/// One link along x, node 0 fixed, node 1 driven: ramp at `V` m/s for 1 s, then held.
-/// Equation (3) with `dl/dt = V` from `x(0) = 0`:
-/// `x(t) = (C2 V / K) (1 - exp(-a t))`, `a = K / (C1 + C2)`; while held
-/// `x(t) = x(1) exp(-a (t - 1))`. The tension is `T = (C1 C2 dl/dt + C2 K x) / (C1 + C2)`.
-#[test]
-fn ramp_hold_matches_closed_form_to_1e9() {
-    const V: f64 = 0.02;
-    let s = scene(&format!(
+/// A link's K (N/m), C1 and C2 (N*s/m).
+struct LinkLaw {
+    k: f64,
+    c1: f64,
+    c2: f64,
+}
+
+/// One 10 cm link along x of 2 g, node 0 fixed, node 1 moved `travel_m` (m) over `ramp_s`
+/// (s) and then held; step `dt_s`, run `end_s`, sampled every `every_s` (s).
+fn single_link(
+    law: LinkLaw,
+    ramp_s: f64,
+    travel_m: f64,
+    dt_s: f64,
+    end_s: f64,
+    every_s: f64,
+) -> rheotouch::Scene {
+    let LinkLaw { k, c1, c2 } = law;
+    scene(&format!(
         r#"
         [object]
         size = [0.1, 0.0, 0.0]
         divisions = [1, 0, 0]
         mass = 0.002
         [material]
-        k = {K}
-        c1 = {C1}
-        c2 = {C2}
+        k = {k}
+        c1 = {c1}
+        c2 = {c2}
         [[constraint]]
         name = "anchor"
         nodes = [0]
@@ -34,14 +45,35 @@ fn ramp_hold_matches_closed_form_to_1e9() {
         name = "grip"
         nodes = [1]
         kind = "moving"
-        keyframes = [[0.0, 0.0, 0.0, 0.0], [1.0, {V}, 0.0, 0.0]]
+        keyframes = [[0.0, 0.0, 0.0, 0.0], [{ramp_s}, {travel_m}, 0.0, 0.0]]
         [simulation]
-        dt = 1e-3
-        duration = 3.0
+        dt = {dt_s:e}
+        duration = {end_s}
         [output]
-        every = 1e-2
+        every = {every_s}
         "#
-    ));
+    ))
+}
+
+/// One link along x, node 0 fixed, node 1 driven: ramp at `V` m/s for 1 s, then held.
+/// Equation (3) with `dl/dt = V` from `x(0) = 0`:
+/// `x(t) = (C2 V / K) (1 - exp(-a t))`, `a = K / (C1 + C2)`; while held
+/// `x(t) = x(1) exp(-a (t - 1))`. The tension is `T = (C1 C2 dl/dt + C2 K x) / (C1 + C2)`.
+#[test]
+fn ramp_hold_matches_closed_form_to_1e9() {
+    const V: f64 = 0.02;
+    let s = single_link(
+        LinkLaw {
+            k: K,
+            c1: C1,
+            c2: C2,
+        },
+        1.0,
+        V,
+        1e-3,
+        3.0,
+        1e-2,
+    );
     let mut st = stepper(&s);
     let a = K / (C1 + C2);
     let x1 = C2 * V / K * (1.0 - (-a).exp());
@@ -196,33 +228,7 @@ fn gpu_voigt_decay_holds_its_digits_at_small_steps() {
     // (step s, relaxation rate a 1/s, ramp s, end s): about 30 000 and 150 000 steps.
     for (dt, a, ramp, end) in [(1e-5, 6.5, 0.05, 0.3), (1e-6, 7.0, 0.02, 0.15)] {
         let c2 = K / a - C1;
-        let s = scene(&format!(
-            r#"
-            [object]
-            size = [0.1, 0.0, 0.0]
-            divisions = [1, 0, 0]
-            mass = 0.002
-            [material]
-            k = {K}
-            c1 = {C1}
-            c2 = {c2}
-            [[constraint]]
-            name = "anchor"
-            nodes = [0]
-            kind = "fixed"
-            [[constraint]]
-            name = "grip"
-            nodes = [1]
-            kind = "moving"
-            keyframes = [[0.0, 0.0, 0.0, 0.0], [{ramp}, {}, 0.0, 0.0]]
-            [simulation]
-            dt = {dt:e}
-            duration = {end}
-            [output]
-            every = 1e-3
-            "#,
-            V * ramp
-        ));
+        let s = single_link(LinkLaw { k: K, c1: C1, c2 }, ramp, V * ramp, dt, end, 1e-3);
         let model = rheotouch::Model::from_scene(&s).unwrap();
         let mut st = rheotouch::gpu::GpuStepper::new(ctx.clone(), model).unwrap();
         let (samples, _) = rheotouch::run::record_samples(&s, &mut st).unwrap();
