@@ -47,35 +47,30 @@ pub struct SweepArgs {
 }
 
 pub fn sweep(args: SweepArgs) -> Result<()> {
+    use rheotouch::model::LinkWeights;
     use rheotouch::scene::IntegratorKind;
     use rheotouch::sweep::{SweepBackend, SweepGrid, markdown, plot, write_csv};
-    let integrators = args
-        .integrator
-        .iter()
-        .map(|i| match i.as_str() {
-            "symplectic" => Ok(IntegratorKind::Symplectic),
-            "implicit" => Ok(IntegratorKind::Implicit),
-            other => anyhow::bail!("--integrator {other:?}: expected symplectic or implicit"),
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let backends = args
-        .backend
-        .iter()
-        .map(|b| match b.as_str() {
-            "cpu" => Ok(SweepBackend::Cpu),
-            "gpu" => Ok(SweepBackend::Gpu),
-            other => anyhow::bail!("--backend {other:?}: expected cpu or gpu"),
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let weights = args
-        .weights
-        .iter()
-        .map(|w| match w.as_str() {
-            "cell" => Ok(rheotouch::model::LinkWeights::Cell),
-            "uniform" => Ok(rheotouch::model::LinkWeights::Uniform),
-            other => anyhow::bail!("--weights {other:?}: expected cell or uniform"),
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let integrators = parse_words(
+        "--integrator",
+        &args.integrator,
+        &[
+            ("symplectic", IntegratorKind::Symplectic),
+            ("implicit", IntegratorKind::Implicit),
+        ],
+    )?;
+    let backends = parse_words(
+        "--backend",
+        &args.backend,
+        &[("cpu", SweepBackend::Cpu), ("gpu", SweepBackend::Gpu)],
+    )?;
+    let weights = parse_words(
+        "--weights",
+        &args.weights,
+        &[
+            ("cell", LinkWeights::Cell),
+            ("uniform", LinkWeights::Uniform),
+        ],
+    )?;
     if !(args.max_error > 0.0 && args.max_error.is_finite()) {
         anyhow::bail!("--max-error must be a positive fraction (0.05 = 5 %)");
     }
@@ -135,4 +130,22 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         rows.len()
     );
     Ok(())
+}
+
+/// Each of `given` as the value `words` names for it, or an error naming `flag` and the
+/// words it takes.
+fn parse_words<T: Copy>(flag: &str, given: &[String], words: &[(&str, T)]) -> Result<Vec<T>> {
+    given
+        .iter()
+        .map(|g| {
+            words
+                .iter()
+                .find(|(w, _)| w == g)
+                .map(|&(_, v)| v)
+                .ok_or_else(|| {
+                    let names: Vec<&str> = words.iter().map(|(w, _)| *w).collect();
+                    anyhow::anyhow!("{flag} {g:?}: expected {}", names.join(" or "))
+                })
+        })
+        .collect()
 }
