@@ -1,7 +1,7 @@
 // Contact of the distance and volume tools: bindings, the deformed lattice's geometry and
 // the per-node spreading. Appended to common.wgsl for every lattice kernel. Each function
-// is the f32 twin of the one of the same name in src/contact/geom.rs (or distance.rs,
-// volume.rs), with the same iteration counts and tolerances.
+// is the f32 twin of the one of the same name in src/cpu/kernels/contact_common.rs (or
+// contact_force.rs, voxel_overlap.rs), with the same iteration counts and tolerances.
 //
 // Cell c (each coordinate < cells) has corner k = dx + 2 dy + 4 dz at grid point
 // c + (dx, dy, dz); local coordinates xi in [0, 1]^3. A surface face (side s, i, j): side
@@ -141,7 +141,7 @@ struct Located {
     surface: bool,
 }
 
-// The deformed cell holding p: a walk from its rest cell (locate in src/contact/geom.rs).
+// The deformed cell holding p: a walk from its rest cell (locate in src/cpu/kernels/contact_common.rs).
 fn locate(p: vec3<f32>) -> Located {
     let n = cells();
     let rest = p / params.spacing_h.xyz;
@@ -179,22 +179,46 @@ fn locate(p: vec3<f32>) -> Located {
     return Located(c, xi, false, false);
 }
 
-// Share of a voxel of edge `voxel` (m) at a located point inside the object (occupancy in
-// src/contact/geom.rs): 1 inside, 0.5 + d / voxel within half a voxel of the surface.
+// Tangent dX/dxi_axis of cell c at local coordinates xi (m), from the corners relative to
+// corner 0 (CellMap::tangent in src/cpu/kernels/contact_common.rs).
+fn tangent(c: vec3<u32>, xi: vec3<f32>, axis: u32) -> vec3<f32> {
+    let x0 = node_pos(corner_of(c, 0u));
+    var t = vec3<f32>(0.0);
+    for (var k = 1u; k < 8u; k++) {
+        let b = vec3<f32>(f32(k & 1u), f32((k >> 1u) & 1u), f32((k >> 2u) & 1u));
+        var g = mix(vec3<f32>(1.0) - xi, xi, b);
+        g[axis] = 2.0 * b[axis] - 1.0;
+        t += (g.x * g.y * g.z) * (node_pos(corner_of(c, k)) - x0);
+    }
+    return t;
+}
+
+// Share of a voxel of edge `voxel` (m) at a located point (occupancy in
+// src/cpu/kernels/contact_common.rs): 1 inside, 0.5 + d / voxel within half a voxel of the
+// surface, d the local coordinate across the face times the deformed cell's tangent length.
 fn occupancy(at: Located, voxel: f32) -> f32 {
     if (!at.surface) {
         return 0.0;
     }
     let n = cells();
+    let half = 0.5 * voxel;
     var d = 3.0e38;
     for (var a = 0u; a < 3u; a++) {
-        let h = params.spacing_h[a];
-        if (at.cell[a] == 0u) {
-            d = min(d, at.xi[a] * h);
+        let low = at.cell[a] == 0u;
+        let high = at.cell[a] + 1u == n[a];
+        if (!(low || high)) {
+            continue;
         }
-        if (at.cell[a] + 1u == n[a]) {
-            d = min(d, (1.0 - at.xi[a]) * h);
+        var s = select(1.0 - at.xi[a], at.xi[a], low);
+        if (low && high) {
+            s = min(s, 1.0 - at.xi[a]);
         }
+        let t = tangent(at.cell, at.xi, a);
+        let t2 = dot(t, t);
+        if (s > 0.0 && s * s * t2 >= half * half) {
+            continue;
+        }
+        d = min(d, s * sqrt(t2));
     }
     return clamp(0.5 + d / voxel, 0.0, 1.0);
 }

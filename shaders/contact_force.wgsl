@@ -1,7 +1,7 @@
 // Kernel (distance and volume tools): one thread per contact tool. A volume tool turns its
 // voxel sums into the overlap volume, centroid, force direction and force (finalize in
-// src/contact/volume.rs) and clears the sums; a distance tool runs its proxy (update in
-// src/contact/distance.rs). Results go to `cout` for the node and sample kernels.
+// src/cpu/kernels/contact_force.rs) and clears the sums; a distance tool runs its proxy (distance_update in
+// src/cpu/kernels/contact_force.rs). Results go to `cout` for the node and sample kernels.
 
 fn store_none(j: u32) {
     let o = COUT_STRIDE * j;

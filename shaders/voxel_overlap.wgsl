@@ -3,7 +3,7 @@
 // voxel with a positive occupancy adds it to its tool's count, boundary-normal and index
 // sums, and gives its trilinear weights times it (fixed point, summing exactly to its
 // occupancy times WEIGHT_ONE) to the eight corners of its cell. Integer atomics only, so the sums do not depend on the thread order.
-// Mirrors voxel_pass in src/contact/volume.rs.
+// Mirrors voxel_overlap in src/cpu/kernels/voxel_overlap.rs.
 
 // Adds x to the 64-bit sum (lo at `at`, hi at `at + 1`): exact, carries counted once.
 fn add_u64(at: u32, x: u32) {

@@ -148,7 +148,7 @@ pub fn local_centre(dims: [u32; 3], voxel_m: f64, idx: [i64; 3]) -> DVec3 {
 }
 
 /// One voxel inside a tool.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct ToolVoxel {
     /// Index in the tool's voxel grid.
     pub idx: [u32; 3],

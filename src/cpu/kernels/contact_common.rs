@@ -19,7 +19,8 @@ use crate::model::Grid;
 
 /// Newton iterations of the inverse trilinear map.
 pub const NEWTON_ITERS: u32 = 8;
-/// Newton stops when a step moves the local coordinates less than this.
+/// Newton stops when the residual is within this times the cell's diagonal (so the local
+/// coordinates are right to about this).
 pub const NEWTON_TOL: f64 = 1e-10;
 /// Cells a [`locate`] walk visits at most.
 pub const WALK_MAX: u32 = 16;
@@ -45,63 +46,102 @@ pub fn trilinear_weights(xi: DVec3) -> [f64; 8] {
     })
 }
 
-/// `X(xi)` and its Jacobian (columns `dX/dxi_a`) for corners `x`.
-fn trilinear_map(x: &[DVec3; 8], xi: DVec3) -> (DVec3, DMat3) {
-    let w = trilinear_weights(xi);
-    let p = w.iter().zip(x).map(|(w, x)| *w * *x).sum();
-    let (u, v, t) = (xi.x, xi.y, xi.z);
-    let (iu, iv, it) = (1.0 - u, 1.0 - v, 1.0 - t);
-    let du = iv * it * (x[1] - x[0])
-        + v * it * (x[3] - x[2])
-        + iv * t * (x[5] - x[4])
-        + v * t * (x[7] - x[6]);
-    let dv = iu * it * (x[2] - x[0])
-        + u * it * (x[3] - x[1])
-        + iu * t * (x[6] - x[4])
-        + u * t * (x[7] - x[5]);
-    let dt = iu * iv * (x[4] - x[0])
-        + u * iv * (x[5] - x[1])
-        + iu * v * (x[6] - x[2])
-        + u * v * (x[7] - x[3]);
-    (p, DMat3::from_cols(du, dv, dt))
+/// The trilinear map of one cell as a polynomial, `X(xi) = a0 + a1 u + a2 v + a3 w + a4 u v
+/// + a5 u w + a6 v w + a7 u v w` (`xi = (u, v, w)`), for its corners `x`: one evaluation of
+/// the map or of its Jacobian is a few multiply-adds (the inner loop of [`inverse_trilinear`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellMap {
+    a: [DVec3; 8],
+    /// Newton's residual tolerance, m: [`NEWTON_TOL`] times the cell's diagonal.
+    tol_m: f64,
+    /// `1e-9 |x7 - x0|^3`, m^3: a Jacobian determinant at or below it is singular.
+    singular_m3: f64,
+}
+
+impl CellMap {
+    /// The map of the cell with corners `x` (order `k = dx + 2 dy + 4 dz`).
+    pub fn new(x: [DVec3; 8]) -> CellMap {
+        let a = [
+            x[0],
+            x[1] - x[0],
+            x[2] - x[0],
+            x[4] - x[0],
+            x[3] - x[2] - x[1] + x[0],
+            x[5] - x[4] - x[1] + x[0],
+            x[6] - x[4] - x[2] + x[0],
+            x[7] - x[6] - x[5] + x[4] - x[3] + x[2] + x[1] - x[0],
+        ];
+        let d2 = (x[7] - x[0]).length_squared().max(1e-300);
+        CellMap {
+            a,
+            tol_m: NEWTON_TOL * d2.sqrt(),
+            singular_m3: 1e-9 * d2 * d2.sqrt(),
+        }
+    }
+
+    /// `X(xi)`, m.
+    #[inline]
+    pub fn eval(&self, xi: DVec3) -> DVec3 {
+        let a = &self.a;
+        let (u, v, w) = (xi.x, xi.y, xi.z);
+        a[0] + u * (a[1] + v * (a[4] + w * a[7]) + w * a[5]) + v * (a[2] + w * a[6]) + w * a[3]
+    }
+
+    /// The tangent `dX/dxi_axis` (column `axis` of the Jacobian), m: its length is how far
+    /// a unit of local coordinate `axis` reaches at `xi`, the measure of the distance to a
+    /// boundary face that [`occupancy`] uses. Along a face shared with a neighbour the
+    /// tangents within the face are the neighbour's too, so that distance is continuous
+    /// from cell to cell.
+    #[inline]
+    pub fn tangent(&self, xi: DVec3, axis: usize) -> DVec3 {
+        let a = &self.a;
+        let (u, v, w) = (xi.x, xi.y, xi.z);
+        match axis {
+            0 => a[1] + v * (a[4] + w * a[7]) + w * a[5],
+            1 => a[2] + u * (a[4] + w * a[7]) + w * a[6],
+            _ => a[3] + u * (a[5] + v * a[7]) + v * a[6],
+        }
+    }
+
+    /// The Jacobian `dX/dxi` (columns along `u`, `v`, `w`), m.
+    #[inline]
+    pub fn jacobian(&self, xi: DVec3) -> DMat3 {
+        let a = &self.a;
+        let (u, v, w) = (xi.x, xi.y, xi.z);
+        DMat3::from_cols(
+            a[1] + v * (a[4] + w * a[7]) + w * a[5],
+            a[2] + u * (a[4] + w * a[7]) + w * a[6],
+            a[3] + u * (a[5] + v * a[7]) + v * a[6],
+        )
+    }
 }
 
 /// Local coordinates of `p` in the cell with corners `x` (Newton from `start`, each
 /// coordinate kept in `[-1, 2]` so that a far point points the walk the right way), or
 /// `None` when the map is singular there (a collapsed or folded cell).
 pub fn inverse_trilinear(x: &[DVec3; 8], p: DVec3, start: DVec3) -> Option<DVec3> {
-    let scale = (x[7] - x[0]).length_squared().max(1e-300);
-    let mut xi = start.clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
-    for _ in 0..NEWTON_ITERS {
-        let (q, j) = trilinear_map(x, xi);
-        let det = j.determinant();
-        if det.abs() <= 1e-9 * scale * scale.sqrt() || !det.is_finite() {
-            return None;
-        }
-        let step = j.inverse() * (p - q);
-        xi = (xi + step).clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
-        if step.abs().max_element() < NEWTON_TOL {
-            break;
-        }
-    }
-    Some(xi)
+    newton_inverse(&CellMap::new(*x), p, start)
 }
 
-/// [`inverse_trilinear`] by the chord method: Newton's iteration with the Jacobian kept at
-/// the cell centre's (`jinv`, its inverse), cheap for the many points of one cell; `None`
-/// when it has not converged in `NEWTON_ITERS` steps (the caller then runs Newton).
-fn chord_inverse(x: &[DVec3; 8], jinv: DMat3, p: DVec3, start: DVec3) -> Option<DVec3> {
+/// [`inverse_trilinear`] on a prepared map: Newton's method, stopping as soon as the
+/// residual `|p - X(xi)|` is within the map's tolerance (a start that is already right,
+/// as in an undeformed cell or from a neighbouring point's answer, costs one evaluation).
+#[inline]
+fn newton_inverse(m: &CellMap, p: DVec3, start: DVec3) -> Option<DVec3> {
     let mut xi = start.clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
     for _ in 0..NEWTON_ITERS {
-        let w = trilinear_weights(xi);
-        let q: DVec3 = w.iter().zip(x).map(|(w, x)| *w * *x).sum();
-        let step = jinv * (p - q);
-        xi = (xi + step).clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
-        if step.abs().max_element() < NEWTON_TOL {
-            return Some(xi);
+        let r = p - m.eval(xi);
+        if r.abs().max_element() <= m.tol_m {
+            break;
         }
+        let j = m.jacobian(xi);
+        let det = j.determinant();
+        if det.abs() <= m.singular_m3 || !det.is_finite() {
+            return None;
+        }
+        xi = (xi + j.inverse() * r).clamp(DVec3::splat(-1.0), DVec3::splat(2.0));
     }
-    None
+    Some(xi)
 }
 
 /// Where a point is in the deformed lattice.
@@ -121,23 +161,41 @@ pub struct Located {
 /// The share of a voxel of edge `voxel_m` (m) centred at a located point that lies inside
 /// the object: 1 deep inside; within half a voxel of the object's surface (a boundary face
 /// of the lattice, on either side), `0.5 + d / voxel` with `d` the signed distance to the
-/// nearest such face (positive inside), measured along the cell's local coordinates times
-/// the rest spacing; 0 further out. Summed over voxels this makes the overlap volume a
-/// continuous function of the tool's position (exact, piecewise linear, across a flat
-/// face), where counting centres alone jumps by a whole layer of voxels at once.
-pub fn occupancy(grid: &Grid, at: &Located, voxel_m: f64) -> f64 {
+/// nearest such face (positive inside); 0 further out. `d` is measured in the *deformed*
+/// cell `map`: the local coordinate across the face times the length of the cell's tangent
+/// along it ([`CellMap::tangent`]), exact for a cell compressed or stretched
+/// along the face normal. Summed over voxels this makes the overlap volume a continuous,
+/// strictly increasing function of the tool's depth (exact, piecewise linear, across a
+/// flat face), where counting centres alone jumps by a whole layer of voxels at once (and
+/// the rest spacing as the measure stalls for `1 - 1/s` of a voxel in a cell compressed by
+/// `s`).
+#[inline]
+pub fn occupancy(grid: &Grid, at: &Located, map: &CellMap, voxel_m: f64) -> f64 {
     if !at.surface {
         return 0.0;
     }
+    let half = 0.5 * voxel_m;
     let mut d = f64::INFINITY;
     for a in 0..3 {
-        let h = grid.spacing_m[a];
-        if at.cell[a] == 0 {
-            d = d.min(at.xi[a] * h);
+        // The local coordinate across each boundary face of the cell, to its face.
+        let low = at.cell[a] == 0;
+        let high = at.cell[a] + 1 == grid.cells[a];
+        if !(low || high) {
+            continue;
         }
-        if at.cell[a] + 1 == grid.cells[a] {
-            d = d.min((1.0 - at.xi[a]) * h);
+        let s = if low { at.xi[a] } else { 1.0 - at.xi[a] };
+        let s = if low && high {
+            s.min(1.0 - at.xi[a])
+        } else {
+            s
+        };
+        // Only a face within half a voxel matters: the tangent's length (a square root)
+        // only then.
+        let t2 = map.tangent(at.xi, a).length_squared();
+        if s > 0.0 && s * s * t2 >= half * half {
+            continue;
         }
+        d = d.min(s * t2.sqrt());
     }
     (0.5 + d / voxel_m).clamp(0.0, 1.0)
 }
@@ -150,42 +208,70 @@ pub fn locate(grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
     Locator::default().locate(grid, field, p)
 }
 
-/// [`locate`] with the last cell's corners kept: neighbouring points (a tool's voxels, in
-/// order) mostly fall in the same cell, and the result is the same.
+/// [`locate`] for a sequence of nearby points (a tool's voxels, in order): the last
+/// cell's map is kept, and a walk starts in the cell the previous point ended in with
+/// Newton started from the previous point's local coordinates moved by the step between
+/// the points (through the inverse Jacobian at the cell's centre). On a deformed lattice
+/// that start is right to second order, where the rest start is off by the displacement;
+/// the answer is the same to Newton's tolerance.
 #[derive(Debug, Clone, Default)]
 pub struct Locator {
-    /// The cell, its corners and the inverse Jacobian at its centre (`None` when singular).
-    cached: Option<([u32; 3], [DVec3; 8], Option<DMat3>)>,
+    /// The cell, its map and the inverse Jacobian at its centre (`None` when singular).
+    cached: Option<([u32; 3], CellMap, Option<DMat3>)>,
+    /// The previous point (m), its cell and local coordinates, when it ended at a cell
+    /// next to the boundary or inside (`surface`).
+    prev: Option<(DVec3, [u32; 3], DVec3)>,
 }
 
 impl Locator {
+    /// The map of the last cell visited (the cell of the last answer).
+    pub fn cell_map(&self) -> Option<&CellMap> {
+        self.cached.as_ref().map(|(_, m, _)| m)
+    }
+
+    fn map_of(
+        &mut self,
+        grid: &Grid,
+        field: &impl NodeField,
+        c: [u32; 3],
+    ) -> &([u32; 3], CellMap, Option<DMat3>) {
+        if !matches!(&self.cached, Some((cell, _, _)) if *cell == c) {
+            let m = CellMap::new(grid.cell_corners(c).map(|n| field.pos(n)));
+            let j = m.jacobian(DVec3::splat(0.5));
+            let det = j.determinant();
+            let jinv = (det.is_finite() && det.abs() > m.singular_m3).then(|| j.inverse());
+            self.cached = Some((c, m, jinv));
+        }
+        self.cached.as_ref().expect("cached just above")
+    }
+
     /// See [`locate`].
     pub fn locate(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
+        let at = self.walk(grid, field, p);
+        self.prev = at.surface.then_some((p, at.cell, at.xi));
+        at
+    }
+
+    fn walk(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
         let rest = p * grid.inv_spacing;
-        // Truncation is the floor for the coordinates that survive the clamp.
-        let mut c: [u32; 3] =
-            std::array::from_fn(|a| (rest[a] as i64).clamp(0, grid.cells[a] as i64 - 1) as u32);
+        let h_cell = grid.spacing_m.max_element();
+        let (mut c, mut guess) = match self.prev {
+            Some((q, cell, xi)) if (p - q).abs().max_element() < h_cell => (cell, Some((q, xi))),
+            // Truncation is the floor for the coordinates that survive the clamp.
+            _ => (
+                std::array::from_fn(|a| (rest[a] as i64).clamp(0, grid.cells[a] as i64 - 1) as u32),
+                None,
+            ),
+        };
         let mut xi = DVec3::splat(0.5);
         for _ in 0..WALK_MAX {
-            let (corners, jinv) = match self.cached {
-                Some((cell, x, j)) if cell == c => (x, j),
-                _ => {
-                    let x = grid.cell_corners(c).map(|n| field.pos(n));
-                    let (_, j) = trilinear_map(&x, DVec3::splat(0.5));
-                    let det = j.determinant();
-                    let scale = (x[7] - x[0]).length_squared();
-                    let jinv = (det.is_finite() && det.abs() > 1e-9 * scale * scale.sqrt())
-                        .then(|| j.inverse());
-                    self.cached = Some((c, x, jinv));
-                    (x, jinv)
-                }
+            let (_, m, jinv) = self.map_of(grid, field, c);
+            let start = match (guess.take(), jinv) {
+                (Some((q, xi_q)), Some(ji)) => xi_q + *ji * (p - q),
+                // Newton starts where the point would be in the cell at rest.
+                _ => rest - DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64),
             };
-            // Newton starts where the point would be in the cell at rest.
-            let start = rest - DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64);
-            let local = jinv
-                .and_then(|ji| chord_inverse(&corners, ji, p, start))
-                .or_else(|| inverse_trilinear(&corners, p, start));
-            let Some(local) = local else {
+            let Some(local) = newton_inverse(m, p, start) else {
                 return Located {
                     cell: c,
                     xi,
@@ -411,7 +497,7 @@ mod tests {
             g + DVec3::new(0.1 * g.y * g.z, -0.05 * g.x, 0.2 * g.x * g.y)
         });
         let xi = DVec3::new(0.3, 0.8, 0.55);
-        let (p, _) = trilinear_map(&x, xi);
+        let p = CellMap::new(x).eval(xi);
         let back = inverse_trilinear(&x, p, DVec3::splat(0.5)).unwrap();
         assert!((back - xi).length() < 1e-12, "{back}");
         let w = trilinear_weights(xi);

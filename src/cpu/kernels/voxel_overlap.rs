@@ -76,21 +76,41 @@ pub fn voxel_overlap(
     let margin = reach_m + 0.5 * voxels.voxel_m;
     let lo = DVec3::splat(-margin);
     let hi = grid.size_m + DVec3::splat(margin);
+    // Voxel centres in the world: the centre of voxel (0, 0, 0) plus its grid index along
+    // the tool's rotated axes, one voxel long each.
+    let origin = pose.position_m + pose.rotation * voxels.centre(&ToolVoxel::default());
+    let step = [DVec3::X, DVec3::Y, DVec3::Z].map(|e| pose.rotation * (voxels.voxel_m * e));
     // Fixed chunks, merged in order: the weights add up in voxel order whatever the
     // thread count.
     let chunk = |vs: &[ToolVoxel]| -> (VolumeSums, Vec<(u32, f64)>) {
         let mut sums = VolumeSums::default();
-        let mut spread = Vec::with_capacity(8 * vs.len());
+        let mut spread = Vec::new();
         let mut loc = geom::Locator::default();
+        // The trilinear weights of consecutive voxels in one cell, summed (flushed to
+        // `spread` when the cell changes).
+        let mut run: Option<([u32; 3], [f64; 8])> = None;
+        let flush = |run: &mut Option<([u32; 3], [f64; 8])>, spread: &mut Vec<(u32, f64)>| {
+            if let Some((cell, w)) = run.take() {
+                for (k, n) in grid.cell_corners(cell).into_iter().enumerate() {
+                    if w[k] != 0.0 {
+                        spread.push((n as u32, w[k]));
+                    }
+                }
+            }
+        };
         for vox in vs {
-            let p = pose.position_m + pose.rotation * voxels.centre(vox);
+            let i = vox.idx.map(|c| c as f64);
+            let p = origin + i[0] * step[0] + i[1] * step[1] + i[2] * step[2];
             // No deformed cell reaches outside the rest box grown by the largest
-            // displacement.
-            if !(p.cmpge(lo).all() && p.cmple(hi).all()) {
+            // displacement (a centre on that box's boundary has no occupancy).
+            if !(p.cmpgt(lo).all() && p.cmplt(hi).all()) {
                 continue;
             }
             let at = loc.locate(grid, field, p);
-            let occ = geom::occupancy(grid, &at, voxels.voxel_m);
+            let Some(map) = loc.cell_map().filter(|_| at.surface) else {
+                continue;
+            };
+            let occ = geom::occupancy(grid, &at, map, voxels.voxel_m);
             if occ <= 0.0 {
                 continue;
             }
@@ -100,12 +120,15 @@ pub fn voxel_overlap(
                 sums.index[a] += occ * vox.idx[a] as f64;
             }
             let w = geom::trilinear_weights(at.xi.clamp(DVec3::ZERO, DVec3::ONE));
-            for (k, n) in grid.cell_corners(at.cell).into_iter().enumerate() {
-                if w[k] != 0.0 {
-                    spread.push((n as u32, occ * w[k]));
-                }
+            if run.is_some_and(|(c, _)| c != at.cell) {
+                flush(&mut run, &mut spread);
+            }
+            let acc = &mut run.get_or_insert((at.cell, [0.0; 8])).1;
+            for k in 0..8 {
+                acc[k] += occ * w[k];
             }
         }
+        flush(&mut run, &mut spread);
         (sums, spread)
     };
     let parts: Vec<(VolumeSums, Vec<(u32, f64)>)> = if voxels.voxels.len() >= 2 * VOXEL_CHUNK {
@@ -131,5 +154,6 @@ pub fn voxel_overlap(
     sums
 }
 
-/// Voxels per work item of [`voxel_overlap`].
-pub const VOXEL_CHUNK: usize = 512;
+/// Voxels per work item of [`voxel_overlap`]: a tool with fewer than two chunks is one
+/// serial pass (waking the thread pool costs more than the pass itself below that).
+pub const VOXEL_CHUNK: usize = 4096;
