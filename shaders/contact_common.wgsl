@@ -40,7 +40,8 @@ struct ContactTool {
 // Per tool voxel: xyz its index in the tool's grid; w bits 0-5 the boundary normal
 // (each component + 1 in two bits), bits 8- the tool.
 @group(1) @binding(5) var<storage, read> tool_voxels: array<vec4<u32>>;
-// [0]: the largest node displacement (f32 bits, m); then per contact tool a header of
+// [0, 6): the box holding every node after the last step (m), as ordered_bits: 0-2 the
+// largest x, y, z, 3-5 the largest -x, -y, -z (0: empty); then per contact tool a header of
 // CACC_HEADER words (volume, all 64-bit lo/hi pairs of occupancy-weighted sums in
 // OCC_ONE units: +0 count, +2 + 4a / +4 + 4a the positive / negative boundary normal along
 // axis a, +14 + 2a the index along axis a; distance: face + 1 or 0, the four corner
@@ -406,12 +407,42 @@ fn contact_tools_force(i: u32, clear: bool) -> vec3<f32> {
     return f;
 }
 
-// With volume tools: the largest node displacement (m) for the next step's voxel pass.
-fn note_reach(u: vec3<f32>) {
+// An f32 as a u32 in the same order (a larger float, a larger u32), so that atomicMax
+// takes the largest float (ordered_bits in src/cpu/kernels/contact_common.rs).
+fn ordered_bits(x: f32) -> u32 {
+    let b = bitcast<u32>(x);
+    return select(b | 0x80000000u, ~b, (b & 0x80000000u) != 0u);
+}
+
+fn from_ordered(o: u32) -> f32 {
+    return bitcast<f32>(select(~o, o & 0x7fffffffu, (o & 0x80000000u) != 0u));
+}
+
+// With volume tools: node position p (m) grows the box of node positions that the next
+// step's voxel pass skips voxels by (an atomic only where it grows the box).
+fn note_bounds(p: vec3<f32>) {
     if (params.contact.y != 0u) {
-        let r = length(u);
-        if (r > bitcast<f32>(atomicLoad(&cacc[0]))) {
-            atomicMax(&cacc[0], bitcast<u32>(r));
+        for (var a = 0u; a < 3u; a++) {
+            let hi = ordered_bits(p[a]);
+            if (hi > atomicLoad(&cacc[a])) {
+                atomicMax(&cacc[a], hi);
+            }
+            let lo = ordered_bits(-p[a]);
+            if (lo > atomicLoad(&cacc[3u + a])) {
+                atomicMax(&cacc[3u + a], lo);
+            }
         }
     }
+}
+
+// The box holding every node after the last step (m): minimum corner.
+fn object_lo() -> vec3<f32> {
+    return -vec3<f32>(from_ordered(atomicLoad(&cacc[3])), from_ordered(atomicLoad(&cacc[4])),
+        from_ordered(atomicLoad(&cacc[5])));
+}
+
+// Maximum corner, m.
+fn object_hi() -> vec3<f32> {
+    return vec3<f32>(from_ordered(atomicLoad(&cacc[0])), from_ordered(atomicLoad(&cacc[1])),
+        from_ordered(atomicLoad(&cacc[2])));
 }

@@ -243,9 +243,11 @@ fn main(@builtin(local_invocation_index) lid: u32) {
             distance_update(j);
         }
     }
-    // The voxel pass has read the largest displacement; the node kernel of a real step
+    // The voxel pass has read the box of node positions; the node kernel of a real step
     // measures it afresh.
     if (lid == 0u && step_info.commit != 0u) {
-        atomicStore(&cacc[0], 0u);
+        for (var a = 0u; a < 6u; a++) {
+            atomicStore(&cacc[a], 0u);
+        }
     }
 }

@@ -15,12 +15,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         let k = constraint_kin(info.y);
         disp[i] = vec4<f32>(kin[k].xyz, u.w);
         vel[i] = vec4<f32>(kin[k + 1u].xyz, 0.0);
-        note_reach(kin[k].xyz);
+        note_bounds(rest_position(i) + kin[k].xyz);
         return;
     }
     let v = vel[i].xyz + cg_vec[sec_x() + i].xyz;
     let u_new = u.xyz + params.spacing_h.w * v;
     disp[i] = vec4<f32>(u_new, u.w);
     vel[i] = vec4<f32>(v, 0.0);
-    note_reach(u_new);
+    note_bounds(rest_position(i) + u_new);
 }

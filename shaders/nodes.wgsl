@@ -44,7 +44,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         let k = constraint_kin(info.y);
         disp[i] = vec4<f32>(kin[k].xyz, disp[i].w);
         vel[i] = vec4<f32>(kin[k + 1u].xyz, 0.0);
-        note_reach(kin[k].xyz);
+        note_bounds(rest_position(i) + kin[k].xyz);
         return;
     }
     let u = disp[i];
@@ -63,5 +63,5 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let u_new = u.xyz + h * v;
     disp[i] = vec4<f32>(u_new, inv_m);
     vel[i] = vec4<f32>(v, 0.0);
-    note_reach(u_new);
+    note_bounds(rest_position(i) + u_new);
 }

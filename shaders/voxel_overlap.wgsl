@@ -13,17 +13,16 @@ fn add_u64(at: u32, x: u32) {
     }
 }
 
-// Whether the tool's world bounding box meets the object's rest box grown by `reach` (m).
-fn may_touch(j: u32, reach: f32) -> bool {
+// Whether the tool's world bounding box meets the box holding every node, lo..hi (m).
+fn may_touch(j: u32, lo_obj: vec3<f32>, hi_obj: vec3<f32>) -> bool {
     let pos = tool_kin(j, 0u).xyz;
     let q = tool_kin(j, 2u);
     let h = ctools[j].half.xyz;
     let hw = abs(quat_rotate(q, vec3<f32>(h.x, 0.0, 0.0))) + abs(quat_rotate(q, vec3<f32>(0.0, h.y, 0.0)))
         + abs(quat_rotate(q, vec3<f32>(0.0, 0.0, h.z)));
-    let size = vec3<f32>(cells()) * params.spacing_h.xyz;
     let lo = pos - hw;
     let hi = pos + hw;
-    return all(lo <= size + vec3<f32>(reach)) && all(hi >= vec3<f32>(-reach));
+    return all(lo <= hi_obj) && all(hi >= lo_obj);
 }
 
 @compute @workgroup_size(WG)
@@ -35,13 +34,20 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     let rec = tool_voxels[e];
     let j = rec.w >> 8u;
-    let reach = bitcast<f32>(atomicLoad(&cacc[0]));
-    if (!may_touch(j, reach)) {
+    let lo_obj = object_lo();
+    let hi_obj = object_hi();
+    if (!may_touch(j, lo_obj, hi_obj)) {
         return;
     }
     let t = ctools[j];
     let local = (vec3<f32>(rec.xyz) + vec3<f32>(0.5) - 0.5 * vec3<f32>(t.dims.xyz)) * t.coeffs.z;
     let p = tool_kin(j, 0u).xyz + quat_rotate(tool_kin(j, 2u), local);
+    // No cell reaches outside the nodes' box: a centre half a voxel outside it has no
+    // occupancy.
+    let half = vec3<f32>(0.5 * t.coeffs.z);
+    if (any(p <= lo_obj - half) || any(p >= hi_obj + half)) {
+        return;
+    }
     let at = locate(p);
     let q = u32(round(occupancy(at, t.coeffs.z) * OCC_ONE));
     if (q == 0u) {

@@ -73,9 +73,11 @@ const GPU_ONLY: &[(&str, &str)] = &[
         "the CPU keeps the tools' node forces in CpuContact::extra",
     ),
     (
-        "note_reach",
-        "the CPU takes the largest displacement in the node kernel",
+        "note_bounds",
+        "the CPU takes the box of node positions in the node kernel",
     ),
+    ("object_lo", "CpuContact::object_bounds"),
+    ("object_hi", "CpuContact::object_bounds"),
     ("store_none", "writes an empty result slot"),
     ("sec_x", "offsets into the solver's vector buffer"),
     ("sec_r", "offsets into the solver's vector buffer"),

@@ -170,8 +170,50 @@ struct CpuContact {
     /// Per node, the sum of the current volume tool's voxel weights.
     node_w: Vec<f64>,
     touched: Vec<u32>,
-    /// Largest node displacement from rest, m (after the last step).
-    max_disp_m: f64,
+    /// A box holding every node after the last step, m: the volume tools skip voxels
+    /// outside it (grown by half a voxel) without a walk.
+    object_bounds: Bounds,
+    /// Each constraint's nodes' box at rest, m (moved by its prescribed displacement).
+    constraint_rest: Vec<Bounds>,
+}
+
+/// An axis-aligned box, m (empty: `lo = +inf`, `hi = -inf`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Bounds {
+    /// Minimum corner, m.
+    pub(crate) lo: Vec3,
+    /// Maximum corner, m.
+    pub(crate) hi: Vec3,
+}
+
+impl Bounds {
+    /// The box holding nothing.
+    pub(crate) const EMPTY: Bounds = Bounds {
+        lo: [f64::INFINITY; 3],
+        hi: [f64::NEG_INFINITY; 3],
+    };
+
+    /// Grows the box to hold `p` (m).
+    #[inline]
+    pub(crate) fn add(&mut self, p: Vec3) {
+        *self = self.union(Bounds { lo: p, hi: p });
+    }
+
+    /// The box holding both.
+    pub(crate) fn union(mut self, o: Bounds) -> Bounds {
+        for a in 0..3 {
+            self.lo[a] = self.lo[a].min(o.lo[a]);
+            self.hi[a] = self.hi[a].max(o.hi[a]);
+        }
+        self
+    }
+
+    /// The box of `points` (m).
+    pub(crate) fn of(points: impl Iterator<Item = Vec3>) -> Bounds {
+        let mut b = Bounds::EMPTY;
+        points.for_each(|p| b.add(p));
+        b
+    }
 }
 
 /// `a + b`.

@@ -8,7 +8,7 @@ use glam::DVec3;
 
 use super::kernels::contact_force::{DistanceProxy, VolumeState};
 use super::kernels::links::run_range;
-use super::{CpuContact, CpuStepper, Planes3, Vec3, add};
+use super::{Bounds, CpuContact, CpuStepper, Planes3, Vec3, add};
 use crate::contact::ContactResult;
 use crate::error::{Error, Result};
 use crate::kinematics;
@@ -122,15 +122,16 @@ impl CpuStepper {
         self.constraint_kinematics();
         self.forces_current = false;
         self.ext_current = true;
-        self.contact.max_disp_m = disp_m
-            .iter()
-            .map(|u| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt())
-            .fold(0.0, f64::max);
+        self.contact.object_bounds = Bounds::of(
+            (0..self.model.lattice.node_count())
+                .map(|i| add(self.model.lattice.rest_m[i], self.disp.get(i))),
+        );
         Ok(())
     }
 
-    /// Constrained nodes' prescribed displacements count towards the largest displacement
-    /// (the node kernel integrated them before they were overwritten).
+    /// Constrained nodes' prescribed positions count towards the object's box (the node
+    /// kernel integrated them before they were overwritten): each constraint's box at rest
+    /// moved by its displacement.
     pub(crate) fn note_constraint_reach(&mut self) {
         if self.model.contact_tools.is_empty() {
             return;
@@ -138,8 +139,13 @@ impl CpuStepper {
         let t = self.time_s();
         for c in 0..self.model.constraints.len() {
             let d = kinematics::constraint_position(&self.model, c, t);
-            let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            self.contact.max_disp_m = self.contact.max_disp_m.max(r);
+            let r = self.contact.constraint_rest[c];
+            if r == Bounds::EMPTY {
+                continue;
+            }
+            let b = &mut self.contact.object_bounds;
+            b.add(add(r.lo, d));
+            b.add(add(r.hi, d));
         }
     }
 
@@ -298,7 +304,12 @@ impl CpuContact {
             extra_touched: Vec::new(),
             node_w: vec![0.0; n],
             touched: Vec::new(),
-            max_disp_m: 0.0,
+            object_bounds: Bounds::of(model.lattice.rest_m.iter().copied()),
+            constraint_rest: model
+                .constraints
+                .iter()
+                .map(|c| Bounds::of(c.nodes.iter().map(|&i| model.lattice.rest_m[i as usize])))
+                .collect(),
         }
     }
 

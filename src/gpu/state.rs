@@ -224,10 +224,16 @@ impl GpuState {
             GpuBuffer::from_slice(d, "contact tools", &tables.tools, U::STORAGE | U::COPY_DST);
         let voxels_buf =
             GpuBuffer::from_slice(d, "contact tool voxels", &tables.voxels, U::STORAGE);
-        let cacc = GpuBuffer::zeroed(
+        // Words 0-5 start as the box of the rest positions (see `object_box_words`).
+        let mut acc = vec![0u32; tables.acc_words];
+        if acc.len() >= 6 {
+            let zero = vec![[0.0; 3]; lat.node_count()];
+            acc[..6].copy_from_slice(&object_box_words(&lat.rest_m, &zero));
+        }
+        let cacc = GpuBuffer::from_slice(
             d,
             "contact sums (overlap, proxy faces, per-node weights)",
-            tables.acc_words,
+            &acc,
             U::STORAGE | U::COPY_DST,
         );
         let cout = GpuBuffer::zeroed(
@@ -644,4 +650,28 @@ fn step_info_buffer(d: &wgpu::Device, kin_stride: usize, align: u64) -> wgpu::Bu
 /// `[x, y, z, 0]` in f32.
 pub fn v4(v: [f64; 3]) -> [f32; 4] {
     [v[0] as f32, v[1] as f32, v[2] as f32, 0.0]
+}
+
+/// The first six words of the contact accumulator for nodes at `rest_m + disp_m` (m): the
+/// box holding them, as `ordered_bits` of the largest x, y, z and the largest -x, -y, -z
+/// (`note_bounds` in `contact_common.wgsl` keeps it from step to step).
+pub(super) fn object_box_words(rest_m: &[[f64; 3]], disp_m: &[[f64; 3]]) -> [u32; 6] {
+    use crate::cpu::kernels::contact_common::ordered_bits;
+    let mut hi = [f32::NEG_INFINITY; 3];
+    let mut lo = [f32::INFINITY; 3];
+    for (r, u) in rest_m.iter().zip(disp_m) {
+        for a in 0..3 {
+            let p = (r[a] + u[a]) as f32;
+            hi[a] = hi[a].max(p);
+            lo[a] = lo[a].min(p);
+        }
+    }
+    [
+        ordered_bits(hi[0]),
+        ordered_bits(hi[1]),
+        ordered_bits(hi[2]),
+        ordered_bits(-lo[0]),
+        ordered_bits(-lo[1]),
+        ordered_bits(-lo[2]),
+    ]
 }

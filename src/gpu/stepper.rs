@@ -154,11 +154,10 @@ impl GpuStepper {
         if !x.is_empty() {
             self.state.link_ext.write(q, 0, &x);
         }
-        let reach = disp_m
-            .iter()
-            .map(|u| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt())
-            .fold(0.0, f64::max) as f32;
-        self.state.cacc.write(q, 0, &[reach.to_bits()]);
+        if self.state.cacc.len() >= 6 {
+            let words = super::state::object_box_words(&self.model.lattice.rest_m, disp_m);
+            self.state.cacc.write(q, 0, &words);
+        }
         self.ext_current = true;
         self.write_initial_kinematics();
         Ok(())

@@ -21,7 +21,7 @@ use crate::model::Grid;
 pub const NEWTON_ITERS: u32 = 8;
 /// Newton stops when the residual is within this times the cell's diagonal (so the local
 /// coordinates are right to about this).
-pub const NEWTON_TOL: f64 = 1e-10;
+pub const NEWTON_TOL: f64 = 1e-8;
 /// Cells a [`locate`] walk visits at most.
 pub const WALK_MAX: u32 = 16;
 /// Slack on the local coordinates of the inside test.
@@ -40,10 +40,10 @@ pub trait NodeField {
 /// Trilinear shape functions at `xi`, corner `k = dx + 2 dy + 4 dz`; they sum to 1.
 #[inline]
 pub fn trilinear_weights(xi: DVec3) -> [f64; 8] {
-    std::array::from_fn(|k| {
-        let f = |bit: usize, t: f64| if (k >> bit) & 1 == 1 { t } else { 1.0 - t };
-        f(0, xi.x) * f(1, xi.y) * f(2, xi.z)
-    })
+    let (u, v, w) = (xi.x, xi.y, xi.z);
+    let (iu, iv, iw) = (1.0 - u, 1.0 - v, 1.0 - w);
+    let (a, b, c, d) = (iu * iv, u * iv, iu * v, u * v);
+    [a * iw, b * iw, c * iw, d * iw, a * w, b * w, c * w, d * w]
 }
 
 /// The trilinear map of one cell as a polynomial, `X(xi) = a0 + a1 u + a2 v + a3 w + a4 u v
@@ -209,9 +209,9 @@ pub fn locate(grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
 }
 
 /// [`locate`] for a sequence of nearby points (a tool's voxels, in order): the last
-/// cell's map is kept, and a walk starts in the cell the previous point ended in with
-/// Newton started from the previous point's local coordinates moved by the step between
-/// the points (through the inverse Jacobian at the cell's centre). On a deformed lattice
+/// cell's map is kept, and a walk starts in the cell the previous point ended in, with
+/// Newton started from that point's local coordinates moved by the step between the
+/// points (through the inverse Jacobian at the cell's centre). On a deformed lattice
 /// that start is right to second order, where the rest start is off by the displacement;
 /// the answer is the same to Newton's tolerance.
 #[derive(Debug, Clone, Default)]
@@ -247,16 +247,26 @@ impl Locator {
 
     /// See [`locate`].
     pub fn locate(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
-        let at = self.walk(grid, field, p);
+        let h_cell = grid.spacing_m.max_element();
+        let near = |r: &Option<(DVec3, [u32; 3], DVec3)>| {
+            r.filter(|(q, _, _)| (p - *q).abs().max_element() < h_cell)
+        };
+        let from = near(&self.prev);
+        let at = self.walk(grid, field, p, from);
         self.prev = at.surface.then_some((p, at.cell, at.xi));
         at
     }
 
-    fn walk(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
+    fn walk(
+        &mut self,
+        grid: &Grid,
+        field: &impl NodeField,
+        p: DVec3,
+        from: Option<(DVec3, [u32; 3], DVec3)>,
+    ) -> Located {
         let rest = p * grid.inv_spacing;
-        let h_cell = grid.spacing_m.max_element();
-        let (mut c, mut guess) = match self.prev {
-            Some((q, cell, xi)) if (p - q).abs().max_element() < h_cell => (cell, Some((q, xi))),
+        let (mut c, mut guess) = match from {
+            Some((q, cell, xi)) => (cell, Some((q, xi))),
             // Truncation is the floor for the coordinates that survive the clamp.
             _ => (
                 std::array::from_fn(|a| (rest[a] as i64).clamp(0, grid.cells[a] as i64 - 1) as u32),
@@ -318,6 +328,27 @@ impl Locator {
             surface: false,
         }
     }
+}
+
+/// An f32 as a u32 in the same order (a larger float, a larger u32): how the GPU keeps
+/// the box of node positions with `atomicMax` (the CPU keeps it in f64,
+/// `CpuContact::object_bounds`).
+pub fn ordered_bits(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b & 0x8000_0000 != 0 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
+}
+
+/// The inverse of [`ordered_bits`].
+pub fn from_ordered(o: u32) -> f32 {
+    f32::from_bits(if o & 0x8000_0000 != 0 {
+        o & 0x7fff_ffff
+    } else {
+        !o
+    })
 }
 
 /// Velocity of the deformed lattice at a located point (trilinear in its cell, local
@@ -502,6 +533,19 @@ mod tests {
         assert!((back - xi).length() < 1e-12, "{back}");
         let w = trilinear_weights(xi);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn ordered_bits_keep_the_order_of_floats() {
+        let xs = [
+            -1e30f32, -2.5, -1e-30, -0.0, 0.0, 1e-30, 0.1, 0.10000001, 3.0, 1e30,
+        ];
+        for w in xs.windows(2) {
+            assert!(ordered_bits(w[0]) <= ordered_bits(w[1]), "{w:?}");
+        }
+        for x in xs {
+            assert_eq!(from_ordered(ordered_bits(x)).to_bits(), x.to_bits());
+        }
     }
 
     #[test]

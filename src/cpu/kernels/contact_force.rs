@@ -382,13 +382,15 @@ impl CpuStepper {
                 }
                 ContactKind::Volume(vox) => {
                     let bounds = voxel_overlap::world_bounds(tool.shape.half_extents_m(), &pose);
-                    let sums = if voxel_overlap::may_touch(&grid, bounds, c.max_disp_m) {
+                    let ob = c.object_bounds;
+                    let object = (DVec3::from_array(ob.lo), DVec3::from_array(ob.hi));
+                    let sums = if voxel_overlap::may_touch(bounds, object) {
                         voxel_overlap::voxel_overlap(
                             &grid,
                             &field,
                             vox,
                             &pose,
-                            c.max_disp_m,
+                            object,
                             &mut c.node_w,
                             &mut c.touched,
                         )

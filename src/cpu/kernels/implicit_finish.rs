@@ -1,21 +1,21 @@
 //! CPU twin of `shaders/implicit_finish.wgsl`.
 
-use super::implicit_common::{Implicit, dot, scale};
-use crate::cpu::{CpuStepper, add};
+use super::implicit_common::{Implicit, scale};
+use crate::cpu::{Bounds, CpuStepper, add};
 
 impl CpuStepper {
     /// `implicit_finish.wgsl`: `v += dv; u += h v` (constrained nodes are then set to their
     /// prescribed state by the caller).
     pub(crate) fn implicit_finish(&mut self, im: &Implicit) {
         let h = self.model.h_s;
-        let mut max_u2 = 0.0f64;
+        let mut b = Bounds::EMPTY;
         for (i, dv) in im.x.iter().enumerate() {
             let v = add(self.vel.get(i), *dv);
             let u = add(self.disp.get(i), scale(v, h));
             self.vel.set(i, v);
             self.disp.set(i, u);
-            max_u2 = max_u2.max(dot(u, u));
+            b.add(add(self.model.lattice.rest_m[i], u));
         }
-        self.contact.max_disp_m = max_u2.sqrt();
+        self.contact.object_bounds = b;
     }
 }

@@ -7,7 +7,7 @@
 use rayon::prelude::*;
 
 use super::common::plane_penalty;
-use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
+use crate::cpu::{Bounds, CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
 use crate::model::Model;
 use crate::model::lattice::SURFACE_BIT;
 use crate::model::weights::share;
@@ -29,20 +29,20 @@ impl CpuStepper {
                 .zip(v.z.chunks_mut(CHUNK))
                 .enumerate()
                 .map(|(k, (((((ux, uy), uz), vx), vy), vz))| (k * CHUNK, [ux, uy, uz, vx, vy, vz]));
-        let max_u2 = if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
+        let bounds = if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
             chunks
                 .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
-                .fold(0.0, f64::max)
+                .fold(Bounds::EMPTY, Bounds::union)
         } else {
             chunks
                 .collect::<Vec<_>>()
                 .into_par_iter()
                 .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
-                .reduce(|| 0.0, f64::max)
+                .reduce(|| Bounds::EMPTY, Bounds::union)
         };
         self.disp = d;
         self.vel = v;
-        self.contact.max_disp_m = max_u2.sqrt();
+        self.contact.object_bounds = bounds;
     }
 
     /// What the node kernel reads, at the current state.
@@ -140,8 +140,8 @@ impl NodeCtx<'_> {
 }
 
 /// [`nodes_chunk_body`] with AVX2 where the processor has it (same IEEE operations);
-/// returns the chunk's largest squared displacement, m^2.
-fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
+/// returns the box of the chunk's new node positions (with volume tools; else empty).
+fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
@@ -154,15 +154,16 @@ fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
+unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
     nodes_chunk_body(ctx, i0, s)
 }
 
 /// Kernel 3 on nodes `i0..i0 + len`: gather (vectorised over the chunk, plane by plane),
 /// contact, gravity, symplectic Euler. Constrained nodes are integrated too and then
-/// overwritten by their prescribed state. Returns the largest squared displacement, m^2.
+/// overwritten by their prescribed state. Returns the box of the new positions, m (with
+/// volume tools; else empty).
 #[inline(always)]
-fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
+fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
     let [ux, uy, uz, vx, vy, vz] = s;
     let n = ux.len();
     let lat = &ctx.model.lattice;
@@ -222,12 +223,13 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> f64 {
         uy[j] += h * vy[j];
         uz[j] += h * vz[j];
     }
-    // Only the volume tools' skip test needs it (see `volume::may_touch`).
-    let mut max_u2 = 0.0f64;
+    // Only the volume tools' skip test needs it (see `voxel_overlap::may_touch`).
+    let mut b = Bounds::EMPTY;
     if ctx.extra.is_some() {
+        let rest = &lat.rest_m[i0..i0 + n];
         for j in 0..n {
-            max_u2 = max_u2.max(ux[j] * ux[j] + uy[j] * uy[j] + uz[j] * uz[j]);
+            b.add([rest[j][0] + ux[j], rest[j][1] + uy[j], rest[j][2] + uz[j]]);
         }
     }
-    max_u2
+    b
 }

@@ -3,9 +3,10 @@
 //!
 //! A tool is voxelised once, in its own frame ([`ToolVoxels`]). Each evaluation
 //! (`voxel_overlap.wgsl` and `contact_force.wgsl` do the same in f32):
-//! 1. Skip the tool when its world bounding box misses the object's rest box grown by the
-//!    largest node displacement (no node can be outside that): a tool far from the object
-//!    costs one box test.
+//! 1. Skip the tool when its world bounding box misses the box of the node positions
+//!    after the last step (the node kernels keep it; each cell is trilinear in its nodes,
+//!    so the object lies inside): a tool far from the object costs one box test, and a
+//!    voxel outside that box grown by half a voxel costs one box test, not a walk.
 //! 2. [`voxel_overlap`]: each voxel's centre is moved to the world by the tool's pose and
 //!    located in the deformed lattice ([`geom::locate`]). A voxel counts with its
 //!    occupancy ([`geom::occupancy`]: 1 inside, ramping from 1 to 0 across the half voxel
@@ -52,30 +53,27 @@ pub fn world_bounds(half: DVec3, pose: &ToolPose) -> (DVec3, DVec3) {
     (pose.position_m - hw, pose.position_m + hw)
 }
 
-/// Whether a tool whose world box is `bounds` can touch the object, given that no node
-/// is further than `reach_m` (m) from its rest position (step 1).
-pub fn may_touch(grid: &Grid, bounds: (DVec3, DVec3), reach_m: f64) -> bool {
-    let lo = DVec3::splat(-reach_m);
-    let hi = grid.size_m + DVec3::splat(reach_m);
-    bounds.0.cmple(hi).all() && bounds.1.cmpge(lo).all()
+/// Whether a tool whose world box is `bounds` can touch the object, whose nodes (and so,
+/// trilinear in them, its cells) all lie in the box `object` (m) (step 1).
+pub fn may_touch(bounds: (DVec3, DVec3), object: (DVec3, DVec3)) -> bool {
+    bounds.0.cmple(object.1).all() && bounds.1.cmpge(object.0).all()
 }
 
-/// Step 2: one pass over the tool's voxels (those outside the object's rest box grown by
-/// `reach_m`, m, the largest node displacement, are skipped without a walk). Adds each overlapping voxel's trilinear
-/// weights to `node_w` (indexed by node; the nodes first given weight are appended to
-/// `touched`).
+/// Step 2: one pass over the tool's voxels (those outside the box `object` that holds
+/// every node, m, grown by half a voxel, are skipped without a walk). Adds each
+/// overlapping voxel's trilinear weights to `node_w` (indexed by node; the nodes first
+/// given weight are appended to `touched`).
 pub fn voxel_overlap(
     grid: &Grid,
     field: &(impl NodeField + Sync),
     voxels: &ToolVoxels,
     pose: &ToolPose,
-    reach_m: f64,
+    object: (DVec3, DVec3),
     node_w: &mut [f64],
     touched: &mut Vec<u32>,
 ) -> VolumeSums {
-    let margin = reach_m + 0.5 * voxels.voxel_m;
-    let lo = DVec3::splat(-margin);
-    let hi = grid.size_m + DVec3::splat(margin);
+    let lo = object.0 - DVec3::splat(0.5 * voxels.voxel_m);
+    let hi = object.1 + DVec3::splat(0.5 * voxels.voxel_m);
     // Voxel centres in the world: the centre of voxel (0, 0, 0) plus its grid index along
     // the tool's rotated axes, one voxel long each.
     let origin = pose.position_m + pose.rotation * voxels.centre(&ToolVoxel::default());
@@ -101,8 +99,8 @@ pub fn voxel_overlap(
         for vox in vs {
             let i = vox.idx.map(|c| c as f64);
             let p = origin + i[0] * step[0] + i[1] * step[1] + i[2] * step[2];
-            // No deformed cell reaches outside the rest box grown by the largest
-            // displacement (a centre on that box's boundary has no occupancy).
+            // No deformed cell reaches outside the nodes' box (a centre half a voxel
+            // outside it has no occupancy).
             if !(p.cmpgt(lo).all() && p.cmplt(hi).all()) {
                 continue;
             }
