@@ -154,9 +154,15 @@ pub struct Table1Row {
     pub voxel_m: Option<f64>,
     /// Backend and adapter.
     pub backend: String,
-    /// Wall time of one contact evaluation, us (GPU: the step time with the tool minus
-    /// without it).
+    /// Wall time of one contact evaluation, us, at the end of the run (the tool held 5 mm
+    /// in, the object deformed under it; GPU: the step time with the tool held 5 mm deep
+    /// minus without it).
     pub contact_eval_us: f64,
+    /// Wall time of one integration step of the same lattice without the tool on the same
+    /// backend, us, measured in the same run (at 1x: the default lattice).
+    pub lattice_step_us: f64,
+    /// `contact_eval_us / lattice_step_us`: what the contact adds to a step, in steps.
+    pub eval_per_step: f64,
     /// Wall time per simulated second of the whole run, s.
     pub wall_per_sim_s: f64,
     /// Mean absolute force error against the reference, N.
@@ -167,6 +173,15 @@ pub struct Table1Row {
     pub peak_n: f64,
 }
 
+/// Wall time of one integration step of `scene` without its tools (CPU), us.
+pub fn cpu_bare_step_us(scene: &Scene, min_s: f64) -> Result<f64> {
+    let mut bare = scene.clone();
+    bare.tools.clear();
+    let mut st = CpuStepper::new(Model::from_scene(&bare)?);
+    let (n, t) = crate::bench::time_steps(&mut st, 64, min_s)?;
+    Ok(t / n as f64 * 1e6)
+}
+
 /// The time per evaluation of a tool held at 5 mm depth in an undeformed lattice refined
 /// `refine` times (CPU), us.
 pub fn eval_us_at(penalty: PenaltyKind, refine: u64, voxel_m: f64, min_s: f64) -> Result<f64> {
@@ -175,7 +190,8 @@ pub fn eval_us_at(penalty: PenaltyKind, refine: u64, voxel_m: f64, min_s: f64) -
     Ok(cpu_contact_eval_s(&mut st, min_s) * 1e6)
 }
 
-/// Cost of one contact evaluation as the lattice grows around the same tool (CPU).
+/// Cost of one contact evaluation as the lattice grows around the same tool, held 5 mm
+/// deep in the undeformed lattice (CPU).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct GrowthRow {
     /// Refinement of the default lattice per axis.
@@ -186,6 +202,8 @@ pub struct GrowthRow {
     pub distance_eval_us: f64,
     /// The volume tool's evaluation (1 mm voxels), us.
     pub volume_eval_us: f64,
+    /// One integration step of that lattice without a tool, us (same run).
+    pub lattice_step_us: f64,
 }
 
 /// The whole Table 1 report: the reference, one row per case and backend, the growth.
@@ -250,6 +268,7 @@ pub fn table1_report(
         let (f, wall) = press_force(&scene, &mut st)?;
         let (mean, max) = force_error(&f, &reference);
         let eval = cpu_contact_eval_s(&mut st, 0.2 * min_time_s) * 1e6;
+        let step_us = cpu_bare_step_us(&scene, 0.2 * min_time_s)?;
         let peak = f.iter().copied().fold(0.0, f64::max);
         let voxel_m = (pen == PenaltyKind::Volume).then_some(voxel);
         rows.push(Table1Row {
@@ -258,6 +277,8 @@ pub fn table1_report(
             voxel_m,
             backend: st.backend_name(),
             contact_eval_us: eval,
+            lattice_step_us: step_us,
+            eval_per_step: eval / step_us.max(1e-9),
             wall_per_sim_s: wall / scene.simulation.duration,
             mean_error_n: mean,
             max_error_n: max,
@@ -281,12 +302,16 @@ pub fn table1_report(
         };
         let (n1, t1) = crate::bench::time_steps(&mut with, 64, min_time_s)?;
         let (n0, t0) = crate::bench::time_steps(&mut without, 64, min_time_s)?;
+        let bare_us = t0 / n0 as f64 * 1e6;
+        let eval_g = ((t1 / n1 as f64) - (t0 / n0 as f64)).max(0.0) * 1e6;
         rows.push(Table1Row {
             penalty: penalty_name(pen).into(),
             divisions: scene.object.divisions,
             voxel_m,
             backend: g.backend_name(),
-            contact_eval_us: ((t1 / n1 as f64) - (t0 / n0 as f64)).max(0.0) * 1e6,
+            contact_eval_us: eval_g,
+            lattice_step_us: bare_us,
+            eval_per_step: eval_g / bare_us.max(1e-9),
             wall_per_sim_s: wall_g / scene.simulation.duration,
             mean_error_n: mean,
             max_error_n: max,
@@ -306,6 +331,10 @@ pub fn table1_report(
             nodes,
             distance_eval_us: eval_us_at(PenaltyKind::Distance, refine, 1e-3, 0.2 * min_time_s)?,
             volume_eval_us: eval_us_at(PenaltyKind::Volume, refine, 1e-3, 0.2 * min_time_s)?,
+            lattice_step_us: cpu_bare_step_us(
+                &table1_scene(PenaltyKind::Volume, refine, 1e-3, Some(0.005))?,
+                0.2 * min_time_s,
+            )?,
         });
     }
     Ok(Table1Report {
@@ -328,14 +357,14 @@ impl Table1Report {
             self.reference_peak_n
         );
         out.push_str(
-            "| penalty | divisions | voxel (mm) | backend | us per contact evaluation | wall s per sim s | mean error (N) | max error (N) | peak (N) |\n",
+            "| penalty | divisions | voxel (mm) | backend | us per contact evaluation | us per lattice step | evaluation / step | wall s per sim s | mean error (N) | max error (N) | peak (N) |\n",
         );
-        out.push_str("|---|---|---|---|---|---|---|---|---|\n");
+        out.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
         for r in &self.rows {
             let d = r.divisions;
             let _ = writeln!(
                 out,
-                "| {} | {}x{}x{} | {} | {} | {:.2} | {:.3} | {:.4} | {:.4} | {:.4} |",
+                "| {} | {}x{}x{} | {} | {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.4} | {:.4} | {:.4} |",
                 r.penalty,
                 d[0],
                 d[1],
@@ -345,6 +374,8 @@ impl Table1Report {
                     .unwrap_or("-".into()),
                 r.backend.split(" (").next().unwrap_or(""),
                 r.contact_eval_us,
+                r.lattice_step_us,
+                r.eval_per_step,
                 r.wall_per_sim_s,
                 r.mean_error_n,
                 r.max_error_n,
@@ -352,18 +383,20 @@ impl Table1Report {
             );
         }
         out.push_str(
-            "\n| lattice | nodes | distance us/eval | volume us/eval (1 mm voxels) | ratio |\n",
+            "\nHeld 5 mm deep in the undeformed lattice:\n\n| lattice | nodes | distance us/eval | volume us/eval (1 mm voxels) | volume / distance | us per lattice step | volume eval / step |\n",
         );
-        out.push_str("|---|---|---|---|---|\n");
+        out.push_str("|---|---|---|---|---|---|---|\n");
         for g in &self.growth {
             let _ = writeln!(
                 out,
-                "| default x{} | {} | {:.2} | {:.2} | {:.1} |",
+                "| default x{} | {} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} |",
                 g.refine,
                 g.nodes,
                 g.distance_eval_us,
                 g.volume_eval_us,
-                g.volume_eval_us / g.distance_eval_us.max(1e-9)
+                g.volume_eval_us / g.distance_eval_us.max(1e-9),
+                g.lattice_step_us,
+                g.volume_eval_us / g.lattice_step_us.max(1e-9)
             );
         }
         out

@@ -21,7 +21,7 @@ use crate::model::Grid;
 pub const NEWTON_ITERS: u32 = 8;
 /// Newton stops when the residual is within this times the cell's diagonal (so the local
 /// coordinates are right to about this).
-pub const NEWTON_TOL: f64 = 1e-8;
+pub const NEWTON_TOL: f64 = 1e-10;
 /// Cells a [`locate`] walk visits at most.
 pub const WALK_MAX: u32 = 16;
 /// Slack on the local coordinates of the inside test.
@@ -40,10 +40,10 @@ pub trait NodeField {
 /// Trilinear shape functions at `xi`, corner `k = dx + 2 dy + 4 dz`; they sum to 1.
 #[inline]
 pub fn trilinear_weights(xi: DVec3) -> [f64; 8] {
-    let (u, v, w) = (xi.x, xi.y, xi.z);
-    let (iu, iv, iw) = (1.0 - u, 1.0 - v, 1.0 - w);
-    let (a, b, c, d) = (iu * iv, u * iv, iu * v, u * v);
-    [a * iw, b * iw, c * iw, d * iw, a * w, b * w, c * w, d * w]
+    std::array::from_fn(|k| {
+        let f = |bit: usize, t: f64| if (k >> bit) & 1 == 1 { t } else { 1.0 - t };
+        f(0, xi.x) * f(1, xi.y) * f(2, xi.z)
+    })
 }
 
 /// The trilinear map of one cell as a polynomial, `X(xi) = a0 + a1 u + a2 v + a3 w + a4 u v
@@ -247,26 +247,16 @@ impl Locator {
 
     /// See [`locate`].
     pub fn locate(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
-        let h_cell = grid.spacing_m.max_element();
-        let near = |r: &Option<(DVec3, [u32; 3], DVec3)>| {
-            r.filter(|(q, _, _)| (p - *q).abs().max_element() < h_cell)
-        };
-        let from = near(&self.prev);
-        let at = self.walk(grid, field, p, from);
+        let at = self.walk(grid, field, p);
         self.prev = at.surface.then_some((p, at.cell, at.xi));
         at
     }
 
-    fn walk(
-        &mut self,
-        grid: &Grid,
-        field: &impl NodeField,
-        p: DVec3,
-        from: Option<(DVec3, [u32; 3], DVec3)>,
-    ) -> Located {
+    fn walk(&mut self, grid: &Grid, field: &impl NodeField, p: DVec3) -> Located {
         let rest = p * grid.inv_spacing;
-        let (mut c, mut guess) = match from {
-            Some((q, cell, xi)) => (cell, Some((q, xi))),
+        let h_cell = grid.spacing_m.max_element();
+        let (mut c, mut guess) = match self.prev {
+            Some((q, cell, xi)) if (p - q).abs().max_element() < h_cell => (cell, Some((q, xi))),
             // Truncation is the floor for the coordinates that survive the clamp.
             _ => (
                 std::array::from_fn(|a| (rest[a] as i64).clamp(0, grid.cells[a] as i64 - 1) as u32),
