@@ -571,3 +571,41 @@ fn view_says_when_there_is_no_display_and_opens_a_window_under_xvfb() {
         assert!(v["servo_hz"].as_f64().unwrap() > 0.0, "{v}");
     }
 }
+
+#[test]
+fn frames_with_the_overlay() {
+    // --overlay without --frames: one line saying what is missing.
+    let out = bin().args(["run", "--overlay", "-q"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--overlay") && err.contains("--frames"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    if !have_gpu() {
+        return;
+    }
+    let d = tmp("overlay");
+    let scene = short_default(&d, 0.2);
+    let frames = d.join("frames");
+    let out = bin()
+        .arg("run")
+        .arg(&scene)
+        .arg("--frames")
+        .arg(&frames)
+        .args(["--overlay", "--frame-rate", "10", "--frame-size", "640x360"])
+        .args(["--backend", "cpu", "-q"])
+        .output()
+        .unwrap();
+    let (so, se) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{so}{se}");
+    assert!(so.contains("PNG frames"), "{so}");
+    // Every character of the panel had a glyph (else a warning names them).
+    assert!(!se.contains("glyph"), "{se}");
+    let n = std::fs::read_dir(&frames).unwrap().count();
+    assert!(n >= 2, "{n} frames");
+}

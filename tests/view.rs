@@ -194,3 +194,55 @@ fn the_vertex_stage_reads_the_displacements_the_physics_wrote() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The panel drawn into headless frames (`run --frames --overlay`) is text: every
+/// character it shows has a glyph, its lines have ink, and two frames whose time and force
+/// lines differ differ above the plot. Drawn as empty boxes (no fonts), "t = 0.000 s" and
+/// "t = 0.010 s" would be the same picture.
+#[test]
+fn the_frames_overlay_draws_readable_text() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let (w, h) = (640u32, 400u32);
+    let scene = common::default_scene_until(0.02);
+    let mut st = CpuStepper::new(Model::from_scene(&scene).unwrap());
+    let dir = std::env::temp_dir().join(format!("rheotouch-view-text-{}", std::process::id()));
+    let mut fw = FrameWriter::new(&st, &dir, w, h).unwrap();
+    fw.enable_overlay("default scene", &st);
+    let s0 = st.sample().unwrap();
+    fw.note_sample(&s0);
+    let a = fw.render(&mut st, Some(&s0)).unwrap();
+    assert_eq!(fw.missing_glyphs(), &[] as &[char]);
+    st.advance(100).unwrap();
+    let s1 = st.sample().unwrap();
+    fw.note_sample(&s1);
+    let b = fw.render(&mut st, Some(&s1)).unwrap();
+    let px = |img: &[u8], x: u32, y: u32| {
+        let k = 4 * (y * w + x) as usize;
+        [img[k], img[k + 1], img[k + 2]]
+    };
+    // The panel is the right 300 pixels; the plot is its first row that is mostly light.
+    let x0 = w - 300;
+    let light_row = |y: u32| (x0..w).filter(|&x| px(&a, x, y)[0] > 240).count() > 100;
+    let plot_top = (0..h).find(|&y| light_row(y)).expect("the plot's area");
+    assert!(plot_top > 40, "plot at row {plot_top}");
+    // Text above the plot: light glyph pixels on the dark panel (27 of 255).
+    let ink = (0..plot_top)
+        .flat_map(|y| (x0..w).map(move |x| (x, y)))
+        .filter(|&(x, y)| px(&a, x, y)[0] > 80)
+        .count();
+    assert!(ink > 500, "{ink} text pixels above the plot");
+    let differ = (0..plot_top)
+        .flat_map(|y| (x0..w).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            let (p, q) = (px(&a, x, y), px(&b, x, y));
+            (0..3).any(|c| (p[c] as i32 - q[c] as i32).abs() > 40)
+        })
+        .count();
+    assert!(
+        differ > 20,
+        "{differ} pixels differ between t = 0 and t = 0.01 s above the plot"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -41,6 +41,10 @@ pub struct RunArgs {
     /// Draw the links as a wireframe in the frames.
     #[arg(long)]
     pub wireframe: bool,
+    /// Draw the viewer's panel into the frames: scene, time, backend, the first tool's
+    /// force and its plot (N against s), the material and penalty with units.
+    #[arg(long)]
+    pub overlay: bool,
     /// Print only the summary line.
     #[arg(long, short)]
     pub quiet: bool,
@@ -90,7 +94,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     let progress = std::io::stderr().is_terminal() && !args.quiet;
 
     let vtk_dir = args.vtk.clone();
-    let mut frames = match &args.frames {
+    if args.overlay && args.frames.is_none() {
+        anyhow::bail!("--overlay draws into the frames: give --frames DIR as well");
+    }
+    let frames = match &args.frames {
         Some(dir) => {
             if !(args.frame_rate > 0.0 && args.frame_rate.is_finite()) {
                 anyhow::bail!("--frame-rate must be a positive number of frames per second");
@@ -98,12 +105,17 @@ pub fn run(args: RunArgs) -> Result<()> {
             let (w, h) = parse_size(&args.frame_size)?;
             let mut fw = rheotouch::view::FrameWriter::new(stepper.as_ref(), dir, w, h)?;
             fw.options.wireframe = args.wireframe;
+            if args.overlay {
+                fw.enable_overlay(&name, stepper.as_ref());
+            }
             Some(fw)
         }
         None => None,
     };
+    // Both callbacks of the run reach the frame writer, one after the other.
+    let frames = std::cell::RefCell::new(frames);
     let frame_every = 1.0 / args.frame_rate;
-    let snapshot_every = match (&vtk_dir, &frames) {
+    let snapshot_every = match (&vtk_dir, &args.frames) {
         (Some(_), Some(_)) => Some(args.vtk_every.min(frame_every)),
         (Some(_), None) => Some(args.vtk_every),
         (None, Some(_)) => Some(frame_every),
@@ -117,7 +129,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         progress,
         snapshot_every,
         |t, st| {
-            if let Some(fw) = frames.as_mut()
+            if let Some(fw) = frames.borrow_mut().as_mut()
                 && t + 1e-9 >= next_frame
             {
                 fw.write(st, last_sample.borrow().as_ref())?;
@@ -146,6 +158,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         },
         |s| {
             *last_sample.borrow_mut() = Some(s.clone());
+            if let Some(fw) = frames.borrow_mut().as_mut() {
+                fw.note_sample(s);
+            }
             if let Some(c) = csv.as_mut() {
                 c.write(s)?;
             }
@@ -190,8 +205,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     if let Some(dir) = &args.vtk {
         println!("wrote {vtk_index} VTK snapshots to {}", dir.display());
     }
-    if let (Some(fw), Some(dir)) = (&frames, &args.frames) {
+    if let (Some(fw), Some(dir)) = (frames.borrow().as_ref(), &args.frames) {
         println!("wrote {} PNG frames to {}", fw.written, dir.display());
+        if !fw.missing_glyphs().is_empty() {
+            eprintln!(
+                "warning: the overlay's fonts have no glyph for {:?} (drawn as boxes)",
+                fw.missing_glyphs()
+            );
+        }
     }
     if let Some(p) = &args.plot {
         write_plot(p, &name, &columns, &record)?;

@@ -215,4 +215,17 @@ impl Model {
             })
             .collect()
     }
+
+    /// The unit of tool `tool`'s penalty stiffness `lambda` (in scene tool order): N/m per
+    /// node for a plate, N/m for the distance penalty, N/m^3 for the volume penalty.
+    pub fn lambda_unit(&self, tool: usize) -> &'static str {
+        match self.tool_slots.get(tool) {
+            Some(ToolSlot::Contact(i)) => match self.contact_tools[*i].kind {
+                ContactKind::Volume(_) => "N/m^3",
+                ContactKind::Distance => "N/m",
+            },
+            Some(ToolSlot::Plate(_)) => "N/m per node",
+            None => "",
+        }
+    }
 }

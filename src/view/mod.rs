@@ -4,6 +4,7 @@
 
 pub mod camera;
 pub mod offscreen;
+pub mod panel;
 pub mod render;
 pub mod window;
 
@@ -35,6 +36,16 @@ pub struct FrameWriter {
     /// Files written so far.
     pub written: u32,
     uploads: bool,
+    overlay: Option<FrameOverlay>,
+    missing: Vec<char>,
+}
+
+/// The panel drawn into headless frames (`run --frames --overlay`).
+struct FrameOverlay {
+    painter: panel::OverlayPainter,
+    panel: panel::RunPanel,
+    /// The scene tool whose force is plotted.
+    tool: usize,
 }
 
 impl std::fmt::Debug for FrameWriter {
@@ -90,7 +101,63 @@ impl FrameWriter {
             dir: dir.to_path_buf(),
             written: 0,
             uploads,
+            overlay: None,
+            missing: Vec::new(),
         })
+    }
+
+    /// Draws the panel of [`panel::run_panel`] into every frame from now on: the scene's
+    /// name, time, backend, the first tool's force and its plot, the material and that
+    /// tool's penalty; feed it every sample with [`FrameWriter::note_sample`].
+    pub fn enable_overlay(&mut self, scene_name: &str, stepper: &dyn Stepper) {
+        let model = stepper.model();
+        let tool = 0;
+        let names = model.tool_names();
+        let mut params = Vec::new();
+        let link = model.params;
+        params.push(("k".to_string(), link.k, "N/m".to_string()));
+        params.push(("c1".to_string(), link.c1, "N*s/m".to_string()));
+        params.push(("c2".to_string(), link.c2, "N*s/m".to_string()));
+        if !names.is_empty() {
+            let live = crate::stepper::LiveParams::of(model, tool);
+            params.push((
+                format!("{} lambda", names[tool]),
+                live.lambda,
+                model.lambda_unit(tool).to_string(),
+            ));
+            params.push((format!("{} mu", names[tool]), live.mu, "N*s/m".to_string()));
+        }
+        self.overlay = Some(FrameOverlay {
+            painter: panel::OverlayPainter::new(&self.ctx.device, render::OFFSCREEN_FORMAT),
+            panel: panel::RunPanel {
+                scene: scene_name.to_string(),
+                time_s: 0.0,
+                backend: stepper.backend_name(),
+                tool: names.get(tool).map_or("-".to_string(), |n| n.to_string()),
+                record: Vec::new(),
+                params,
+            },
+            tool,
+        });
+    }
+
+    /// Adds a sample's force on the plotted tool to the overlay's record (no overlay: no
+    /// effect). Only the plot's window is kept.
+    pub fn note_sample(&mut self, s: &Sample) {
+        if let Some(o) = &mut self.overlay {
+            let f = s.tool_force_n.get(o.tool).copied().unwrap_or([0.0; 3]);
+            let r = &mut o.panel.record;
+            r.push((s.time_s, (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()));
+            let from = r.partition_point(|x| x.0 < s.time_s - panel::PLOT_WINDOW_S);
+            if from > 4096 {
+                r.drain(..from);
+            }
+        }
+    }
+
+    /// Characters the overlay drew without a glyph in the last frame (empty boxes).
+    pub fn missing_glyphs(&self) -> &[char] {
+        &self.missing
     }
 
     /// Renders the stepper's current state (with the tool forces of `sample`, if any)
@@ -113,13 +180,31 @@ impl FrameWriter {
             &overlay,
             self.options,
         );
+        let size = [self.offscreen.width, self.offscreen.height];
+        let (device, queue) = (&self.ctx.device, &self.ctx.queue);
+        let time_s = stepper.time_s();
+        let mut missing = Vec::new();
+        let missing_ref = &mut missing;
+        let mut paint = self.overlay.as_mut().map(|o| {
+            o.panel.time_s = time_s;
+            move |enc: &mut wgpu::CommandEncoder, view: &wgpu::TextureView| {
+                let panel = &o.panel;
+                let (extra, m) = o.painter.paint(device, queue, enc, view, size, |ui| {
+                    panel::run_panel(ui, panel)
+                });
+                *missing_ref = m;
+                extra
+            }
+        });
         let rgba = self.offscreen.render(
-            &self.ctx.device,
-            &self.ctx.queue,
+            device,
+            queue,
             &self.renderer,
             &self.view,
             self.options,
+            paint.as_mut().map(|p| p as offscreen::OverlayPass<'_>),
         )?;
+        self.missing = missing;
         self.ctx.take_error()?;
         Ok(rgba)
     }

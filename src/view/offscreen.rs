@@ -6,6 +6,11 @@ use wgpu::BufferUsages as U;
 use super::render::{DEPTH_FORMAT, DrawOptions, OFFSCREEN_FORMAT, Renderer, SceneView};
 use crate::error::{Error, Result};
 
+/// Drawing over a frame after the scene (the headless overlay): records into the encoder
+/// over the colour view and returns command buffers to submit before it.
+pub type OverlayPass<'a> =
+    &'a mut dyn FnMut(&mut wgpu::CommandEncoder, &wgpu::TextureView) -> Vec<wgpu::CommandBuffer>;
+
 /// An offscreen colour and depth target with a readback buffer.
 #[derive(Debug)]
 pub struct Offscreen {
@@ -77,8 +82,10 @@ impl Offscreen {
         self.width as f64 / self.height as f64
     }
 
-    /// Draws `view` and reads the frame back as RGBA rows (sRGB, top row first). Blocks
-    /// until the GPU is done: for headless frames, never in a servo or physics loop.
+    /// Draws `view`, then `overlay` (recording into the same encoder over the frame; it
+    /// returns command buffers to submit first), and reads the frame back as RGBA rows
+    /// (sRGB, top row first). Blocks until the GPU is done: for headless frames, never in
+    /// a servo or physics loop.
     pub fn render(
         &self,
         device: &wgpu::Device,
@@ -86,6 +93,7 @@ impl Offscreen {
         renderer: &Renderer,
         view: &SceneView,
         options: DrawOptions,
+        overlay: Option<OverlayPass<'_>>,
     ) -> Result<Vec<u8>> {
         let cv = self.colour.create_view(&Default::default());
         let dv = self.depth.create_view(&Default::default());
@@ -93,6 +101,10 @@ impl Offscreen {
             label: Some("offscreen frame"),
         });
         view.draw(renderer, &mut enc, &cv, &dv, options);
+        let first = match overlay {
+            Some(pass) => pass(&mut enc, &cv),
+            None => Vec::new(),
+        };
         enc.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
                 texture: &self.colour,
@@ -114,7 +126,7 @@ impl Offscreen {
                 depth_or_array_layers: 1,
             },
         );
-        queue.submit([enc.finish()]);
+        queue.submit(first.into_iter().chain([enc.finish()]));
         let (tx, rx) = std::sync::mpsc::channel();
         self.readback
             .slice(..)

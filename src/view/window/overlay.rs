@@ -19,7 +19,8 @@ impl App {
                 .record
                 .lock()
                 .map(|r| {
-                    let from = r.partition_point(|x| x.0 < t - 5.0);
+                    let from =
+                        r.partition_point(|x| x.0 < t - crate::view::panel::PLOT_WINDOW_S);
                     r[from..]
                         .iter()
                         .map(|(t, f)| {
@@ -29,46 +30,22 @@ impl App {
                         .collect::<Vec<_>>()
                 })
                 .unwrap_or_default();
-            let fmax = rec.iter().map(|x| x.1).fold(1e-3, f64::max);
             ui.label(format!(
-                "{} force: {:.3} N (plot: last 5 s, top = {fmax:.3} N)",
+                "{} force |F| = {:.3} N",
                 self.model.tool_names()[self.setup.tool],
                 rec.last().map_or(0.0, |x| x.1)
             ));
-            let (rect, _) =
-                ui.allocate_exact_size(egui::vec2(280.0, 110.0), egui::Sense::hover());
-            let painter = ui.painter_at(rect);
-            painter.rect_filled(rect, 2.0, egui::Color32::from_gray(250));
-            if rec.len() > 1 {
-                let t0 = t - 5.0;
-                let pts: Vec<egui::Pos2> = rec
-                    .iter()
-                    .step_by((rec.len() / 560).max(1))
-                    .map(|(tt, f)| {
-                        egui::pos2(
-                            rect.left() + rect.width() * ((tt - t0) / 5.0) as f32,
-                            rect.bottom() - rect.height() * (f / fmax) as f32,
-                        )
-                    })
-                    .collect();
-                painter.add(egui::Shape::line(
-                    pts,
-                    egui::Stroke::new(1.5, egui::Color32::from_rgb(200, 30, 30)),
-                ));
-            }
+            crate::view::panel::force_plot(ui, &rec, t, crate::view::panel::PLOT_WINDOW_S);
             ui.separator();
             let ticks = self.control.ticks.load(Ordering::Relaxed) as f64;
             let samples = self.control.samples.load(Ordering::Relaxed) as f64;
             ui.label(format!(
-                "servo {:.0} Hz, physics {:.0} samples/s (means), lag {:.2} ms",
+                "servo {:.0} Hz, physics {:.0} samples/s (means), lag {:.4} s",
                 ticks / wall,
                 samples / wall,
-                1e3 * self.control.lag_s()
+                self.control.lag_s()
             ));
-            ui.label(format!(
-                "frame rate {:.1} fps",
-                self.frames as f64 / wall
-            ));
+            ui.label(format!("frame rate {:.1} Hz", self.frames as f64 / wall));
             ui.separator();
             ui.label("material and penalty (live)");
             let mut changed = false;
@@ -89,7 +66,8 @@ impl App {
             field(ui, "k", &mut self.live.link.k, "N/m");
             field(ui, "c1", &mut self.live.link.c1, "N*s/m");
             field(ui, "c2", &mut self.live.link.c2, "N*s/m");
-            field(ui, "lambda", &mut self.live.lambda, "(tool)");
+            let lambda_unit = self.model.lambda_unit(self.live.tool);
+            field(ui, "lambda", &mut self.live.lambda, lambda_unit);
             field(ui, "mu", &mut self.live.mu, "N*s/m");
             if changed {
                 actions.push(Action::Params);
