@@ -110,6 +110,13 @@ pub enum Error {
     },
 
     /// Writing an output (CSV, VTK, plot) failed for a reason other than plain I/O.
+    /// The run was asked to stop (a signal: Ctrl-C, SIGTERM, SIGHUP) and stopped at a
+    /// sample boundary; everything delivered before it is complete.
+    #[error("stopped by a signal at t = {time_s} s")]
+    Interrupted {
+        /// Simulated time of the last sample delivered, s.
+        time_s: f64,
+    },
     #[error("output {path}: {message}")]
     Output {
         /// The file concerned.

@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
 
@@ -38,6 +38,21 @@ impl RunSummary {
 /// over. When `snapshot_every_s` is given, `on_state` is called with the stepper at the
 /// first sample time at or after each multiple of it (for VTK snapshots). `progress` shows
 /// a bar on a terminal for runs longer than a moment.
+/// Set when the process is asked to stop (the binary's signal handler sets it); every
+/// [`run_scene`] then stops at the next sample boundary with [`Error::Interrupted`].
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Asks every running [`run_scene`] to stop at its next sample boundary. Only stores to an
+/// atomic, so a signal handler may call it.
+pub fn request_stop() {
+    STOP.store(true, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// Whether [`request_stop`] was called.
+pub fn stop_requested() -> bool {
+    STOP.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 pub fn run_scene(
     scene: &Scene,
     stepper: &mut dyn Stepper,
@@ -68,8 +83,10 @@ pub fn run_scene(
         peak_force_n: 0.0,
         peak_time_s: 0.0,
     };
+    let last_t = std::cell::Cell::new(0.0f64);
     let mut deliver = |samples: Vec<Sample>, summary: &mut RunSummary| -> Result<()> {
         for s in samples {
+            last_t.set(s.time_s);
             let peak = s.peak_force_n();
             if peak > summary.peak_force_n {
                 summary.peak_force_n = peak;
@@ -83,6 +100,16 @@ pub fn run_scene(
     let first_step = stepper.step_count();
     let mut next_snapshot = 0.0f64;
     for k in 0..=n {
+        if stop_requested() {
+            // Everything queued is delivered whole; the outputs then hold complete rows.
+            let finished = stepper.finish();
+            deliver(stepper.poll_samples()?, &mut summary)?;
+            finished?;
+            bar.finish_and_clear();
+            return Err(Error::Interrupted {
+                time_s: last_t.get(),
+            });
+        }
         if let Some(every) = snapshot_every_s {
             let t = stepper.time_s();
             if t + 1e-9 * every >= next_snapshot {

@@ -76,7 +76,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         b => open_gpu(b == BenchBackend::Both, "timing the CPU backend only")?,
     };
     if !args.json {
-        println!(
+        outln!(
             "{:>14} {:>9} {:>10}  {:<44} {:>9} {:>11} {:>8} {:>7} {:>7} {:>8}",
             "divisions",
             "nodes",
@@ -92,10 +92,10 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     let print = |r: &BenchRow| -> Result<()> {
         if args.json {
-            println!("{}", serde_json::to_string(r)?);
+            outln!("{}", serde_json::to_string(r)?);
         } else {
             let d = r.divisions;
-            println!(
+            outln!(
                 "{:>14} {:>9} {:>10}  {:<44} {:>9.1} {:>11.2} {:>8.2} {:>7.0} {:>7.1} {:>8.2}",
                 format!("{}x{}x{}", d[0], d[1], d[2]),
                 r.nodes,
@@ -143,9 +143,9 @@ pub fn contact_report(args: &BenchArgs) -> Result<()> {
     let report =
         rheotouch::bench::contact::table1_report(ctx, args.reference_refine, args.min_time)?;
     if args.json {
-        print!("{}", report.json_lines());
+        out!("{}", report.json_lines());
     } else {
-        print!("{}", report.markdown());
+        out!("{}", report.markdown());
     }
     Ok(())
 }

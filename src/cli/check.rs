@@ -20,18 +20,21 @@ pub fn check(args: CheckArgs) -> Result<()> {
     let ctx = open_gpu(false, "")?.context("no GPU adapter")?;
     let r = rheotouch::check::compare_backends(&scene, ctx)?;
     if args.json {
-        println!("{}", serde_json::to_string(&r)?);
+        outln!("{}", serde_json::to_string(&r)?);
     } else {
-        println!("check {name} on {} ({} steps)", r.adapter, r.steps);
-        println!(
+        outln!("check {name} on {} ({} steps)", r.adapter, r.steps);
+        outln!(
             "  node positions: max deviation {:.3e} m, tolerance {:.3e} m",
-            r.max_position_dev_m, r.position_tol_m
+            r.max_position_dev_m,
+            r.position_tol_m
         );
-        println!(
+        outln!(
             "  forces: max deviation {:.3e} N, tolerance {:.3e} N (1e-3 of the {:.4} N peak, plus two contact flips)",
-            r.max_force_dev_n, r.force_tol_n, r.peak_force_n
+            r.max_force_dev_n,
+            r.force_tol_n,
+            r.peak_force_n
         );
-        println!("  {}", if r.pass() { "PASS" } else { "FAIL" });
+        outln!("  {}", if r.pass() { "PASS" } else { "FAIL" });
     }
     if r.pass() {
         Ok(())

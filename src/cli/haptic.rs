@@ -48,18 +48,20 @@ pub struct HapticArgs {
     pub backend: Backend,
 }
 
-/// Set by Ctrl-C during a haptic session.
+/// Set by Ctrl-C, SIGTERM or SIGHUP (the handler in `cli/mod.rs`).
 pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-pub extern "C" fn on_sigint(_: libc::c_int) {
-    INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
-}
 
 pub fn haptic(args: HapticArgs) -> Result<()> {
     use rheotouch::haptics::{
         DeviceSpecs, HapticDevice, HapticSetup, OpenHapticsDevice, ScriptedDevice, run_session,
     };
     use std::sync::atomic::{AtomicBool, Ordering};
+    let inputs: Vec<&std::path::Path> = args.scene.iter().map(|p| p.as_path()).collect();
+    for (flag, p) in [("--ticks", &args.ticks), ("--stats", &args.stats)] {
+        if let Some(p) = p {
+            check_output(flag, p, None, &inputs)?;
+        }
+    }
     let (mut scene, name) = load_scene(&args.scene)?;
     if let Some(r) = args.rate {
         scene.haptic.get_or_insert_with(Default::default).rate = Some(r);
@@ -96,18 +98,17 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         DeviceArg::Openhaptics => None,
     });
     let stepper = make_stepper(args.backend, &scene)?;
-    println!("scene: {name}");
-    println!(
-        "device: {} driving tool {:?}; backend: {}; servo {} Hz; press Ctrl-C to stop",
+    outln!("scene: {name}");
+    outln!(
+        "device: {} driving tool {:?}; backend: {}; servo {} Hz; press Ctrl-C (or send SIGTERM) to stop",
         device.specs().name,
         scene.tools[setup.tool].name,
         stepper.backend_name(),
         setup.settings.rate_hz
     );
-    // SAFETY: the handler only stores to an atomic.
-    unsafe {
-        libc::signal(libc::SIGINT, on_sigint as *const () as libc::sighandler_t);
-    }
+    // A second signal must not end the process before the force is zeroed and the
+    // statistics are written.
+    super::HARD_STOP_ON_SECOND.store(false, Ordering::SeqCst);
     let stop = Arc::new(AtomicBool::new(false));
     let watcher_stop = stop.clone();
     let watcher = std::thread::spawn(move || {
@@ -131,7 +132,7 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
     let _ = watcher.join();
     let report = report?;
     let st = &report.stats;
-    println!(
+    outln!(
         "servo: {:.1} Hz achieved of {:.0} Hz over {:.2} s, {} ticks; period jitter p50 {:.1} us, \
          p99 {:.1} us, max {:.1} us; {} overruns ({:.1} per minute)",
         st.achieved_rate_hz,
@@ -144,7 +145,7 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         st.overruns,
         st.overruns_per_min
     );
-    println!(
+    outln!(
         "physics: {:.0} steps/s, {:.0} force updates/s; pose-to-force lag p50 {:.2} ms, p99 \
          {:.2} ms, max {:.2} ms; {} clamped, {} rate-limited ticks",
         st.physics_steps_per_s,
@@ -177,13 +178,13 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
     match &st.fault {
         Some(f) => {
             if INTERRUPTED.load(Ordering::Relaxed) {
-                println!("stopped by Ctrl-C; force zeroed");
+                outln!("stopped by a signal (Ctrl-C, SIGTERM or SIGHUP); force zeroed");
             }
             anyhow::bail!("the session stopped the force: {f}")
         }
         None => {
             if INTERRUPTED.load(Ordering::Relaxed) {
-                println!("stopped by Ctrl-C; force zeroed");
+                outln!("stopped by a signal (Ctrl-C, SIGTERM or SIGHUP); force zeroed");
             }
             Ok(())
         }

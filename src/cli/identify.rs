@@ -69,6 +69,20 @@ pub struct SynthArgs {
 
 pub fn identify(args: IdentifyArgs) -> Result<()> {
     use rheotouch::identify::{Columns, FitOptions, Measured, fit, phases, report};
+    let mut inputs = vec![args.measured.as_path()];
+    inputs.extend(args.scene.as_deref());
+    check_output("--out", &args.out, None, &inputs)?;
+    if let Some(d) = &args.report {
+        check_output_dir("--report", d)?;
+        let parent = d.parent().filter(|p| !p.as_os_str().is_empty());
+        if let Some(p) = parent.filter(|p| !p.is_dir()) {
+            anyhow::bail!(
+                "--report {}: the folder {} does not exist (create it first)",
+                d.display(),
+                p.display()
+            );
+        }
+    }
     let (scene, _) = load_scene(&args.scene)?;
     let cols = Columns {
         time: args.time_col.clone(),
@@ -82,7 +96,7 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
     } else {
         phases::from_scene(&scene, end).unwrap_or_else(|| phases::from_data(&m))
     };
-    println!(
+    outln!(
         "phases: loading {:.3}-{:.3} s, holding {:.3}-{:.3} s ({} samples)",
         ph.loading.0,
         ph.loading.1,
@@ -120,11 +134,11 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
     );
     std::fs::write(&args.out, header + &fitted.to_toml())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    print!("{}", report::markdown(&f, &name, wall));
-    println!("\nwrote the fitted scene to {}", args.out.display());
+    out!("{}", report::markdown(&f, &name, wall));
+    outln!("\nwrote the fitted scene to {}", args.out.display());
     if let Some(dir) = &args.report {
         report::write(dir, &scene, &m, &f, opts.tool, &name, wall)?;
-        println!(
+        outln!(
             "wrote {} and {}",
             dir.join("report.md").display(),
             dir.join("fit.svg").display()
@@ -135,6 +149,8 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
 
 pub fn synth(args: SynthArgs) -> Result<()> {
     use rheotouch::identify::synth::{SynthOptions, synthesize, write_csv};
+    let inputs: Vec<&std::path::Path> = args.scene.iter().map(|p| p.as_path()).collect();
+    check_output("--out", &args.out, None, &inputs)?;
     let (scene, name) = load_scene(&args.scene)?;
     let m = synthesize(
         &scene,
@@ -147,7 +163,7 @@ pub fn synth(args: SynthArgs) -> Result<()> {
         },
     )?;
     write_csv(&m, &args.out)?;
-    println!(
+    outln!(
         "wrote {} samples of {name} to {}",
         m.time_s.len(),
         args.out.display()

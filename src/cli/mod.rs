@@ -2,6 +2,26 @@
 //! command asked for. Errors reach the user as one `error: ...` line (anyhow, at this
 //! edge only).
 
+/// `println!` that returns an error (a full disk, a closed pipe) instead of panicking.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($arg)*)
+            .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))?
+    }};
+}
+
+/// `print!` that returns an error instead of panicking.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let mut o = std::io::stdout();
+        write!(o, $($arg)*)
+            .and_then(|_| o.flush())
+            .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))?
+    }};
+}
+
 mod backend;
 mod bench;
 mod check;
@@ -28,6 +48,61 @@ pub use identify::*;
 pub use run::*;
 pub use sweep::*;
 pub use view::*;
+
+/// Checks, before any work, that `path` can be written as the output of `flag`: not a
+/// folder, in a folder that exists, with the extension `ext` (when given), and not one of
+/// the command's `inputs` (which it would overwrite).
+pub fn check_output(
+    flag: &str,
+    path: &std::path::Path,
+    ext: Option<&str>,
+    inputs: &[&std::path::Path],
+) -> Result<()> {
+    if path.is_dir() {
+        anyhow::bail!("{flag} {}: is a folder; give a file name", path.display());
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    if !parent.is_dir() {
+        anyhow::bail!(
+            "{flag} {}: the folder {} does not exist (create it first)",
+            path.display(),
+            parent.display()
+        );
+    }
+    if let Some(ext) = ext
+        && path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            != Some(ext.to_string())
+    {
+        anyhow::bail!("{flag} {}: must end in .{ext}", path.display());
+    }
+    if let Ok(out) = path.canonicalize() {
+        for input in inputs {
+            if input.canonicalize().is_ok_and(|i| i == out) {
+                anyhow::bail!(
+                    "{flag} {} is the input {}: it would be overwritten (choose another name)",
+                    path.display(),
+                    input.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks that the folder an output folder `dir` of `flag` goes in exists (the folder
+/// itself is created) and that `dir` is not a file.
+pub fn check_output_dir(flag: &str, dir: &std::path::Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        anyhow::bail!("{flag} {}: is a file, not a folder", dir.display());
+    }
+    Ok(())
+}
 
 /// Simulate soft rheological objects (dough, clay) pressed by rigid tools. With no
 /// command, runs the embedded default scene (the paper's compression experiment).
@@ -70,6 +145,7 @@ pub fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     quiet_mesa_loader();
+    install_stop_signals();
     let cli = Cli::parse();
     let result = match cli.command {
         None => run(RunArgs {
@@ -77,10 +153,10 @@ pub fn main() -> ExitCode {
             ..RunArgs::default()
         }),
         Some(Command::Run(args)) => run(args),
-        Some(Command::Scene) => {
-            print!("{DEFAULT_SCENE_TOML}");
+        Some(Command::Scene) => (|| -> Result<()> {
+            out!("{DEFAULT_SCENE_TOML}");
             Ok(())
-        }
+        })(),
         Some(Command::Bench(args)) => bench(args),
         Some(Command::Check(args)) => check(args),
         Some(Command::Sweep(args)) => sweep(args),
@@ -93,7 +169,43 @@ pub fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            if matches!(
+                e.downcast_ref::<rheotouch::Error>(),
+                Some(rheotouch::Error::Interrupted { .. })
+            ) {
+                // 128 + SIGINT, as shells report a job stopped by a signal.
+                ExitCode::from(130)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// Whether a second terminating signal ends the process at once (not during a haptic
+/// session, which zeroes the device's force on the first and must get to finish).
+pub static HARD_STOP_ON_SECOND: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(true);
+
+extern "C" fn on_stop_signal(sig: libc::c_int) {
+    use std::sync::atomic::Ordering;
+    if rheotouch::run::stop_requested() && HARD_STOP_ON_SECOND.load(Ordering::SeqCst) {
+        // SAFETY: _exit is async-signal-safe.
+        unsafe { libc::_exit(128 + sig) };
+    }
+    rheotouch::run::request_stop();
+    haptic::INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+/// Ctrl-C, SIGTERM and SIGHUP ask the running command to stop at a clean point (a run at
+/// its next sample, with its outputs flushed; a haptic session with the force zeroed and
+/// its statistics written); a second one ends the process at once.
+fn install_stop_signals() {
+    #[cfg(unix)]
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+        // SAFETY: the handler only stores to atomics (or calls _exit).
+        unsafe {
+            libc::signal(sig, on_stop_signal as *const () as libc::sighandler_t);
         }
     }
 }

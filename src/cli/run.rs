@@ -66,18 +66,30 @@ pub fn run(args: RunArgs) -> Result<()> {
     if !(args.vtk_every > 0.0 && args.vtk_every.is_finite()) {
         anyhow::bail!("--vtk-every must be a positive number of seconds");
     }
+    let inputs: Vec<&Path> = args.scene.iter().map(|p| p.as_path()).collect();
+    if let Some(p) = &args.out {
+        check_output("--out", p, None, &inputs)?;
+    }
+    if let Some(p) = &args.plot {
+        check_output("--plot", p, Some("svg"), &inputs)?;
+    }
+    for (flag, d) in [("--vtk", &args.vtk), ("--frames", &args.frames)] {
+        if let Some(d) = d {
+            check_output_dir(flag, d)?;
+        }
+    }
     let stepper_result = make_stepper(args.backend, &scene);
     let mut stepper = stepper_result?;
     let lattice = &stepper.model().lattice;
     let (nodes, links) = (lattice.node_count(), lattice.link_count());
     let rest = lattice.rest_m.clone();
-    println!(
+    outln!(
         "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
         scene.object.neighbours,
         scene.step_s(),
         scene.simulation.duration
     );
-    println!("backend: {}", stepper.backend_name());
+    outln!("backend: {}", stepper.backend_name());
 
     let mut csv = match &args.out {
         Some(p) => Some(ForceCsv::create(p, &scene)?),
@@ -185,7 +197,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     };
 
-    println!(
+    outln!(
         "steps {}, wall {:.3} s, {:.0} steps/s ({:.1} M link-updates/s), peak force {:.4} N at t = {:.3} s",
         summary.steps,
         summary.wall_s,
@@ -195,18 +207,18 @@ pub fn run(args: RunArgs) -> Result<()> {
         summary.peak_time_s
     );
     if !args.quiet {
-        print_table(&columns, &record, 0.5);
+        print_table(&columns, &record, 0.5)?;
     }
     if let Some(p) = &args.out {
-        println!("wrote {} rows to {}", record.len(), p.display());
+        outln!("wrote {} rows to {}", record.len(), p.display());
     } else if !args.quiet {
-        println!("(use `rheotouch run --out FILE.csv` to save the whole force record)");
+        outln!("(use `rheotouch run --out FILE.csv` to save the whole force record)");
     }
     if let Some(dir) = &args.vtk {
-        println!("wrote {vtk_index} VTK snapshots to {}", dir.display());
+        outln!("wrote {vtk_index} VTK snapshots to {}", dir.display());
     }
     if let (Some(fw), Some(dir)) = (frames.borrow().as_ref(), &args.frames) {
-        println!("wrote {} PNG frames to {}", fw.written, dir.display());
+        outln!("wrote {} PNG frames to {}", fw.written, dir.display());
         if !fw.missing_glyphs().is_empty() {
             eprintln!(
                 "warning: the overlay's fonts have no glyph for {:?} (drawn as boxes)",
@@ -216,26 +228,26 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     if let Some(p) = &args.plot {
         write_plot(p, &name, &columns, &record)?;
-        println!("wrote plot {}", p.display());
+        outln!("wrote plot {}", p.display());
     }
     Ok(())
 }
 
 /// Prints the magnitude of each tool and constraint force every `every_s` seconds.
-pub fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) {
+pub fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) -> Result<()> {
     let groups: Vec<(String, usize)> = columns
         .iter()
         .enumerate()
         .filter_map(|(i, c)| c.strip_suffix("_fx").map(|n| (n.to_string(), i)))
         .collect();
     if groups.is_empty() {
-        return;
+        return Ok(());
     }
     let mut line = format!("{:>8}", "t (s)");
     for (n, _) in &groups {
         line += &format!(" {:>16}", format!("|{n}| (N)"));
     }
-    println!("{line}");
+    outln!("{line}");
     let mut next = 0.0;
     for r in record {
         if r[0] + 1e-9 < next {
@@ -247,8 +259,9 @@ pub fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) {
             let m = (r[i] * r[i] + r[i + 1] * r[i + 1] + r[i + 2] * r[i + 2]).sqrt();
             line += &format!(" {m:>16.5}");
         }
-        println!("{line}");
+        outln!("{line}");
     }
+    Ok(())
 }
 
 pub fn write_plot(path: &Path, name: &str, columns: &[String], record: &[Vec<f64>]) -> Result<()> {

@@ -123,7 +123,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         &rows,
         "rheotouch sweep: wall time per simulated second against force error",
     )?;
-    print!("{md}");
+    out!("{md}");
     eprintln!(
         "wrote {}, sweep.csv and sweep.svg ({} runs)",
         md_path.display(),

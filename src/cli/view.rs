@@ -54,6 +54,11 @@ pub struct ViewArgs {
 
 pub fn view(args: ViewArgs) -> Result<()> {
     use rheotouch::view::window::{ViewerDevice, ViewerOptions, run_viewer};
+    let inputs: Vec<&std::path::Path> = args.scene.iter().map(|p| p.as_path()).collect();
+    check_output("--csv", &args.csv, None, &inputs)?;
+    if let Some(p) = &args.stats {
+        check_output("--stats", p, None, &inputs)?;
+    }
     let (scene, _) = load_scene(&args.scene)?;
     let size = parse_size(&args.size)?;
     let device = match args.device {
@@ -69,7 +74,7 @@ pub fn view(args: ViewArgs) -> Result<()> {
         csv_path: args.csv.clone(),
         size,
     })?;
-    println!(
+    outln!(
         "view: {} frames in {:.1} s ({:.1} fps) on {}; physics {} at {:.0} samples/s, servo {:.0} Hz{}",
         report.frames,
         report.wall_s,

@@ -30,15 +30,59 @@ pub fn load(path: &Path) -> Result<Scene> {
 /// Parses and validates `text` (named `source_name` in errors); relative paths are taken
 /// from `base_dir` (the working directory when `None`).
 pub fn from_text(text: &str, source_name: &str, base_dir: Option<PathBuf>) -> Result<Scene> {
-    let mut scene: Scene = toml::from_str(text).map_err(|e| Error::SceneParse {
+    let parse_error = |e: toml::de::Error| Error::SceneParse {
         source_name: source_name.to_string(),
         message: e.to_string().trim_end().to_string(),
-    })?;
+    };
+    let mut scene: Scene = toml::from_str(text).map_err(parse_error)?;
+    // Fixed-size arrays take their first values and ignore the rest: compare each array of
+    // the text with the scene's own, and refuse one that is longer.
+    let raw: toml::Value = toml::from_str(text).map_err(parse_error)?;
+    if let Ok(ours) = toml::Value::try_from(&scene) {
+        longer_arrays(&raw, &ours, "")?;
+    }
     scene.base_dir = base_dir;
     resolve_paths(&mut scene);
     scene.validate()?;
     scene.resolve_substeps()?;
     Ok(scene)
+}
+
+/// The first array of `raw` (the scene's text) with more values than the same key of
+/// `ours` (the parsed scene), as an error naming its key.
+fn longer_arrays(raw: &toml::Value, ours: &toml::Value, key: &str) -> Result<()> {
+    use toml::Value as V;
+    match (raw, ours) {
+        (V::Table(a), V::Table(b)) => {
+            for (k, v) in a {
+                if let Some(w) = b.get(k) {
+                    let key = if key.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{key}.{k}")
+                    };
+                    longer_arrays(v, w, &key)?;
+                }
+            }
+        }
+        (V::Array(a), V::Array(b)) => {
+            if a.len() > b.len() {
+                return Err(Error::invalid(
+                    key,
+                    format!(
+                        "has {} values; it takes {} (the rest would be ignored)",
+                        a.len(),
+                        b.len()
+                    ),
+                ));
+            }
+            for (i, (v, w)) in a.iter().zip(b).enumerate() {
+                longer_arrays(v, w, &format!("{key}[{i}]"))?;
+            }
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 /// Makes every relative path in `scene` absolute against its `base_dir`.

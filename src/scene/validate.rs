@@ -121,6 +121,15 @@ impl Scene {
                     ),
                 ));
             }
+            if e > s.duration * (1.0 + 1e-9) {
+                return Err(Error::invalid(
+                    "output.every",
+                    format!(
+                        "{e} s is longer than simulation.duration = {} s: no sample after t = 0 (make it at most the duration)",
+                        s.duration
+                    ),
+                ));
+            }
         }
         Ok(())
     }

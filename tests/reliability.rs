@@ -1,0 +1,367 @@
+//! Bad input and faults against the binary (issue 21): signals stop at a clean point and
+//! keep what was written, a full disk is an error and not a panic, inputs are never
+//! overwritten, outputs are checked before the work, arrays longer than their shape and an
+//! output interval longer than the run are refused. `docs/reliability.md` lists each case.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rheotouch"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rheotouch-rel-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The default scene with its duration set, written into `dir`.
+fn default_scene(dir: &Path, duration: f64) -> PathBuf {
+    let out = bin().arg("scene").output().unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    let text = text.replace("duration = 5.0", &format!("duration = {duration}"));
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Runs the binary, asserting it fails with one message containing every part of
+/// `want`, and no panic.
+fn refused(args: &[&str], dir: &Path, want: &[&str]) {
+    let out = bin().args(args).current_dir(dir).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: no {w:?} in {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Waits until `path` holds at least `bytes` bytes (at most 60 s).
+fn wait_for(path: &Path, bytes: u64) {
+    let t0 = Instant::now();
+    while std::fs::metadata(path).map_or(0, |m| m.len()) < bytes {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "{} never grew",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(child: &std::process::Child, sig: libc::c_int) {
+    // SAFETY: sending a signal to our own child process.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, sig);
+    }
+}
+
+#[test]
+fn a_signal_stops_a_run_at_a_row_boundary_and_keeps_the_rows() {
+    for sig in [libc::SIGTERM, libc::SIGINT, libc::SIGHUP] {
+        let d = tmp(&format!("sig{sig}"));
+        let scene = default_scene(&d, 600.0);
+        let csv = d.join("out.csv");
+        let child = bin()
+            .arg("run")
+            .arg(&scene)
+            .args(["--backend", "cpu", "-q", "--out"])
+            .arg(&csv)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Well past the writer's first 8 KiB block, so a cut row would show.
+        wait_for(&csv, 20_000);
+        signal(&child, sig);
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(130), "signal {sig}: {err}");
+        assert!(err.contains("stopped by a signal at t ="), "{err}");
+        assert!(
+            err.contains("rows computed before the error are kept"),
+            "{err}"
+        );
+        let text = std::fs::read_to_string(&csv).unwrap();
+        assert!(text.ends_with('\n'), "the last row is cut");
+        let fields: Vec<usize> = text.lines().map(|l| l.split(',').count()).collect();
+        assert!(fields.len() > 100, "{} rows", fields.len());
+        assert!(fields.iter().all(|&n| n == fields[0]), "a row is cut");
+        // The message's row count is the file's.
+        let rows = fields.len() - 1;
+        assert!(
+            err.contains(&format!("the {rows} rows")),
+            "{rows} rows: {err}"
+        );
+    }
+}
+
+#[test]
+fn sigterm_zeroes_the_haptic_force_and_writes_the_statistics() {
+    let d = tmp("haptic");
+    let (stats, ticks) = (d.join("stats.json"), d.join("ticks.csv"));
+    let mut child = bin()
+        .args([
+            "haptic",
+            "--device",
+            "scripted",
+            "--backend",
+            "cpu",
+            "--duration",
+            "120",
+        ])
+        .arg("--stats")
+        .arg(&stats)
+        .arg("--ticks")
+        .arg(&ticks)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    // The session has started when it says so.
+    let mut seen = Vec::new();
+    let t0 = Instant::now();
+    while !String::from_utf8_lossy(&seen).contains("to stop") {
+        use std::io::Read;
+        let mut buf = [0u8; 256];
+        let n = stdout.read(&mut buf).unwrap();
+        assert!(
+            n > 0 && t0.elapsed() < Duration::from_secs(60),
+            "no start line"
+        );
+        seen.extend_from_slice(&buf[..n]);
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    signal(&child, libc::SIGTERM);
+    let status = child.wait().unwrap();
+    let mut rest = String::new();
+    use std::io::Read;
+    stdout.read_to_string(&mut rest).unwrap();
+    assert!(status.success(), "{status:?} {rest}");
+    assert!(rest.contains("force zeroed"), "{rest}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert!(s["ticks"].as_u64().unwrap() > 100, "{s}");
+    let text = std::fs::read_to_string(&ticks).unwrap();
+    let last: Vec<f64> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(
+        &last[7..10],
+        &[0.0, 0.0, 0.0],
+        "the last force sent is not zero"
+    );
+}
+
+#[test]
+fn a_full_disk_on_stdout_is_an_error_not_a_panic() {
+    let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
+        eprintln!("skipped: no /dev/full");
+        return;
+    };
+    for args in [&["scene"][..], &["run", "--backend", "cpu"][..]] {
+        let out = bin()
+            .args(args)
+            .stdout(full.try_clone().unwrap())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(err.contains("cannot write to standard output"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
+    let d = tmp("same");
+    let scene = default_scene(&d, 0.01);
+    let before = std::fs::read(&scene).unwrap();
+    refused(
+        &["run", "scene.toml", "--out", "scene.toml"],
+        &d,
+        &["--out", "would be overwritten"],
+    );
+    refused(
+        &["run", "scene.toml", "--plot", "./scene.toml"],
+        &d,
+        &["--plot"],
+    );
+    let m = d.join("m.csv");
+    let out = bin()
+        .args([
+            "synth",
+            "--scene",
+            "scene.toml",
+            "--out",
+            "m.csv",
+            "--until",
+            "0.01",
+        ])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let measured = std::fs::read(&m).unwrap();
+    refused(
+        &[
+            "identify",
+            "m.csv",
+            "--scene",
+            "scene.toml",
+            "--out",
+            "m.csv",
+        ],
+        &d,
+        &["--out", "would be overwritten"],
+    );
+    refused(
+        &[
+            "identify",
+            "m.csv",
+            "--scene",
+            "scene.toml",
+            "--out",
+            "scene.toml",
+        ],
+        &d,
+        &["would be overwritten"],
+    );
+    assert_eq!(std::fs::read(&scene).unwrap(), before);
+    assert_eq!(std::fs::read(&m).unwrap(), measured);
+}
+
+#[test]
+fn outputs_are_checked_before_the_work() {
+    let d = tmp("outputs");
+    default_scene(&d, 30.0);
+    // Each refusal comes at once: a 30 s run would take seconds.
+    let t0 = Instant::now();
+    refused(
+        &["run", "scene.toml", "--plot", "missing/f.svg"],
+        &d,
+        &["--plot", "does not exist"],
+    );
+    refused(&["run", "scene.toml", "--plot", "f.png"], &d, &[".svg"]);
+    refused(
+        &["run", "scene.toml", "--out", "missing/f.csv"],
+        &d,
+        &["--out", "does not exist"],
+    );
+    refused(
+        &[
+            "haptic",
+            "scene.toml",
+            "--device",
+            "scripted",
+            "--stats",
+            "missing/s.json",
+        ],
+        &d,
+        &["--stats", "does not exist"],
+    );
+    refused(
+        &[
+            "haptic",
+            "scene.toml",
+            "--device",
+            "scripted",
+            "--ticks",
+            "missing/t.csv",
+        ],
+        &d,
+        &["--ticks", "does not exist"],
+    );
+    refused(
+        &[
+            "identify",
+            "m.csv",
+            "--scene",
+            "scene.toml",
+            "--out",
+            "missing/f.toml",
+        ],
+        &d,
+        &["--out", "does not exist"],
+    );
+    refused(
+        &[
+            "identify",
+            "m.csv",
+            "--scene",
+            "scene.toml",
+            "--report",
+            "missing/r/",
+        ],
+        &d,
+        &["--report", "does not exist"],
+    );
+    refused(&["synth", "--out", "missing/m.csv"], &d, &["--out"]);
+    assert!(t0.elapsed() < Duration::from_secs(30), "{:?}", t0.elapsed());
+}
+
+#[test]
+fn arrays_longer_than_their_shape_and_a_late_first_sample_are_refused() {
+    let d = tmp("arrays");
+    let scene = default_scene(&d, 0.01);
+    let text = std::fs::read_to_string(&scene).unwrap();
+    let cases = [
+        (
+            "size = [0.10, 0.05, 0.07]",
+            "size = [0.10, 0.05, 0.07, 0.2]",
+            "object.size",
+        ),
+        (
+            "divisions = [10, 5, 7]",
+            "divisions = [10, 5, 7, 3]",
+            "object.divisions",
+        ),
+    ];
+    for (from, to, key) in cases {
+        assert!(text.contains(from), "the default scene has no {from}");
+        std::fs::write(d.join("bad.toml"), text.replace(from, to)).unwrap();
+        refused(&["run", "bad.toml"], &d, &[key, "has 4 values; it takes 3"]);
+    }
+    let tool = "\n[[tool]]\nname = \"p\"\nshape = { kind = \"point\" }\n\
+                keyframes = [[0.0, 0.05, 0.025, 0.08, 9.0]]\npenalty = \"distance\"\n\
+                lambda = 100.0\nmu = 0.0\n";
+    std::fs::write(d.join("bad.toml"), text.clone() + tool).unwrap();
+    refused(
+        &["run", "bad.toml"],
+        &d,
+        &["keyframes[0]", "has 5 values; it takes 4"],
+    );
+    let tool = "\n[[tool]]\nname = \"p\"\nshape = { kind = \"box\", size = [0.01, 0.01, 0.01] }\n\
+                keyframes = [[0.0, 0.05, 0.025, 0.08]]\norientation = [[0.0, 1.0, 0.0, 0.0, 0.0, 5.0]]\n\
+                penalty = \"volume\"\nvoxel = 0.002\nlambda = 100.0\nmu = 0.0\n";
+    std::fs::write(d.join("bad.toml"), text.clone() + tool).unwrap();
+    refused(
+        &["run", "bad.toml"],
+        &d,
+        &["orientation[0]", "has 6 values; it takes 5"],
+    );
+    assert!(text.contains("every = 1e-3"));
+    std::fs::write(
+        d.join("bad.toml"),
+        text.replace("every = 1e-3", "every = 1.0"),
+    )
+    .unwrap();
+    refused(
+        &["run", "bad.toml"],
+        &d,
+        &["output.every", "longer than simulation.duration"],
+    );
+}
