@@ -110,6 +110,14 @@ pub enum Error {
     },
 
     /// Writing an output (CSV, VTK, plot) failed for a reason other than plain I/O.
+    /// A command-line option or library setting (not a scene key) is out of range.
+    #[error("{option}: {message}")]
+    BadOption {
+        /// The option, e.g. `synth --rate`.
+        option: String,
+        /// What is wrong and what would do.
+        message: String,
+    },
     /// The run was asked to stop (a signal: Ctrl-C, SIGTERM, SIGHUP) and stopped at a
     /// sample boundary; everything delivered before it is complete.
     #[error("stopped by a signal at t = {time_s} s")]
@@ -134,7 +142,7 @@ impl Error {
     pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
         Error::Invalid {
             field: field.into(),
-            message: message.into(),
+            message: compact_numbers(&message.into()),
         }
     }
 
@@ -144,5 +152,48 @@ impl Error {
             path: path.as_ref().display().to_string(),
             source,
         }
+    }
+}
+
+/// `text` with every decimal number of more than 24 characters (an f64 printed with all
+/// its digits, e.g. `1e-300` as 300 zeros) written with an exponent instead.
+pub fn compact_numbers(text: &str) -> String {
+    let b = text.as_bytes();
+    let mut out = String::with_capacity(text.len());
+    let mut i = 0;
+    while i < b.len() {
+        let starts =
+            b[i].is_ascii_digit() || (b[i] == b'-' && b.get(i + 1).is_some_and(u8::is_ascii_digit));
+        let after_word = i > 0 && (b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_');
+        if starts && !after_word {
+            let mut j = i + 1;
+            while j < b.len() && (b[j].is_ascii_digit() || b[j] == b'.') {
+                j += 1;
+            }
+            let token = &text[i..j];
+            match token.parse::<f64>() {
+                Ok(v) if token.len() > 24 => out.push_str(&format!("{v:e}")),
+                _ => out.push_str(token),
+            }
+            i = j;
+        } else {
+            let c = text[i..].chars().next().expect("in bounds");
+            out.push(c);
+            i += c.len_utf8();
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn long_numbers_get_an_exponent() {
+        let tiny = format!("the x edge is {} m", -1e-300);
+        assert_eq!(super::compact_numbers(&tiny), "the x edge is -1e-300 m");
+        let huge = format!("{} s", 1e300);
+        assert_eq!(super::compact_numbers(&huge), "1e300 s");
+        let plain = "tool[1] (p2).keyframes[3]: 0.25 s, 3.0000000000000004e-9 s";
+        assert_eq!(super::compact_numbers(plain), plain);
     }
 }

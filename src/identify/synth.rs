@@ -8,6 +8,9 @@ use super::measured::{Measured, interpolate};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
 
+/// Samples a synthetic measurement holds at most (three f64 columns each).
+pub const MAX_SAMPLES: usize = 10_000_000;
+
 /// Settings of a synthetic measurement.
 #[derive(Debug, Clone)]
 pub struct SynthOptions {
@@ -63,6 +66,24 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
         ));
     }
     let until = o.until_s.unwrap_or(scene.simulation.duration);
+    if !(until > 0.0 && until.is_finite()) {
+        return Err(Error::BadOption {
+            option: "synth --until".into(),
+            message: format!("{until} s: must be a positive number of seconds"),
+        });
+    }
+    let samples = until * o.rate_hz;
+    if samples > MAX_SAMPLES as f64 {
+        return Err(Error::BadOption {
+            option: "synth --rate".into(),
+            message: format!(
+                "{} Hz for {until} s is {samples:.3e} samples, over {MAX_SAMPLES} (about {} MiB \
+                 of memory): lower the rate",
+                o.rate_hz,
+                MAX_SAMPLES * 24 / (1 << 20)
+            ),
+        });
+    }
     let (ts, fs) = simulate(scene, o.tool, until)?;
     let tool = &scene.tools[o.tool];
     let normal = tool.push_direction().unwrap_or([1.0, 0.0, 0.0]);

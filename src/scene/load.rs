@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 /// Reads, parses and validates the scene file at `path`: relative tool mesh paths are
 /// made absolute against the file's folder, then `substeps = "auto"` is resolved.
 pub fn load(path: &Path) -> Result<Scene> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = read_capped(path)?;
     let dir = path
         .parent()
         .map(|p| {
@@ -25,6 +25,44 @@ pub fn load(path: &Path) -> Result<Scene> {
         })
         .map(Path::to_path_buf);
     from_text(&text, &path.display().to_string(), dir)
+}
+
+/// Largest scene file read, bytes: a scene is a few kilobytes; a mesh is its own file.
+pub const MAX_SCENE_BYTES: u64 = 16 << 20;
+
+/// The text of `path`, refusing a file (or a device such as `/dev/zero`) of more than
+/// [`MAX_SCENE_BYTES`] before reading it into memory, and text that is not UTF-8 with the
+/// line and byte where it stops being so.
+fn read_capped(path: &Path) -> Result<String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_SCENE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > MAX_SCENE_BYTES {
+        return Err(Error::SceneParse {
+            source_name: path.display().to_string(),
+            message: format!(
+                "more than {} MiB: not a scene file (a scene is a few kilobytes of TOML)",
+                MAX_SCENE_BYTES >> 20
+            ),
+        });
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let good = &e.as_bytes()[..at];
+        let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
+        let col = at - good.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1) + 1;
+        Error::SceneParse {
+            source_name: path.display().to_string(),
+            message: format!(
+                "not UTF-8 text: invalid byte 0x{:02x} at line {line}, byte {col} of the line \
+                 (byte {at} of the file)",
+                e.as_bytes()[at]
+            ),
+        }
+    })
 }
 
 /// Parses and validates `text` (named `source_name` in errors); relative paths are taken

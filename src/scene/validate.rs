@@ -99,7 +99,10 @@ impl Scene {
             if t >= 1.0 {
                 return Err(Error::invalid(
                     "simulation.tolerance",
-                    format!("{t} is a relative residual and must be below 1 (try 1e-6)"),
+                    format!(
+                        "{} is a relative residual and must be below 1 (try 1e-6)",
+                        num(t)
+                    ),
                 ));
             }
         }
@@ -116,8 +119,10 @@ impl Scene {
                 return Err(Error::invalid(
                     "output.every",
                     format!(
-                        "{e} s is not a whole number of dt = {} s (ratio {ratio:.6})",
-                        s.dt
+                        "{} s is not a whole number of dt = {} s (ratio {})",
+                        num(e),
+                        num(s.dt),
+                        num(ratio)
                     ),
                 ));
             }
@@ -125,8 +130,10 @@ impl Scene {
                 return Err(Error::invalid(
                     "output.every",
                     format!(
-                        "{e} s is longer than simulation.duration = {} s: no sample after t = 0 (make it at most the duration)",
-                        s.duration
+                        "{} s is longer than simulation.duration = {} s: no sample after t = 0 \
+                         (make it at most the duration)",
+                        num(e),
+                        num(s.duration)
                     ),
                 ));
             }
@@ -183,7 +190,7 @@ impl Scene {
         {
             return Err(Error::invalid(
                 "haptic.rate",
-                format!("{r} Hz is outside 10 to 10000 Hz"),
+                format!("{} Hz is outside 10 to 10000 Hz", num(r)),
             ));
         }
         Ok(())
@@ -342,11 +349,25 @@ impl Scene {
     }
 }
 
+/// A number for a message: as written for ordinary magnitudes, with an exponent for tiny
+/// or huge ones (never 300 digits).
+pub fn num(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 || !v.is_finite() || (1e-4..1e15).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 fn finite(field: &str, v: f64) -> Result<()> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(Error::invalid(field, format!("{v} is not a finite number")))
+        Err(Error::invalid(
+            field,
+            format!("{} is not a finite number", num(v)),
+        ))
     }
 }
 
@@ -357,7 +378,7 @@ fn positive(field: &str, v: f64, unit: &str) -> Result<()> {
     } else {
         Err(Error::invalid(
             field,
-            format!("{v} {unit} is not allowed: must be positive"),
+            format!("{} {unit} is not allowed: must be positive", num(v)),
         ))
     }
 }
@@ -369,7 +390,7 @@ fn non_negative(field: &str, v: f64, unit: &str) -> Result<()> {
     } else {
         Err(Error::invalid(
             field,
-            format!("{v} {unit} is negative: must be zero or positive"),
+            format!("{} {unit} is negative: must be zero or positive", num(v)),
         ))
     }
 }
@@ -450,7 +471,7 @@ fn keyframes(field: &str, rows: &[[f64; 4]]) -> Result<()> {
         if r[0] < 0.0 {
             return Err(Error::invalid(
                 format!("{field}[{i}]"),
-                format!("time {} s is negative", r[0]),
+                format!("time {} s is negative", num(r[0])),
             ));
         }
         if i > 0 && r[0] <= rows[i - 1][0] {
@@ -458,8 +479,8 @@ fn keyframes(field: &str, rows: &[[f64; 4]]) -> Result<()> {
                 format!("{field}[{i}]"),
                 format!(
                     "keyframes out of order: t = {} s does not come after t = {} s",
-                    r[0],
-                    rows[i - 1][0]
+                    num(r[0]),
+                    num(rows[i - 1][0])
                 ),
             ));
         }
