@@ -42,6 +42,9 @@ impl RunSummary {
 /// [`run_scene`] then stops at the next sample boundary with [`Error::Interrupted`].
 static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
+/// Steps between two looks at [`stop_requested`] within one sample interval.
+pub const STOP_CHECK_STEPS: u64 = 10_000;
+
 /// Asks every running [`run_scene`] to stop at its next sample boundary. Only stores to an
 /// atomic, so a signal handler may call it.
 pub fn request_stop() {
@@ -120,9 +123,18 @@ pub fn run_scene(
             }
         }
         let steps = if k < n { per } else { 0 };
-        let queued = stepper.advance_sampled(steps);
+        // A long interval between samples goes in pieces, so that a stop request is
+        // answered within one piece, not one sample interval.
+        let first = steps.min(STOP_CHECK_STEPS);
+        let queued = stepper.advance_sampled(first);
         deliver(stepper.poll_samples()?, &mut summary)?;
         queued?;
+        let mut left = steps - first;
+        while left > 0 && !stop_requested() {
+            let piece = left.min(STOP_CHECK_STEPS);
+            stepper.advance(piece)?;
+            left -= piece;
+        }
         bar.inc(1);
     }
     let finished = stepper.finish();

@@ -365,3 +365,51 @@ fn arrays_longer_than_their_shape_and_a_late_first_sample_are_refused() {
         &["output.every", "longer than simulation.duration"],
     );
 }
+
+#[test]
+fn unbounded_inputs_are_refused_or_announced() {
+    let d = tmp("unbounded");
+    // A scene "file" without end, and one that is not text.
+    refused(
+        &["run", "/dev/zero"],
+        &d,
+        &["/dev/zero", "more than 16 MiB"],
+    );
+    std::fs::write(d.join("bin.toml"), b"a = 1\nb = \"\xff\"\n").unwrap();
+    refused(&["run", "bin.toml"], &d, &["not UTF-8", "line 2, byte 6"]);
+    // A measurement of 5e12 samples, and times that are not a duration.
+    refused(
+        &["synth", "--out", "m.csv", "--rate", "1e12"],
+        &d,
+        &["synth --rate", "samples"],
+    );
+    refused(
+        &["synth", "--out", "m.csv", "--until", "nan"],
+        &d,
+        &["synth --until", "positive"],
+    );
+    refused(
+        &["synth", "--out", "m.csv", "--until=-1"],
+        &d,
+        &["synth --until", "positive"],
+    );
+    assert!(!d.join("m.csv").exists());
+    // A run of 5e9 steps says so before it starts (then a signal stops it).
+    let scene = default_scene(&d, 5.0);
+    let text = std::fs::read_to_string(&scene).unwrap();
+    assert!(text.contains("dt = 1e-4"));
+    std::fs::write(d.join("tiny.toml"), text.replace("dt = 1e-4", "dt = 1e-9")).unwrap();
+    let child = bin()
+        .args(["run", "tiny.toml", "--backend", "cpu"])
+        .current_dir(&d)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(&child, libc::SIGINT);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("5.00e9 integration steps"), "{err}");
+    assert_eq!(out.status.code(), Some(130), "{err}");
+}
