@@ -569,6 +569,8 @@ fn view_says_when_there_is_no_display_and_opens_a_window_under_xvfb() {
         assert_eq!(v["frames"], 20);
         assert!(v["fault"].is_null(), "{v}");
         assert!(v["servo_hz"].as_f64().unwrap() > 0.0, "{v}");
+        // Every character the window's overlay drew had a glyph (no empty boxes).
+        assert_eq!(v["missing_glyphs"], serde_json::json!([]), "{v}");
     }
 }
 

@@ -88,6 +88,9 @@ pub struct ViewerReport {
     pub adapter: String,
     /// A fault that ended a session, if any.
     pub fault: Option<String>,
+    /// Characters the overlay showed without a glyph in the loaded fonts (drawn as empty
+    /// boxes), over every frame.
+    pub missing_glyphs: Vec<char>,
 }
 
 /// Whether a display server is reachable by its usual environment variables.
@@ -162,6 +165,7 @@ struct App {
     buttons: [bool; 3],
     cursor: Option<(f64, f64)>,
     frames: u64,
+    missing_glyphs: Vec<char>,
     opened: Instant,
     message: String,
     fault: Option<String>,
@@ -197,6 +201,7 @@ impl App {
             buttons: [false; 3],
             cursor: None,
             frames: 0,
+            missing_glyphs: Vec::new(),
             opened: Instant::now(),
             message: String::new(),
             fault: None,
@@ -442,6 +447,7 @@ impl App {
             backend,
             adapter: self.ctx.describe(),
             fault: self.fault.take(),
+            missing_glyphs: self.missing_glyphs.clone(),
         })
     }
 
@@ -556,6 +562,11 @@ impl App {
         let raw = gfx.egui_state.take_egui_input(&gfx.window);
         let egui_ctx = self.egui.clone();
         let out = egui_ctx.run_ui(raw, |ui| self.ui(ui, &mut actions));
+        for c in crate::view::panel::missing_glyphs(&egui_ctx, &out.shapes) {
+            if !self.missing_glyphs.contains(&c) {
+                self.missing_glyphs.push(c);
+            }
+        }
         gfx.egui_state
             .handle_platform_output(&gfx.window, out.platform_output.clone());
         let result = self.present(&mut gfx, &overlay, out);
