@@ -193,6 +193,32 @@ fn collect_text(shape: &egui::Shape, out: &mut Vec<(String, FontId)>) {
     }
 }
 
+/// A render pass drawing over `target` (its contents loaded, no depth), for egui's
+/// renderer (which wants a `'static` pass).
+pub fn overlay_pass(
+    enc: &mut wgpu::CommandEncoder,
+    target: &wgpu::TextureView,
+    label: &str,
+) -> wgpu::RenderPass<'static> {
+    enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some(label),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: target,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Load,
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: None,
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
+    .forget_lifetime()
+}
+
 /// Draws egui output into an offscreen frame (the headless frames' overlay): its own egui
 /// context and renderer, at one pixel per point.
 pub struct OverlayPainter {
@@ -250,24 +276,7 @@ impl OverlayPainter {
         };
         let extra = self.renderer.update_buffers(device, queue, enc, &jobs, &sd);
         {
-            let mut pass = enc
-                .begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("frame overlay"),
-                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                        view: target,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Load,
-                            store: wgpu::StoreOp::Store,
-                        },
-                    })],
-                    depth_stencil_attachment: None,
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                })
-                .forget_lifetime();
+            let mut pass = overlay_pass(enc, target, "frame overlay");
             self.renderer.render(&mut pass, &jobs, &sd);
         }
         for id in deltas.free.drain() {

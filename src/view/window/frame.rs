@@ -63,24 +63,7 @@ impl App {
             &sd,
         );
         {
-            let mut pass = enc
-                .begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("viewer overlay"),
-                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                        view: &colour,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Load,
-                            store: wgpu::StoreOp::Store,
-                        },
-                    })],
-                    depth_stencil_attachment: None,
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                })
-                .forget_lifetime();
+            let mut pass = crate::view::panel::overlay_pass(&mut enc, &colour, "viewer overlay");
             gfx.egui_renderer.render(&mut pass, &jobs, &sd);
         }
         self.ctx
