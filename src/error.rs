@@ -26,9 +26,11 @@ pub enum Error {
 
     /// The lattice would need more memory than the stated budget.
     #[error(
-        "lattice too large: {nodes} nodes and {links} links need about {needed_mib:.1} MiB, \
-         over the memory budget of {budget_mib:.1} MiB (set simulation.memory_budget in bytes \
-         to raise it, or use fewer divisions)"
+        "lattice too large: {nodes} nodes and {links} links need about {}, over the memory \
+         budget of {} (set simulation.memory_budget in bytes to raise it, or use fewer \
+         divisions)",
+        mib_text(*needed_mib),
+        mib_text(*budget_mib)
     )]
     TooLarge {
         /// Number of mass points.
@@ -99,14 +101,23 @@ pub enum Error {
     #[error("haptic device: {0}")]
     Device(String),
 
-    /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
+    /// Reading or writing a file failed. The OS error is in the message (and not also a
+    /// `source`, which would print it twice in a chain).
+    #[error("{path}: {error}")]
     Io {
         /// The file concerned.
         path: String,
         /// The underlying error.
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
+    },
+
+    /// A data file (a measured force CSV, a trajectory) is malformed or unreadable.
+    #[error("{path}: {message}")]
+    Data {
+        /// The file concerned.
+        path: String,
+        /// What is wrong, with the line where it is known.
+        message: String,
     },
 
     /// Writing an output (CSV, VTK, plot) failed for a reason other than plain I/O.
@@ -150,8 +161,20 @@ impl Error {
     pub fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.as_ref().display().to_string(),
-            source,
+            error: source,
         }
+    }
+}
+
+/// A size given in MiB as text: MiB from 0.1 MiB up, KiB or bytes below (never "0.0 MiB").
+pub fn mib_text(mib: f64) -> String {
+    let bytes = mib * 1048576.0;
+    if mib >= 0.1 {
+        format!("{mib:.1} MiB")
+    } else if bytes >= 1024.0 {
+        format!("{:.1} KiB", bytes / 1024.0)
+    } else {
+        format!("{bytes:.0} bytes")
     }
 }
 

@@ -413,3 +413,62 @@ fn unbounded_inputs_are_refused_or_announced() {
     assert!(err.contains("5.00e9 integration steps"), "{err}");
     assert_eq!(out.status.code(), Some(130), "{err}");
 }
+
+#[test]
+fn messages_say_what_is_wrong_once_and_plainly() {
+    let d = tmp("messages");
+    // An OS error once, not "X (os error 2): X (os error 2)".
+    let out = bin()
+        .args(["run", "missing.toml"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+    // [[object]] is about the section, not a key inside it.
+    std::fs::write(d.join("obj.toml"), "[[object]]\nsize = [1, 1, 1]\n").unwrap();
+    refused(&["run", "obj.toml"], &d, &["[[object]]", "write [object]"]);
+    std::fs::write(d.join("tool.toml"), "[tool]\nname = \"t\"\n").unwrap();
+    refused(&["run", "tool.toml"], &d, &["[tool]", "write [[tool]]"]);
+    // A missing trajectory is an input that cannot be read, not an "output".
+    let out = bin()
+        .args([
+            "haptic",
+            "--device",
+            "scripted",
+            "--trajectory",
+            "nothere.csv",
+        ])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("nothere.csv: cannot read the trajectory"),
+        "{err}"
+    );
+    assert!(!err.contains("output"), "{err}");
+    // A CSV's problem is the file's, not the scene's.
+    std::fs::write(d.join("m.csv"), "Time (s),Force (N)\n0,1\nx,2\n").unwrap();
+    refused(
+        &["identify", "m.csv", "--out", "f.toml"],
+        &d,
+        &["m.csv: line 3: time value \"x\" is not a number"],
+    );
+    let out = bin()
+        .args(["identify", "m.csv", "--out", "f.toml"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("invalid scene"));
+    // A tiny memory budget in bytes, not "0.0 MiB".
+    let scene = default_scene(&d, 0.01);
+    let text = std::fs::read_to_string(&scene).unwrap();
+    let text = text.replace("[simulation]", "[simulation]\nmemory_budget = 10");
+    std::fs::write(d.join("budget.toml"), text).unwrap();
+    refused(
+        &["run", "budget.toml"],
+        &d,
+        &["over the memory budget of 10 bytes"],
+    );
+}

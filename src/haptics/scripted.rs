@@ -63,36 +63,36 @@ impl ScriptedDevice {
 
     /// Reads a trajectory CSV: a header line, then rows `t, x, y, z` (s, m), increasing in t.
     pub fn from_csv(path: &Path, specs: DeviceSpecs) -> Result<ScriptedDevice> {
-        let mut r = csv::Reader::from_path(path).map_err(|e| Error::Output {
+        let mut r = csv::Reader::from_path(path).map_err(|e| Error::Data {
             path: path.display().to_string(),
-            message: e.to_string(),
+            message: format!("cannot read the trajectory: {e}"),
         })?;
         let mut rows: Vec<[f64; 4]> = Vec::new();
         for (i, rec) in r.records().enumerate() {
-            let rec = rec.map_err(|e| Error::Output {
+            let rec = rec.map_err(|e| Error::Data {
                 path: path.display().to_string(),
                 message: e.to_string(),
             })?;
             let v: Vec<f64> = rec.iter().filter_map(|c| c.trim().parse().ok()).collect();
             if v.len() < 4 || v.iter().any(|x| !x.is_finite()) {
-                return Err(Error::invalid(
-                    path.display().to_string(),
-                    format!("row {}: needs four finite numbers t, x, y, z", i + 2),
-                ));
+                return Err(Error::Data {
+                    path: path.display().to_string(),
+                    message: format!("row {}: needs four finite numbers t, x, y, z", i + 2),
+                });
             }
             if rows.last().is_some_and(|l| v[0] <= l[0]) {
-                return Err(Error::invalid(
-                    path.display().to_string(),
-                    format!("row {}: time does not increase", i + 2),
-                ));
+                return Err(Error::Data {
+                    path: path.display().to_string(),
+                    message: format!("row {}: time does not increase", i + 2),
+                });
             }
             rows.push([v[0], v[1], v[2], v[3]]);
         }
         if rows.is_empty() {
-            return Err(Error::invalid(
-                path.display().to_string(),
-                "the trajectory has no rows",
-            ));
+            return Err(Error::Data {
+                path: path.display().to_string(),
+                message: "the trajectory has no rows".into(),
+            });
         }
         Ok(ScriptedDevice::new(Track::new(&rows), specs))
     }

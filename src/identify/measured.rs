@@ -35,8 +35,8 @@ pub struct Columns {
 }
 
 fn err(source: &str, msg: String) -> Error {
-    Error::Invalid {
-        field: source.to_string(),
+    Error::Data {
+        path: source.to_string(),
         message: msg,
     }
 }

@@ -72,10 +72,11 @@ pub fn from_text(text: &str, source_name: &str, base_dir: Option<PathBuf>) -> Re
         source_name: source_name.to_string(),
         message: e.to_string().trim_end().to_string(),
     };
+    let raw: toml::Value = toml::from_str(text).map_err(parse_error)?;
+    section_kinds(&raw)?;
     let mut scene: Scene = toml::from_str(text).map_err(parse_error)?;
     // Fixed-size arrays take their first values and ignore the rest: compare each array of
     // the text with the scene's own, and refuse one that is longer.
-    let raw: toml::Value = toml::from_str(text).map_err(parse_error)?;
     if let Ok(ours) = toml::Value::try_from(&scene) {
         longer_arrays(&raw, &ours, "")?;
     }
@@ -84,6 +85,38 @@ pub fn from_text(text: &str, source_name: &str, base_dir: Option<PathBuf>) -> Re
     scene.validate()?;
     scene.resolve_substeps()?;
     Ok(scene)
+}
+
+/// Refuses a section written as the wrong kind of table: `[[object]]` (a list) where a
+/// scene has one `[object]`, or `[tool]` (one table) where tools are `[[tool]]`.
+fn section_kinds(raw: &toml::Value) -> Result<()> {
+    let Some(t) = raw.as_table() else {
+        return Ok(());
+    };
+    for key in [
+        "object",
+        "material",
+        "simulation",
+        "output",
+        "haptic",
+        "floor",
+    ] {
+        if t.get(key).is_some_and(toml::Value::is_array) {
+            return Err(Error::invalid(
+                key,
+                format!("written as [[{key}]] (a list of tables); a scene has one: write [{key}]"),
+            ));
+        }
+    }
+    for key in ["tool", "constraint"] {
+        if t.get(key).is_some_and(toml::Value::is_table) {
+            return Err(Error::invalid(
+                key,
+                format!("written as [{key}] (one table); write [[{key}]] for each {key}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The first array of `raw` (the scene's text) with more values than the same key of
