@@ -472,3 +472,25 @@ fn messages_say_what_is_wrong_once_and_plainly() {
         &["over the memory budget of 10 bytes"],
     );
 }
+
+#[test]
+fn a_measurement_that_misses_the_loading_phase_is_refused() {
+    let d = tmp("phases");
+    let lines: Vec<String> = (0..=100)
+        .map(|i| format!("{},{}", 4.0 + i as f64 * 0.01, 1.0))
+        .collect();
+    std::fs::write(
+        d.join("late.csv"),
+        format!("Time (s),Force (N)\n{}\n", lines.join("\n")),
+    )
+    .unwrap();
+    refused(
+        &["identify", "late.csv", "--out", "f.toml"],
+        &d,
+        &[
+            "0 samples in the loading phase",
+            "the data cover 4.000-5.000 s",
+        ],
+    );
+    assert!(!d.join("f.toml").exists());
+}

@@ -23,6 +23,8 @@ use crate::scene::Scene;
 pub const PARAM_NAMES: [&str; 6] = ["lambda", "mu", "k", "c1", "c2", "mass"];
 /// Their units (per-link form; moduli scenes fit Pa and Pa*s instead of N/m and N*s/m).
 pub const PARAM_UNITS: [&str; 6] = ["N/m", "N*s/m", "N/m", "N*s/m", "N*s/m", "kg"];
+/// Measured samples each phase needs at least.
+pub const MIN_PHASE_SAMPLES: usize = 3;
 /// How far from the starting guess a parameter may go (a factor either way).
 pub const BOUND_FACTOR: f64 = 1e3;
 
@@ -264,6 +266,27 @@ pub fn identify(
             "tool",
             "identification needs a scene with a tool",
         ));
+    }
+    // Each stage needs samples to fit: a measurement that misses a phase would "succeed"
+    // with nothing to compare there.
+    let first = measured.time_s.first().copied().unwrap_or(0.0);
+    let last = measured.time_s.last().copied().unwrap_or(0.0);
+    for (name, (t0, t1)) in [("loading", phases.loading), ("holding", phases.holding)] {
+        let n = measured
+            .time_s
+            .iter()
+            .filter(|t| **t >= t0 && **t <= t1)
+            .count();
+        if n < MIN_PHASE_SAMPLES {
+            return Err(Error::Data {
+                path: "the measurement".into(),
+                message: format!(
+                    "{n} samples in the {name} phase ({t0:.3}-{t1:.3} s; the data cover \
+                     {first:.3}-{last:.3} s): fitting needs at least {MIN_PHASE_SAMPLES} \
+                     (record the whole test, or use --phases-from-data)"
+                ),
+            });
+        }
     }
     let initial = read_params(scene);
     if let Some(i) = initial.iter().position(|v| *v <= 0.0) {
