@@ -494,3 +494,40 @@ fn a_measurement_that_misses_the_loading_phase_is_refused() {
     );
     assert!(!d.join("f.toml").exists());
 }
+
+#[test]
+fn a_signal_during_a_sweep_keeps_the_finished_runs() {
+    use std::io::{BufRead, BufReader};
+    let d = tmp("sweep");
+    let out_dir = d.join("sw");
+    let mut child = bin()
+        .args(["sweep", "--refine", "1", "--reference-refine", "1"])
+        .args(["--dt", "1e-4,5e-5,2.5e-5,1.25e-5", "--backend", "cpu"])
+        .args(["--duration", "1.0", "--out"])
+        .arg(&out_dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut log = String::new();
+    // Stop once the first run has finished.
+    loop {
+        let mut line = String::new();
+        assert!(err.read_line(&mut line).unwrap() > 0, "ended early: {log}");
+        log.push_str(&line);
+        if line.contains("s per s") {
+            break;
+        }
+    }
+    signal(&child, libc::SIGINT);
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{log}{rest}");
+    assert!(rest.contains("runs finished before it are kept"), "{rest}");
+    let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
+    let rows = csv.lines().count() - 1;
+    assert!((1..4).contains(&rows), "{rows} rows:\n{csv}");
+    assert!(out_dir.join("sweep.md").exists() && out_dir.join("sweep.svg").exists());
+}

@@ -169,10 +169,12 @@ pub fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if matches!(
-                e.downcast_ref::<rheotouch::Error>(),
-                Some(rheotouch::Error::Interrupted { .. })
-            ) {
+            if rheotouch::run::stop_requested()
+                || matches!(
+                    e.downcast_ref::<rheotouch::Error>(),
+                    Some(rheotouch::Error::Interrupted { .. })
+                )
+            {
                 // 128 + SIGINT, as shells report a job stopped by a signal.
                 ExitCode::from(130)
             } else {

@@ -129,6 +129,13 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         md_path.display(),
         rows.len()
     );
+    if rheotouch::run::stop_requested() {
+        anyhow::bail!(
+            "stopped by a signal: the {} runs finished before it are kept in {}",
+            rows.len(),
+            args.out.display()
+        );
+    }
     Ok(())
 }
 

@@ -406,7 +406,12 @@ pub fn sweep(
         ));
         let tools = !base.tools.is_empty();
         let mut st = CpuStepper::new(Model::from_scene(&reference)?);
-        let (samples, _) = crate::run::record_samples(&reference, &mut st)?;
+        let samples = match crate::run::record_samples(&reference, &mut st) {
+            Ok((samples, _)) => samples,
+            // Stopped by a signal: the runs finished so far are the result.
+            Err(Error::Interrupted { .. }) => break,
+            Err(e) => return Err(e),
+        };
         let fref = record_of(&samples, tools);
 
         let weightings = if grid.weights.is_empty() {
@@ -504,6 +509,11 @@ pub fn sweep(
                                         }
                                         Err(Error::Diverged { .. }) => {
                                             row.status = "diverged".into()
+                                        }
+                                        Err(Error::Interrupted { .. }) => {
+                                            // Stopped by a signal: this run is not kept.
+                                            mark_pareto(&mut rows);
+                                            return Ok(rows);
                                         }
                                         Err(e) => row.status = e.to_string(),
                                     }
