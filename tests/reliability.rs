@@ -448,6 +448,13 @@ fn messages_say_what_is_wrong_once_and_plainly() {
         "{err}"
     );
     assert!(!err.contains("output"), "{err}");
+    // A --libhd that is not a library says why the loader refused it.
+    std::fs::write(d.join("fake.so"), "not a library\n".repeat(20)).unwrap();
+    refused(
+        &["haptic", "--device", "openhaptics", "--libhd", "./fake.so"],
+        &d,
+        &["fake.so", "invalid ELF header"],
+    );
     // A CSV's problem is the file's, not the scene's.
     std::fs::write(d.join("m.csv"), "Time (s),Force (N)\n0,1\nx,2\n").unwrap();
     refused(

@@ -64,8 +64,10 @@ impl HdApi {
         // SAFETY: loading a shared library runs its initialisers; libHD's are the
         // vendor's, the test suite's fake has none.
         let lib = unsafe { libloading::Library::new(path) }.map_err(|e| {
+            // libloading's message is "dlopen failed"; the loader's reason is its source.
+            let reason = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
             Error::Device(format!(
-                "cannot load the OpenHaptics library {path:?} ({e}); install OpenHaptics \
+                "cannot load the OpenHaptics library {path:?} ({reason}); install OpenHaptics \
                  (libHD.so) or set RHEOTOUCH_LIBHD to its path, or use --device scripted"
             ))
         })?;
