@@ -104,14 +104,7 @@ pub fn run_scene(
     let mut next_snapshot = 0.0f64;
     for k in 0..=n {
         if stop_requested() {
-            // Everything queued is delivered whole; the outputs then hold complete rows.
-            let finished = stepper.finish();
-            deliver(stepper.poll_samples()?, &mut summary)?;
-            finished?;
-            bar.finish_and_clear();
-            return Err(Error::Interrupted {
-                time_s: last_t.get(),
-            });
+            break;
         }
         if let Some(every) = snapshot_every_s {
             let t = stepper.time_s();
@@ -137,10 +130,17 @@ pub fn run_scene(
         }
         bar.inc(1);
     }
+    // Everything queued is delivered whole (after a stop too: the outputs then hold
+    // complete rows).
     let finished = stepper.finish();
     deliver(stepper.poll_samples()?, &mut summary)?;
     finished?;
     bar.finish_and_clear();
+    if stop_requested() {
+        return Err(Error::Interrupted {
+            time_s: last_t.get(),
+        });
+    }
     summary.steps = stepper.step_count() - first_step;
     summary.wall_s = start.elapsed().as_secs_f64();
     Ok(summary)

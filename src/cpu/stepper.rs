@@ -132,7 +132,7 @@ impl CpuStepper {
     /// Constrained nodes' prescribed positions count towards the object's box (the node
     /// kernel integrated them before they were overwritten): each constraint's box at rest
     /// moved by its displacement.
-    pub(crate) fn note_constraint_reach(&mut self) {
+    pub(crate) fn note_constraint_bounds(&mut self) {
         if self.model.contact_tools.is_empty() {
             return;
         }
@@ -256,7 +256,7 @@ impl CpuStepper {
         self.step += 1;
         self.forces_current = false;
         self.constraint_kinematics();
-        self.note_constraint_reach();
+        self.note_constraint_bounds();
         Ok(())
     }
 

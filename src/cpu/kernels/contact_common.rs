@@ -103,15 +103,13 @@ impl CellMap {
         }
     }
 
-    /// The Jacobian `dX/dxi` (columns along `u`, `v`, `w`), m.
+    /// The Jacobian `dX/dxi` (columns along `u`, `v`, `w`: the three tangents), m.
     #[inline]
     pub fn jacobian(&self, xi: DVec3) -> DMat3 {
-        let a = &self.a;
-        let (u, v, w) = (xi.x, xi.y, xi.z);
         DMat3::from_cols(
-            a[1] + v * (a[4] + w * a[7]) + w * a[5],
-            a[2] + u * (a[4] + w * a[7]) + w * a[6],
-            a[3] + u * (a[5] + v * a[7]) + v * a[6],
+            self.tangent(xi, 0),
+            self.tangent(xi, 1),
+            self.tangent(xi, 2),
         )
     }
 }
