@@ -12,8 +12,8 @@ use rheotouch::identify::{FitOptions, identify, phases};
 /// lattice (uniform link weights, equal masses): these tests are of the optimiser, on a
 /// case where every parameter is known to be determined. With cell weights on 2 x 1 x 1
 /// cells (every link a boundary link) the penalty's share of the compliance falls and
-/// Nelder-Mead from these starts no longer finds `lambda` and `mu` (issue 16 takes the
-/// identification of the default model on).
+/// the staged Nelder-Mead of earlier versions no longer found `lambda` and `mu` from these
+/// starts; `tests/identify_lm.rs` fits the default model.
 const SMALL: &str = r#"
 [object]
 size = [0.10, 0.05, 0.07]
@@ -195,6 +195,13 @@ fn synth_and_identify_round_trip_through_the_cli() {
     assert!((p[4] / 30.0 - 1.0).abs() < 0.1, "c2 {}", p[4]);
     assert_eq!(p[5], 0.55, "the mass was held at the scene's value");
     assert!(stdout.contains("held fixed"), "{stdout}");
+    for text in [
+        "Correlations of the fitted log-parameters",
+        "noise floor of the data",
+        "Optimiser: levenberg-marquardt; converged",
+    ] {
+        assert!(stdout.contains(text), "{text:?} missing: {stdout}");
+    }
     assert!(
         std::fs::read_to_string(d.join("report/report.md"))
             .unwrap()
@@ -204,6 +211,56 @@ fn synth_and_identify_round_trip_through_the_cli() {
         std::fs::read_to_string(d.join("report/fit.svg"))
             .unwrap()
             .contains("fitted")
+    );
+    // The earlier optimiser on request, and a profile of a named parameter.
+    let out = std::process::Command::new(bin)
+        .arg("identify")
+        .arg(d.join("m.csv"))
+        .arg("--scene")
+        .arg(d.join("guess.toml"))
+        .arg("--out")
+        .arg(d.join("nm.toml"))
+        .args([
+            "--method",
+            "nelder-mead",
+            "--iters",
+            "3",
+            "--fix",
+            "mass,mu",
+        ])
+        .output()
+        .unwrap();
+    let nm = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && nm.contains("Optimiser: nelder-mead"),
+        "{nm}"
+    );
+    let out = std::process::Command::new(bin)
+        .arg("identify")
+        .arg(d.join("m.csv"))
+        .arg("--scene")
+        .arg(d.join("guess.toml"))
+        .arg("--out")
+        .arg(d.join("pr.toml"))
+        .args(["--fix", "mass", "--profile", "c2", "--starts", "1"])
+        .output()
+        .unwrap();
+    let pr = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success()
+            && pr.contains("Profile of c2")
+            && pr.contains("the data determine it"),
+        "{pr}"
+    );
+    let out = std::process::Command::new(bin)
+        .args(["identify", "m.csv", "--profile", "spring"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--profile \"spring\": not a parameter"),
+        "{err}"
     );
     let out = std::process::Command::new(bin)
         .arg("run")

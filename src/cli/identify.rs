@@ -33,9 +33,22 @@ pub struct IdentifyArgs {
     /// The tool whose force was measured (name). Default: the first tool.
     #[arg(long)]
     pub tool: Option<String>,
-    /// Nelder-Mead iterations per stage and start.
-    #[arg(long, default_value_t = 200)]
-    pub iters: u64,
+    /// Iterations: Jacobians per start for levenberg-marquardt (default 40), iterations
+    /// per stage and start for nelder-mead (default 200).
+    #[arg(long)]
+    pub iters: Option<u64>,
+    /// The optimiser: levenberg-marquardt (default) or nelder-mead (the earlier one).
+    #[arg(long, default_value = "levenberg-marquardt", value_parser = ["levenberg-marquardt", "lm", "nelder-mead", "nm"])]
+    pub method: String,
+    /// Starts of the multi-start (levenberg-marquardt): the scene's values, then others
+    /// within a factor 2, tried only when the first does not reach the noise floor.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub starts: u64,
+    /// After the fit, the error along each flagged parameter with the others refitted
+    /// (`--profile`), or along the named ones (`--profile k,c1`; `flagged` names the
+    /// flagged ones): the check of a flag.
+    #[arg(long, value_delimiter = ',', num_args = 0.., default_missing_value = "flagged")]
+    pub profile: Option<Vec<String>>,
     /// Take the phases from the data (displacement or force) instead of the scene's motion.
     #[arg(long)]
     pub phases_from_data: bool,
@@ -104,23 +117,46 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
         ph.holding.1,
         m.time_s.len()
     );
-    let fixed = args
-        .fix
-        .iter()
-        .map(|n| {
-            fit::PARAM_NAMES
-                .iter()
-                .position(|p| p.eq_ignore_ascii_case(n.trim()))
-                .ok_or_else(|| {
-                    anyhow::anyhow!("--fix {n:?}: not a parameter; use {:?}", fit::PARAM_NAMES)
-                })
-        })
-        .collect::<Result<Vec<usize>>>()?;
+    let names = |flag: &str, list: &[String]| {
+        list.iter()
+            .map(|n| {
+                fit::PARAM_NAMES
+                    .iter()
+                    .position(|p| p.eq_ignore_ascii_case(n.trim()))
+                    .ok_or_else(|| {
+                        anyhow::anyhow!("{flag} {n:?}: not a parameter; use {:?}", fit::PARAM_NAMES)
+                    })
+            })
+            .collect::<Result<Vec<usize>>>()
+    };
+    let fixed = names("--fix", &args.fix)?;
+    let method = if args.method.starts_with('n') {
+        fit::Method::NelderMead
+    } else {
+        fit::Method::LevenbergMarquardt
+    };
+    let profile = match &args.profile {
+        None => fit::ProfileRequest::default(),
+        Some(v) => {
+            let (flagged, named): (Vec<String>, Vec<String>) =
+                v.iter().cloned().partition(|n| n.trim() == "flagged");
+            fit::ProfileRequest {
+                flagged: v.is_empty() || !flagged.is_empty(),
+                params: names("--profile", &named)?,
+            }
+        }
+    };
     let opts = FitOptions {
         tool: tool_index(&scene, &args.tool)?,
-        max_iters: args.iters,
+        max_iters: args.iters.unwrap_or(match method {
+            fit::Method::NelderMead => fit::NM_ITERATIONS,
+            fit::Method::LevenbergMarquardt => fit::LM_ITERATIONS,
+        }),
         progress: std::io::stderr().is_terminal(),
         fixed,
+        method,
+        starts: args.starts as usize,
+        profile,
     };
     let start = std::time::Instant::now();
     let f = rheotouch::identify::identify(&scene, &m, &ph, &opts)?;
@@ -135,6 +171,9 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
     std::fs::write(&args.out, header + &fitted.to_toml())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     out!("{}", report::markdown(&f, &name, wall));
+    for fl in &f.flags {
+        eprintln!("warning: {}", fl.reason);
+    }
     outln!("\nwrote the fitted scene to {}", args.out.display());
     if let Some(dir) = &args.report {
         report::write(dir, &scene, &m, &f, opts.tool, &name, wall)?;

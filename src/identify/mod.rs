@@ -1,13 +1,19 @@
 //! Parameter identification from measured force waveforms (PAPER.md section 5): CSV
-//! import with units, phase split, a staged Nelder-Mead fit in log space, uncertainty from
-//! the Jacobian, a report, and synthetic measurements to try it without a lab.
+//! import with units, phase split, a Levenberg-Marquardt fit in log space from several
+//! starts (or the earlier staged Nelder-Mead), the covariance, correlations and flags of
+//! what the data cannot determine, profiles, a report, and synthetic measurements to try
+//! it without a lab.
 
 pub mod fit;
+pub mod lm;
 pub mod measured;
+pub mod nelder_mead;
 pub mod phases;
+pub mod problem;
 pub mod report;
 pub mod synth;
+pub mod uncertainty;
 
-pub use fit::{Fit, FitOptions, identify};
+pub use fit::{Fit, FitOptions, Method, ProfileRequest, identify};
 pub use measured::{Columns, Measured};
 pub use phases::Phases;

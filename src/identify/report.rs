@@ -6,29 +6,99 @@ use std::path::Path;
 
 use super::fit::{Fit, PARAM_NAMES, PARAM_UNITS, simulate, with_params};
 use super::measured::Measured;
+use super::uncertainty::{FlagKind, MAX_CORRELATION, MAX_RELATIVE_SIGMA, relative};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
+
+/// A determined parameter whose relative one sigma exceeds this is called weak in the
+/// report: the data bound it, but not to 10 %.
+pub const WEAK_SIGMA: f64 = 0.1;
+
+/// A relative one-sigma error in words.
+fn sigma_text(sig: f64) -> String {
+    if sig == 0.0 {
+        "held fixed".to_string()
+    } else if sig.is_finite() && sig <= 1000f64.ln() {
+        format!("x/ {:.3} ({:.1} %)", sig.exp(), 100.0 * relative(sig))
+    } else if sig.is_finite() {
+        "over x/ 1000: not determined by the data".into()
+    } else {
+        "not determined by the data".into()
+    }
+}
 
 /// The report as Markdown.
 pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# rheotouch identification of {source}\n");
-    let _ = writeln!(s, "| parameter | start | fitted | 1 sigma (relative) |");
-    let _ = writeln!(s, "|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "| parameter | start | fitted | 1 sigma (relative) | flag |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|");
     for i in 0..6 {
-        let sig = fit.log_sigma[i];
-        let rel = if sig == 0.0 {
-            "held fixed".to_string()
-        } else if sig.is_finite() {
-            format!("x/ {:.3} ({:.1} %)", sig.exp(), 100.0 * sig)
-        } else {
-            "not determined by the data".into()
+        let flag = match fit.flags.iter().find(|f| f.param == i) {
+            Some(f) => match f.kind {
+                FlagKind::Undetermined => "**not determined**".to_string(),
+                FlagKind::Correlated(o) => format!("**correlated with {}**", PARAM_NAMES[o]),
+            },
+            None if fit.free.contains(&i) && relative(fit.log_sigma[i]) > WEAK_SIGMA => {
+                "weak (one sigma over 10 %)".to_string()
+            }
+            None => String::new(),
         };
         let _ = writeln!(
             s,
-            "| {} ({}) | {:.6e} | {:.6e} | {rel} |",
-            PARAM_NAMES[i], PARAM_UNITS[i], fit.initial[i], fit.params[i]
+            "| {} ({}) | {:.6e} | {:.6e} | {} | {flag} |",
+            PARAM_NAMES[i],
+            PARAM_UNITS[i],
+            fit.initial[i],
+            fit.params[i],
+            sigma_text(fit.log_sigma[i])
         );
+    }
+    if fit.flags.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nEvery fitted parameter is determined by the data (relative one sigma at most \
+             {:.0} %, no correlation above {MAX_CORRELATION}).",
+            100.0 * MAX_RELATIVE_SIGMA
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "\n**Not determined by this measurement** (relative one sigma over {:.0} %, or a \
+             correlation above {MAX_CORRELATION} with another parameter); do not trust these \
+             values:\n",
+            100.0 * MAX_RELATIVE_SIGMA
+        );
+        for f in &fit.flags {
+            let _ = writeln!(s, "- {}", f.reason);
+        }
+    }
+    if fit.free.len() > 1 {
+        let _ = writeln!(s, "\nCorrelations of the fitted log-parameters:\n");
+        let _ = write!(s, "| |");
+        for &j in &fit.free {
+            let _ = write!(s, " {} |", PARAM_NAMES[j]);
+        }
+        let _ = write!(s, "\n|---|");
+        for _ in &fit.free {
+            let _ = write!(s, "---|");
+        }
+        let _ = writeln!(s);
+        for &i in &fit.free {
+            let _ = write!(s, "| {} |", PARAM_NAMES[i]);
+            for &j in &fit.free {
+                let c = fit.correlation[i][j];
+                if c.is_finite() {
+                    let _ = write!(s, " {c:+.3} |");
+                } else {
+                    let _ = write!(s, " - |");
+                }
+            }
+            let _ = writeln!(s);
+        }
     }
     let p = &fit.phases;
     let _ = writeln!(s, "\nMean absolute force error (the paper's metric):\n");
@@ -52,12 +122,81 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
     let _ = writeln!(s, "| (before fitting) | | {:.4} |", fit.mae_initial_n);
     let _ = writeln!(
         s,
-        "\nThe paper reports 4.21 N (distance penalty) and 3.18 N (volume penalty) against its \
-         measurement. {} simulations in {wall_s:.1} s (CPU backend). Uncertainties are one \
-         standard error of each parameter's logarithm from the Jacobian of the residuals \
-         (`s^2 (J^T J)^-1`); a parameter the force hardly depends on shows a large one.",
+        "| noise floor of the data | | {:.4} |",
+        fit.noise_floor_n
+    );
+    let ratio = if fit.noise_floor_n > 0.0 {
+        format!(
+            "{:.2} times the noise floor",
+            fit.mae_overall_n / fit.noise_floor_n
+        )
+    } else {
+        "the data show no noise".into()
+    };
+    let _ = writeln!(
+        s,
+        "\nThe noise floor is the error a perfect model leaves, `sigma sqrt(2/pi)`, with the \
+         noise's sigma = {:.3e} N estimated from the data's third differences; the fit is at \
+         {ratio}. The paper reports 4.21 N (distance penalty) and 3.18 N (volume penalty) \
+         against its measurement.",
+        fit.noise_sigma_n
+    );
+    let _ = writeln!(
+        s,
+        "\nOptimiser: {}; {}. {} simulations in {wall_s:.1} s (CPU backend). Uncertainties \
+         are one standard error of each parameter's logarithm, `s^2 (J^T J)^-1` with the \
+         Jacobian at the optimum and `s^2` the residual variance.",
+        fit.method.name(),
+        fit.stop,
         fit.evaluations
     );
+    if fit.starts.len() > 1 {
+        let _ = writeln!(s, "\n| start | mean error (N) | iterations | stopped |");
+        let _ = writeln!(s, "|---|---|---|---|");
+        for (k, st) in fit.starts.iter().enumerate() {
+            let _ = writeln!(
+                s,
+                "| {} | {:.4} | {} | {} |",
+                if k == 0 { "chosen" } else { "other" },
+                st.mae_n,
+                st.iterations,
+                st.stop
+            );
+        }
+    }
+    for pr in &fit.profiles {
+        let name = PARAM_NAMES[pr.param];
+        let range = match pr.one_sigma_range() {
+            (Some(lo), Some(hi)) => format!("{lo:.4e} to {hi:.4e}"),
+            (None, Some(hi)) => format!("below the profiled range to {hi:.4e}"),
+            (Some(lo), None) => format!("{lo:.4e} to beyond the profiled range"),
+            (None, None) => "the whole profiled range (a factor 16)".into(),
+        };
+        let verdict = if pr.undetermined() {
+            "the data do not determine it"
+        } else {
+            "the data determine it"
+        };
+        let _ = writeln!(
+            s,
+            "\nProfile of {name} (the other parameters refitted at each value; `delta chi^2` is \
+             the rise of the sum of squares in noise variances, 1 = one standard error): one \
+             sigma spans {range}: {verdict}.\n"
+        );
+        let _ = writeln!(
+            s,
+            "| {name} ({}) | delta chi^2 | mean absolute error (N) |",
+            PARAM_UNITS[pr.param]
+        );
+        let _ = writeln!(s, "|---|---|---|");
+        for (p, d) in pr.points.iter().zip(pr.delta_chi2()) {
+            if p.ssr.is_finite() {
+                let _ = writeln!(s, "| {:.4e} | {d:.2} | {:.5} |", p.value, p.mae_n);
+            } else {
+                let _ = writeln!(s, "| {:.4e} | does not simulate (unstable) | - |", p.value);
+            }
+        }
+    }
     s
 }
 
