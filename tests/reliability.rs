@@ -538,3 +538,62 @@ fn a_signal_during_a_sweep_keeps_the_finished_runs() {
     assert!((1..4).contains(&rows), "{rows} rows:\n{csv}");
     assert!(out_dir.join("sweep.md").exists() && out_dir.join("sweep.svg").exists());
 }
+
+#[test]
+fn a_signal_during_identify_writes_the_best_fit_so_far() {
+    use std::io::{BufRead, BufReader};
+    let d = tmp("identify");
+    let out = bin()
+        .args(["synth", "--out", "m.csv", "--noise", "0.01", "--until", "3"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    // A start far off, so that the fit takes many iterations.
+    let scene = bin().arg("scene").output().unwrap();
+    let text = String::from_utf8(scene.stdout)
+        .unwrap()
+        .replace("k = 40.0 ", "k = 80.0 ")
+        .replace("c2 = 30.0 ", "c2 = 10.0 ");
+    std::fs::write(d.join("guess.toml"), text).unwrap();
+    let mut child = bin()
+        .args([
+            "identify",
+            "m.csv",
+            "--scene",
+            "guess.toml",
+            "--out",
+            "f.toml",
+        ])
+        .args(["--report", "rep", "--fix", "mass", "--trace"])
+        .current_dir(&d)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut log = String::new();
+    // Stop once the fit has taken a step.
+    loop {
+        let mut line = String::new();
+        assert!(err.read_line(&mut line).unwrap() > 0, "ended early: {log}");
+        log.push_str(&line);
+        if line.starts_with("iteration 2:") {
+            break;
+        }
+    }
+    signal(&child, libc::SIGINT);
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{log}{rest}");
+    assert!(rest.contains("the best fit so far"), "{rest}");
+    let fitted = std::fs::read_to_string(d.join("f.toml")).unwrap();
+    assert!(fitted.contains("INTERRUPTED"), "{fitted}");
+    // The fitted scene is the step taken (closer than the start), and runnable.
+    let f = rheotouch::Scene::from_path(&d.join("f.toml")).unwrap();
+    let k = f.material.k.unwrap();
+    assert!(k < 80.0, "k {k}");
+    let report = std::fs::read_to_string(d.join("rep/report.md")).unwrap();
+    assert!(report.contains("Interrupted by a signal"), "{report}");
+}

@@ -49,6 +49,9 @@ pub struct IdentifyArgs {
     /// flagged ones): the check of a flag.
     #[arg(long, value_delimiter = ',', num_args = 0.., default_missing_value = "flagged")]
     pub profile: Option<Vec<String>>,
+    /// Print each iteration (sum of squares, mean error, parameters) to stderr.
+    #[arg(long)]
+    pub trace: bool,
     /// Take the phases from the data (displacement or force) instead of the scene's motion.
     #[arg(long)]
     pub phases_from_data: bool,
@@ -157,6 +160,7 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
         method,
         starts: args.starts as usize,
         profile,
+        trace: args.trace,
     };
     let start = std::time::Instant::now();
     let f = rheotouch::identify::identify(&scene, &m, &ph, &opts)?;
@@ -165,8 +169,13 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
     let name = args.measured.display().to_string();
     let header = format!(
         "# Fitted by `rheotouch identify` to {name}: mean absolute force error {:.4} N over \
-         loading and holding.\n",
-        f.mae_overall_n
+         loading and holding.{}\n",
+        f.mae_overall_n,
+        if f.interrupted {
+            "\n# INTERRUPTED by a signal: the best parameters so far, not converged."
+        } else {
+            ""
+        }
     );
     std::fs::write(&args.out, header + &fitted.to_toml())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
@@ -181,6 +190,14 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
             "wrote {} and {}",
             dir.join("report.md").display(),
             dir.join("fit.svg").display()
+        );
+    }
+    if f.interrupted {
+        anyhow::bail!(
+            "interrupted by a signal: the best fit so far ({} simulations, not converged) \
+             was written to {}",
+            f.evaluations,
+            args.out.display()
         );
     }
     Ok(())

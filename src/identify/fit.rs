@@ -12,8 +12,8 @@ use super::measured::Measured;
 use super::nelder_mead;
 use super::phases::Phases;
 pub use super::problem::{
-    BOUND_FACTOR, MIN_PHASE_SAMPLES, PARAM_NAMES, PARAM_UNITS, mae, read_params, residuals,
-    simulate, with_params,
+    BOUND_FACTOR, MIN_PHASE_SAMPLES, MODULI_UNITS, PARAM_NAMES, PARAM_UNITS, mae, param_units,
+    read_params, residuals, simulate, with_params,
 };
 use super::problem::{Objective, check_inputs, noise_floor_mae, noise_sigma};
 use super::uncertainty::{self, Context, Covariance, Flag, Profile};
@@ -70,6 +70,8 @@ pub struct FitOptions {
     pub starts: usize,
     /// Profiles to compute after the fit.
     pub profile: ProfileRequest,
+    /// Print each iteration (sum of squares, mean error, parameters) to stderr.
+    pub trace: bool,
 }
 
 /// Default Levenberg-Marquardt iterations per start.
@@ -87,6 +89,7 @@ impl Default for FitOptions {
             method: Method::LevenbergMarquardt,
             starts: 8,
             profile: ProfileRequest::default(),
+            trace: false,
         }
     }
 }
@@ -111,6 +114,8 @@ pub struct StartResult {
 pub struct Fit {
     /// The optimiser used.
     pub method: Method,
+    /// The parameters' units (moduli scenes fit Pa and Pa*s for `k`, `c1`, `c2`).
+    pub units: [&'static str; 6],
     /// Starting parameters.
     pub initial: [f64; 6],
     /// Fitted parameters.
@@ -147,6 +152,9 @@ pub struct Fit {
     pub starts: Vec<StartResult>,
     /// Simulations run (the fit, its Jacobian, the report's per-phase errors, profiles).
     pub evaluations: u64,
+    /// A signal stopped the fit: `params` is the best point so far, not converged, and
+    /// the uncertainties were not computed (NaN).
+    pub interrupted: bool,
 }
 
 impl Fit {
@@ -222,6 +230,7 @@ pub fn identify(
     let settings = LmSettings {
         max_iterations: opts.max_iters.max(1) as usize,
         noise_sigma_n: sigma,
+        trace: opts.trace,
     };
     let (params, stop, starts, r_best, j_best) = match opts.method {
         Method::LevenbergMarquardt => {
@@ -264,10 +273,20 @@ pub fn identify(
             (p, Stop::Converged.describe(), Vec::new(), r, j)
         }
     };
-    let cov: Covariance = uncertainty::covariance(&j_best, &r_best, &free);
+    let interrupted = crate::run::stop_requested();
+    if interrupted && r_best.is_empty() {
+        return Err(Error::Interrupted { time_s: 0.0 });
+    }
+    let mut cov: Covariance = uncertainty::covariance(&j_best, &r_best, &free);
+    if interrupted {
+        for &i in &free {
+            cov.log_sigma[i] = f64::NAN;
+        }
+        cov.correlation = [[f64::NAN; 6]; 6];
+    }
     // The reasons quote the tool's penetration, which takes a simulation: only when the
     // penalty's stiffness is in question.
-    let (penetration_m, travel_m) = if free.contains(&0) {
+    let (penetration_m, travel_m) = if free.contains(&0) && !interrupted {
         contact_context(&with_params(scene, &params), opts.tool, window)
     } else {
         (0.0, 0.0)
@@ -277,9 +296,13 @@ pub fn identify(
         penetration_m,
         travel_m,
     };
-    let flags = uncertainty::flags(&cov, &j_best, &free, &ctx);
+    let flags = if interrupted {
+        Vec::new()
+    } else {
+        uncertainty::flags(&cov, &j_best, &free, &ctx)
+    };
     let to_profile: Vec<usize> = (0..6)
-        .filter(|i| free.contains(i))
+        .filter(|i| free.contains(i) && !interrupted)
         .filter(|i| {
             opts.profile.params.contains(i)
                 || (opts.profile.flagged && flags.iter().any(|f| f.param == *i))
@@ -292,6 +315,7 @@ pub fn identify(
         &to_profile,
         LmSettings {
             max_iterations: settings.max_iterations.min(15),
+            trace: false,
             ..settings
         },
     );
@@ -314,6 +338,7 @@ pub fn identify(
     };
     Ok(Fit {
         method: opts.method,
+        units: param_units(scene),
         initial,
         params,
         free,
@@ -331,5 +356,6 @@ pub fn identify(
         stop,
         starts,
         evaluations: obj.count(),
+        interrupted,
     })
 }

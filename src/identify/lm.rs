@@ -63,6 +63,8 @@ pub enum Stop {
     Cancelled,
     /// The optimiser stopped on a numerical problem.
     Failed(String),
+    /// A signal asked the process to stop: the best point so far, not converged.
+    Interrupted,
 }
 
 impl Stop {
@@ -82,6 +84,9 @@ impl Stop {
             }
             Stop::Cancelled => "stopped: another start reached the noise floor".into(),
             Stop::Failed(why) => format!("stopped: {why}"),
+            Stop::Interrupted => {
+                "INTERRUPTED by a signal: the best point so far, not converged".into()
+            }
         }
     }
 }
@@ -169,11 +174,15 @@ struct Problem<'a> {
     /// Residuals at the last point asked for (the crate asks again at an accepted point).
     last: RefCell<Option<Evaluated>>,
     jac: RefCell<Option<(DVector<f64>, DMatrix<f64>)>>,
+    /// The last accepted point and its residuals (where the fit stands when a signal
+    /// stops it: the crate leaves its trial point in `x` then).
+    accepted: RefCell<Option<(DVector<f64>, Vec<f64>)>>,
     iterations: Cell<usize>,
     /// Sum of squares at each accepted point, N^2.
     history: RefCell<Vec<f64>>,
     max_iterations: usize,
     noise_var: f64,
+    trace: bool,
     cancel: &'a AtomicBool,
     stop: Cell<Option<Stop>>,
     /// Residual of a point that does not simulate: far above any real one, so that the
@@ -212,10 +221,18 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     }
 
     fn residuals(&self) -> Option<DVector<f64>> {
+        if crate::run::stop_requested() {
+            self.stop.set(Some(Stop::Interrupted));
+            return None;
+        }
         Some(DVector::from_vec(self.current().0))
     }
 
     fn jacobian(&self) -> Option<DMatrix<f64>> {
+        if crate::run::stop_requested() {
+            self.stop.set(Some(Stop::Interrupted));
+            return None;
+        }
         if self.cancel.load(Ordering::Relaxed) {
             self.stop.set(Some(Stop::Cancelled));
             return None;
@@ -226,10 +243,13 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         }
         self.iterations.set(self.iterations.get() + 1);
         let (r0, ok) = self.current();
+        if ok {
+            *self.accepted.borrow_mut() = Some((self.x.clone(), r0.clone()));
+        }
         let e0 = ssr(&r0);
-        if std::env::var_os("RHEOTOUCH_LM_TRACE").is_some() {
+        if self.trace {
             eprintln!(
-                "lm: iteration {} ssr {e0:.6e} mae {:.5} at {:?}",
+                "iteration {}: sum of squares {e0:.6e} N^2, mean error {:.5} N at {:?}",
                 self.iterations.get(),
                 mae(&r0),
                 full(&self.base, self.free, &self.x)
@@ -251,7 +271,12 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
             )));
             return None;
         }
-        let Some(j) = jacobian(self.obj, &self.base, self.free, &self.x, &r0) else {
+        let j = jacobian(self.obj, &self.base, self.free, &self.x, &r0);
+        if crate::run::stop_requested() {
+            self.stop.set(Some(Stop::Interrupted));
+            return None;
+        }
+        let Some(j) = j else {
             self.stop.set(Some(Stop::Failed(
                 "the simulation fails next to this point (Jacobian)".into(),
             )));
@@ -274,6 +299,8 @@ pub struct LmSettings {
     /// Standard deviation of the measurement noise, N (0: stop on the optimiser's
     /// tolerances only).
     pub noise_sigma_n: f64,
+    /// Print each iteration to stderr.
+    pub trace: bool,
 }
 
 /// One run from `start` over the parameters `free`.
@@ -297,10 +324,12 @@ pub fn run(
         x: x0,
         last: RefCell::new(None),
         jac: RefCell::new(None),
+        accepted: RefCell::new(None),
         iterations: Cell::new(0),
         history: RefCell::new(Vec::new()),
         max_iterations: settings.max_iterations.max(1),
         noise_var: settings.noise_sigma_n * settings.noise_sigma_n,
+        trace: settings.trace,
         cancel,
         stop: Cell::new(None),
         fail_value: 1e3 * scale,
@@ -325,6 +354,29 @@ pub fn run(
         TerminationReason::LostPatience => Stop::IterationLimit,
         other => Stop::Failed(format!("{other:?}")),
     });
+    if stop == Stop::Interrupted {
+        // Back to the last accepted point; no more simulations (they would stop at once).
+        let (x, r) = problem
+            .accepted
+            .take()
+            .unwrap_or_else(|| (problem.x.clone() * 0.0, Vec::new()));
+        let j = problem
+            .jac
+            .borrow()
+            .as_ref()
+            .filter(|(jx, _)| *jx == x)
+            .map(|(_, j)| j.clone());
+        let n = r.len();
+        return Run {
+            start,
+            params: full(&start, free, &x),
+            simulated: !r.is_empty(),
+            residuals: r,
+            jacobian: j.unwrap_or_else(|| DMatrix::zeros(n, free.len())),
+            iterations: problem.iterations.get(),
+            stop,
+        };
+    }
     let params = full(&start, free, &problem.x);
     let (residuals, ok) = problem.current();
     let cached = problem
@@ -367,7 +419,8 @@ pub fn starts(initial: &[f64; 6], free: &[usize], n: usize) -> Vec<[f64; 6]> {
             let mut p = *initial;
             if s > 0 {
                 for (d, &i) in free.iter().enumerate() {
-                    let u = halton(s, PRIMES[d]);
+                    // From the second point: the first in base 2 is the centre.
+                    let u = halton(s + 1, PRIMES[d]);
                     p[i] *= ((2.0 * u - 1.0) * START_SPREAD.ln()).exp();
                 }
             }
@@ -385,7 +438,7 @@ pub fn fit(obj: &Objective, free: &[usize], n_starts: usize, settings: LmSetting
     let cancel = AtomicBool::new(false);
     let first = run(obj, free, all[0], settings, &cancel);
     let mut runs = vec![first];
-    if all.len() > 1 && !at_floor(&runs[0].residuals, sigma) {
+    if all.len() > 1 && !at_floor(&runs[0].residuals, sigma) && !crate::run::stop_requested() {
         let rest: Vec<Run> = all[1..]
             .par_iter()
             .map(|s| {
@@ -398,7 +451,15 @@ pub fn fit(obj: &Objective, free: &[usize], n_starts: usize, settings: LmSetting
             .collect();
         runs.extend(rest);
     }
-    runs.sort_by(|a, b| ssr(&a.residuals).total_cmp(&ssr(&b.residuals)));
+    // A run stopped before it had a point has no residuals: last.
+    let key = |r: &Run| {
+        if r.residuals.is_empty() {
+            f64::INFINITY
+        } else {
+            ssr(&r.residuals)
+        }
+    };
+    runs.sort_by(|a, b| key(a).total_cmp(&key(b)));
     runs
 }
 

@@ -18,6 +18,26 @@ use crate::scene::Scene;
 pub const PARAM_NAMES: [&str; 6] = ["lambda", "mu", "k", "c1", "c2", "mass"];
 /// Their units (per-link form; moduli scenes fit Pa and Pa*s instead of N/m and N*s/m).
 pub const PARAM_UNITS: [&str; 6] = ["N/m", "N*s/m", "N/m", "N*s/m", "N*s/m", "kg"];
+/// Their units in a moduli scene (`young` Pa, `eta1`, `eta2` Pa*s fitted as `k`, `c1`,
+/// `c2`).
+pub const MODULI_UNITS: [&str; 6] = [
+    "N/m",
+    "N*s/m",
+    "young, Pa",
+    "eta1, Pa*s",
+    "eta2, Pa*s",
+    "kg",
+];
+
+/// The units of the fitted parameters of `scene`.
+pub fn param_units(scene: &Scene) -> [&'static str; 6] {
+    if scene.material.k.is_none() && scene.material.young.is_some() {
+        MODULI_UNITS
+    } else {
+        PARAM_UNITS
+    }
+}
+
 /// Measured samples each phase needs at least.
 pub const MIN_PHASE_SAMPLES: usize = 3;
 /// How far from the starting guess a parameter may go (a factor either way).
@@ -213,6 +233,9 @@ pub struct Objective<'a> {
     /// Progress: simulations and the best error so far.
     pub bar: ProgressBar,
     best_ssr: Mutex<f64>,
+    /// The last point simulated and its residuals (an optimiser often asks again for
+    /// the point it was given).
+    memo: Mutex<Option<([f64; 6], Vec<f64>)>>,
 }
 
 impl<'a> Objective<'a> {
@@ -227,6 +250,7 @@ impl<'a> Objective<'a> {
             evaluations: AtomicU64::new(0),
             bar: ProgressBar::hidden(),
             best_ssr: Mutex::new(f64::INFINITY),
+            memo: Mutex::new(None),
         }
     }
 
@@ -257,6 +281,12 @@ impl<'a> Objective<'a> {
         if !self.in_bounds(p) {
             return None;
         }
+        if let Ok(m) = self.memo.lock()
+            && let Some((q, r)) = &*m
+            && q == p
+        {
+            return Some(r.clone());
+        }
         self.evaluations.fetch_add(1, Ordering::Relaxed);
         let r = residuals(
             &with_params(self.scene, p),
@@ -275,7 +305,13 @@ impl<'a> Objective<'a> {
             self.bar
                 .set_message(format!("best mean error {:.4} N", mae(&r)));
         }
-        r.iter().all(|v| v.is_finite()).then_some(r)
+        if !r.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if let Ok(mut m) = self.memo.lock() {
+            *m = Some((*p, r.clone()));
+        }
+        Some(r)
     }
 
     /// Simulations run so far.

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::fit::{Fit, PARAM_NAMES, PARAM_UNITS, simulate, with_params};
+use super::fit::{Fit, PARAM_NAMES, simulate, with_params};
 use super::measured::Measured;
 use super::uncertainty::{FlagKind, MAX_CORRELATION, MAX_RELATIVE_SIGMA, relative};
 use crate::error::{Error, Result};
@@ -16,7 +16,9 @@ pub const WEAK_SIGMA: f64 = 0.1;
 
 /// A relative one-sigma error in words.
 fn sigma_text(sig: f64) -> String {
-    if sig == 0.0 {
+    if sig.is_nan() {
+        "not computed (interrupted)".to_string()
+    } else if sig == 0.0 {
         "held fixed".to_string()
     } else if sig.is_finite() && sig <= 1000f64.ln() {
         format!("x/ {:.3} ({:.1} %)", sig.exp(), 100.0 * relative(sig))
@@ -36,7 +38,7 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
         "| parameter | start | fitted | 1 sigma (relative) | flag |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|");
-    for i in 0..6 {
+    for (i, name) in PARAM_NAMES.iter().enumerate() {
         let flag = match fit.flags.iter().find(|f| f.param == i) {
             Some(f) => match f.kind {
                 FlagKind::Undetermined => "**not determined**".to_string(),
@@ -49,15 +51,20 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} ({}) | {:.6e} | {:.6e} | {} | {flag} |",
-            PARAM_NAMES[i],
-            PARAM_UNITS[i],
+            "| {name} ({}) | {:.6e} | {:.6e} | {} | {flag} |",
+            fit.units[i],
             fit.initial[i],
             fit.params[i],
             sigma_text(fit.log_sigma[i])
         );
     }
-    if fit.flags.is_empty() {
+    if fit.interrupted {
+        let _ = writeln!(
+            s,
+            "\n**Interrupted by a signal**: these are the best parameters found so far, not \
+             converged; the uncertainties were not computed. Run again to finish the fit."
+        );
+    } else if fit.flags.is_empty() {
         let _ = writeln!(
             s,
             "\nEvery fitted parameter is determined by the data (relative one sigma at most \
@@ -186,7 +193,7 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
         let _ = writeln!(
             s,
             "| {name} ({}) | delta chi^2 | mean absolute error (N) |",
-            PARAM_UNITS[pr.param]
+            fit.units[pr.param]
         );
         let _ = writeln!(s, "|---|---|---|");
         for (p, d) in pr.points.iter().zip(pr.delta_chi2()) {
@@ -200,7 +207,8 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
     s
 }
 
-/// Writes `report.md` and `fit.svg` (measured, start and fitted force) into `dir`.
+/// Writes `report.md` and `fit.svg` (measured, start and fitted force) into `dir` (only
+/// `report.md` after a signal).
 pub fn write(
     dir: &Path,
     scene: &Scene,
@@ -213,6 +221,10 @@ pub fn write(
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let md = dir.join("report.md");
     std::fs::write(&md, markdown(fit, source, wall_s)).map_err(|e| Error::io(&md, e))?;
+    if fit.interrupted {
+        // The plot takes two simulations, which a stop request ends at once.
+        return Ok(());
+    }
     let end = *m.time_s.last().unwrap_or(&0.0);
     let (t0, f0) = simulate(scene, tool, end)?;
     let (t1, f1) = simulate(&with_params(scene, &fit.params), tool, end)?;
