@@ -597,3 +597,80 @@ fn a_signal_during_identify_writes_the_best_fit_so_far() {
     let report = std::fs::read_to_string(d.join("rep/report.md")).unwrap();
     assert!(report.contains("Interrupted by a signal"), "{report}");
 }
+
+#[test]
+fn a_long_run_keeps_a_bounded_record_and_a_short_table() {
+    // 300 s at 1 ms on one cell: 300 001 rows streamed to the CSV, while the copy kept for
+    // the table and the plot is thinned (it does not grow with the duration).
+    let d = tmp("long");
+    let text = "[object]\nsize = [0.01, 0.01, 0.01]\ndivisions = [1, 1, 1]\nmass = 0.01\n\
+                [material]\nk = 40.0\nc1 = 0.2\nc2 = 30.0\n\
+                [[tool]]\nname = \"plate\"\nshape = { kind = \"plate\", normal = [1.0, 0.0, 0.0] }\n\
+                keyframes = [[0.0, 0.0, 0.0, 0.0], [300.0, 0.002, 0.0, 0.0]]\n\
+                penalty = \"nodes\"\nlambda = 500.0\nmu = 0.5\n\
+                [simulation]\ndt = 1e-3\nduration = 300.0\n[output]\nevery = 1e-3\n";
+    std::fs::write(d.join("long.toml"), text).unwrap();
+    let out = bin()
+        .args([
+            "run",
+            "long.toml",
+            "--backend",
+            "cpu",
+            "--out",
+            "f.csv",
+            "--plot",
+            "f.svg",
+        ])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = std::fs::read_to_string(d.join("f.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(rows, 300_001, "the CSV has every row");
+    assert!(stdout.contains("wrote 300001 rows"), "{stdout}");
+    assert!(
+        stdout.contains("(every 16th of the 300001 rows)"),
+        "{stdout}"
+    );
+    // The table: about 40 lines at a round interval (10 s), not 600 at 0.5 s.
+    let table = stdout
+        .lines()
+        .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()))
+        .count();
+    assert!((25..=45).contains(&table), "{table} table lines:\n{stdout}");
+    assert!(stdout.contains("\n  10.000 "), "{stdout}");
+}
+
+#[test]
+fn sweep_flags_are_refused_with_their_value_not_as_a_scene() {
+    let d = tmp("sweepflags");
+    for (args, want) in [
+        (&["--refine", "nan"][..], "sweep --refine: NaN"),
+        (&["--dt", "nan"][..], "sweep --dt: NaN"),
+        (&["--voxel", "nan"][..], "sweep --voxel: NaN"),
+        (
+            &["--reference-refine", "inf"][..],
+            "sweep --reference-refine: inf",
+        ),
+        (&["--duration=-1"][..], "sweep --duration: -1"),
+    ] {
+        let mut a = vec!["sweep", "--backend", "cpu", "--out", "sw"];
+        a.extend_from_slice(args);
+        refused(&a, &d, &[want]);
+        let out = bin().args(&a).current_dir(&d).output().unwrap();
+        assert!(
+            !String::from_utf8_lossy(&out.stderr).contains("invalid scene"),
+            "{args:?}"
+        );
+    }
+    assert!(!d.join("sw").exists());
+}

@@ -113,7 +113,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             .with_context(|| format!("cannot create the VTK folder {}", dir.display()))?;
     }
     let columns = csv_out::header(&scene);
-    let mut record: Vec<Vec<f64>> = Vec::new();
+    // A bounded copy for the table and the plot (the CSV streams every row).
+    let mut record = rheotouch::output::Thinned::default();
     let mut vtk_index = 0u32;
     let points = scene.points_per_axis();
     let progress = std::io::stderr().is_terminal() && !args.quiet;
@@ -220,7 +221,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         summary.peak_time_s
     );
     if !args.quiet {
-        print_table(&columns, &record, 0.5)?;
+        print_table(
+            &columns,
+            record.rows(),
+            table_every_s(scene.simulation.duration),
+        )?;
     }
     if let Some(p) = &args.out {
         outln!("wrote {} rows to {}", record.len(), p.display());
@@ -240,10 +245,34 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     }
     if let Some(p) = &args.plot {
-        write_plot(p, &name, &columns, &record)?;
-        outln!("wrote plot {}", p.display());
+        write_plot(p, &name, &columns, record.rows())?;
+        if record.stride() > 1 {
+            outln!(
+                "wrote plot {} (every {}th of the {} rows)",
+                p.display(),
+                record.stride(),
+                record.len()
+            );
+        } else {
+            outln!("wrote plot {}", p.display());
+        }
     }
     Ok(())
+}
+
+/// The table's interval, s: 0.5 s, or for a run longer than 20 s a round interval giving
+/// about 40 lines.
+pub fn table_every_s(duration_s: f64) -> f64 {
+    if duration_s.is_nan() || duration_s <= 20.0 || !duration_s.is_finite() {
+        return 0.5;
+    }
+    let raw = duration_s / 40.0;
+    let decade = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * decade)
+        .find(|v| *v >= raw)
+        .unwrap_or(10.0 * decade)
 }
 
 /// Prints the magnitude of each tool and constraint force every `every_s` seconds.

@@ -103,6 +103,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         reference_refine: args.reference_refine,
         weights,
     };
+    grid.validate()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the folder {}", args.out.display()))?;
     let rows = rheotouch::sweep::sweep(&scenes, &grid, gpu, |line| eprintln!("{line}"))?;

@@ -188,6 +188,141 @@ impl TriMesh {
     }
 }
 
+impl TriMesh {
+    /// The number of triangle-column tests [`occupancy`](Self::occupancy) makes on this
+    /// grid: for each triangle, the columns of voxel centres under its bounding box in
+    /// (y, z), plus the voxels (the sweep).
+    pub fn column_work(&self, dims: [u32; 3], voxel_m: f64) -> f64 {
+        let span = |lo: f64, hi: f64, n: u32| ((hi - lo) / voxel_m + 1.0).min(n as f64).max(1.0);
+        let tests: f64 = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let (ylo, yhi) = (
+                    t[0].y.min(t[1].y).min(t[2].y),
+                    t[0].y.max(t[1].y).max(t[2].y),
+                );
+                let (zlo, zhi) = (
+                    t[0].z.min(t[1].z).min(t[2].z),
+                    t[0].z.max(t[1].z).max(t[2].z),
+                );
+                span(ylo, yhi, dims[1]) * span(zlo, zhi, dims[2])
+            })
+            .sum();
+        tests + dims.iter().map(|&d| d as f64).product::<f64>()
+    }
+
+    /// Which voxel centres of a grid (`dims` voxels of edge `voxel_m`, centred on the
+    /// mesh frame's origin, x fastest) are inside: one ray along +x per (y, z) column of
+    /// centres, crossed with the triangles whose projection covers it (found through their
+    /// bounding boxes, so the cost is the triangles plus the voxels, not their product),
+    /// each crossing signed by the side its normal faces; a centre is inside where the
+    /// crossings beyond it sum to a winding number other than zero, as
+    /// [`contains`](Self::contains) says. A column through an edge or a vertex counts it
+    /// once: the edge function of each edge is computed from its endpoints in one fixed
+    /// order, so two triangles sharing an edge get exactly opposite values, and a tie is
+    /// given to one side by a fixed rule.
+    pub fn occupancy(&self, dims: [u32; 3], voxel_m: f64) -> Vec<bool> {
+        let (nx, ny, nz) = (dims[0] as usize, dims[1] as usize, dims[2] as usize);
+        let coord = |a: usize, i: usize| (i as f64 + 0.5 - 0.5 * dims[a] as f64) * voxel_m;
+        // Crossings per column: (x, +1 or -1).
+        let mut cols: Vec<Vec<(f64, i32)>> = vec![Vec::new(); ny * nz];
+        let index_range = |a: usize, lo: f64, hi: f64, n: usize| {
+            // Columns whose centre coordinate lies in [lo, hi].
+            let first = ((lo / voxel_m + 0.5 * dims[a] as f64 - 0.5).ceil()).max(0.0);
+            let last = ((hi / voxel_m + 0.5 * dims[a] as f64 - 0.5).floor()).min(n as f64 - 1.0);
+            (first as i64, last as i64)
+        };
+        for tri in &self.triangles {
+            // Projected onto (y, z); orientation sign of the projection.
+            let p = tri.map(|v| (v.y, v.z));
+            let area =
+                (p[1].0 - p[0].0) * (p[2].1 - p[0].1) - (p[1].1 - p[0].1) * (p[2].0 - p[0].0);
+            if area == 0.0 {
+                continue; // parallel to the rays
+            }
+            let sign = if area > 0.0 { 1.0 } else { -1.0 };
+            let (ylo, yhi) = (
+                p.iter().map(|q| q.0).fold(f64::INFINITY, f64::min),
+                p.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max),
+            );
+            let (zlo, zhi) = (
+                p.iter().map(|q| q.1).fold(f64::INFINITY, f64::min),
+                p.iter().map(|q| q.1).fold(f64::NEG_INFINITY, f64::max),
+            );
+            let (j0, j1) = index_range(1, ylo, yhi, ny);
+            let (k0, k1) = index_range(2, zlo, zhi, nz);
+            if j0 > j1 || k0 > k1 {
+                continue;
+            }
+            // The crossing's sign: +1 where the ray leaves through the triangle (its normal
+            // along +x), -1 where it enters.
+            let nx_sign = if (tri[1] - tri[0]).cross(tri[2] - tri[0]).x > 0.0 {
+                1
+            } else {
+                -1
+            };
+            for k in k0..=k1 {
+                for j in j0..=j1 {
+                    let q = (coord(1, j as usize), coord(2, k as usize));
+                    let mut w = [0.0; 3];
+                    let mut inside = true;
+                    for e in 0..3 {
+                        let (a, b) = (p[e], p[(e + 1) % 3]);
+                        // Canonical order: the same numbers for this edge in both of its
+                        // triangles, negated by the direction this one runs it.
+                        let (s, t, flip) = if (a.0, a.1) < (b.0, b.1) {
+                            (a, b, 1.0)
+                        } else {
+                            (b, a, -1.0)
+                        };
+                        let f =
+                            flip * sign * ((t.0 - s.0) * (q.1 - s.1) - (t.1 - s.1) * (q.0 - s.0));
+                        // Which way the edge runs once the triangle is made counter-clockwise.
+                        let (du, dv) = (sign * (b.0 - a.0), sign * (b.1 - a.1));
+                        let ok = f > 0.0 || (f == 0.0 && (dv > 0.0 || (dv == 0.0 && du < 0.0)));
+                        if !ok {
+                            inside = false;
+                            break;
+                        }
+                        // Weight of the vertex opposite this edge.
+                        w[(e + 2) % 3] = f;
+                    }
+                    if !inside {
+                        continue;
+                    }
+                    let sum = w[0] + w[1] + w[2];
+                    let x = if sum > 0.0 {
+                        (w[0] * tri[0].x + w[1] * tri[1].x + w[2] * tri[2].x) / sum
+                    } else {
+                        tri[0].x
+                    };
+                    cols[k as usize * ny + j as usize].push((x, nx_sign));
+                }
+            }
+        }
+        let mut occ = vec![false; nx * ny * nz];
+        for (c, list) in cols.iter_mut().enumerate() {
+            if list.is_empty() {
+                continue;
+            }
+            list.sort_by(|a, b| b.0.total_cmp(&a.0));
+            // Sweep from +x down: the winding number of a centre is the sum of the signs
+            // of the crossings beyond it.
+            let (mut next, mut winding) = (0usize, 0i32);
+            for i in (0..nx).rev() {
+                let x = coord(0, i);
+                while next < list.len() && list[next].0 > x {
+                    winding += list[next].1;
+                    next += 1;
+                }
+                occ[c * nx + i] = winding != 0;
+            }
+        }
+        occ
+    }
+}
+
 /// ASCII STL text of a triangle list (for tests and examples).
 pub fn ascii_stl(name: &str, triangles: &[[[f64; 3]; 3]]) -> String {
     let mut s = format!("solid {name}\n");
@@ -236,6 +371,100 @@ mod tests {
         assert!((m.volume_m3 - exact).abs() < 1e-12 * exact.max(1.0));
         assert!(m.contains(DVec3::new(0.003, 0.003, 0.003)));
         assert!(!m.contains(DVec3::new(0.004, 0.004, 0.004)));
+    }
+
+    /// A closed UV sphere of radius `r` with `n` bands and `2 n` sectors, turned about a
+    /// skew axis so that no vertex is aligned with a grid.
+    fn uv_sphere(r: f64, n: usize) -> Vec<[[f32; 3]; 3]> {
+        use std::f64::consts::PI;
+        let rot = glam::DQuat::from_axis_angle(DVec3::new(0.3, -0.5, 0.8).normalize(), 0.7);
+        let at = |i: usize, j: usize| {
+            let (th, ph) = (PI * i as f64 / n as f64, PI * j as f64 / n as f64);
+            let p = rot * (r * DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
+            [p.x as f32, p.y as f32, p.z as f32]
+        };
+        let mut t = Vec::new();
+        for i in 0..n {
+            for j in 0..2 * n {
+                let (a, b) = (at(i, j), at(i, (j + 1) % (2 * n)));
+                let (c, d) = (at(i + 1, j), at(i + 1, (j + 1) % (2 * n)));
+                if i > 0 {
+                    t.push([a, c, b]);
+                }
+                if i + 1 < n {
+                    t.push([b, c, d]);
+                }
+            }
+        }
+        t
+    }
+
+    #[test]
+    fn column_occupancy_equals_the_winding_number_at_every_voxel() {
+        // The octahedron's vertices and the edges through them lie on voxel columns (odd
+        // grid: the centre column is the x axis), the sphere's triangles on nothing.
+        for (mesh, voxel, dims) in [
+            (
+                TriMesh::from_triangles(octahedron(1.0), 0.01).unwrap(),
+                1e-3,
+                [21u32, 21, 21],
+            ),
+            (
+                TriMesh::from_triangles(octahedron(1.0), 0.01).unwrap(),
+                2.5e-3,
+                [9, 9, 9],
+            ),
+            (
+                TriMesh::from_triangles(uv_sphere(0.01, 24), 1.0).unwrap(),
+                7e-4,
+                [31, 31, 31],
+            ),
+        ] {
+            let occ = mesh.occupancy(dims, voxel);
+            let (nx, ny) = (dims[0] as usize, dims[1] as usize);
+            let mut inside = 0;
+            for (i, o) in occ.iter().enumerate() {
+                let idx = [
+                    (i % nx) as i64,
+                    ((i / nx) % ny) as i64,
+                    (i / (nx * ny)) as i64,
+                ];
+                let c = crate::contact::shape::local_centre(dims, voxel, idx);
+                // A centre on the octahedron's surface is neither (winding 1/2).
+                if (c.x.abs() + c.y.abs() + c.z.abs() - 0.01).abs() < 1e-12 {
+                    continue;
+                }
+                assert_eq!(*o, mesh.contains(c), "voxel {idx:?} at {c:?}");
+                inside += *o as usize;
+            }
+            assert!(inside > 0);
+        }
+    }
+
+    #[test]
+    fn a_fine_mesh_sphere_voxelises_as_the_sphere_and_its_cost_is_linear() {
+        // 57 600 triangles (the old per-voxel winding number: 7 tests of every triangle per
+        // voxel; the columns: each triangle once per column under it).
+        let tris = uv_sphere(0.01, 120);
+        let m = TriMesh::from_triangles(tris, 1.0).unwrap();
+        let voxel = 5e-4;
+        let mesh = crate::contact::shape::Shape::Mesh(std::sync::Arc::new(m.clone()));
+        let ball = crate::contact::shape::Shape::Sphere { radius_m: 0.01 };
+        let (a, b) = (mesh.voxelise(voxel), ball.voxelise(voxel));
+        let (na, nb) = (a.voxels.len() as f64, b.voxels.len() as f64);
+        // The facets lie inside the sphere by at most r (1 - cos(pi / 120)) = 3.4 um, 0.7 %
+        // of a voxel: a few surface voxels differ.
+        assert!(
+            (na / nb - 1.0).abs() < 2e-3,
+            "{na} mesh voxels, {nb} sphere voxels"
+        );
+        let dims = a.dims;
+        let work = m.column_work(dims, voxel);
+        let voxels = dims.iter().map(|&d| d as f64).product::<f64>();
+        assert!(
+            work > voxels && work < voxels + 4.0 * m.triangles.len() as f64,
+            "{work}"
+        );
     }
 
     #[test]

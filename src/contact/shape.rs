@@ -98,8 +98,27 @@ impl Shape {
     pub fn voxelise(&self, voxel_m: f64) -> ToolVoxels {
         let dims = self.voxel_dims(voxel_m).map(|d| d as u32);
         let centre = |idx: [i64; 3]| local_centre(dims, voxel_m, idx);
+        let (nx, ny) = (dims[0] as usize, dims[1] as usize);
+        // Which centres are inside, once each: a mesh by one ray per column (its winding
+        // number per voxel would cost all its triangles each), the others by their closed
+        // forms.
+        let occ: Vec<bool> = match self {
+            Shape::Mesh(m) => m.occupancy(dims, voxel_m),
+            _ => (0..dims[0] as usize * ny * dims[2] as usize)
+                .into_par_iter()
+                .map(|i| {
+                    let idx = [
+                        (i % nx) as i64,
+                        ((i / nx) % ny) as i64,
+                        (i / (nx * ny)) as i64,
+                    ];
+                    self.contains(centre(idx))
+                })
+                .collect(),
+        };
         let inside = |idx: [i64; 3]| {
-            (0..3).all(|a| idx[a] >= 0 && idx[a] < dims[a] as i64) && self.contains(centre(idx))
+            (0..3).all(|a| idx[a] >= 0 && idx[a] < dims[a] as i64)
+                && occ[idx[0] as usize + nx * (idx[1] as usize + ny * idx[2] as usize)]
         };
         let columns: Vec<(u32, u32)> = (0..dims[2])
             .flat_map(|z| (0..dims[1]).map(move |y| (y, z)))

@@ -2,6 +2,8 @@
 
 pub mod csv_out;
 pub mod plot;
+pub mod thinned;
 pub mod vtk;
 
 pub use csv_out::ForceCsv;
+pub use thinned::Thinned;

@@ -167,6 +167,8 @@ fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
             Shape::Mesh(mesh)
         }
     };
+    /// Triangle-column tests a mesh's voxelisation may take (about a second per 1e8).
+    const MAX_MESH_COLUMN_TESTS: f64 = 2e10;
     let kind = match t.penalty {
         PenaltyKind::Volume => {
             let voxel = t.voxel.unwrap_or(f64::NAN);
@@ -182,17 +184,21 @@ fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
                     ),
                 ));
             }
-            if let Shape::Mesh(m) = &shape
-                && (m.triangles.len() as u64).saturating_mul(total) > 20_000_000_000
-            {
-                return Err(Error::invalid(
-                    format!("{field}.voxel"),
-                    format!(
-                        "voxelising {} triangles into {total} voxels is too slow: use a larger \
-                         voxel or a simpler mesh",
-                        m.triangles.len()
-                    ),
-                ));
+            // A mesh is voxelised one ray per column of voxels: its cost is each
+            // triangle's count of columns under its bounding box, plus the voxels.
+            if let Shape::Mesh(m) = &shape {
+                let work = m.column_work(dims.map(|d| d as u32), voxel);
+                if work > MAX_MESH_COLUMN_TESTS {
+                    return Err(Error::invalid(
+                        format!("{field}.voxel"),
+                        format!(
+                            "voxelising {} triangles takes {work:.3e} triangle-column tests at \
+                             {voxel} m, over {MAX_MESH_COLUMN_TESTS:.0e} (minutes): use a \
+                             larger voxel or a simpler mesh",
+                            m.triangles.len()
+                        ),
+                    ));
+                }
             }
             let voxels = shape.voxelise(voxel);
             if voxels.voxels.is_empty() {

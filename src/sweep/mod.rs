@@ -314,6 +314,71 @@ fn corner_times_us(scene: &Scene) -> Vec<i64> {
     t
 }
 
+impl SweepGrid {
+    /// Refuses an empty or non-positive grid (NaN, infinite, negative values), naming the
+    /// flag and the value as given.
+    pub fn validate(&self) -> Result<()> {
+        // The grid comes from flags: a refusal names the flag and the value as given (NaN
+        // too), not a scene key.
+        let bad = |option: &str, message: String| -> Result<()> {
+            Err(Error::BadOption {
+                option: format!("sweep {option}"),
+                message,
+            })
+        };
+        for (option, empty) in [
+            ("--refine", self.refinements.is_empty()),
+            ("--dt", self.steps_s.is_empty()),
+            ("--integrator", self.integrators.is_empty()),
+            ("--backend", self.backends.is_empty()),
+        ] {
+            if empty {
+                bad(option, "no values given".into())?;
+            }
+        }
+        let positive = |v: f64| v > 0.0 && v.is_finite();
+        for &f in &self.refinements {
+            if !positive(f) {
+                bad(
+                    "--refine",
+                    format!("{f}: each refinement must be a positive number"),
+                )?;
+            }
+        }
+        if !(self.reference_refine >= 1.0 && self.reference_refine.is_finite()) {
+            bad(
+                "--reference-refine",
+                format!("{}: must be a number of at least 1", self.reference_refine),
+            )?;
+        }
+        for &dt in &self.steps_s {
+            if !positive(dt) {
+                bad(
+                    "--dt",
+                    format!("{dt}: each time step must be a positive number of seconds"),
+                )?;
+            }
+        }
+        for &v in &self.voxels_m {
+            if !positive(v) {
+                bad(
+                    "--voxel",
+                    format!("{v}: each voxel edge must be a positive length in m"),
+                )?;
+            }
+        }
+        if let Some(d) = self.duration_s
+            && !positive(d)
+        {
+            bad(
+                "--duration",
+                format!("{d}: must be a positive number of seconds"),
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// Runs every point of `grid` on every scene. `progress` gets one line per run.
 pub fn sweep(
     scenes: &[(String, Scene)],
@@ -321,27 +386,7 @@ pub fn sweep(
     gpu: Option<Arc<GpuContext>>,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<SweepRow>> {
-    let check = |ok: bool, what: &str| -> Result<()> {
-        if ok {
-            Ok(())
-        } else {
-            Err(Error::invalid("sweep", what.to_string()))
-        }
-    };
-    check(!grid.refinements.is_empty(), "no lattice refinements given")?;
-    check(!grid.steps_s.is_empty(), "no time steps given")?;
-    check(!grid.integrators.is_empty(), "no integrators given")?;
-    check(!grid.backends.is_empty(), "no backends given")?;
-    check(
-        grid.reference_refine >= 1.0 && grid.reference_refine.is_finite(),
-        "the reference refinement must be at least 1",
-    )?;
-    for &dt in &grid.steps_s {
-        check(dt > 0.0 && dt.is_finite(), "time steps must be positive")?;
-    }
-    if let Some(d) = grid.duration_s {
-        check(d > 0.0 && d.is_finite(), "the duration must be positive")?;
-    }
+    grid.validate()?;
     let finest = grid.refinements.iter().copied().fold(0.0, f64::max);
     let smallest_dt = grid.steps_s.iter().copied().fold(f64::INFINITY, f64::min);
     let mut rows = Vec::new();
