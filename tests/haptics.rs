@@ -12,7 +12,7 @@ use glam::{DQuat, DVec3};
 use rheotouch::haptics::servo::{ForceMsg, PoseMsg, ServoCore};
 use rheotouch::haptics::{
     DeviceMap, DeviceSpecs, DeviceState, HapticDevice, HapticSetup, OpenHapticsDevice,
-    ScriptedDevice, ServoSettings, run_session,
+    ScriptedDevice, ServoSettings, SimClock, run_session, run_session_simulated,
 };
 use rheotouch::{CpuStepper, Error, Model, Sample, Scene, Stepper};
 
@@ -531,36 +531,34 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
     let setup = HapticSetup::new(&scene, &specs).unwrap();
     let path = Model::from_scene(&scene).unwrap().plates[0].track.clone();
     let (device, handle) = MouseDevice::new(setup.map, DVec3::from_array(path.at(0.0)));
-    // Simulated input: a drag event every 16 ms (a 60 Hz display) moving the target along
-    // the plate's keyframed press, in jumps as a mouse does.
-    let stop = Arc::new(AtomicBool::new(false));
-    let input = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let t0 = std::time::Instant::now();
-            let mut max_jump = 0.0f64;
-            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                let t = t0.elapsed().as_secs_f64();
+    // Simulated input on a simulated clock: a drag event every 16 ms (a 60 Hz display)
+    // moving the target along the plate's keyframed press, in jumps as a mouse does. The
+    // servo loop advances the clock a period per tick and waits for the physics each
+    // time, so the result does not depend on the machine's load.
+    let max_jump = Arc::new(std::sync::Mutex::new(0.0f64));
+    let clock = {
+        let (handle, max_jump, path) = (handle.clone(), max_jump.clone(), path.clone());
+        let mut next_event = 0.0;
+        Arc::new(SimClock::with_hook(Box::new(move |t| {
+            if t + 1e-12 >= next_event {
+                next_event += 0.016;
                 let jump = DVec3::from_array(path.at(t)) - handle.scene_target();
-                max_jump = max_jump.max(jump.length());
+                let mut m = max_jump.lock().unwrap();
+                *m = m.max(jump.length());
                 handle.move_scene(jump);
-                std::thread::sleep(std::time::Duration::from_millis(16));
             }
-            (handle, max_jump)
-        })
+        })))
     };
-    let report = run_session(
+    let report = run_session_simulated(
         &scene,
         cpu(&scene),
         Box::new(device),
         &setup,
-        Some(duration),
-        Arc::new(AtomicBool::new(false)),
-        true,
+        duration,
+        clock,
     )
     .unwrap();
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let (handle, max_jump) = input.join().unwrap();
+    let max_jump = *max_jump.lock().unwrap();
     assert_eq!(report.stats.fault, None);
     // The offline run of the same motion: the stylus positions the servo loop read, as the
     // plate's keyframes.
@@ -641,4 +639,71 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
         .fold(0.0, f64::max);
     assert!(max_sent > 1.0, "{max_sent}");
     assert_eq!(handle.scene_force_n(), DVec3::ZERO);
+}
+
+#[test]
+fn a_session_on_a_simulated_clock_gives_the_same_result_on_a_busy_machine() {
+    // The servo loop's logic on a clock it is given: the same samples and ticks, bit for
+    // bit, whether the machine is quiet or both cores are kept busy by other threads.
+    let _g = serial();
+    let mut scene = common::default_scene_until(0.4);
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        tool: Some("plate_left".into()),
+        max_lag: Some(2.0),
+        ..Default::default()
+    });
+    let setup = HapticSetup::new(&scene, &DeviceSpecs::phantom_touch()).unwrap();
+    let session = || {
+        let device = scripted_for(&scene, &setup);
+        run_session_simulated(
+            &scene,
+            cpu(&scene),
+            Box::new(device),
+            &setup,
+            0.4,
+            Arc::new(SimClock::new()),
+        )
+        .unwrap()
+    };
+    let quiet = session();
+    let busy = Arc::new(AtomicBool::new(true));
+    let load: Vec<_> = (0..4)
+        .map(|_| {
+            let busy = busy.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while busy.load(std::sync::atomic::Ordering::Relaxed) {
+                    x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                }
+                x
+            })
+        })
+        .collect();
+    let loaded = session();
+    busy.store(false, std::sync::atomic::Ordering::Relaxed);
+    for l in load {
+        l.join().unwrap();
+    }
+    assert_eq!(quiet.stats.fault, None);
+    assert_eq!(quiet.ticks.len(), 401, "a tick per ms, 0 to 0.4 s");
+    assert_eq!(quiet.ticks.len(), loaded.ticks.len());
+    for (a, b) in quiet.ticks.iter().zip(&loaded.ticks) {
+        assert_eq!(a.time_s, b.time_s);
+        assert_eq!(a.force_n, b.force_n, "at {} s", a.time_s);
+    }
+    assert_eq!(quiet.physics.len(), loaded.physics.len());
+    for (a, b) in quiet.physics.iter().zip(&loaded.physics) {
+        assert_eq!(a.tool_force_n, b.tool_force_n, "at {} s", a.time_s);
+    }
+    let peak = quiet
+        .ticks
+        .iter()
+        .map(|t| DVec3::from_array(t.force_n).length())
+        .fold(0.0, f64::max);
+    assert!(peak > 0.5, "the plate pressed: {peak} N");
+    assert_eq!(
+        quiet.ticks.last().unwrap().force_n,
+        [0.0; 3],
+        "zero at the end"
+    );
 }

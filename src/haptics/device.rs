@@ -83,6 +83,10 @@ pub trait HapticDevice: Send {
     /// Sends zero force and closes the device.
     fn close(&mut self) -> Result<()>;
 
+    /// Takes the device's time from `clock` from now on (a session on a simulated clock;
+    /// see [`super::clock`]). Real devices keep their own and ignore it.
+    fn use_clock(&mut self, _clock: std::sync::Arc<dyn super::clock::Clock>) {}
+
     /// Runs `tick` once per period of `rate_hz` until it returns `false`, sending each force
     /// it returns. The default paces a loop on the calling thread against absolute
     /// deadlines (sleep until [`SPIN_US`] before, then spin), reading before and writing

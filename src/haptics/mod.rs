@@ -5,6 +5,7 @@
 //! OpenHaptics HD library loaded at run time. [`run_session`] runs the servo loop
 //! ([`servo`]) against the physics on its own thread.
 
+pub mod clock;
 pub mod device;
 pub mod mouse;
 pub mod openhaptics;
@@ -12,9 +13,13 @@ pub mod scripted;
 pub mod servo;
 pub mod session;
 
+pub use clock::{Clock, RealClock, SimClock};
 pub use device::{DeviceSpecs, DeviceState, HapticDevice};
 pub use mouse::{MouseDevice, MouseHandle};
 pub use openhaptics::OpenHapticsDevice;
 pub use scripted::ScriptedDevice;
 pub use servo::{DeviceMap, LoopStats, ServoSettings, TickRecord};
-pub use session::{HapticSetup, SessionControl, SessionReport, run_session, run_session_with};
+pub use session::{
+    HapticSetup, SessionControl, SessionReport, run_session, run_session_simulated,
+    run_session_with,
+};

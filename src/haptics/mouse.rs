@@ -82,6 +82,8 @@ pub struct MouseDevice {
     state: Arc<Mutex<MouseState>>,
     specs: DeviceSpecs,
     start: Option<Instant>,
+    /// A session's simulated clock, when it runs on one.
+    clock: Option<std::sync::Arc<dyn super::clock::Clock>>,
     last_s: Option<f64>,
     /// The follower's velocity, device frame, m/s.
     velocity: [f64; 3],
@@ -102,6 +104,7 @@ impl MouseDevice {
                 state: state.clone(),
                 specs: MouseDevice::specs_default(),
                 start: None,
+                clock: None,
                 last_s: None,
                 velocity: [0.0; 3],
             },
@@ -116,6 +119,7 @@ impl MouseDevice {
             state: handle.state.clone(),
             specs: MouseDevice::specs_default(),
             start: None,
+            clock: None,
             last_s: None,
             velocity: [0.0; 3],
         }
@@ -145,7 +149,10 @@ impl HapticDevice for MouseDevice {
     }
 
     fn read(&mut self) -> Result<DeviceState> {
-        let t = self.start.map_or(0.0, |s| s.elapsed().as_secs_f64());
+        let t = match &self.clock {
+            Some(c) => c.now_s(),
+            None => self.start.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+        };
         let mut s = self
             .state
             .lock()
@@ -183,5 +190,9 @@ impl HapticDevice for MouseDevice {
 
     fn close(&mut self) -> Result<()> {
         self.write_force([0.0; 3])
+    }
+
+    fn use_clock(&mut self, clock: std::sync::Arc<dyn super::clock::Clock>) {
+        self.clock = Some(clock);
     }
 }

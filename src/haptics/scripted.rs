@@ -17,6 +17,8 @@ pub struct ScriptedDevice {
     track: Track,
     specs: DeviceSpecs,
     start: Option<Instant>,
+    /// A session's simulated clock, when it runs on one.
+    clock: Option<std::sync::Arc<dyn super::clock::Clock>>,
     received: ForceLog,
     /// After this time (s) every read fails (a test hook for device faults).
     fail_after_s: Option<f64>,
@@ -31,6 +33,7 @@ impl ScriptedDevice {
             track,
             specs,
             start: None,
+            clock: None,
             received: Arc::new(Mutex::new(Vec::new())),
             fail_after_s: None,
             start_at_s: 0.0,
@@ -109,7 +112,10 @@ impl ScriptedDevice {
     }
 
     fn now_s(&self) -> f64 {
-        self.start.map_or(0.0, |s| s.elapsed().as_secs_f64())
+        match &self.clock {
+            Some(c) => c.now_s(),
+            None => self.start.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+        }
     }
 }
 
@@ -121,6 +127,10 @@ impl HapticDevice for ScriptedDevice {
     fn open(&mut self) -> Result<()> {
         self.start = Some(Instant::now());
         Ok(())
+    }
+
+    fn use_clock(&mut self, clock: std::sync::Arc<dyn super::clock::Clock>) {
+        self.clock = Some(clock);
     }
 
     fn read(&mut self) -> Result<DeviceState> {

@@ -11,10 +11,11 @@
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use glam::{DQuat, DVec3};
 
+use super::clock::{Clock, RealClock, SimClock};
 use super::device::HapticDevice;
 use super::servo::{DeviceMap, ForceMsg, LoopStats, PoseMsg, ServoCore, ServoSettings, TickRecord};
 use crate::error::{Error, Result};
@@ -184,6 +185,47 @@ pub fn run_session(
 #[allow(clippy::too_many_arguments)]
 pub fn run_session_with(
     scene: &Scene,
+    stepper: Box<dyn Stepper>,
+    device: Box<dyn HapticDevice>,
+    setup: &HapticSetup,
+    duration_s: Option<f64>,
+    stop: Arc<AtomicBool>,
+    record: bool,
+    control: Option<Arc<SessionControl>>,
+) -> Result<(SessionReport, Box<dyn Stepper>)> {
+    session(
+        scene, stepper, device, setup, duration_s, stop, record, control, None,
+    )
+}
+
+/// [`run_session`] on a simulated clock (recording): the servo loop advances `clock` one
+/// period per tick and each tick waits for the physics to catch up, so the result does
+/// not depend on the machine's load. The device reads its time from the clock.
+pub fn run_session_simulated(
+    scene: &Scene,
+    stepper: Box<dyn Stepper>,
+    device: Box<dyn HapticDevice>,
+    setup: &HapticSetup,
+    duration_s: f64,
+    clock: Arc<SimClock>,
+) -> Result<SessionReport> {
+    session(
+        scene,
+        stepper,
+        device,
+        setup,
+        Some(duration_s),
+        Arc::new(AtomicBool::new(false)),
+        true,
+        None,
+        Some(clock),
+    )
+    .map(|(r, _)| r)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn session(
+    scene: &Scene,
     mut stepper: Box<dyn Stepper>,
     mut device: Box<dyn HapticDevice>,
     setup: &HapticSetup,
@@ -191,6 +233,7 @@ pub fn run_session_with(
     stop: Arc<AtomicBool>,
     record: bool,
     control: Option<Arc<SessionControl>>,
+    sim: Option<Arc<SimClock>>,
 ) -> Result<(SessionReport, Box<dyn Stepper>)> {
     let tool = setup.tool;
     if tool >= stepper.model().tool_count() {
@@ -199,7 +242,13 @@ pub fn run_session_with(
     let (pose_in, pose_out) = std::sync::mpsc::sync_channel::<PoseMsg>(POSE_QUEUE);
     let (force_in, force_out) = triple_buffer::triple_buffer(&ForceMsg::default());
     device.open()?;
-    let epoch = Instant::now();
+    let clock: Arc<dyn Clock> = match &sim {
+        Some(c) => c.clone(),
+        None => Arc::new(RealClock::start()),
+    };
+    if sim.is_some() {
+        device.use_clock(clock.clone());
+    }
     let rate = setup.settings.rate_hz;
     let servo_stop = Arc::new(AtomicBool::new(false));
     let physics_stop = Arc::new(AtomicBool::new(false));
@@ -215,6 +264,7 @@ pub fn run_session_with(
     let h = stepper.step_s();
     let pstop = physics_stop.clone();
     let pcontrol = control.clone();
+    let pclock = clock.clone();
     let physics = std::thread::Builder::new()
         .name("rheotouch physics".into())
         .spawn(move || {
@@ -224,26 +274,33 @@ pub fn run_session_with(
                 pose_out,
                 record,
                 force_in,
-                epoch,
+                pclock.as_ref(),
                 steps_per_sample,
                 h,
                 1.0 / rate,
                 &pstop,
                 pcontrol.as_deref(),
             );
+            pclock.close();
             (samples, stepper)
         })
         .map_err(|e| Error::Device(format!("cannot start the physics thread: {e}")))?;
+    let sstop = servo_stop.clone();
+    let ssim = sim.clone();
     let servo = std::thread::Builder::new()
         .name("rheotouch servo".into())
         .spawn(move || {
-            let served = device.serve(rate, &mut |r| {
+            let mut tick = |r| {
                 let out = core.tick(r);
                 if let Some(c) = &control {
                     c.ticks.fetch_add(1, Ordering::Relaxed);
                 }
                 out
-            });
+            };
+            let served = match &ssim {
+                None => device.serve(rate, &mut tick),
+                Some(c) => lockstep(device.as_mut(), c, rate, duration_s, &sstop, &mut tick),
+            };
             let closed = device.close();
             (core, served.and(closed))
         })
@@ -253,8 +310,9 @@ pub fn run_session_with(
         if servo.is_finished() {
             break;
         }
-        let t = epoch.elapsed().as_secs_f64();
-        if stop.load(Ordering::Relaxed) || duration_s.is_some_and(|d| t >= d) {
+        let t = clock.now_s();
+        // On a simulated clock the servo loop ends itself at the duration.
+        if stop.load(Ordering::Relaxed) || (sim.is_none() && duration_s.is_some_and(|d| t >= d)) {
             servo_stop.store(true, Ordering::Relaxed);
             break;
         }
@@ -279,6 +337,36 @@ pub fn run_session_with(
     ))
 }
 
+/// The servo loop on a simulated clock: tick `n` at `n / rate_hz` s, the clock advanced
+/// (and the physics caught up) before each; the last tick, at the duration, is told to
+/// stop (zero force). As [`HapticDevice::serve`], a zero force is sent last.
+fn lockstep(
+    device: &mut dyn HapticDevice,
+    clock: &SimClock,
+    rate_hz: f64,
+    duration_s: Option<f64>,
+    stop: &AtomicBool,
+    tick: &mut super::device::Tick<'_>,
+) -> Result<()> {
+    let period = 1.0 / rate_hz;
+    for n in 0u64.. {
+        let t = n as f64 * period;
+        clock.advance_to(t);
+        if duration_s.is_some_and(|d| t >= d - 0.5 * period) {
+            stop.store(true, Ordering::Relaxed);
+        }
+        let (force, go_on) = tick(device.read());
+        let sent = device.write_force(force);
+        if !go_on || sent.is_err() {
+            let _ = device.write_force([0.0; 3]);
+            // No more advances: the physics must not wait for one.
+            clock.close();
+            return sent;
+        }
+    }
+    Ok(())
+}
+
 /// Hands the servo loop a physics fault (it zeroes the force and latches it).
 fn send_fault(forces: &mut triple_buffer::Input<ForceMsg>, seq: &mut u64, e: &crate::Error) {
     *seq += 1;
@@ -298,7 +386,7 @@ fn physics_loop(
     poses: std::sync::mpsc::Receiver<PoseMsg>,
     record: bool,
     mut forces: triple_buffer::Input<ForceMsg>,
-    epoch: Instant,
+    clock: &dyn Clock,
     steps_per_sample: u64,
     h: f64,
     servo_period_s: f64,
@@ -332,7 +420,7 @@ fn physics_loop(
         }
         // Real time, but never more than the extrapolation limit past the newest pose:
         // if the servo loop stalls, the physics waits rather than invent the motion.
-        let mut target = offset + epoch.elapsed().as_secs_f64();
+        let mut target = offset + clock.now_s();
         if let Some(p) = history.back() {
             target = target.min(offset + p.time_s + ToolState::MAX_EXTRAPOLATION_S);
         }
@@ -345,7 +433,7 @@ fn physics_loop(
             } else {
                 (chunk_s - behind).min(2e-4)
             };
-            std::thread::sleep(Duration::from_secs_f64(wait_s));
+            clock.wait(wait_s);
         } else {
             // The device's pose at this chunk's simulated time, moving on along its
             // velocity through the chunk.
@@ -395,7 +483,7 @@ fn physics_loop(
                 fault: None,
             });
             if let Some(c) = control {
-                let lag = epoch.elapsed().as_secs_f64() - pose.time_s;
+                let lag = clock.now_s() - pose.time_s;
                 c.lag_bits.store(lag.to_bits(), Ordering::Relaxed);
                 c.samples.fetch_add(1, Ordering::Relaxed);
                 if let Ok(mut r) = c.record.lock() {
