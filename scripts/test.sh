@@ -11,6 +11,9 @@ command -v cc >/dev/null 2>&1 || need_apt+=(gcc)
 ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || need_apt+=(mesa-vulkan-drivers)
 # Xvfb: the viewer's smoke test opens a real window on a virtual X server.
 command -v Xvfb >/dev/null 2>&1 || need_apt+=(xvfb)
+# Python 3 with venv: the Python bindings' tests (pytest in a virtual environment).
+command -v python3 >/dev/null 2>&1 || need_apt+=(python3)
+python3 -c "import venv, ensurepip" >/dev/null 2>&1 || need_apt+=(python3-venv)
 if [ ${#need_apt[@]} -gt 0 ]; then
   SUDO=""
   [ "$(id -u)" -eq 0 ] || SUDO="sudo"
@@ -19,7 +22,7 @@ if [ ${#need_apt[@]} -gt 0 ]; then
 fi
 
 cargo fmt --all -- --check
-cargo clippy --all-targets -- -D warnings
+cargo clippy --workspace --all-targets -- -D warnings
 # The criterion benches once each in test mode (a smoke test that they still run).
 cargo test --benches
 # Every unit and integration test; the closing line sums them up.
@@ -33,7 +36,19 @@ status=${PIPESTATUS[0]}
 set -e
 skipped=0
 [ -f "$skipped_list" ] && skipped=$(sort -u "$skipped_list" | wc -l)
+# The Python bindings: `pip install ./python` (maturin builds the extension in this
+# workspace's target directory, in release, reusing its compiled dependencies) into a
+# virtual environment, then pytest. They compare against the binary cargo just built.
+set +e
+venv=target/python-venv
+{ [ -x "$venv/bin/python" ] || python3 -m venv "$venv"; } &&
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check ./python pytest &&
+  RHEOTOUCH_BIN="$PWD/target/debug/rheotouch" "$venv/bin/python" -m pytest python/tests -q 2>&1 | tee -a "$log"
+py_status=${PIPESTATUS[0]}
+set -e
+[ "$py_status" -eq 0 ] || status=1
 awk -v s="$skipped" '/^test result:/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^failed/) f += $(i-1) } }
+     /^[0-9]+ (passed|failed)/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^failed/) f += $(i-1) } }
      END { printf "tests: %d passed, %d failed, %d skipped\n", p - s, f, s }' "$log"
 rm -f "$log"
 exit "$status"

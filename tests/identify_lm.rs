@@ -9,7 +9,9 @@ use rheotouch::Scene;
 use rheotouch::identify::fit::{PARAM_NAMES, with_params};
 use rheotouch::identify::synth::{SynthOptions, synthesize};
 use rheotouch::identify::uncertainty::FlagKind;
-use rheotouch::identify::{Fit, FitOptions, Method, ProfileRequest, identify, phases};
+use rheotouch::identify::{
+    Fit, FitOptions, Measured, Method, Phases, ProfileRequest, identify, phases,
+};
 
 const SIGMA: f64 = 0.01;
 const MASS: usize = 5;
@@ -31,10 +33,12 @@ fn params(v: [f64; 5]) -> [f64; 6] {
 /// How far the start is from the truth: 30-50 % off, in both directions.
 const OFF: [f64; 6] = [0.6, 1.4, 1.4, 0.6, 1.5, 1.0];
 
-fn fit_case(truth: [f64; 6], method: Method, opts: FitOptions) -> Fit {
+/// A noisy measurement of `truth` on the coarse experiment, the scene started [`OFF`]
+/// from it, and its phases.
+fn measure(truth: &[f64; 6]) -> (Scene, Measured, Phases) {
     let base = coarse();
     let m = synthesize(
-        &with_params(&base, &truth),
+        &with_params(&base, truth),
         &SynthOptions {
             noise_n: SIGMA,
             seed: 11,
@@ -45,6 +49,11 @@ fn fit_case(truth: [f64; 6], method: Method, opts: FitOptions) -> Fit {
     let guess: [f64; 6] = std::array::from_fn(|i| truth[i] * OFF[i]);
     let start = with_params(&base, &guess);
     let ph = phases::from_scene(&start, 3.0).unwrap();
+    (start, m, ph)
+}
+
+fn fit_case(truth: [f64; 6], method: Method, opts: FitOptions) -> Fit {
+    let (start, m, ph) = measure(&truth);
     identify(
         &start,
         &m,
@@ -169,19 +178,7 @@ fn an_undetermined_parameter_is_flagged_and_its_profile_is_flat() {
     // wide for mu, narrow for the spring k, which the data pin down even where a
     // correlation flags it.
     let truth = params(MATERIALS[0]);
-    let base = coarse();
-    let m = synthesize(
-        &with_params(&base, &truth),
-        &SynthOptions {
-            noise_n: SIGMA,
-            seed: 11,
-            ..SynthOptions::default()
-        },
-    )
-    .unwrap();
-    let guess: [f64; 6] = std::array::from_fn(|i| truth[i] * OFF[i]);
-    let start = with_params(&base, &guess);
-    let ph = phases::from_scene(&start, 3.0).unwrap();
+    let (start, m, ph) = measure(&truth);
     let fit = identify(
         &start,
         &m,

@@ -60,6 +60,31 @@ fn signal(child: &std::process::Child, sig: libc::c_int) {
     }
 }
 
+/// Sends `sig` to `child` once a line of its stderr satisfies `ready`, then waits for it;
+/// returns its exit code and its stderr before and after the signal.
+fn signal_when(
+    mut child: std::process::Child,
+    sig: libc::c_int,
+    ready: impl Fn(&str) -> bool,
+) -> (Option<i32>, String, String) {
+    use std::io::{BufRead, BufReader};
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut log = String::new();
+    loop {
+        let mut line = String::new();
+        assert!(err.read_line(&mut line).unwrap() > 0, "ended early: {log}");
+        log.push_str(&line);
+        if ready(&line) {
+            break;
+        }
+    }
+    signal(&child, sig);
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    (status.code(), log, rest)
+}
+
 #[test]
 fn a_signal_stops_a_run_at_a_row_boundary_and_keeps_the_rows() {
     for sig in [libc::SIGTERM, libc::SIGINT, libc::SIGHUP] {
@@ -504,10 +529,9 @@ fn a_measurement_that_misses_the_loading_phase_is_refused() {
 
 #[test]
 fn a_signal_during_a_sweep_keeps_the_finished_runs() {
-    use std::io::{BufRead, BufReader};
     let d = tmp("sweep");
     let out_dir = d.join("sw");
-    let mut child = bin()
+    let child = bin()
         .args(["sweep", "--refine", "1", "--reference-refine", "1"])
         .args(["--dt", "1e-4,5e-5,2.5e-5,1.25e-5", "--backend", "cpu"])
         .args(["--duration", "1.0", "--out"])
@@ -516,22 +540,9 @@ fn a_signal_during_a_sweep_keeps_the_finished_runs() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut log = String::new();
     // Stop once the first run has finished.
-    loop {
-        let mut line = String::new();
-        assert!(err.read_line(&mut line).unwrap() > 0, "ended early: {log}");
-        log.push_str(&line);
-        if line.contains("s per s") {
-            break;
-        }
-    }
-    signal(&child, libc::SIGINT);
-    let mut rest = String::new();
-    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
-    let status = child.wait().unwrap();
-    assert_eq!(status.code(), Some(130), "{log}{rest}");
+    let (code, log, rest) = signal_when(child, libc::SIGINT, |l| l.contains("s per s"));
+    assert_eq!(code, Some(130), "{log}{rest}");
     assert!(rest.contains("runs finished before it are kept"), "{rest}");
     let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
     let rows = csv.lines().count() - 1;
@@ -541,7 +552,6 @@ fn a_signal_during_a_sweep_keeps_the_finished_runs() {
 
 #[test]
 fn a_signal_during_identify_writes_the_best_fit_so_far() {
-    use std::io::{BufRead, BufReader};
     let d = tmp("identify");
     let out = bin()
         .args(["synth", "--out", "m.csv", "--noise", "0.01", "--until", "3"])
@@ -556,7 +566,7 @@ fn a_signal_during_identify_writes_the_best_fit_so_far() {
         .replace("k = 40.0 ", "k = 80.0 ")
         .replace("c2 = 30.0 ", "c2 = 10.0 ");
     std::fs::write(d.join("guess.toml"), text).unwrap();
-    let mut child = bin()
+    let child = bin()
         .args([
             "identify",
             "m.csv",
@@ -571,22 +581,9 @@ fn a_signal_during_identify_writes_the_best_fit_so_far() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut log = String::new();
     // Stop once the fit has taken a step.
-    loop {
-        let mut line = String::new();
-        assert!(err.read_line(&mut line).unwrap() > 0, "ended early: {log}");
-        log.push_str(&line);
-        if line.starts_with("iteration 2:") {
-            break;
-        }
-    }
-    signal(&child, libc::SIGINT);
-    let mut rest = String::new();
-    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
-    let status = child.wait().unwrap();
-    assert_eq!(status.code(), Some(130), "{log}{rest}");
+    let (code, log, rest) = signal_when(child, libc::SIGINT, |l| l.starts_with("iteration 2:"));
+    assert_eq!(code, Some(130), "{log}{rest}");
     assert!(rest.contains("the best fit so far"), "{rest}");
     let fitted = std::fs::read_to_string(d.join("f.toml")).unwrap();
     assert!(fitted.contains("INTERRUPTED"), "{fitted}");

@@ -1,0 +1,161 @@
+"""The Python bindings against the CLI and the physics (run by scripts/test.sh)."""
+
+import csv
+import math
+import os
+import pathlib
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+
+import rheotouch
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def cli():
+    """The rheotouch binary: $RHEOTOUCH_BIN, else the one cargo built last."""
+    if os.environ.get("RHEOTOUCH_BIN"):
+        return os.environ["RHEOTOUCH_BIN"]
+    found = [ROOT / "target" / p / "rheotouch" for p in ("debug", "release")]
+    found = [p for p in found if p.exists()]
+    if not found:
+        pytest.fail("no rheotouch binary: run cargo build first, or set RHEOTOUCH_BIN")
+    return str(max(found, key=lambda p: p.stat().st_mtime))
+
+
+def coarse(k=60.0, c1=1.5, c2=20.0):
+    """The paper's experiment on 4 x 2 x 3 cells, 0.5 ms steps, loading and holding."""
+    s = rheotouch.Scene.default()
+    s["object.divisions"] = [4, 2, 3]
+    s["simulation.dt"] = 5e-4
+    s["simulation.duration"] = 3.0
+    s["material.k"], s["material.c1"], s["material.c2"] = k, c1, c2
+    return s
+
+
+def test_the_run_record_equals_the_cli_csv_bit_for_bit(tmp_path):
+    out = tmp_path / "forces.csv"
+    subprocess.run(
+        [cli(), "run", "--backend", "cpu", "-q", "--out", str(out)],
+        check=True,
+        capture_output=True,
+    )
+    with open(out) as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    record = rheotouch.run(rheotouch.Scene.default(), backend="cpu")
+    assert list(record) == header
+    for j, name in enumerate(header):
+        from_cli = np.array([float(r[j]) for r in body])
+        assert record[name].dtype == np.float64
+        assert np.array_equal(record[name], from_cli, equal_nan=True), name
+    # The paper's experiment: the plates push back equally and oppositely.
+    assert np.max(np.abs(record["plate_left_fx"])) > 1.0
+    assert np.allclose(record["plate_left_fx"], -record["plate_right_fx"], atol=1e-9)
+
+
+def test_bad_values_raise_value_error_with_the_cli_message(tmp_path):
+    good = rheotouch.Scene.default().to_toml()
+    bad = good.replace("mass = 0.51", "mass = -0.51")
+    assert bad != good
+    with pytest.raises(ValueError) as e:
+        rheotouch.Scene.from_toml(bad)
+    path = tmp_path / "bad.toml"
+    path.write_text(bad)
+    r = subprocess.run([cli(), "run", str(path)], capture_output=True, text=True)
+    assert r.returncode != 0
+    assert str(e.value) in r.stderr, (str(e.value), r.stderr)
+    assert "object.mass" in str(e.value)
+    # A bad change by key path raises and leaves the scene as it was.
+    s = rheotouch.Scene.default()
+    with pytest.raises(ValueError, match="object.mass"):
+        s["object.mass"] = -1.0
+    assert s["object.mass"] == pytest.approx(0.51)
+    with pytest.raises(ValueError, match="no key"):
+        s["material.spring"]
+    with pytest.raises(ValueError, match="backend"):
+        rheotouch.Simulation(s, backend="tpu")
+
+
+def test_values_by_key_path_round_trip_and_change_the_physics():
+    s = rheotouch.Scene.default()
+    assert s["material.k"] == 40.0
+    assert s["tool.plate_left.lambda"] == s["tool.0.lambda"] == 2000.0
+    s["material.k"] = 80.0
+    again = rheotouch.Scene.from_toml(s.to_toml())
+    assert again["material.k"] == 80.0
+    s["simulation.duration"] = 1.0
+    stiff = rheotouch.run(s)["plate_left_fx"]
+    s["material.k"] = 40.0
+    soft = rheotouch.run(s)["plate_left_fx"]
+    # A stiffer spring pushes back harder at the end of loading.
+    assert abs(stiff[-1]) > abs(soft[-1])
+
+
+def test_stepping_releases_the_gil():
+    sim = rheotouch.Simulation(rheotouch.Scene.default(), backend="cpu")
+    count = [0]
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            count[0] += 1
+
+    t = threading.Thread(target=spin)
+    t.start()
+    before = count[0]
+    sim.advance(1.0)
+    during = count[0] - before
+    stop.set()
+    t.join()
+    assert sim.t == pytest.approx(1.0)
+    # With the GIL held for the whole advance, the other thread could not count at all.
+    assert during > 1000, during
+
+
+def test_a_simulation_steps_and_a_tool_is_driven_from_python():
+    s = rheotouch.Scene.default()
+    s["simulation.duration"] = 0.3
+    keyframed = rheotouch.run(s)
+    sim = rheotouch.Simulation(s, backend="cpu")
+    assert sim.displacements().shape == (528, 3)
+    # The left plate driven from Python along its keyframed press (2 cm/s), a pose per
+    # millisecond with its velocity: the same force as the keyframes give.
+    for i in range(250):
+        t = i * 1e-3
+        sim.set_tool_pose("plate_left", [0.02 * t, 0.025, 0.035], [0.02, 0.0, 0.0])
+        sim.advance(1e-3)
+    f = sim.sample()
+    assert f["t"] == pytest.approx(0.25)
+    want = keyframed["plate_left_fx"][np.argmin(np.abs(keyframed["t"] - 0.25))]
+    assert want < -0.5
+    assert f["plate_left_fx"] == pytest.approx(want, rel=1e-3)
+    assert np.max(np.abs(sim.displacements()[:, 0])) > 1e-3
+    assert np.all(np.isfinite(sim.velocities()))
+    with pytest.raises(ValueError, match="no tool named"):
+        sim.set_tool_pose("probe", [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="non-negative"):
+        sim.advance(-1.0)
+
+
+def test_identify_recovers_a_small_synthetic_case():
+    truth = coarse()
+    m = rheotouch.synth(truth, noise=0.01, rate=100.0, seed=3, until=3.0)
+    assert m["time_s"].shape == (301,)
+    guess = coarse(k=84.0, c1=0.9, c2=30.0)
+    fitted, report = rheotouch.identify(m["time_s"], m["force_n"], scene=guess, fix=["mass"])
+    for key, want in (("material.k", 60.0), ("material.c2", 20.0)):
+        assert fitted[key] == pytest.approx(want, rel=0.05), (key, report["params"])
+    assert report["params"]["mass"] == pytest.approx(0.51)
+    floor = 0.01 * math.sqrt(2.0 / math.pi)
+    assert report["mae_overall_n"] < 1.5 * floor
+    assert report["correlation"].shape == (6, 6)
+    assert "Correlations" in report["report_md"]
+    assert isinstance(report["flags"], dict)
+    with pytest.raises(ValueError, match="not a parameter"):
+        rheotouch.identify(m["time_s"], m["force_n"], scene=guess, fix=["spring"])
+    with pytest.raises(ValueError, match="times must increase"):
+        rheotouch.identify([0.0, 0.0, 1.0], [0.0, 1.0, 2.0])
