@@ -60,14 +60,20 @@ fn signal(child: &std::process::Child, sig: libc::c_int) {
     }
 }
 
-/// Sends `sig` to `child` once a line of its stderr satisfies `ready`, then waits for it;
-/// returns its exit code and its stderr before and after the signal.
+/// Starts `cmd` (stdout discarded, stderr read), sends it `sig` once a line of its stderr
+/// satisfies `ready`, then waits for it; returns its exit code and its stderr before and
+/// after the signal.
 fn signal_when(
-    mut child: std::process::Child,
+    cmd: &mut Command,
     sig: libc::c_int,
     ready: impl Fn(&str) -> bool,
 ) -> (Option<i32>, String, String) {
     use std::io::{BufRead, BufReader};
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut err = BufReader::new(child.stderr.take().unwrap());
     let mut log = String::new();
     loop {
@@ -531,17 +537,13 @@ fn a_measurement_that_misses_the_loading_phase_is_refused() {
 fn a_signal_during_a_sweep_keeps_the_finished_runs() {
     let d = tmp("sweep");
     let out_dir = d.join("sw");
-    let child = bin()
-        .args(["sweep", "--refine", "1", "--reference-refine", "1"])
+    let mut cmd = bin();
+    cmd.args(["sweep", "--refine", "1", "--reference-refine", "1"])
         .args(["--dt", "1e-4,5e-5,2.5e-5,1.25e-5", "--backend", "cpu"])
         .args(["--duration", "1.0", "--out"])
-        .arg(&out_dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        .arg(&out_dir);
     // Stop once the first run has finished.
-    let (code, log, rest) = signal_when(child, libc::SIGINT, |l| l.contains("s per s"));
+    let (code, log, rest) = signal_when(&mut cmd, libc::SIGINT, |l| l.contains("s per s"));
     assert_eq!(code, Some(130), "{log}{rest}");
     assert!(rest.contains("runs finished before it are kept"), "{rest}");
     let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
@@ -566,23 +568,19 @@ fn a_signal_during_identify_writes_the_best_fit_so_far() {
         .replace("k = 40.0 ", "k = 80.0 ")
         .replace("c2 = 30.0 ", "c2 = 10.0 ");
     std::fs::write(d.join("guess.toml"), text).unwrap();
-    let child = bin()
-        .args([
-            "identify",
-            "m.csv",
-            "--scene",
-            "guess.toml",
-            "--out",
-            "f.toml",
-        ])
-        .args(["--report", "rep", "--fix", "mass", "--trace"])
-        .current_dir(&d)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut cmd = bin();
+    cmd.args([
+        "identify",
+        "m.csv",
+        "--scene",
+        "guess.toml",
+        "--out",
+        "f.toml",
+    ])
+    .args(["--report", "rep", "--fix", "mass", "--trace"])
+    .current_dir(&d);
     // Stop once the fit has taken a step.
-    let (code, log, rest) = signal_when(child, libc::SIGINT, |l| l.starts_with("iteration 2:"));
+    let (code, log, rest) = signal_when(&mut cmd, libc::SIGINT, |l| l.starts_with("iteration 2:"));
     assert_eq!(code, Some(130), "{log}{rest}");
     assert!(rest.contains("the best fit so far"), "{rest}");
     let fitted = std::fs::read_to_string(d.join("f.toml")).unwrap();

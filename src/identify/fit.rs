@@ -284,23 +284,26 @@ pub fn identify(
         }
         cov.correlation = [[f64::NAN; 6]; 6];
     }
-    // The reasons quote the tool's penetration, which takes a simulation: only when the
-    // penalty's stiffness is in question.
-    let (penetration_m, travel_m) = if free.contains(&0) && !interrupted {
-        contact_context(&with_params(scene, &params), opts.tool, window)
-    } else {
-        (0.0, 0.0)
-    };
-    let ctx = Context {
+    // The reasons quote the tool's penetration, which takes a simulation: only once the
+    // penalty's stiffness is flagged for its error bar (the one reason that uses it).
+    let mut ctx = Context {
         noise_sigma_n: sigma,
-        penetration_m,
-        travel_m,
+        penetration_m: 0.0,
+        travel_m: 0.0,
     };
-    let flags = if interrupted {
+    let mut flags = if interrupted {
         Vec::new()
     } else {
         uncertainty::flags(&cov, &j_best, &free, &ctx)
     };
+    if flags
+        .iter()
+        .any(|f| f.param == 0 && f.kind == uncertainty::FlagKind::Undetermined)
+    {
+        (ctx.penetration_m, ctx.travel_m) =
+            contact_context(&with_params(scene, &params), opts.tool, window);
+        flags = uncertainty::flags(&cov, &j_best, &free, &ctx);
+    }
     let to_profile: Vec<usize> = (0..6)
         .filter(|i| free.contains(i) && !interrupted)
         .filter(|i| {

@@ -359,7 +359,7 @@ pub fn run(
         let (x, r) = problem
             .accepted
             .take()
-            .unwrap_or_else(|| (problem.x.clone() * 0.0, Vec::new()));
+            .unwrap_or_else(|| (DVector::zeros(free.len()), Vec::new()));
         let j = problem
             .jac
             .borrow()
