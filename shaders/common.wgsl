@@ -52,6 +52,12 @@ struct Params {
     // Implicit integrator: x tolerance^2 (relative residual squared); y h times the links'
     // backward-Euler damping (kg); z h^2 (s^2).
     implicit_f: vec4<f32>,
+    // Volume term: x 1 when the scene has one (the cells kernel runs and nodes gather it);
+    // yzw unused.
+    cells_on: vec4<u32>,
+    // Volume term: x bulk (Pa), y bulk_viscosity (Pa*s), z a cell's rest volume V0 (m^3),
+    // w h (bulk_viscosity + h bulk) / V0 (kg/m^4), the implicit system's coefficient.
+    volume: vec4<f32>,
     // Per forward offset: xyz grid offset, w: node-index difference.
     offsets: array<vec4<i32>, 13>,
     // Per forward offset: xyz rest vector (m), w: rest length L (m).
@@ -75,6 +81,9 @@ struct Params {
 // Per node: x: neighbour mask (bit o: forward slot o is a link; bit F + o: backward
 // neighbour along o exists; SURFACE_BIT); y: 0 when free, 1 + constraint index.
 @group(0) @binding(5) var<storage, read> node_info: array<vec2<u32>>;
+// Volume term, per cell corner k (cell index * 8 + k): xyz dV/dx_k (m^2), w the cell's
+// pressure (Pa); a 1-element dummy in a scene without the term.
+@group(0) @binding(6) var<storage, read_write> cell_corner: array<vec4<f32>>;
 
 struct StepInfo {
     // Index of this step's first vec4 in `kin`.
@@ -181,6 +190,33 @@ fn gather_links(i: u32, mask: u32) -> vec3<f32> {
             bw = link_force[j * nf + o].xyz;
         }
         f += fw - bw;
+    }
+    return f;
+}
+
+// Grid point of node i.
+fn grid_of(i: u32) -> vec3<u32> {
+    let px = params.points.x;
+    let py = params.points.y;
+    return vec3<u32>(i % px, (i / px) % py, i / (px * py));
+}
+
+// The volume term's force on the node at grid point g (N): p dV/dx_k over the cells whose
+// corner k it is, in ascending k (cell_gather in src/cpu/kernels/common.rs).
+fn cell_gather(g: vec3<u32>) -> vec3<f32> {
+    let nc = cells();
+    var f = vec3<f32>(0.0);
+    for (var k = 0u; k < 8u; k++) {
+        let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
+        if (any(g < b)) {
+            continue;
+        }
+        let c = g - b;
+        if (any(c >= nc)) {
+            continue;
+        }
+        let e = cell_corner[(c.x + nc.x * (c.y + nc.y * c.z)) * 8u + k];
+        f += e.w * e.xyz;
     }
     return f;
 }

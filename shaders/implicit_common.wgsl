@@ -136,3 +136,40 @@ fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
     }
     return out;
 }
+
+// sum_m dV/dx_m . v_m over the corners of cell c (index ci), the velocities read from
+// `vel` when base is 0xffffffff, else from cg_vec[base + node] (m^3/s).
+fn cell_rate(ci: u32, c: vec3<u32>, base: u32) -> f32 {
+    var s = 0.0;
+    for (var m = 0u; m < 8u; m++) {
+        let n = corner_of(c, m);
+        var v: vec3<f32>;
+        if (base == 0xffffffffu) {
+            v = vel[n].xyz;
+        } else {
+            v = cg_vec[base + n].xyz;
+        }
+        s += dot(cell_corner[ci * 8u + m].xyz, v);
+    }
+    return s;
+}
+
+// The volume term's part of the system at the node at grid point g for the vector at
+// cg_vec[base + ..]: h (bulk_viscosity + h bulk) / V0 (dV/dx . v) dV/dx_k over its cells.
+fn cell_apply(g: vec3<u32>, base: u32) -> vec3<f32> {
+    let nc = cells();
+    var out = vec3<f32>(0.0);
+    for (var k = 0u; k < 8u; k++) {
+        let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
+        if (any(g < b)) {
+            continue;
+        }
+        let c = g - b;
+        if (any(c >= nc)) {
+            continue;
+        }
+        let ci = c.x + nc.x * (c.y + nc.y * c.z);
+        out += cell_corner[ci * 8u + k].xyz * (params.volume.w * cell_rate(ci, c, base));
+    }
+    return out;
+}

@@ -1,6 +1,6 @@
 // Kernel (implicit integrator), one thread per node: the right-hand side h F* (predicted
-// link forces, plates and floor linearised, the distance and volume tools' reactions and
-// gravity), the inverse of the system's diagonal, and the starting guess: the prescribed
+// link forces, plates and floor linearised, the distance and volume tools' reactions, the
+// volume term's predicted pressure and gravity), the inverse of the system's diagonal, and the starting guess: the prescribed
 // velocity change on constrained nodes, the previous step's solution elsewhere. Mirrors
 // implicit_rhs in src/cpu/implicit.rs.
 
@@ -52,6 +52,23 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
     }
     f += tools_f;
+    if (params.cells_on.x != 0u) {
+        // The pressure at the step's end, linearised: p - h bulk (dV/dt) / V0.
+        let g = grid_of(i);
+        let nc = cells();
+        let kr = h * params.volume.x / params.volume.z;
+        for (var k = 0u; k < 8u; k++) {
+            let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
+            if (any(g < b) || any(g - b >= nc)) {
+                continue;
+            }
+            let c = g - b;
+            let ci = c.x + nc.x * (c.y + nc.y * c.z);
+            let e = cell_corner[ci * 8u + k];
+            f += e.xyz * (e.w - kr * cell_rate(ci, c, 0xffffffffu));
+            diag += params.volume.w * e.xyz * e.xyz;
+        }
+    }
     if (params.flags.x != 0u) {
         f += params.gravity.xyz * mass;
     }

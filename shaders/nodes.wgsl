@@ -1,5 +1,6 @@
 // Kernel: per node, gather the link forces, add contact (plates and floor on surface
-// nodes, then the distance and volume tools' spread reactions) and gravity, and
+// nodes, then the distance and volume tools' spread reactions), the cells' volume term
+// and gravity, and
 // integrate by symplectic Euler; constrained nodes take their prescribed displacement and
 // velocity for the next step instead. Mirrors node_kernel in src/cpu.
 
@@ -54,6 +55,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         f += contact_force(info.x, rest_position(i) + u.xyz, v);
     }
     f += tools_f;
+    if (params.cells_on.x != 0u) {
+        f += cell_gather(grid_of(i));
+    }
     let inv_m = u.w;
     if (params.flags.x != 0u) {
         f += params.gravity.xyz / inv_m;

@@ -1,7 +1,7 @@
 // Kernel (sample steps only): one thread per sample entry. An entry (node, code) is the
 // penalty of plate `code` on a surface node (code < plates), a distance or volume tool's
 // result (code >= CONTACT_CODE), or the total force on a constrained node (links, contact,
-// gravity: its reaction). Runs between the contact and nodes kernels of a sample's first
+// the volume term, gravity: its reaction). Runs between the contact and nodes kernels of a sample's first
 // step, so it sees the state at the sample time. Mirrors sample_now in src/cpu.
 
 const CONTACT_CODE: u32 = 0x40000000u;
@@ -52,6 +52,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     if (params.contact.x != 0u) {
         f += contact_tools_force(i, false);
+    }
+    if (params.cells_on.x != 0u) {
+        f += cell_gather(grid_of(i));
     }
     if (params.flags.x != 0u) {
         f += params.gravity.xyz / u.w;

@@ -319,3 +319,36 @@ fn gpu_faults_and_failed_readbacks_are_errors_not_data() {
     let e = g.poll_samples().unwrap_err().to_string();
     assert!(e.to_lowercase().contains("usage"), "{e}");
 }
+
+#[test]
+fn the_volume_term_agrees_with_cpu_on_both_integrators() {
+    // The default block with bulk = 100 x young and a bulk viscosity, symplectic at 0.1 ms
+    // and implicit at 1 ms, over the first 0.3 s of loading (the cells strongly compressed).
+    let Some(ctx) = gpu() else { return };
+    use rheotouch::model::IntegratorKind;
+    for (integrator, dt, steps) in [
+        (IntegratorKind::Symplectic, 1e-4, 3000),
+        (IntegratorKind::Implicit, 1e-3, 300),
+    ] {
+        let mut s = common::default_scene_until(0.3);
+        s.material.bulk = Some(1.08e6);
+        s.material.bulk_viscosity = Some(20.0);
+        s.simulation.dt = dt;
+        s.simulation.integrator = integrator;
+        let integrator = integrator.name();
+        let (dp, df, peak, samples) = compare(&ctx, &s, steps, steps / 30, None, None);
+        eprintln!(
+            "volume term, {integrator}: max |dx| {dp:.3e} m, max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples"
+        );
+        // The same bounds as the default scene's (the plates' f32 positions dominate), with
+        // the implicit solve's tolerance (1e-6 relative) on top.
+        assert!(
+            df <= 2e-4 * peak,
+            "{integrator}: forces differ by {df:e} N of {peak:e} N"
+        );
+        assert!(
+            dp <= (steps as f64).sqrt() * 8.0 * U32 * 0.1,
+            "{integrator}: positions differ by {dp:e} m"
+        );
+    }
+}

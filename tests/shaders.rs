@@ -63,6 +63,7 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("tool_header", "indexes the contact accumulator"),
     ("tool_kin", "indexes the per-step kinematics buffer"),
     ("corner_of", "Grid::cell_corners"),
+    ("grid_of", "Lattice::grid_index"),
     (
         "read_u64_f32",
         "64-bit fixed-point atomics; the CPU sums in f64",
@@ -297,7 +298,8 @@ fn bind_group_layouts_come_from_the_shaders() {
             "vel",
             "link_force",
             "link_ext",
-            "node_info"
+            "node_info",
+            "cell_corner"
         ]
     );
     assert_eq!(
@@ -314,10 +316,10 @@ fn bind_group_layouts_come_from_the_shaders() {
         ]
     );
     assert_eq!(names(2), ["cg_vec", "cg_scal"]);
-    // The storage buffers an adapter must bind per stage: 12, and 14 for the implicit kernels.
+    // The storage buffers an adapter must bind per stage: 13, and 15 for the implicit kernels.
     let storage = |g: u32| lattice[&g].storage_count();
-    assert_eq!(storage(0) + storage(1), 12);
-    assert_eq!(storage(0) + storage(1) + storage(2), 14);
+    assert_eq!(storage(0) + storage(1), 13);
+    assert_eq!(storage(0) + storage(1) + storage(2), 15);
     let reduce = reflect_kernels(&[shaders::REDUCE]).unwrap();
     let r: Vec<&str> = reduce[&0]
         .bindings

@@ -1,5 +1,5 @@
 // Kernel (implicit integrator), one thread per node: AP = A P (mass, every incident link's
-// block seen from this end, the plates' and floor's block on surface nodes), and the
+// block seen from this end, the plates' and floor's block on surface nodes, the volume term's cells), and the
 // workgroup's partial sum of P . AP over the free nodes. Mirrors matvec in
 // src/cpu/implicit.rs.
 
@@ -32,6 +32,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         }
         if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
             y += plate_linear(info.x, rest_position(i) + u.xyz, vel[i].xyz).m * pi;
+        }
+        if (params.cells_on.x != 0u) {
+            y += cell_apply(grid_of(i), pp);
         }
         cg_vec[sec_ap() + i] = vec4<f32>(y, 0.0);
         if (info.y == 0u) {

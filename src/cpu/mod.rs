@@ -132,6 +132,8 @@ pub struct CpuStepper {
     limits: HealthLimits,
     /// The implicit integrator's work space (`None` with the symplectic one).
     implicit: Option<kernels::implicit_common::Implicit>,
+    /// Per cell corner `(dV/dx_k m^2, p Pa)` of the volume term (empty without one).
+    cells: Vec<kernels::cells::CellCorner>,
 }
 
 /// The deformed lattice as the contact code sees it.

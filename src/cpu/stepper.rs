@@ -67,6 +67,10 @@ impl CpuStepper {
                 .integrator
                 .is_implicit()
                 .then(|| super::kernels::implicit_common::Implicit::new(n, n * f)),
+            cells: match (model.volume, model.grid) {
+                (Some(_), Some(g)) => vec![[0.0; 4]; 8 * g.cells.iter().product::<u32>() as usize],
+                _ => Vec::new(),
+            },
             model,
         };
         s.constraint_kinematics();
@@ -150,7 +154,7 @@ impl CpuStepper {
     }
 
     /// Kinetic energy plus the energy stored in the Voigt springs (each `w k x^2 / 2`, `w`
-    /// its cell weight), J.
+    /// its cell weight) and in the cells' volume term (each `bulk V0 (J - 1)^2 / 2`), J.
     pub fn mechanical_energy_j(&self) -> f64 {
         let ke: f64 = (0..self.mass_kg.len())
             .map(|i| {
@@ -166,7 +170,19 @@ impl CpuStepper {
                 0.5 * self.model.link_weight(a, o) * self.model.params.k * x * x
             })
             .sum();
-        ke + pe
+        let ve = match (self.model.volume, self.model.grid) {
+            (Some(vt), Some(grid)) => {
+                crate::model::volume::cell_volumes_m3(&grid, &self.displacements_m())
+                    .iter()
+                    .map(|v| {
+                        let dj = v / vt.rest_volume_m3 - 1.0;
+                        0.5 * vt.bulk_pa * vt.rest_volume_m3 * dj * dj
+                    })
+                    .sum()
+            }
+            _ => 0.0,
+        };
+        ke + pe + ve
     }
 
     /// Total linear momentum, kg*m/s.
@@ -244,6 +260,7 @@ impl CpuStepper {
         self.tool_kinematics();
         self.links(!self.ext_current);
         self.ext_current = false;
+        self.cells();
         self.contact_force();
         if sample {
             self.reduce()?;
@@ -360,6 +377,7 @@ impl Stepper for CpuStepper {
                 self.tool_kinematics();
                 self.links(!self.ext_current);
                 self.ext_current = true;
+                self.cells();
                 self.contact_force();
                 self.forces_current = true;
             }

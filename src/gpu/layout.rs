@@ -53,6 +53,11 @@ pub struct GpuParams {
     /// Implicit integrator: tolerance^2, h times the links' backward-Euler damping (kg),
     /// h^2 (s^2), unused.
     pub implicit_f: [f32; 4],
+    /// Volume term: x 1 when on; yzw unused.
+    pub cells_on: [u32; 4],
+    /// Volume term: bulk (Pa), bulk_viscosity (Pa*s), a cell's rest volume V0 (m^3),
+    /// `h (bulk_viscosity + h bulk) / V0` (kg/m^4).
+    pub volume: [f32; 4],
     /// Per forward offset: grid offset xyz, w node-index difference.
     pub offsets: [[i32; 4]; MAX_OFFSETS],
     /// Per forward offset: rest vector xyz, m; w rest length, m.
@@ -66,7 +71,7 @@ pub struct GpuParams {
 }
 
 const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 12 * 16 + 3 * 13 * 16 + 16 * 32);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 14 * 16 + 3 * 13 * 16 + 16 * 32);
 
 /// Words of the contact accumulator buffer before the first tool's header, and per tool
 /// header (`CACC_HEADER` in `contact_common.wgsl`).

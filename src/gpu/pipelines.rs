@@ -74,6 +74,7 @@ pub struct Layouts {
 #[derive(Debug)]
 pub struct GpuPipelines {
     pub(super) links: ComputeKernel,
+    pub(super) cells: ComputeKernel,
     pub(super) nodes: ComputeKernel,
     pub(super) sample_nodes: ComputeKernel,
     pub(super) health: ComputeKernel,
@@ -197,6 +198,7 @@ impl GpuPipelines {
         let p = GpuPipelines {
             implicit,
             links: build(&shaders::LINKS, &lattice_pl, Dispatch::Slots),
+            cells: build(&shaders::CELLS, &lattice_pl, Dispatch::Cells),
             nodes: build(&shaders::NODES, &lattice_pl, Dispatch::Nodes),
             sample_nodes: build(&shaders::SAMPLE_NODES, &lattice_pl, Dispatch::Entries),
             health: build(&shaders::HEALTH, &lattice_pl, Dispatch::Nodes),
@@ -240,6 +242,8 @@ impl GpuPipelines {
             let offset = (slot as u64 * state.step_stride) as u32;
             pass.set_bind_group(1, &state.step_bg, &[offset]);
             self.links.dispatch(state, &mut pass);
+            // Nothing in a scene without a volume term.
+            self.cells.dispatch(state, &mut pass);
             self.voxel_overlap.dispatch(state, &mut pass);
             self.contact_force.dispatch(state, &mut pass);
             if sample && j == 0 {

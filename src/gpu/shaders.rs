@@ -81,6 +81,14 @@ pub const REDUCE: Kernel = Kernel {
     implicit: false,
 };
 
+/// The volume term, per cell (scenes with `bulk` or `bulk_viscosity`).
+pub const CELLS: Kernel = Kernel {
+    name: "cells",
+    path: "cells.wgsl",
+    source: include_str!("../../shaders/cells.wgsl"),
+    uses_common: true,
+    implicit: false,
+};
 /// Volume tools: locate every tool voxel, sum the overlap, spread its weights.
 pub const VOXEL_OVERLAP: Kernel = Kernel {
     name: "voxel_overlap",
@@ -180,8 +188,9 @@ pub const IMPLICIT_FINISH: Kernel = Kernel {
 };
 
 /// Every kernel.
-pub const ALL: [Kernel; 17] = [
+pub const ALL: [Kernel; 18] = [
     LINKS,
+    CELLS,
     NODES,
     SAMPLE_NODES,
     HEALTH,

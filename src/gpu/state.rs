@@ -34,6 +34,8 @@ pub enum Dispatch {
     Entries,
     /// Every volume-tool voxel.
     Voxels,
+    /// Every cell, when the scene has a volume term (else nothing).
+    Cells,
     /// One workgroup, when the scene has distance or volume tools.
     ContactTools,
     /// One workgroup per output slot of the sample.
@@ -62,6 +64,8 @@ pub struct GpuState {
     pub(super) link_force: GpuBuffer<[f32; 4]>,
     pub(super) link_ext: GpuBuffer<f32>,
     pub(super) node_info: GpuBuffer<[u32; 2]>,
+    /// The volume term's per-corner `(dV/dx_k, p)` (one dummy element without it).
+    pub(super) cell_corner: GpuBuffer<[f32; 4]>,
     pub(super) kin: GpuBuffer<[f32; 4]>,
     pub(super) step_info: wgpu::Buffer,
     pub(super) entries: GpuBuffer<[u32; 2]>,
@@ -84,6 +88,7 @@ pub struct GpuState {
     node_groups: (u32, u32),
     entry_groups: (u32, u32),
     voxel_groups: (u32, u32),
+    cell_groups: (u32, u32),
     contact_tools: usize,
     out_slots: usize,
     /// The implicit integrator's buffers, when the scene uses it.
@@ -103,6 +108,7 @@ impl GpuState {
             self.link_force.size_bytes(),
             self.link_ext.size_bytes(),
             self.node_info.size_bytes(),
+            self.cell_corner.size_bytes(),
             self.kin.size_bytes(),
             self.step_info.size(),
             self.entries.size_bytes(),
@@ -130,6 +136,7 @@ impl GpuState {
             Dispatch::Nodes => self.node_groups,
             Dispatch::Entries => self.entry_groups,
             Dispatch::Voxels => self.voxel_groups,
+            Dispatch::Cells => self.cell_groups,
             Dispatch::ContactTools => {
                 if self.contact_tools > 0 {
                     (1, 1)
@@ -190,6 +197,16 @@ impl GpuState {
         let link_ext = GpuBuffer::zeroed(d, "link Voigt extension", n * f, state_usage);
         let node_info =
             GpuBuffer::from_slice(d, "node neighbour mask and constraint", &info, U::STORAGE);
+        let cell_count = match (model.volume, model.grid) {
+            (Some(_), Some(g)) => g.cells.iter().map(|&c| c as usize).product::<usize>(),
+            _ => 0,
+        };
+        let cell_corner = GpuBuffer::zeroed(
+            d,
+            "volume term per cell corner",
+            (8 * cell_count).max(1),
+            U::STORAGE,
+        );
         let lattice_bg = bind_group(
             d,
             "lattice state",
@@ -201,6 +218,7 @@ impl GpuState {
                 ("link_force", link_force.raw().as_entire_binding()),
                 ("link_ext", link_ext.raw().as_entire_binding()),
                 ("node_info", node_info.raw().as_entire_binding()),
+                ("cell_corner", cell_corner.raw().as_entire_binding()),
             ],
         )?;
 
@@ -299,6 +317,7 @@ impl GpuState {
             node_groups: plan.node_groups,
             entry_groups: groups_2d(plan.entries.len() as u64, max_dim).ok_or_else(too_small)?,
             voxel_groups: groups_2d(tables.voxels.len() as u64, max_dim).ok_or_else(too_small)?,
+            cell_groups: groups_2d(cell_count as u64, max_dim).ok_or_else(too_small)?,
             contact_tools: tables.tools.len(),
             out_slots: plan.out_slots(),
             ctools: ctools_buf,
@@ -311,6 +330,7 @@ impl GpuState {
             link_force,
             link_ext,
             node_info,
+            cell_corner,
             kin,
             step_info,
             entries: entries_buf,
@@ -569,6 +589,16 @@ fn scene_params(
             (model.h_s * model.h_s) as f32,
             0.0,
         ],
+        cells_on: [model.volume.is_some() as u32, 0, 0, 0],
+        volume: model.volume.map_or([0.0; 4], |v| {
+            let h = model.h_s;
+            [
+                v.bulk_pa as f32,
+                v.bulk_viscosity_pa_s as f32,
+                v.rest_volume_m3 as f32,
+                (h * (v.bulk_viscosity_pa_s + h * v.bulk_pa) / v.rest_volume_m3) as f32,
+            ]
+        }),
         offsets: [[0; 4]; MAX_OFFSETS],
         offset_rest: [[0.0; 4]; MAX_OFFSETS],
         offset_bits: [[0; 4]; MAX_OFFSETS],

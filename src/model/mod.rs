@@ -6,12 +6,14 @@ pub mod kinds;
 pub mod lattice;
 pub mod link;
 pub mod stability;
+pub mod volume;
 pub mod weights;
 
 pub use grid::Grid;
 pub use kinds::{IntegratorKind, LinkWeights, MassDistribution, Neighbourhood};
 pub use lattice::Lattice;
 pub use link::{LinkCoeffs, LinkParams, three_element_step};
+pub use volume::VolumeTerm;
 
 use std::sync::Arc;
 
@@ -168,6 +170,8 @@ pub struct Model {
     pub node_constraint: Vec<u32>,
     /// The time integrator and its solver settings.
     pub integrator: Integrator,
+    /// The cells' volume term (`None`: no cell pass at all).
+    pub volume: Option<VolumeTerm>,
 }
 
 /// The time integrator of a model.

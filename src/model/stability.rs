@@ -10,8 +10,11 @@
 //! `2 m / c` without a spring and `2 / w` without damping). The estimate is the smallest
 //! such step over the nodes: conservative, since the bounds are upper bounds.
 //!
-//! With the implicit integrator the links, plates and floor are in the implicit system and
-//! set no limit; the distance and volume tools stay explicit, so only they count.
+//! The volume term adds, per node, its cells' rows of `bulk / V0 dV/dx dV/dx^T` (and
+//! `bulk_viscosity` for the damping), bounded the same way.
+//!
+//! With the implicit integrator the links, plates, floor and volume term are in the
+//! implicit system and set no limit; the distance and volume tools stay explicit, so only they count.
 
 use super::Model;
 
@@ -80,9 +83,34 @@ pub fn critical_step_s(model: &Model) -> f64 {
         }
         k += tool_k;
         c += tool_c;
+        if let (Some(vt), Some(grid), false) = (model.volume, model.grid, implicit) {
+            let (kv, cv) = volume_bound(vt, &grid, lat.grid_index(i as u32));
+            k += kv;
+            c += cv;
+        }
         h = h.min(stable_step(lat.mass_kg[i], k, c));
     }
     h
+}
+
+/// The volume term's stiffness (N/m) and damping (N*s/m) bounds on the node at grid point
+/// `g`: per cell, the row of `bulk / V0 dV/dx dV/dx^T` summed in absolute value
+/// (Gershgorin), at the rest shape, where `|dV/dx_k|` is a quarter of the three face areas.
+fn volume_bound(vt: super::VolumeTerm, grid: &super::Grid, g: [u32; 3]) -> (f64, f64) {
+    let s = grid.spacing_m;
+    let gk = 0.25 * ((s.y * s.z).powi(2) + (s.x * s.z).powi(2) + (s.x * s.y).powi(2)).sqrt();
+    let mut cells = 0u32;
+    let [nx, ny, nz] = grid.cells;
+    for k in 0..8 {
+        let b = super::volume::corner_bits(k);
+        let inside = (0..3).all(|a| {
+            let c = g[a] as i64 - b[a] as i64;
+            c >= 0 && c < [nx, ny, nz][a] as i64
+        });
+        cells += inside as u32;
+    }
+    let row = cells as f64 * gk * 8.0 * gk / vt.rest_volume_m3;
+    (vt.bulk_pa * row, vt.bulk_viscosity_pa_s * row)
 }
 
 /// The stability guard: `None` when the model's step is under its integrator's estimated

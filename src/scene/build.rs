@@ -11,7 +11,8 @@ use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
 use crate::model::{
     Constraint, ContactKind, ContactTool, Floor, Grid, Integrator, IntegratorKind, Lattice,
-    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, lattice, neighbourhood_factor, weights,
+    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, VolumeTerm, lattice, neighbourhood_factor,
+    weights,
 };
 
 impl Model {
@@ -117,8 +118,24 @@ impl Model {
             mu: f.mu,
             share_bits: weights::plane_share_bits(normalise(f.normal), weights),
         });
+        let grid = Grid::of(&lattice);
+        let volume = match (grid, m.bulk, m.bulk_viscosity) {
+            (_, None, None) => None,
+            (Some(g), bulk, visc) => Some(VolumeTerm {
+                bulk_pa: bulk.unwrap_or(0.0),
+                bulk_viscosity_pa_s: visc.unwrap_or(0.0),
+                rest_volume_m3: g.spacing_m.x * g.spacing_m.y * g.spacing_m.z,
+            }),
+            (None, ..) => {
+                return Err(Error::invalid(
+                    "material.bulk",
+                    "the volume term needs a 3D lattice (every axis with divisions > 0)",
+                ));
+            }
+        };
         Ok(Model {
-            grid: Grid::of(&lattice),
+            volume,
+            grid,
             lattice,
             coeffs: LinkCoeffs::new(&params, scene.step_s()),
             params,

@@ -94,6 +94,14 @@ pub struct MaterialSpec {
     /// Viscosity of the series damper, Pa*s (resolution-independent form of `c2`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta2: Option<f64>,
+    /// Bulk modulus of the volume term, Pa: per cell a pressure `bulk (1 - J)`, `J` the
+    /// cell's volume over its rest volume (absent: no volume term, today's model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bulk: Option<f64>,
+    /// Bulk viscosity of the volume term, Pa*s: the pressure `-bulk_viscosity dJ/dt`
+    /// (absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bulk_viscosity: Option<f64>,
     /// How links in the boundary planes (and node penalties on the surface) are weighted:
     /// `"cell"` (default) or `"uniform"` (the paper's literal choice).
     #[serde(default)]

@@ -338,6 +338,22 @@ impl Scene {
                 "must be positive: equation (3) divides by c1 + c2",
             ));
         }
+        for (name, v, unit) in [
+            ("bulk", m.bulk, "Pa"),
+            ("bulk_viscosity", m.bulk_viscosity, "Pa*s"),
+        ] {
+            if let Some(v) = v {
+                let field = format!("material.{name}");
+                non_negative(&field, v, unit)?;
+                if self.object.divisions.contains(&0) {
+                    return Err(Error::invalid(
+                        field,
+                        "the volume term acts on the lattice's cells and needs a 3D lattice \
+                         (every axis with divisions > 0)",
+                    ));
+                }
+            }
+        }
         if any_mod && self.object.divisions.contains(&0) {
             return Err(Error::invalid(
                 "material.young",

@@ -1,6 +1,7 @@
 //! CPU twin of `shaders/cg/`: the matrix-free product and the preconditioned conjugate
 //! gradients on the free nodes.
 
+use super::implicit_common::cell_apply;
 use super::implicit_common::{
     Implicit, SysCoeffs, dot, fixed_sum, for_chunks, link_apply, scale, sub,
 };
@@ -17,6 +18,10 @@ impl CpuStepper {
         let jac = &im.jac;
         let mass = &self.mass_kg;
         let par = n * f.max(1) >= PAR_MIN;
+        let cells = m
+            .grid
+            .filter(|_| !self.cells.is_empty())
+            .map(|g| (g, &self.cells[..]));
         for_chunks(out, 1, par, |i0, ys| {
             for (k, y) in ys.iter_mut().enumerate() {
                 let i = i0 + k;
@@ -37,6 +42,10 @@ impl CpuStepper {
                         let b = (i as i64 - delta) as usize;
                         link(b * f + o, b);
                     }
+                }
+                if let Some((grid, cells)) = cells {
+                    let g = lat.grid_index(i as u32);
+                    acc = add(acc, cell_apply(cells, &grid, g, sc.cell, |j| v[j]));
                 }
                 *y = acc;
             }

@@ -1,7 +1,10 @@
 //! CPU twin of `shaders/common.wgsl`'s physics: the plane penalty (equation 4 for a plate
-//! or the floor on one node). The link law of `link_update` is in [`super::links`]; the
+//! or the floor on one node) and the nodes' gather of the volume term (`cell_gather`). The link law of `link_update` is in [`super::links`]; the
 //! gather of `gather_links` in [`super::nodes`]; `linear_id`, `constraint_kin` and
 //! `rest_position` index GPU buffers and have no CPU counterpart.
+
+use crate::model::Grid;
+use crate::model::volume::corner_bits;
 
 /// Penalty force on one node from a plane.
 ///
@@ -38,6 +41,41 @@ pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 #[inline]
 pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// Calls `f(cell index, k, cell)` for each cell that has node `i` (grid point `g`) as its
+/// corner `k`, in ascending `k`: the fixed gather order.
+#[inline]
+pub(crate) fn for_cells_of(grid: &Grid, g: [u32; 3], mut f: impl FnMut(usize, usize, [u32; 3])) {
+    let [nx, ny, nz] = grid.cells;
+    for k in 0..8 {
+        let b = corner_bits(k);
+        let (Some(cx), Some(cy), Some(cz)) = (
+            g[0].checked_sub(b[0] as u32),
+            g[1].checked_sub(b[1] as u32),
+            g[2].checked_sub(b[2] as u32),
+        ) else {
+            continue;
+        };
+        if cx < nx && cy < ny && cz < nz {
+            f((cx + nx * (cy + ny * cz)) as usize, k, [cx, cy, cz]);
+        }
+    }
+}
+
+/// The volume term's force on node `i` at grid point `g`, N: `p dV/dx_k` over its cells.
+#[inline]
+pub(crate) fn cell_gather(
+    cells: &[super::cells::CellCorner],
+    grid: &Grid,
+    g: [u32; 3],
+) -> [f64; 3] {
+    let mut f = [0.0; 3];
+    for_cells_of(grid, g, |c, k, _| {
+        let e = cells[c * 8 + k];
+        f = [f[0] + e[3] * e[0], f[1] + e[3] * e[1], f[2] + e[3] * e[2]];
+    });
+    f
 }
 
 #[cfg(test)]

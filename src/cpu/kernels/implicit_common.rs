@@ -20,10 +20,15 @@
 //! - Plates and the floor on surface nodes: the penalty at the predicted end-of-step
 //!   depth, with `lambda h + mu` along the normal in the system (active set from the
 //!   prediction).
+//! - The volume term (cells): the pressure at the step's end linearised about its start,
+//!   `p* = p - h bulk (dV/dt) / V0`, on the corners as `p* dV/dx_k`, with the symmetric
+//!   positive semi-definite `h (bulk_viscosity + h bulk) / V0 dV/dx dV/dx^T` per cell in
+//!   the system (the term with the gradient's own derivative is left out, as the links'
+//!   compressive geometric stiffness is).
 //! - Distance and volume tools and gravity: explicit (their step limit is what
 //!   [`crate::model::stability`] still reports).
 //!
-//! So `(M + h C + h^2 K_g + h B) dv = h F*`, symmetric positive definite, solved by
+//! So `(M + h C + h^2 K_g + h B + V) dv = h F*`, symmetric positive definite, solved by
 //! conjugate gradients with a Jacobi (diagonal) preconditioner, matrix-free: each product
 //! visits every node's links from both ends, as the GPU does. Constrained nodes take their
 //! prescribed velocity change and drop out of the solve (projected CG). The solve stops at
@@ -162,15 +167,28 @@ pub(crate) struct SysCoeffs {
     pub(crate) hc: f64,
     /// `h^2`, s^2: multiplies the geometric stiffness.
     pub(crate) h2: f64,
+    /// The volume term's `h (bulk_viscosity + h bulk) / V0`, kg/m^4 (times `dV/dx dV/dx^T`,
+    /// m^4: kg); 0 without one.
+    pub(crate) cell: f64,
+    /// `h bulk / V0`, Pa/m^3*s: the elastic pressure's change per volume rate over the step.
+    pub(crate) cell_rate: f64,
 }
 
 impl SysCoeffs {
     /// The coefficients of `model`'s step.
     pub(crate) fn of(model: &crate::model::Model) -> SysCoeffs {
         let h = model.h_s;
+        let (cell, cell_rate) = model.volume.map_or((0.0, 0.0), |v| {
+            (
+                h * (v.bulk_viscosity_pa_s + h * v.bulk_pa) / v.rest_volume_m3,
+                h * v.bulk_pa / v.rest_volume_m3,
+            )
+        });
         SysCoeffs {
             hc: h * model.coeffs.implicit_damping_n_s_per_m(),
             h2: h * h,
+            cell,
+            cell_rate,
         }
     }
 }
@@ -225,4 +243,44 @@ pub(crate) fn plane_penalty_predicted(
     let depth = now + h_s * closing;
     let mag = lambda * depth + mu * closing;
     (now > 0.0 || depth > 0.0).then(|| [normal[0] * mag, normal[1] * mag, normal[2] * mag])
+}
+
+/// `sum_m dV/dx_m . v_m` over the corners of cell `c` (index `ci`), m^3/s for `v` in m/s:
+/// the cell's volume rate for the velocities `v`.
+#[inline]
+pub(crate) fn cell_rate(
+    cells: &[super::cells::CellCorner],
+    grid: &crate::model::Grid,
+    ci: usize,
+    c: [u32; 3],
+    v: impl Fn(usize) -> Vec3,
+) -> f64 {
+    let nodes = grid.cell_corners(c);
+    let mut s = 0.0;
+    for m in 0..8 {
+        let e = cells[ci * 8 + m];
+        let vm = v(nodes[m]);
+        s += e[0] * vm[0] + e[1] * vm[1] + e[2] * vm[2];
+    }
+    s
+}
+
+/// The volume term's part of the implicit system at node `g` for velocities `v`
+/// (`cg_matvec`): `coef (dV/dx . v) dV/dx_k` over its cells, `coef = h (bulk_viscosity +
+/// h bulk) / V0` (kg/m^4... times m^4: kg), kg*m/s.
+#[inline]
+pub(crate) fn cell_apply(
+    cells: &[super::cells::CellCorner],
+    grid: &crate::model::Grid,
+    g: [u32; 3],
+    coef: f64,
+    v: impl Fn(usize) -> Vec3,
+) -> Vec3 {
+    let mut out = [0.0; 3];
+    super::common::for_cells_of(grid, g, |ci, k, c| {
+        let s = coef * cell_rate(cells, grid, ci, c, &v);
+        let e = cells[ci * 8 + k];
+        out = [out[0] + s * e[0], out[1] + s * e[1], out[2] + s * e[2]];
+    });
+    out
 }

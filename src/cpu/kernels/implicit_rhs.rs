@@ -1,7 +1,11 @@
-//! CPU twin of `shaders/implicit_rhs.wgsl`.
+//! CPU twin of `shaders/implicit_rhs.wgsl`: per node the right-hand side (links' predicted
+//! forces, contact, tools, the volume term's predicted pressure, gravity) and the
+//! system's diagonal.
 
 use rayon::prelude::*;
 
+use super::common::for_cells_of;
+use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
 use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
@@ -86,6 +90,10 @@ impl CpuStepper {
         let extra = (!m.contact_tools.is_empty()).then_some(&self.contact.extra);
         let (jac, rhs_link) = (&im.jac, &im.rhs_link);
         let (disp, vel, mass) = (&self.disp, &self.vel, &self.mass_kg);
+        let cell_data = m
+            .grid
+            .filter(|_| !self.cells.is_empty())
+            .map(|g| (g, &self.cells[..]));
         let node = |i: usize| -> (Vec3, Option<Vec3>, Vec3) {
             let mut acc = [0.0; 3];
             let mut diag = [mass[i]; 3];
@@ -109,6 +117,17 @@ impl CpuStepper {
             }
             if let Some(e) = extra {
                 acc = add(acc, e.get(i));
+            }
+            if let Some((grid, cells)) = cell_data {
+                for_cells_of(&grid, lat.grid_index(i as u32), |ci, k, c| {
+                    let e = cells[ci * 8 + k];
+                    let rate = cell_rate(cells, &grid, ci, c, |j| vel.get(j));
+                    let p = e[3] - sc.cell_rate * rate;
+                    acc = add(acc, [p * e[0], p * e[1], p * e[2]]);
+                    for (a, d) in diag.iter_mut().enumerate() {
+                        *d += sc.cell * e[a] * e[a];
+                    }
+                });
             }
             if let Some(g) = m.gravity {
                 acc = add(acc, scale(g, mass[i]));

@@ -5,10 +5,11 @@
 //! has no twin or a twin lacks one of its shader's functions.
 //!
 //! Each file adds its kernel to [`crate::cpu::CpuStepper`] as a method (or holds its free
-//! functions), so a step reads as the GPU's dispatch order: `links`, `voxel_overlap` and
-//! `contact_force`, on a sampled step `sample_nodes`, `health` and `reduce`, then `nodes`
+//! functions), so a step reads as the GPU's dispatch order: `links`, `cells` (scenes with a volume
+//! term), `voxel_overlap` and `contact_force`, on a sampled step `sample_nodes`, `health` and `reduce`, then `nodes`
 //! (or `implicit_links`, `implicit_rhs`, `cg`, `implicit_finish`).
 
+pub mod cells;
 pub mod cg;
 pub mod common;
 pub mod contact_common;

@@ -1,16 +1,17 @@
 //! CPU twin of `shaders/nodes.wgsl`: per node, gather the incident links
 //! (`gather_links` in `common.wgsl`: per offset the forward link minus the backward one),
 //! add plate and floor contact on surface nodes ([`NodeCtx::contact_force`]), the
-//! distance and volume tools' reactions and gravity, then symplectic Euler
+//! distance and volume tools' reactions, the cells' volume term and gravity, then symplectic Euler
 //! `v += h F / m; u += h v`.
 
 use rayon::prelude::*;
 
-use super::common::plane_penalty;
+use super::cells::CellCorner;
+use super::common::{cell_gather, plane_penalty};
 use crate::cpu::{Bounds, CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
-use crate::model::Model;
 use crate::model::lattice::SURFACE_BIT;
 use crate::model::weights::share;
+use crate::model::{Grid, Model};
 
 impl CpuStepper {
     /// Kernel 3 over every node, then the constrained nodes' kinematics for the new time.
@@ -56,6 +57,11 @@ impl CpuStepper {
             tool_pos: &self.tool_pos_m,
             tool_vel: &self.tool_vel_m_s,
             extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
+            cells: self
+                .model
+                .grid
+                .filter(|_| !self.cells.is_empty())
+                .map(|g| (g, self.cells.as_slice())),
         }
     }
 }
@@ -71,6 +77,8 @@ pub(crate) struct NodeCtx<'a> {
     pub(crate) tool_vel: &'a [Vec3],
     /// Reactions of the distance and volume tools per node, when the scene has any.
     pub(crate) extra: Option<&'a Planes3>,
+    /// The volume term's per-corner data ([`super::cells`]), when the scene has one.
+    pub(crate) cells: Option<(Grid, &'a [CellCorner])>,
 }
 
 impl NodeCtx<'_> {
@@ -110,7 +118,7 @@ impl NodeCtx<'_> {
     }
 
     /// Total force on node `i` (N), in the kernel's order: per offset the forward link
-    /// minus the backward one, then contact (surface nodes), then gravity.
+    /// minus the backward one, then contact (surface nodes), the tools, the volume term, then gravity.
     pub(crate) fn node_force(&self, i: usize, disp: Vec3, vel: Vec3) -> Vec3 {
         let lat = &self.model.lattice;
         let f = lat.slots_per_node();
@@ -130,6 +138,9 @@ impl NodeCtx<'_> {
         }
         if let Some(extra) = self.extra {
             acc = add(acc, extra.get(i));
+        }
+        if let Some((grid, cells)) = self.cells {
+            acc = add(acc, cell_gather(cells, &grid, lat.grid_index(i as u32)));
         }
         if let Some(g) = self.model.gravity {
             let m = self.mass[i];
@@ -203,6 +214,14 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
             ax[j] += ex[j];
             ay[j] += ey[j];
             az[j] += ez[j];
+        }
+    }
+    if let Some((grid, cells)) = ctx.cells {
+        for j in 0..n {
+            let c = cell_gather(cells, &grid, lat.grid_index((i0 + j) as u32));
+            ax[j] += c[0];
+            ay[j] += c[1];
+            az[j] += c[2];
         }
     }
     let m = &ctx.mass[i0..i0 + n];
