@@ -265,3 +265,107 @@ fn implicit_and_symplectic_agree_with_the_volume_term() {
     assert!((fe - fi).abs() < 0.01 * fe, "{fe} N vs {fi} N");
     assert!(dx < 2e-6, "positions differ by {dx} m");
 }
+
+#[test]
+fn identification_fits_the_bulk_modulus_and_holds_it_when_asked() {
+    use rheotouch::identify::fit::{PARAM_NAMES, with_params};
+    use rheotouch::identify::synth::{SynthOptions, synthesize};
+    use rheotouch::identify::{FitOptions, identify, phases};
+    // The paper's experiment on 4 x 2 x 3 intervals at 0.5 ms, with a volume term whose
+    // bulk modulus is about 10 times the links' modulus (beta k / h = 4.3 kPa): 0.01 N of
+    // noise, the mass held, a start 30-50 % off.
+    let mut base = Scene::default_scene();
+    base.object.divisions = [4, 2, 3];
+    base.simulation.dt = 5e-4;
+    base.simulation.duration = 3.0;
+    base.material.bulk = Some(4.0e4);
+    let truth = [2000.0, 1.0, 40.0, 0.2, 30.0, 0.510, 4.0e4];
+    let m = synthesize(
+        &with_params(&base, &truth),
+        &SynthOptions {
+            noise_n: 0.01,
+            seed: 5,
+            ..SynthOptions::default()
+        },
+    )
+    .unwrap();
+    let off = [0.6, 1.4, 1.4, 0.6, 1.5, 1.0, 1.4];
+    let guess: Vec<f64> = truth.iter().zip(off).map(|(t, o)| t * o).collect();
+    let start = with_params(&base, &guess);
+    let ph = phases::from_scene(&start, 3.0).unwrap();
+    let fit = identify(
+        &start,
+        &m,
+        &ph,
+        &FitOptions {
+            fixed: vec![5],
+            ..FitOptions::default()
+        },
+    )
+    .unwrap();
+    let floor = 0.01 * (2.0 / std::f64::consts::PI).sqrt();
+    eprintln!(
+        "bulk {:.4e} Pa for {:.4e} (1 sigma {:.2} %), error {:.4} N / floor {floor:.4} N, {} simulations",
+        fit.params[6],
+        truth[6],
+        100.0 * (fit.log_sigma[6].exp() - 1.0),
+        fit.mae_overall_n,
+        fit.evaluations
+    );
+    assert!(
+        fit.free.contains(&6) && !fit.free.contains(&7),
+        "{:?}",
+        fit.free
+    );
+    assert!(
+        fit.mae_overall_n < 1.5 * floor,
+        "error {}",
+        fit.mae_overall_n
+    );
+    for &i in &fit.free {
+        let offset = fit.params[i] / truth[i] - 1.0;
+        let determined = fit.log_sigma[i].exp() - 1.0 < 0.1 / 3.0;
+        assert!(
+            !determined || offset.abs() < 0.1,
+            "{} {:.4e} for {:.4e}",
+            PARAM_NAMES[i],
+            fit.params[i],
+            truth[i]
+        );
+    }
+    assert!(
+        fit.flagged(6) || (fit.params[6] / truth[6] - 1.0).abs() < 0.1,
+        "bulk {:.4e} unflagged",
+        fit.params[6]
+    );
+    // Held when asked: the start's value stays.
+    let held = identify(
+        &start,
+        &m,
+        &ph,
+        &FitOptions {
+            fixed: vec![5, 6],
+            max_iters: 2,
+            starts: 1,
+            ..FitOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(!held.free.contains(&6));
+    assert_eq!(held.params[6], guess[6]);
+    // A scene without the term has neither parameter.
+    let plain = identify(
+        &with_params(&Scene::default_scene(), &truth),
+        &m,
+        &ph,
+        &FitOptions {
+            fixed: vec![0, 1, 3, 4, 5],
+            max_iters: 1,
+            starts: 1,
+            ..FitOptions::default()
+        },
+    );
+    if let Ok(p) = plain {
+        assert!(!p.free.contains(&6) && !p.free.contains(&7) && !p.present[6]);
+    }
+}

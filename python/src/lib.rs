@@ -551,10 +551,12 @@ fn identify<'py>(
         })
         .map_err(py_err)?;
     let d = PyDict::new(py);
-    let named = |v: &[f64; 6]| -> PyResult<Bound<'py, PyDict>> {
+    let named = |v: &[f64; fit::NP]| -> PyResult<Bound<'py, PyDict>> {
         let p = PyDict::new(py);
-        for (n, x) in PARAM_NAMES.iter().zip(v) {
-            p.set_item(n, x)?;
+        for ((n, x), present) in PARAM_NAMES.iter().zip(v).zip(f.present) {
+            if present {
+                p.set_item(n, x)?;
+            }
         }
         Ok(p)
     };

@@ -12,8 +12,8 @@ use super::measured::Measured;
 use super::nelder_mead;
 use super::phases::Phases;
 pub use super::problem::{
-    BOUND_FACTOR, MIN_PHASE_SAMPLES, MODULI_UNITS, PARAM_NAMES, PARAM_UNITS, mae, param_units,
-    read_params, residuals, simulate, with_params,
+    BOUND_FACTOR, MIN_PHASE_SAMPLES, MODULI_UNITS, NP, PARAM_NAMES, PARAM_UNITS, mae,
+    param_present, param_units, read_params, residuals, simulate, with_params,
 };
 use super::problem::{Objective, check_inputs, noise_floor_mae, noise_sigma};
 use super::uncertainty::{self, Context, Covariance, Flag, Profile};
@@ -98,9 +98,9 @@ impl Default for FitOptions {
 #[derive(Debug, Clone)]
 pub struct StartResult {
     /// Where it started.
-    pub start: [f64; 6],
+    pub start: [f64; NP],
     /// Where it ended.
-    pub params: [f64; 6],
+    pub params: [f64; NP],
     /// Its mean absolute error over the fit, N.
     pub mae_n: f64,
     /// Its iterations.
@@ -115,19 +115,21 @@ pub struct Fit {
     /// The optimiser used.
     pub method: Method,
     /// The parameters' units (moduli scenes fit Pa and Pa*s for `k`, `c1`, `c2`).
-    pub units: [&'static str; 6],
+    pub units: [&'static str; NP],
     /// Starting parameters.
-    pub initial: [f64; 6],
+    pub initial: [f64; NP],
     /// Fitted parameters.
-    pub params: [f64; 6],
+    pub params: [f64; NP],
     /// The parameters fitted (the others held), indices into [`PARAM_NAMES`].
     pub free: Vec<usize>,
+    /// Which parameters the scene has (the volume term's only where it gives them).
+    pub present: [bool; NP],
     /// One standard error of each parameter's logarithm (a relative uncertainty), from the
     /// Jacobian of the residuals; infinite when the data do not determine it, 0 for a
     /// parameter held fixed.
-    pub log_sigma: [f64; 6],
+    pub log_sigma: [f64; NP],
     /// Correlations of the free parameters (NaN for held or undetermined ones).
-    pub correlation: [[f64; 6]; 6],
+    pub correlation: [[f64; NP]; NP],
     /// The parameters the data cannot determine, with the reason.
     pub flags: Vec<Flag>,
     /// Profiles of the error, when asked for.
@@ -185,7 +187,8 @@ fn contact_context(scene: &Scene, tool: usize, window: (f64, f64)) -> (f64, f64)
     (depth, travel)
 }
 
-/// Identifies `[lambda, mu, k, c1, c2, mass]` of `scene` from `measured`.
+/// Identifies `[lambda, mu, k, c1, c2, mass]` of `scene` from `measured`, and the volume
+/// term's `bulk` and `bulk_viscosity` where the scene has them.
 pub fn identify(
     scene: &Scene,
     measured: &Measured,
@@ -193,7 +196,22 @@ pub fn identify(
     opts: &FitOptions,
 ) -> Result<Fit> {
     check_inputs(scene, measured, phases)?;
-    let free: Vec<usize> = (0..6).filter(|i| !opts.fixed.contains(i)).collect();
+    let free: Vec<usize> = (0..NP)
+        .filter(|&i| !opts.fixed.contains(&i) && param_present(scene, i))
+        .collect();
+    let start = read_params(scene);
+    if let Some(&i) = free
+        .iter()
+        .find(|&&i| !(start[i] > 0.0 && start[i].is_finite()))
+    {
+        return Err(Error::invalid(
+            format!("material.{}", PARAM_NAMES[i]),
+            format!(
+                "must start positive to be identified in log space (or hold it: --fix {})",
+                PARAM_NAMES[i]
+            ),
+        ));
+    }
     if free.is_empty() {
         return Err(Error::invalid(
             "identify",
@@ -282,7 +300,7 @@ pub fn identify(
         for &i in &free {
             cov.log_sigma[i] = f64::NAN;
         }
-        cov.correlation = [[f64::NAN; 6]; 6];
+        cov.correlation = [[f64::NAN; NP]; NP];
     }
     // The reasons quote the tool's penetration, which takes a simulation: only once the
     // penalty's stiffness is flagged for its error bar (the one reason that uses it).
@@ -304,7 +322,7 @@ pub fn identify(
             contact_context(&with_params(scene, &params), opts.tool, window);
         flags = uncertainty::flags(&cov, &j_best, &free, &ctx);
     }
-    let to_profile: Vec<usize> = (0..6)
+    let to_profile: Vec<usize> = (0..NP)
         .filter(|i| free.contains(i) && !interrupted)
         .filter(|i| {
             opts.profile.params.contains(i)
@@ -345,6 +363,7 @@ pub fn identify(
         initial,
         params,
         free,
+        present: std::array::from_fn(|i| param_present(scene, i)),
         log_sigma: cov.log_sigma,
         correlation: cov.correlation,
         flags,

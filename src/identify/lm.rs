@@ -8,6 +8,7 @@
 //! start runs first, and the others (in parallel) only when its residuals do not look like
 //! the noise alone ([`at_floor`]).
 
+use crate::identify::problem::NP;
 use std::cell::{Cell, RefCell};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -95,9 +96,9 @@ impl Stop {
 #[derive(Debug, Clone)]
 pub struct Run {
     /// Where it started.
-    pub start: [f64; 6],
+    pub start: [f64; NP],
     /// Where it ended.
-    pub params: [f64; 6],
+    pub params: [f64; NP],
     /// Residuals there, N.
     pub residuals: Vec<f64>,
     /// Whether the scene simulates there (if not, `residuals` is a large placeholder).
@@ -120,7 +121,7 @@ impl Run {
 
 /// The parameters at `x`, the log of each free parameter relative to `base` (so a start
 /// is `x = 0`, and a trust region of 1 is a factor `e` in every parameter alike).
-fn full(base: &[f64; 6], free: &[usize], x: &DVector<f64>) -> [f64; 6] {
+fn full(base: &[f64; NP], free: &[usize], x: &DVector<f64>) -> [f64; NP] {
     let mut p = *base;
     for (k, &i) in free.iter().enumerate() {
         p[i] = base[i] * x[k].exp();
@@ -132,7 +133,7 @@ fn full(base: &[f64; 6], free: &[usize], x: &DVector<f64>) -> [f64; 6] {
 /// simulate), the columns in parallel; `None` when neither does.
 pub fn jacobian(
     obj: &Objective,
-    base: &[f64; 6],
+    base: &[f64; NP],
     free: &[usize],
     x: &DVector<f64>,
     r0: &[f64],
@@ -169,7 +170,7 @@ type Evaluated = (DVector<f64>, Vec<f64>, bool);
 struct Problem<'a> {
     obj: &'a Objective<'a>,
     free: &'a [usize],
-    base: [f64; 6],
+    base: [f64; NP],
     x: DVector<f64>,
     /// Residuals at the last point asked for (the crate asks again at an accepted point).
     last: RefCell<Option<Evaluated>>,
@@ -307,7 +308,7 @@ pub struct LmSettings {
 pub fn run(
     obj: &Objective,
     free: &[usize],
-    start: [f64; 6],
+    start: [f64; NP],
     settings: LmSettings,
     cancel: &AtomicBool,
 ) -> Run {
@@ -412,8 +413,8 @@ fn halton(mut i: usize, b: usize) -> f64 {
 
 /// `n` starts: the scene's values, then points of a Halton design within
 /// [`START_SPREAD`] either way of them in the free parameters.
-pub fn starts(initial: &[f64; 6], free: &[usize], n: usize) -> Vec<[f64; 6]> {
-    const PRIMES: [usize; 6] = [2, 3, 5, 7, 11, 13];
+pub fn starts(initial: &[f64; NP], free: &[usize], n: usize) -> Vec<[f64; NP]> {
+    const PRIMES: [usize; NP] = [2, 3, 5, 7, 11, 13, 17, 19];
     (0..n.max(1))
         .map(|s| {
             let mut p = *initial;
@@ -469,11 +470,11 @@ mod tests {
 
     #[test]
     fn halton_starts_fill_the_box_and_keep_the_first_and_the_held() {
-        let init = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let init = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0];
         let s = starts(&init, &[0, 2, 3], 8);
         assert_eq!(s[0], init);
         for p in &s[1..] {
-            for i in [1, 4, 5] {
+            for i in [1, 4, 5, 6, 7] {
                 assert_eq!(p[i], init[i], "held parameters stay");
             }
             for i in [0, 2, 3] {

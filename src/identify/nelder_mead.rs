@@ -4,6 +4,7 @@
 //! starts in parallel (rayon); the joint stage is restarted from its result until it stops
 //! gaining.
 
+use crate::identify::problem::NP;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -26,15 +27,15 @@ struct Stage<'a> {
     tool: usize,
     window: (f64, f64),
     free: &'a [usize],
-    base: [f64; 6],
-    start: [f64; 6],
+    base: [f64; NP],
+    start: [f64; NP],
     evals: &'a AtomicU64,
     best: &'a Mutex<f64>,
     bar: &'a ProgressBar,
 }
 
 impl Stage<'_> {
-    fn full(&self, x: &[f64]) -> [f64; 6] {
+    fn full(&self, x: &[f64]) -> [f64; NP] {
         let mut p = self.base;
         for (k, &i) in self.free.iter().enumerate() {
             p[i] = x[k].exp();
@@ -110,18 +111,18 @@ pub fn fit(
     measured: &Measured,
     phases: &Phases,
     opts: &FitOptions,
-    initial: [f64; 6],
+    initial: [f64; NP],
     evals: &AtomicU64,
     bar: &ProgressBar,
-) -> Result<[f64; 6]> {
+) -> Result<[f64; NP]> {
     let (l, h) = (phases.loading, phases.holding);
     // Loading identifies the penalty, holding the links and mass, then all together. Each
     // round runs two starts in parallel (the current point and one spread around it); the
     // joint stage is repeated from its result with a fresh simplex, since Nelder-Mead can
     // stall in a collapsed one, until a round gains less than 0.1 % (at most 4 rounds).
-    let all: &[usize] = &[0, 1, 2, 3, 4, 5];
+    let all: &[usize] = &[0, 1, 2, 3, 4, 5, 6, 7];
     let round =
-        |p: &mut [f64; 6], free: &[usize], window: (f64, f64), spread: f64| -> Result<f64> {
+        |p: &mut [f64; NP], free: &[usize], window: (f64, f64), spread: f64| -> Result<f64> {
             let best = Mutex::new(f64::INFINITY);
             let make = || Stage {
                 scene,
@@ -158,7 +159,7 @@ pub fn fit(
             .filter(|i| !opts.fixed.contains(i))
             .collect()
     };
-    let (penalty, links, all) = (keep(&[0, 1]), keep(&[2, 3, 4, 5]), keep(all));
+    let (penalty, links, all) = (keep(&[0, 1]), keep(&[2, 3, 4, 5, 6, 7]), keep(all));
     let mut p = initial;
     if !penalty.is_empty() {
         round(&mut p, &penalty, l, 0.4)?;

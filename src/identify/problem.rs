@@ -14,23 +14,46 @@ use crate::model::Model;
 use crate::run::run_scene;
 use crate::scene::Scene;
 
-/// The identified parameters, in this order.
-pub const PARAM_NAMES: [&str; 6] = ["lambda", "mu", "k", "c1", "c2", "mass"];
+/// How many parameters identification knows.
+pub const NP: usize = 8;
+/// The identified parameters, in this order (`bulk` and `bulk_viscosity`, the volume
+/// term's, only where the scene has them: they are held otherwise).
+pub const PARAM_NAMES: [&str; NP] = [
+    "lambda",
+    "mu",
+    "k",
+    "c1",
+    "c2",
+    "mass",
+    "bulk",
+    "bulk_viscosity",
+];
 /// Their units (per-link form; moduli scenes fit Pa and Pa*s instead of N/m and N*s/m).
-pub const PARAM_UNITS: [&str; 6] = ["N/m", "N*s/m", "N/m", "N*s/m", "N*s/m", "kg"];
+pub const PARAM_UNITS: [&str; NP] = ["N/m", "N*s/m", "N/m", "N*s/m", "N*s/m", "kg", "Pa", "Pa*s"];
 /// Their units in a moduli scene (`young` Pa, `eta1`, `eta2` Pa*s fitted as `k`, `c1`,
 /// `c2`).
-pub const MODULI_UNITS: [&str; 6] = [
+pub const MODULI_UNITS: [&str; NP] = [
     "N/m",
     "N*s/m",
     "young, Pa",
     "eta1, Pa*s",
     "eta2, Pa*s",
     "kg",
+    "Pa",
+    "Pa*s",
 ];
 
+/// Whether parameter `i` is in `scene` (the volume term's only where it gives them).
+pub fn param_present(scene: &Scene, i: usize) -> bool {
+    match i {
+        6 => scene.material.bulk.is_some(),
+        7 => scene.material.bulk_viscosity.is_some(),
+        _ => true,
+    }
+}
+
 /// The units of the fitted parameters of `scene`.
-pub fn param_units(scene: &Scene) -> [&'static str; 6] {
+pub fn param_units(scene: &Scene) -> [&'static str; NP] {
     if scene.material.k.is_none() && scene.material.young.is_some() {
         MODULI_UNITS
     } else {
@@ -43,9 +66,10 @@ pub const MIN_PHASE_SAMPLES: usize = 3;
 /// How far from the starting guess a parameter may go (a factor either way).
 pub const BOUND_FACTOR: f64 = 1e3;
 
-/// `[lambda, mu, k, c1, c2, mass]` of a scene (the first tool's penalty; `young`, `eta1`,
+/// `[lambda, mu, k, c1, c2, mass, bulk, bulk_viscosity]` of a scene (0 for an absent
+/// volume term) (the first tool's penalty; `young`, `eta1`,
 /// `eta2` in place of `k`, `c1`, `c2` when the scene gives moduli).
-pub fn read_params(scene: &Scene) -> [f64; 6] {
+pub fn read_params(scene: &Scene) -> [f64; NP] {
     let t = scene.tools.first();
     let m = &scene.material;
     [
@@ -55,11 +79,14 @@ pub fn read_params(scene: &Scene) -> [f64; 6] {
         m.c1.or(m.eta1).unwrap_or(0.0),
         m.c2.or(m.eta2).unwrap_or(0.0),
         scene.object.mass,
+        m.bulk.unwrap_or(0.0),
+        m.bulk_viscosity.unwrap_or(0.0),
     ]
 }
 
-/// A copy of `scene` with parameters `p` (every tool gets the same penalty).
-pub fn with_params(scene: &Scene, p: &[f64; 6]) -> Scene {
+/// A copy of `scene` with parameters `p` in [`PARAM_NAMES`] order (every tool gets the
+/// same penalty; the volume term's, when `p` has them, only where the scene has the term).
+pub fn with_params(scene: &Scene, p: &[f64]) -> Scene {
     let mut s = scene.clone();
     for t in &mut s.tools {
         t.lambda = p[0];
@@ -72,6 +99,13 @@ pub fn with_params(scene: &Scene, p: &[f64; 6]) -> Scene {
         (m.young, m.eta1, m.eta2) = (Some(p[2]), Some(p[3]), Some(p[4]));
     }
     s.object.mass = p[5];
+    let m = &mut s.material;
+    if let (Some(_), Some(&b)) = (m.bulk, p.get(6)) {
+        m.bulk = Some(b);
+    }
+    if let (Some(_), Some(&v)) = (m.bulk_viscosity, p.get(7)) {
+        m.bulk_viscosity = Some(v);
+    }
     s
 }
 
@@ -204,8 +238,13 @@ pub fn check_inputs(scene: &Scene, measured: &Measured, phases: &Phases) -> Resu
             });
         }
     }
+    // The volume term's parameters are checked once it is known which are free (a held
+    // bulk viscosity may be zero).
     let initial = read_params(scene);
-    if let Some(i) = initial.iter().position(|v| !(*v > 0.0 && v.is_finite())) {
+    if let Some(i) = initial[..6]
+        .iter()
+        .position(|v| !(*v > 0.0 && v.is_finite()))
+    {
         return Err(Error::invalid(
             PARAM_NAMES[i],
             "must start positive to be identified in log space",
@@ -227,7 +266,7 @@ pub struct Objective<'a> {
     /// Fit window, s.
     pub window: (f64, f64),
     /// Starting parameters (the bounds are [`BOUND_FACTOR`] either way of them).
-    pub initial: [f64; 6],
+    pub initial: [f64; NP],
     /// Simulations run so far.
     pub evaluations: AtomicU64,
     /// Progress: simulations and the best error so far.
@@ -235,7 +274,7 @@ pub struct Objective<'a> {
     best_ssr: Mutex<f64>,
     /// The last point simulated and its residuals (an optimiser often asks again for
     /// the point it was given).
-    memo: Mutex<Option<([f64; 6], Vec<f64>)>>,
+    memo: Mutex<Option<([f64; NP], Vec<f64>)>>,
 }
 
 impl<'a> Objective<'a> {
@@ -268,16 +307,17 @@ impl<'a> Objective<'a> {
             .count()
     }
 
-    /// Whether `p` is within the bounds and finite.
-    pub fn in_bounds(&self, p: &[f64; 6]) -> bool {
-        p.iter()
-            .zip(&self.initial)
-            .all(|(v, s)| v.is_finite() && *v > 0.0 && (v / s).ln().abs() <= BOUND_FACTOR.ln())
+    /// Whether `p` is within the bounds and finite (a parameter held at its start, such as
+    /// an absent volume term's zero, is).
+    pub fn in_bounds(&self, p: &[f64; NP]) -> bool {
+        p.iter().zip(&self.initial).all(|(v, s)| {
+            v.is_finite() && (v == s || (*v > 0.0 && (v / s).ln().abs() <= BOUND_FACTOR.ln()))
+        })
     }
 
     /// Residuals `simulated - measured`, N; `None` out of bounds, or where the simulation
     /// fails (an unstable step, a non-finite force).
-    pub fn residuals(&self, p: &[f64; 6]) -> Option<Vec<f64>> {
+    pub fn residuals(&self, p: &[f64; NP]) -> Option<Vec<f64>> {
         if !self.in_bounds(p) {
             return None;
         }

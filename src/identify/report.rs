@@ -39,6 +39,9 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
     );
     let _ = writeln!(s, "|---|---|---|---|---|");
     for (i, name) in PARAM_NAMES.iter().enumerate() {
+        if !fit.present[i] {
+            continue;
+        }
         let flag = match fit.flags.iter().find(|f| f.param == i) {
             Some(f) => match f.kind {
                 FlagKind::Undetermined => "**not determined**".to_string(),

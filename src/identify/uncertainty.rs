@@ -4,6 +4,7 @@
 //! profile of the error along a parameter (the others refitted at each point), which is
 //! the check that proves a flag.
 
+use crate::identify::problem::NP;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -31,10 +32,10 @@ pub const PROFILE_FACTORS: [f64; 7] = [
 pub struct Covariance {
     /// One standard error of each parameter's logarithm; 0 for a held parameter, infinite
     /// where the data do not determine it at all.
-    pub log_sigma: [f64; 6],
+    pub log_sigma: [f64; NP],
     /// Correlation of each pair of free parameters (1 on the diagonal; NaN where one is
     /// held or undetermined).
-    pub correlation: [[f64; 6]; 6],
+    pub correlation: [[f64; NP]; NP],
 }
 
 /// The covariance from the Jacobian `j` (columns: the log of `free`'s parameters) and the
@@ -44,8 +45,8 @@ pub struct Covariance {
 /// than a meaningless number.
 pub fn covariance(j: &DMatrix<f64>, r: &[f64], free: &[usize]) -> Covariance {
     let mut out = Covariance {
-        log_sigma: [0.0; 6],
-        correlation: [[f64::NAN; 6]; 6],
+        log_sigma: [0.0; NP],
+        correlation: [[f64::NAN; NP]; NP],
     };
     let (n, k) = (r.len(), free.len());
     if k == 0 {
@@ -169,6 +170,14 @@ fn physics(i: usize, ctx: &Context) -> String {
             .into(),
         "c2" => "the series damper c2 sets the relaxation while holding; a longer hold \
                  determines it"
+            .into(),
+        "bulk" => "the bulk modulus resists a change of volume, and a block free to widen \
+                   between frictionless plates hardly changes its volume once bulk is well \
+                   above the links' modulus; a confined test (sticky plates or side walls) \
+                   determines it, or fix it (--fix bulk)"
+            .into(),
+        "bulk_viscosity" => "the bulk viscosity acts only while the volume changes, which it \
+                             hardly does here; fix it (--fix bulk_viscosity)"
             .into(),
         _ => "the inertial force is far below the measured force at this test's \
               accelerations; weigh the object and fix it (--fix mass)"
@@ -326,7 +335,7 @@ impl Profile {
 pub fn profiles(
     obj: &Objective,
     free: &[usize],
-    best: &[f64; 6],
+    best: &[f64; NP],
     params: &[usize],
     settings: LmSettings,
 ) -> Vec<Profile> {
