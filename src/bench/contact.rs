@@ -88,6 +88,7 @@ pub fn table1_scene(
         lambda,
         mu: 1.0,
         voxel,
+        friction: None,
     }];
     s.simulation.duration = 2.0 * PRESS_S;
     s.simulation.dt = 1e-4;

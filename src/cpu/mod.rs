@@ -132,6 +132,9 @@ pub struct CpuStepper {
     limits: HealthLimits,
     /// The implicit integrator's work space (`None` with the symplectic one).
     implicit: Option<kernels::implicit_common::Implicit>,
+    /// Friction anchors per node per plane (plates, then the floor; empty without
+    /// friction): see [`kernels::common::plane_friction`].
+    anchors: Vec<kernels::common::Anchor>,
     /// Per cell corner `(dV/dx_k m^2, p Pa)` of the volume term (empty without one).
     cells: Vec<kernels::cells::CellCorner>,
 }

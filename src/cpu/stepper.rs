@@ -67,6 +67,11 @@ impl CpuStepper {
                 .integrator
                 .is_implicit()
                 .then(|| super::kernels::implicit_common::Implicit::new(n, n * f)),
+            anchors: if model.has_friction() {
+                vec![[0.0; 4]; n * model.plane_count()]
+            } else {
+                Vec::new()
+            },
             cells: match (model.volume, model.grid) {
                 (Some(_), Some(g)) => vec![[0.0; 4]; 8 * g.cells.iter().product::<u32>() as usize],
                 _ => Vec::new(),

@@ -61,6 +61,30 @@ pub struct Plate {
     pub mu: f64,
     /// The boundary bits that halve its penalty on a node ([`weights::plane_share_bits`]).
     pub share_bits: u32,
+    /// Friction with the nodes it touches (`None`: friction-free).
+    pub friction: Option<Friction>,
+}
+
+/// Friction of a plane (a plate or the floor) on a surface node in contact: a tangential
+/// anchor spring (the node's penalty `lambda`, with its damper `mu`) from the point where
+/// the node touched down, holding while its force is under `coefficient` times the normal
+/// force; beyond, the node slides at that force and the anchor follows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Friction {
+    /// Coulomb's coefficient (infinite for `"stick"`: bonded while in contact).
+    pub coefficient: f64,
+}
+
+impl Friction {
+    /// From the scene's setting.
+    pub fn of(spec: &crate::scene::FrictionSpec) -> Friction {
+        Friction {
+            coefficient: match spec {
+                crate::scene::FrictionSpec::Coulomb(c) => *c,
+                crate::scene::FrictionSpec::Named(_) => f64::INFINITY,
+            },
+        }
+    }
 }
 
 /// How a [`ContactTool`] computes its penalty.
@@ -133,6 +157,8 @@ pub struct Floor {
     pub mu: f64,
     /// The boundary bits that halve its penalty on a node ([`weights::plane_share_bits`]).
     pub share_bits: u32,
+    /// Friction with the nodes it touches (`None`: friction-free).
+    pub friction: Option<Friction>,
 }
 
 /// Everything a stepper needs, derived once from a validated scene.
@@ -197,6 +223,18 @@ impl Model {
     #[inline]
     pub fn link_weight(&self, a: usize, o: usize) -> f64 {
         weights::share(self.lattice.node_mask[a], self.offset_share_bits[o])
+    }
+
+    /// Whether any plate or the floor has friction (then every node keeps an anchor per
+    /// plane: the plates in order, then the floor).
+    pub fn has_friction(&self) -> bool {
+        self.plates.iter().any(|p| p.friction.is_some())
+            || self.floor.as_ref().is_some_and(|f| f.friction.is_some())
+    }
+
+    /// Planes (plates, then the floor) that keep a friction anchor per node.
+    pub fn plane_count(&self) -> usize {
+        self.plates.len() + self.floor.is_some() as usize
     }
 
     /// Whether any node-wise contact (a plate or the floor) acts on the surface nodes.

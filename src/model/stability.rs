@@ -13,8 +13,10 @@
 //! The volume term adds, per node, its cells' rows of `bulk / V0 dV/dx dV/dx^T` (and
 //! `bulk_viscosity` for the damping), bounded the same way.
 //!
-//! With the implicit integrator the links, plates, floor and volume term are in the
-//! implicit system and set no limit; the distance and volume tools stay explicit, so only they count.
+//! Friction on a plane adds a tangential spring (`lambda`) and damper (`mu`) orthogonal to
+//! its normal penalty: the same bound. With the implicit integrator the links, plates'
+//! and floor's normal penalty and volume term are in the implicit system and set no limit;
+//! friction and the distance and volume tools stay explicit, so only they count.
 
 use super::Model;
 
@@ -32,8 +34,22 @@ pub fn critical_step_s(model: &Model) -> f64 {
     };
     let f = lat.slots_per_node();
     // Plates and the floor as (share bits, lambda N/m, mu N*s/m), each scaled per node.
+    // With the implicit integrator only their friction (explicit there) counts: a tangential
+    // spring lambda and damper mu, orthogonal to the normal penalty, so never both at once.
     let planes: Vec<(u32, f64, f64)> = if implicit {
-        Vec::new()
+        model
+            .plates
+            .iter()
+            .filter(|pl| pl.friction.is_some())
+            .map(|pl| (pl.share_bits, pl.lambda, pl.mu))
+            .chain(
+                model
+                    .floor
+                    .iter()
+                    .filter(|fl| fl.friction.is_some())
+                    .map(|fl| (fl.share_bits, fl.lambda, fl.mu)),
+            )
+            .collect()
     } else {
         model
             .plates

@@ -10,9 +10,9 @@ use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape};
 use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
 use crate::model::{
-    Constraint, ContactKind, ContactTool, Floor, Grid, Integrator, IntegratorKind, Lattice,
-    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, VolumeTerm, lattice, neighbourhood_factor,
-    weights,
+    Constraint, ContactKind, ContactTool, Floor, Friction, Grid, Integrator, IntegratorKind,
+    Lattice, LinkCoeffs, LinkParams, Model, Plate, ToolSlot, VolumeTerm, lattice,
+    neighbourhood_factor, weights,
 };
 
 impl Model {
@@ -105,6 +105,7 @@ impl Model {
                     lambda: t.lambda,
                     mu: t.mu,
                     share_bits: weights::plane_share_bits(normal, weights),
+                    friction: t.friction.as_ref().map(Friction::of),
                 });
             } else {
                 tool_slots.push(ToolSlot::Contact(contact_tools.len()));
@@ -117,6 +118,7 @@ impl Model {
             lambda: f.lambda,
             mu: f.mu,
             share_bits: weights::plane_share_bits(normalise(f.normal), weights),
+            friction: f.friction.as_ref().map(Friction::of),
         });
         let grid = Grid::of(&lattice);
         let volume = match (grid, m.bulk, m.bulk_viscosity) {

@@ -241,6 +241,25 @@ pub struct ToolSpec {
     /// Voxel edge of the volume penalty, m (required for `volume`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub voxel: Option<f64>,
+    /// Friction of a plate on the surface nodes it touches: a Coulomb coefficient or
+    /// `"stick"` (absent: friction-free).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<FrictionSpec>,
+}
+
+/// `friction = 0.4` (Coulomb's coefficient, dimensionless: a node sticks while the
+/// tangential force is under 0.4 times the normal one, and slides at that force otherwise)
+/// or `friction = "stick"` (bonded while in contact).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(
+    untagged,
+    expecting = "a friction coefficient (a number >= 0) or \"stick\""
+)]
+pub enum FrictionSpec {
+    /// Coulomb's coefficient.
+    Coulomb(f64),
+    /// `"stick"`.
+    Named(String),
 }
 
 impl ToolSpec {
@@ -261,7 +280,7 @@ impl ToolSpec {
     }
 }
 
-/// `[floor]`: a rigid plane with penalty contact and friction-free sliding.
+/// `[floor]`: a rigid plane with penalty contact, friction-free unless `friction` is given.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FloorSpec {
@@ -275,6 +294,9 @@ pub struct FloorSpec {
     pub lambda: f64,
     /// Penalty damping per node, N*s/m.
     pub mu: f64,
+    /// Friction with the surface nodes it touches (absent: friction-free).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<FrictionSpec>,
 }
 
 fn default_floor_normal() -> [f64; 3] {

@@ -67,6 +67,14 @@ impl Scene {
             };
             non_negative(&format!("{field}.lambda"), t.lambda, lambda_unit)?;
             non_negative(&format!("{field}.mu"), t.mu, "N*s/m")?;
+            if t.friction.is_some() && t.penalty != PenaltyKind::Nodes {
+                return Err(Error::invalid(
+                    format!("{field}.friction"),
+                    "friction is modelled for plates (penalty = \"nodes\") and the floor; a \
+                     distance or volume tool is friction-free",
+                ));
+            }
+            friction(&format!("{field}.friction"), t.friction.as_ref())?;
         }
         if let Some(f) = &self.floor {
             for (a, v) in f.point.iter().enumerate() {
@@ -75,6 +83,7 @@ impl Scene {
             unit_normal("floor.normal", f.normal)?;
             non_negative("floor.lambda", f.lambda, "N/m")?;
             non_negative("floor.mu", f.mu, "N*s/m")?;
+            friction("floor.friction", f.friction.as_ref())?;
         }
 
         if let Some(h) = &self.haptic {
@@ -396,6 +405,19 @@ fn positive(field: &str, v: f64, unit: &str) -> Result<()> {
             field,
             format!("{} {unit} is not allowed: must be positive", num(v)),
         ))
+    }
+}
+
+/// A friction setting: a finite coefficient >= 0 or `"stick"`.
+fn friction(field: &str, f: Option<&super::FrictionSpec>) -> Result<()> {
+    match f {
+        None => Ok(()),
+        Some(super::FrictionSpec::Coulomb(c)) => non_negative(field, *c, "(a coefficient)"),
+        Some(super::FrictionSpec::Named(s)) if s == "stick" => Ok(()),
+        Some(super::FrictionSpec::Named(s)) => Err(Error::invalid(
+            field,
+            format!("{s:?}: give a friction coefficient (a number >= 0) or \"stick\""),
+        )),
     }
 }
 

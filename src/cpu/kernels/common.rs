@@ -43,6 +43,71 @@ pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
+/// A friction anchor: xyz the node's tangential offset from the plane's point where it
+/// sticks (m), w 1 while the node is in contact (0: no anchor).
+pub(crate) type Anchor = [f64; 4];
+
+/// Friction of a plane on a node (the [`crate::model::Friction`] model): the plane's unit
+/// `normal`, its `point` (m, moving at `plane_vel` m/s), the node at `pos` (m) moving at
+/// `vel` (m/s) with its `depth` (m, > 0 in contact) and normal force `f_normal` (N),
+/// the tangential spring `k_t` (N/m) and damper `c_t` (N*s/m), Coulomb's `coefficient`
+/// (infinite: stick), and the node's `anchor`. Returns the tangential force on the node
+/// (N) and the anchor for the next step: set where the node touches down, kept while the
+/// force is inside the cone, moved with the node so that the spring gives the limit when
+/// it slides, cleared when contact ends.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn plane_friction(
+    normal: [f64; 3],
+    point: [f64; 3],
+    plane_vel: [f64; 3],
+    pos: [f64; 3],
+    vel: [f64; 3],
+    depth: f64,
+    f_normal: f64,
+    k_t: f64,
+    c_t: f64,
+    coefficient: f64,
+    anchor: Anchor,
+) -> ([f64; 3], Anchor) {
+    if depth <= 0.0 {
+        return ([0.0; 3], [0.0; 4]);
+    }
+    let tangential = |v: [f64; 3]| {
+        let d = dot(v, normal);
+        [
+            v[0] - d * normal[0],
+            v[1] - d * normal[1],
+            v[2] - d * normal[2],
+        ]
+    };
+    let rel = tangential(sub(pos, point));
+    let a = if anchor[3] != 0.0 {
+        [anchor[0], anchor[1], anchor[2]]
+    } else {
+        rel
+    };
+    let vt = tangential(sub(vel, plane_vel));
+    let mut f = [0.0; 3];
+    for e in 0..3 {
+        f[e] = -k_t * (rel[e] - a[e]) - c_t * vt[e];
+    }
+    let mag = dot(f, f).sqrt();
+    let limit = coefficient * f_normal.max(0.0);
+    if mag > limit {
+        // Sliding: the force on the cone, the anchor where the spring alone gives it.
+        let s = limit / mag;
+        f = f.map(|x| x * s);
+        let a = if k_t > 0.0 {
+            std::array::from_fn(|e| rel[e] + f[e] / k_t)
+        } else {
+            rel
+        };
+        return (f, [a[0], a[1], a[2], 1.0]);
+    }
+    (f, [a[0], a[1], a[2], 1.0])
+}
+
 /// Calls `f(cell index, k, cell)` for each cell that has node `i` (grid point `g`) as its
 /// corner `k`, in ascending `k`: the fixed gather order.
 #[inline]

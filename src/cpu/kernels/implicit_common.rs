@@ -25,6 +25,8 @@
 //!   positive semi-definite `h (bulk_viscosity + h bulk) / V0 dV/dx dV/dx^T` per cell in
 //!   the system (the term with the gradient's own derivative is left out, as the links'
 //!   compressive geometric stiffness is).
+//! - Friction of plates and the floor: explicit, at the step's start (its stiffness is the
+//!   plane's `lambda`, which the critical-step estimate then counts).
 //! - Distance and volume tools and gravity: explicit (their step limit is what
 //!   [`crate::model::stability`] still reports).
 //!
@@ -76,6 +78,9 @@ pub(crate) struct Implicit {
     /// Surface nodes in plate or floor contact: `h (lambda h + mu) n n^T` summed over the
     /// contacts (kg; xx, yy, zz, xy, xz, yz).
     pub(crate) blocks: Vec<(u32, [f64; 6])>,
+    /// Friction anchors for the next step (index node * planes + plane, anchor), set by
+    /// the right-hand side (friction is explicit) and stored after the solve.
+    pub(crate) anchor_updates: Vec<(usize, super::common::Anchor)>,
     pub(crate) stats: SolveStats,
 }
 
@@ -93,6 +98,7 @@ impl Implicit {
             z: v(),
             inv_diag: v(),
             blocks: Vec::new(),
+            anchor_updates: Vec::new(),
             stats: SolveStats::default(),
         }
     }
@@ -203,6 +209,9 @@ impl CpuStepper {
         self.implicit_rhs(&mut im);
         self.cg_solve(&mut im);
         self.implicit_finish(&im);
+        for &(k, a) in &im.anchor_updates {
+            self.anchors[k] = a;
+        }
         self.implicit = Some(im);
     }
 

@@ -4,11 +4,12 @@
 
 use rayon::prelude::*;
 
-use super::common::for_cells_of;
+use super::common::{dot, for_cells_of, plane_friction, plane_penalty};
 use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
 use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
+use crate::model::Friction;
 use crate::model::weights::share;
 use crate::stepper::Stepper;
 
@@ -26,6 +27,8 @@ impl CpuStepper {
         let par = n * f.max(1) >= PAR_MIN;
         // Plate and floor contacts (surface nodes only: few).
         im.blocks.clear();
+        let im_anchors = &mut im.anchor_updates;
+        im_anchors.clear();
         let mut contact_f: Vec<(u32, Vec3)> = Vec::new();
         let next_plate = self.plate_positions_at(self.time_s() + h);
         if m.has_contact() {
@@ -37,47 +40,84 @@ impl CpuStepper {
                 let mut blk = [0.0; 6];
                 let mut any = false;
                 let mask = lat.node_mask[i];
-                let mut plane =
-                    |normal: Vec3, point: Vec3, next: Vec3, bits: u32, lambda: f64, mu: f64| {
-                        let w = share(mask, bits);
-                        let (lambda, mu) = (lambda * w, mu * w);
-                        if let Some(fp) =
-                            plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)
-                        {
-                            fsum = add(fsum, fp);
-                            let w = h * (lambda * h + mu);
-                            let nn = [
-                                normal[0] * normal[0],
-                                normal[1] * normal[1],
-                                normal[2] * normal[2],
-                                normal[0] * normal[1],
-                                normal[0] * normal[2],
-                                normal[1] * normal[2],
-                            ];
-                            for (b, x) in blk.iter_mut().zip(nn) {
-                                *b += w * x;
-                            }
-                            any = true;
+                let mut plane = |t: usize,
+                                 normal: Vec3,
+                                 point: Vec3,
+                                 next: Vec3,
+                                 bits: u32,
+                                 lambda: f64,
+                                 mu: f64,
+                                 friction: Option<Friction>| {
+                    let w = share(mask, bits);
+                    let (lambda, mu) = (lambda * w, mu * w);
+                    if let Some(fr) = friction {
+                        // Friction is explicit: at the step's start, as the node kernel
+                        // has it, with the anchor moved on for the next step.
+                        let pvel = sub(next, point).map(|x| x / h);
+                        let np = m.plane_count();
+                        let a = self.anchors[i * np + t];
+                        let (ft, next_anchor) =
+                            match plane_penalty(normal, point, pvel, pos, v, lambda, mu) {
+                                Some((fp, depth)) => plane_friction(
+                                    normal,
+                                    point,
+                                    pvel,
+                                    pos,
+                                    v,
+                                    depth,
+                                    dot(fp, normal),
+                                    lambda,
+                                    mu,
+                                    fr.coefficient,
+                                    a,
+                                ),
+                                None => ([0.0; 3], [0.0; 4]),
+                            };
+                        fsum = add(fsum, ft);
+                        any |= ft != [0.0; 3];
+                        im_anchors.push((i * np + t, next_anchor));
+                    }
+                    if let Some(fp) =
+                        plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)
+                    {
+                        fsum = add(fsum, fp);
+                        let w = h * (lambda * h + mu);
+                        let nn = [
+                            normal[0] * normal[0],
+                            normal[1] * normal[1],
+                            normal[2] * normal[2],
+                            normal[0] * normal[1],
+                            normal[0] * normal[2],
+                            normal[1] * normal[2],
+                        ];
+                        for (b, x) in blk.iter_mut().zip(nn) {
+                            *b += w * x;
                         }
-                    };
+                        any = true;
+                    }
+                };
                 for (t, p) in m.plates.iter().enumerate() {
                     plane(
+                        t,
                         p.normal,
                         self.tool_pos_m[t],
                         next_plate[t],
                         p.share_bits,
                         p.lambda,
                         p.mu,
+                        p.friction,
                     );
                 }
                 if let Some(fl) = &m.floor {
                     plane(
+                        m.plates.len(),
                         fl.normal,
                         fl.point,
                         fl.point,
                         fl.share_bits,
                         fl.lambda,
                         fl.mu,
+                        fl.friction,
                     );
                 }
                 if any {

@@ -7,7 +7,7 @@
 use rayon::prelude::*;
 
 use super::cells::CellCorner;
-use super::common::{cell_gather, plane_penalty};
+use super::common::{Anchor, cell_gather, plane_friction, plane_penalty};
 use crate::cpu::{Bounds, CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
 use crate::model::lattice::SURFACE_BIT;
 use crate::model::weights::share;
@@ -20,7 +20,16 @@ impl CpuStepper {
         // The planes it writes are taken out while the kernel reads the rest of the state.
         let mut d = std::mem::take(&mut self.disp);
         let mut v = std::mem::take(&mut self.vel);
+        let mut anchors = std::mem::take(&mut self.anchors);
+        let np = self.model.plane_count();
         let ctx = self.node_ctx();
+        // Each chunk's anchors (none without friction).
+        let mut anchor_chunks: Vec<&mut [Anchor]> = if anchors.is_empty() {
+            Vec::new()
+        } else {
+            anchors.chunks_mut(CHUNK * np).collect()
+        };
+        anchor_chunks.resize_with(n.div_ceil(CHUNK), Default::default);
         let chunks =
             d.x.chunks_mut(CHUNK)
                 .zip(d.y.chunks_mut(CHUNK))
@@ -28,21 +37,25 @@ impl CpuStepper {
                 .zip(v.x.chunks_mut(CHUNK))
                 .zip(v.y.chunks_mut(CHUNK))
                 .zip(v.z.chunks_mut(CHUNK))
+                .zip(anchor_chunks)
                 .enumerate()
-                .map(|(k, (((((ux, uy), uz), vx), vy), vz))| (k * CHUNK, [ux, uy, uz, vx, vy, vz]));
+                .map(|(k, ((((((ux, uy), uz), vx), vy), vz), a))| {
+                    (k * CHUNK, [ux, uy, uz, vx, vy, vz], a)
+                });
         let bounds = if n * self.model.lattice.slots_per_node().max(1) < PAR_MIN {
             chunks
-                .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
+                .map(|(i0, s, a)| nodes_chunk(&ctx, i0, s, a))
                 .fold(Bounds::EMPTY, Bounds::union)
         } else {
             chunks
                 .collect::<Vec<_>>()
                 .into_par_iter()
-                .map(|(i0, s)| nodes_chunk(&ctx, i0, s))
+                .map(|(i0, s, a)| nodes_chunk(&ctx, i0, s, a))
                 .reduce(|| Bounds::EMPTY, Bounds::union)
         };
         self.disp = d;
         self.vel = v;
+        self.anchors = anchors;
         self.contact.object_bounds = bounds;
     }
 
@@ -57,6 +70,7 @@ impl CpuStepper {
             tool_pos: &self.tool_pos_m,
             tool_vel: &self.tool_vel_m_s,
             extra: (!self.model.contact_tools.is_empty()).then_some(&self.contact.extra),
+            anchors: &self.anchors,
             cells: self
                 .model
                 .grid
@@ -77,44 +91,104 @@ pub(crate) struct NodeCtx<'a> {
     pub(crate) tool_vel: &'a [Vec3],
     /// Reactions of the distance and volume tools per node, when the scene has any.
     pub(crate) extra: Option<&'a Planes3>,
+    /// Friction anchors, per node per plane (empty without friction).
+    pub(crate) anchors: &'a [Anchor],
     /// The volume term's per-corner data ([`super::cells`]), when the scene has one.
     pub(crate) cells: Option<(Grid, &'a [CellCorner])>,
 }
 
 impl NodeCtx<'_> {
-    /// Contact force on a surface node with node mask `mask` at `pos` (m) moving at `vel`
-    /// (m/s), N: each plate's and the floor's penalty times the node's share of its face.
-    pub(crate) fn contact_force(&self, mask: u32, pos: Vec3, vel: Vec3) -> Vec3 {
-        let mut f = [0.0; 3];
-        for (t, p) in self.model.plates.iter().enumerate() {
-            let w = share(mask, p.share_bits);
-            if let Some((fp, _)) = plane_penalty(
+    /// Plane `t`'s (the plates in order, then the floor) contact on a surface node with
+    /// mask `mask` at `pos` (m) moving at `vel` (m/s), its friction anchor `anchor`: the
+    /// penalty times the node's share of its face plus, with friction, the tangential
+    /// force (N); the depth (m; > 0 in contact) and the anchor for the next step.
+    pub(crate) fn plane_contact(
+        &self,
+        t: usize,
+        mask: u32,
+        pos: Vec3,
+        vel: Vec3,
+        anchor: Anchor,
+    ) -> (Vec3, f64, Anchor) {
+        let (normal, point, pvel, lambda, mu, bits, friction) = match self.model.plates.get(t) {
+            Some(p) => (
                 p.normal,
                 self.tool_pos[t],
                 self.tool_vel[t],
-                pos,
-                vel,
-                p.lambda * w,
-                p.mu * w,
-            ) {
-                f = add(f, fp);
+                p.lambda,
+                p.mu,
+                p.share_bits,
+                p.friction,
+            ),
+            None => {
+                let fl = self.model.floor.as_ref().expect("plane t is the floor");
+                (
+                    fl.normal,
+                    fl.point,
+                    [0.0; 3],
+                    fl.lambda,
+                    fl.mu,
+                    fl.share_bits,
+                    fl.friction,
+                )
             }
-        }
-        if let Some(fl) = &self.model.floor {
-            let w = share(mask, fl.share_bits);
-            if let Some((fp, _)) = plane_penalty(
-                fl.normal,
-                fl.point,
-                [0.0; 3],
-                pos,
-                vel,
-                fl.lambda * w,
-                fl.mu * w,
-            ) {
-                f = add(f, fp);
+        };
+        let w = share(mask, bits);
+        let Some((fp, depth)) = plane_penalty(normal, point, pvel, pos, vel, lambda * w, mu * w)
+        else {
+            return ([0.0; 3], 0.0, [0.0; 4]);
+        };
+        let Some(fr) = friction else {
+            return (fp, depth, [0.0; 4]);
+        };
+        let fn_mag = fp[0] * normal[0] + fp[1] * normal[1] + fp[2] * normal[2];
+        let (ft, next) = plane_friction(
+            normal,
+            point,
+            pvel,
+            pos,
+            vel,
+            depth,
+            fn_mag,
+            lambda * w,
+            mu * w,
+            fr.coefficient,
+            anchor,
+        );
+        (add(fp, ft), depth, next)
+    }
+
+    /// Contact force on a surface node with node mask `mask` at `pos` (m) moving at `vel`
+    /// (m/s), N: each plate's and the floor's contact ([`Self::plane_contact`]). With
+    /// friction, `anchors` holds the node's anchor per plane and takes the next step's;
+    /// empty otherwise.
+    pub(crate) fn contact_force(
+        &self,
+        mask: u32,
+        pos: Vec3,
+        vel: Vec3,
+        anchors: &mut [Anchor],
+    ) -> Vec3 {
+        let mut f = [0.0; 3];
+        for t in 0..self.model.plane_count() {
+            let a = anchors.get(t).copied().unwrap_or([0.0; 4]);
+            let (fp, _, next) = self.plane_contact(t, mask, pos, vel, a);
+            f = add(f, fp);
+            if let Some(slot) = anchors.get_mut(t) {
+                *slot = next;
             }
         }
         f
+    }
+
+    /// Node `i`'s anchors (a copy; empty without friction).
+    pub(crate) fn anchors_of(&self, i: usize) -> Vec<Anchor> {
+        let np = self.model.plane_count();
+        if self.anchors.is_empty() {
+            Vec::new()
+        } else {
+            self.anchors[i * np..(i + 1) * np].to_vec()
+        }
     }
 
     /// Total force on node `i` (N), in the kernel's order: per offset the forward link
@@ -134,7 +208,11 @@ impl NodeCtx<'_> {
         }
         let mask = lat.node_mask[i];
         if mask & SURFACE_BIT != 0 && self.model.has_contact() {
-            acc = add(acc, self.contact_force(mask, add(lat.rest_m[i], disp), vel));
+            let mut a = self.anchors_of(i);
+            acc = add(
+                acc,
+                self.contact_force(mask, add(lat.rest_m[i], disp), vel, &mut a),
+            );
         }
         if let Some(extra) = self.extra {
             acc = add(acc, extra.get(i));
@@ -152,21 +230,26 @@ impl NodeCtx<'_> {
 
 /// [`nodes_chunk_body`] with AVX2 where the processor has it (same IEEE operations);
 /// returns the box of the chunk's new node positions (with volume tools; else empty).
-fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
+fn nodes_chunk(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6], anchors: &mut [Anchor]) -> Bounds {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor supports AVX2, checked just above.
-            return unsafe { nodes_chunk_avx2(ctx, i0, s) };
+            return unsafe { nodes_chunk_avx2(ctx, i0, s, anchors) };
         }
     }
-    nodes_chunk_body(ctx, i0, s)
+    nodes_chunk_body(ctx, i0, s, anchors)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
-    nodes_chunk_body(ctx, i0, s)
+unsafe fn nodes_chunk_avx2(
+    ctx: &NodeCtx,
+    i0: usize,
+    s: [&mut [f64]; 6],
+    anchors: &mut [Anchor],
+) -> Bounds {
+    nodes_chunk_body(ctx, i0, s, anchors)
 }
 
 /// Kernel 3 on nodes `i0..i0 + len`: gather (vectorised over the chunk, plane by plane),
@@ -174,7 +257,12 @@ unsafe fn nodes_chunk_avx2(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Boun
 /// overwritten by their prescribed state. Returns the box of the new positions, m (with
 /// volume tools; else empty).
 #[inline(always)]
-fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
+fn nodes_chunk_body(
+    ctx: &NodeCtx,
+    i0: usize,
+    s: [&mut [f64]; 6],
+    anchors: &mut [Anchor],
+) -> Bounds {
     let [ux, uy, uz, vx, vy, vz] = s;
     let n = ux.len();
     let lat = &ctx.model.lattice;
@@ -193,14 +281,21 @@ fn nodes_chunk_body(ctx: &NodeCtx, i0: usize, s: [&mut [f64]; 6]) -> Bounds {
         }
     }
     if ctx.model.has_contact() {
+        let np = ctx.model.plane_count();
         for j in 0..n {
             let i = i0 + j;
             let mask = lat.node_mask[i];
             if mask & SURFACE_BIT != 0 {
+                let a = if anchors.is_empty() {
+                    &mut []
+                } else {
+                    &mut anchors[j * np..(j + 1) * np]
+                };
                 let c = ctx.contact_force(
                     mask,
                     add(lat.rest_m[i], [ux[j], uy[j], uz[j]]),
                     [vx[j], vy[j], vz[j]],
+                    a,
                 );
                 ax[j] += c[0];
                 ay[j] += c[1];

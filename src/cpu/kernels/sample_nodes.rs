@@ -3,26 +3,17 @@
 //! the rest of the lattice puts on them), summed in ascending node order as `reduce.wgsl`
 //! sums the GPU's entries.
 
-use super::common::plane_penalty;
 use crate::cpu::{CpuStepper, Vec3, add};
-use crate::model::weights::share;
 
 impl CpuStepper {
-    /// Plate `t`'s penalty on a node with mask `mask` at `pos` (m) moving at `v` (m/s),
-    /// scaled by the node's share of its face: the force on the node (N) and its depth
-    /// (m), when it is past the plate.
-    pub(crate) fn plate_on(&self, t: usize, mask: u32, pos: Vec3, v: Vec3) -> Option<(Vec3, f64)> {
-        let p = &self.model.plates[t];
-        let w = share(mask, p.share_bits);
-        plane_penalty(
-            p.normal,
-            self.tool_pos_m[t],
-            self.tool_vel_m_s[t],
-            pos,
-            v,
-            p.lambda * w,
-            p.mu * w,
-        )
+    /// Plate `t`'s penalty on node `i` at `pos` (m) moving at `v` (m/s), scaled by the
+    /// node's share of its face, with its friction (the anchor unchanged): the force on
+    /// the node (N) and its depth (m), when it is past the plate.
+    pub(crate) fn plate_on(&self, t: usize, i: usize, pos: Vec3, v: Vec3) -> Option<(Vec3, f64)> {
+        let ctx = self.node_ctx();
+        let a = ctx.anchors_of(i).get(t).copied().unwrap_or([0.0; 4]);
+        let (f, depth, _) = ctx.plane_contact(t, self.model.lattice.node_mask[i], pos, v, a);
+        (depth > 0.0).then_some((f, depth))
     }
 
     /// Per plate the force on the tool (N) and the deepest node (m); per constraint the
@@ -36,8 +27,7 @@ impl CpuStepper {
             for &n in &lat.surface {
                 let i = n as usize;
                 let pos = add(lat.rest_m[i], self.disp.get(i));
-                if let Some((f, depth)) = self.plate_on(ti, lat.node_mask[i], pos, self.vel.get(i))
-                {
+                if let Some((f, depth)) = self.plate_on(ti, i, pos, self.vel.get(i)) {
                     total = add(total, f);
                     deepest = deepest.max(depth);
                 }
