@@ -21,7 +21,9 @@ struct Plate {
     mu: f32,
     // The boundary bits that halve its penalty on a node (its share of the face).
     share_bits: u32,
-    pad: vec2<u32>,
+    // Coulomb's friction coefficient (1e30: "stick"; negative: friction-free).
+    friction: f32,
+    pad: u32,
 }
 
 struct Params {
@@ -52,9 +54,12 @@ struct Params {
     // Implicit integrator: x tolerance^2 (relative residual squared); y h times the links'
     // backward-Euler damping (kg); z h^2 (s^2).
     implicit_f: vec4<f32>,
-    // Volume term: x 1 when the scene has one (the cells kernel runs and nodes gather it);
-    // yzw unused.
+    // x 1 with the volume term (the cells kernel runs and nodes gather it); y 1 with
+    // friction (the anchors are bound); z planes (plates, then the floor) per node in
+    // `anchor`; w unused.
     cells_on: vec4<u32>,
+    // x the floor's friction coefficient (as Plate.friction); yzw unused.
+    friction_f: vec4<f32>,
     // Volume term: x bulk (Pa), y bulk_viscosity (Pa*s), z a cell's rest volume V0 (m^3),
     // w h (bulk_viscosity + h bulk) / V0 (kg/m^4), the implicit system's coefficient.
     volume: vec4<f32>,
@@ -84,6 +89,10 @@ struct Params {
 // Volume term, per cell corner k (cell index * 8 + k): xyz dV/dx_k (m^2), w the cell's
 // pressure (Pa); a 1-element dummy in a scene without the term.
 @group(0) @binding(6) var<storage, read_write> cell_corner: array<vec4<f32>>;
+// Friction anchors, per node per plane (node * planes + plane): xyz the node's tangential
+// offset from the plane's point where it sticks (m), w 1 in contact; a 1-element dummy in
+// a scene without friction.
+@group(0) @binding(7) var<storage, read_write> anchor: array<vec4<f32>>;
 
 struct StepInfo {
     // Index of this step's first vec4 in `kin`.
@@ -219,4 +228,92 @@ fn cell_gather(g: vec3<u32>) -> vec3<f32> {
         f += e.w * e.xyz;
     }
     return f;
+}
+
+struct Friction {
+    // The tangential force on the node (N).
+    f: vec3<f32>,
+    // The anchor for the next step.
+    anchor: vec4<f32>,
+}
+
+// Friction of a plane on a node (plane_friction in src/cpu/kernels/common.rs): the
+// tangential anchor spring k_t (N/m) and damper c_t (N*s/m) from where the node touched
+// down, inside the Coulomb cone `coef` times the normal force fn (N); beyond it the node
+// slides at the cone's force and the anchor follows; cleared out of contact.
+fn plane_friction(normal: vec3<f32>, point: vec3<f32>, plane_vel: vec3<f32>, pos: vec3<f32>,
+                  v: vec3<f32>, depth: f32, fn_mag: f32, k_t: f32, c_t: f32, coef: f32,
+                  a_in: vec4<f32>) -> Friction {
+    if (depth <= 0.0) {
+        return Friction(vec3<f32>(0.0), vec4<f32>(0.0));
+    }
+    let d = pos - point;
+    let rel = d - dot(d, normal) * normal;
+    var a = rel;
+    if (a_in.w != 0.0) {
+        a = a_in.xyz;
+    }
+    let dv = v - plane_vel;
+    let vt = dv - dot(dv, normal) * normal;
+    var f = -k_t * (rel - a) - c_t * vt;
+    let mag = length(f);
+    let limit = coef * max(fn_mag, 0.0);
+    if (mag > limit) {
+        f = f * (limit / mag);
+        a = rel;
+        if (k_t > 0.0) {
+            a = rel + f / k_t;
+        }
+    }
+    return Friction(f, vec4<f32>(a, 1.0));
+}
+
+struct Contact {
+    // xyz the penalty on the node (N), w its depth (m, > 0 in contact).
+    pen: vec4<f32>,
+    // The friction on the node (N).
+    fric: vec3<f32>,
+}
+
+// Plane t's contact on node i (plates in order, then the floor): the penalty times the
+// node's share of its face, and its friction; with `store`, the node's anchor for the next
+// step is written (the node kernels), else only read (the samples).
+fn plane_contact(t: u32, i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>, store: bool) -> Contact {
+    var normal: vec3<f32>;
+    var point: vec3<f32>;
+    var pvel = vec3<f32>(0.0);
+    var lambda: f32;
+    var mu: f32;
+    var coef: f32;
+    var bits: u32;
+    if (t < params.counts.y) {
+        let p = params.plates[t];
+        let base = step_info.kin_base;
+        normal = p.normal_lambda.xyz;
+        point = kin[base + 2u * t].xyz;
+        pvel = kin[base + 2u * t + 1u].xyz;
+        lambda = p.normal_lambda.w;
+        mu = p.mu;
+        coef = p.friction;
+        bits = p.share_bits;
+    } else {
+        normal = params.floor_normal.xyz;
+        point = params.floor_point.xyz;
+        lambda = params.floor_point.w;
+        mu = params.floor_normal.w;
+        coef = params.friction_f.x;
+        bits = params.shares.x;
+    }
+    let w = share(mask, bits);
+    let pen = plane_penalty(normal, point, pvel, pos, v, lambda * w, mu * w);
+    if (coef < 0.0) {
+        return Contact(pen, vec3<f32>(0.0));
+    }
+    let k = i * params.cells_on.z + t;
+    let fr = plane_friction(normal, point, pvel, pos, v, pen.w, dot(pen.xyz, normal), lambda * w,
+                            mu * w, coef, anchor[k]);
+    if (store) {
+        anchor[k] = fr.anchor;
+    }
+    return Contact(pen, fr.f);
 }

@@ -50,6 +50,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         let pl = plate_linear(info.x, rest_position(i) + u.xyz, v);
         f += pl.f;
         diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
+        if (params.cells_on.y != 0u) {
+            // Friction is explicit: at the step's start, the anchors moved on.
+            for (var t = 0u; t < params.counts.y + params.flags.y; t++) {
+                f += plane_contact(t, i, info.x, rest_position(i) + u.xyz, v, true).fric;
+            }
+        }
     }
     f += tools_f;
     if (params.cells_on.x != 0u) {

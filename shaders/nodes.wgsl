@@ -4,23 +4,14 @@
 // integrate by symplectic Euler; constrained nodes take their prescribed displacement and
 // velocity for the next step instead. Mirrors node_kernel in src/cpu.
 
-// Plates and the floor on a surface node with mask `mask`, each times the node's share of
-// its face.
-fn contact_force(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
+// Plates and the floor on surface node i with mask `mask`, each times the node's share of
+// its face, with their friction (the node's anchors move on).
+fn contact_force(i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     var f = vec3<f32>(0.0);
-    let base = step_info.kin_base;
-    for (var t = 0u; t < params.counts.y; t++) {
-        let p = params.plates[t];
-        let w = share(mask, p.share_bits);
-        let pen = plane_penalty(p.normal_lambda.xyz, kin[base + 2u * t].xyz, kin[base + 2u * t + 1u].xyz,
-                                pos, v, p.normal_lambda.w * w, p.mu * w);
-        f += pen.xyz;
-    }
-    if (params.flags.y != 0u) {
-        let w = share(mask, params.shares.x);
-        let pen = plane_penalty(params.floor_normal.xyz, params.floor_point.xyz, vec3<f32>(0.0), pos, v,
-                                params.floor_point.w * w, params.floor_normal.w * w);
-        f += pen.xyz;
+    let planes = params.counts.y + params.flags.y;
+    for (var t = 0u; t < planes; t++) {
+        let c = plane_contact(t, i, mask, pos, v, true);
+        f += c.pen.xyz + c.fric;
     }
     return f;
 }
@@ -52,7 +43,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var v = vel[i].xyz;
     var f = gather_links(i, info.x);
     if ((info.x & SURFACE_BIT) != 0u) {
-        f += contact_force(info.x, rest_position(i) + u.xyz, v);
+        f += contact_force(i, info.x, rest_position(i) + u.xyz, v);
     }
     f += tools_f;
     if (params.cells_on.x != 0u) {

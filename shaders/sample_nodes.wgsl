@@ -6,13 +6,11 @@
 
 const CONTACT_CODE: u32 = 0x40000000u;
 
-// Plate t's penalty on a node with mask `mask`, times the node's share of its face.
-fn plate_on(t: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
-    let p = params.plates[t];
-    let base = step_info.kin_base;
-    let w = share(mask, p.share_bits);
-    return plane_penalty(p.normal_lambda.xyz, kin[base + 2u * t].xyz, kin[base + 2u * t + 1u].xyz,
-                         pos, v, p.normal_lambda.w * w, p.mu * w);
+// Plate t's penalty on node i, times the node's share of its face, with its friction (the
+// anchor read, not moved).
+fn plate_on(t: u32, i: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
+    let c = plane_contact(t, i, node_info[i].x, pos, v, false);
+    return vec4<f32>(c.pen.xyz + c.fric, c.pen.w);
 }
 
 @compute @workgroup_size(WG)
@@ -36,18 +34,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let plates = params.counts.y;
     let info = node_info[i];
     if (entry.y < plates) {
-        contrib[e] = plate_on(entry.y, info.x, pos, v);
+        contrib[e] = plate_on(entry.y, i, pos, v);
         return;
     }
     var f = gather_links(i, info.x);
     if ((info.x & SURFACE_BIT) != 0u) {
-        for (var t = 0u; t < plates; t++) {
-            f += plate_on(t, info.x, pos, v).xyz;
-        }
-        if (params.flags.y != 0u) {
-            let w = share(info.x, params.shares.x);
-            f += plane_penalty(params.floor_normal.xyz, params.floor_point.xyz, vec3<f32>(0.0), pos, v,
-                               params.floor_point.w * w, params.floor_normal.w * w).xyz;
+        for (var t = 0u; t < plates + params.flags.y; t++) {
+            let c = plane_contact(t, i, info.x, pos, v, false);
+            f += c.pen.xyz + c.fric;
         }
     }
     if (params.contact.x != 0u) {

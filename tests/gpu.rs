@@ -352,3 +352,83 @@ fn the_volume_term_agrees_with_cpu_on_both_integrators() {
         );
     }
 }
+
+#[test]
+fn friction_agrees_with_cpu_on_both_integrators() {
+    // Sticky plates on the default block with the volume term (0.3 s of loading), and a
+    // block sliding down a friction floor (gravity tilted by 35 degrees, mu_c = 0.5).
+    let Some(ctx) = gpu() else { return };
+    use rheotouch::model::IntegratorKind;
+    for (integrator, dt, steps) in [
+        (IntegratorKind::Symplectic, 1e-4, 3000),
+        (IntegratorKind::Implicit, 5e-4, 600),
+    ] {
+        let text = rheotouch::scene::DEFAULT_SCENE_TOML
+            .replace(
+                "link_weights = \"cell\"\n",
+                "link_weights = \"cell\"\nbulk = 1.08e6\n",
+            )
+            .replace("mu = 1.0 ", "mu = 1.0\nfriction = \"stick\"\n");
+        let mut s = scene(&text);
+        s.simulation.duration = 0.3;
+        s.simulation.dt = dt;
+        s.simulation.integrator = integrator;
+        let (dp, df, peak, samples) = compare(&ctx, &s, steps, steps / 30, None, None);
+        let name = integrator.name();
+        eprintln!(
+            "sticky plates, {name}: max |dx| {dp:.3e} m, max |dF| {df:.3e} N of peak {peak:.3e} N over {samples} samples"
+        );
+        // A sticking node's tangential force is the anchor spring (lambda = 2000 N/m) times
+        // its offset, so the face's sum takes the nodes' position differences (dp each at
+        // most) times lambda, adding like a random walk over the 48 face nodes (their
+        // tangential forces cancel by symmetry, their roundings do not): on top of the
+        // frictionless bound.
+        let tangential = 48f64.sqrt() * 2000.0 * dp;
+        assert!(
+            df <= 2e-4 * peak + tangential,
+            "{name}: forces differ by {df:e} N of {peak:e} N"
+        );
+        assert!(
+            dp <= (steps as f64).sqrt() * 8.0 * U32 * 0.1,
+            "{name}: positions differ by {dp:e} m"
+        );
+        let theta = 35f64.to_radians();
+        let slope = scene(&format!(
+            r#"
+            [object]
+            size = [0.04, 0.04, 0.02]
+            divisions = [4, 4, 2]
+            mass = 0.05
+            [material]
+            k = 200.0
+            c1 = 0.5
+            c2 = 50.0
+            [floor]
+            lambda = 500.0
+            mu = 0.5
+            friction = 0.5
+            [simulation]
+            dt = {dt:e}
+            duration = 0.3
+            gravity = [{:e}, 0.0, {:e}]
+            integrator = "{name}"
+            "#,
+            -9.81 * theta.sin(),
+            -9.81 * theta.cos()
+        ));
+        let model = Model::from_scene(&slope).unwrap();
+        let mut cpu = CpuStepper::new(model.clone());
+        let mut gpu = GpuStepper::new(ctx.clone(), model).unwrap();
+        cpu.advance(steps).unwrap();
+        gpu.advance(steps).unwrap();
+        let dp = max_position_deviation_m(&cpu.positions_m().unwrap(), &gpu.positions_m().unwrap());
+        let slid = cpu.positions_m().unwrap()[0][0];
+        eprintln!("slope, {name}: max |dx| {dp:.3e} m after sliding {slid:.4} m");
+        // Positions near 0.04 m rounded at u 0.04 m per step, as a random walk.
+        assert!(slid < -0.02, "{name}: the block should slide: {slid} m");
+        assert!(
+            dp <= (steps as f64).sqrt() * 8.0 * U32 * 0.1,
+            "{name}: positions differ by {dp:e} m"
+        );
+    }
+}

@@ -65,6 +65,10 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("corner_of", "Grid::cell_corners"),
     ("grid_of", "Lattice::grid_index"),
     (
+        "plane_contact",
+        "NodeCtx::plane_contact in nodes.rs (it reads the node context)",
+    ),
+    (
         "read_u64_f32",
         "64-bit fixed-point atomics; the CPU sums in f64",
     ),
@@ -299,7 +303,8 @@ fn bind_group_layouts_come_from_the_shaders() {
             "link_force",
             "link_ext",
             "node_info",
-            "cell_corner"
+            "cell_corner",
+            "anchor"
         ]
     );
     assert_eq!(
@@ -316,10 +321,11 @@ fn bind_group_layouts_come_from_the_shaders() {
         ]
     );
     assert_eq!(names(2), ["cg_vec", "cg_scal"]);
-    // The storage buffers an adapter must bind per stage: 13, and 15 for the implicit kernels.
+    // The storage buffers an adapter must bind per stage: 14, and 16 for the implicit kernels
+    // (lavapipe's GL backend binds 16).
     let storage = |g: u32| lattice[&g].storage_count();
-    assert_eq!(storage(0) + storage(1), 13);
-    assert_eq!(storage(0) + storage(1) + storage(2), 15);
+    assert_eq!(storage(0) + storage(1), 14);
+    assert_eq!(storage(0) + storage(1) + storage(2), 16);
     let reduce = reflect_kernels(&[shaders::REDUCE]).unwrap();
     let r: Vec<&str> = reduce[&0]
         .bindings

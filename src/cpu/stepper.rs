@@ -128,6 +128,8 @@ impl CpuStepper {
                 }
             }
         }
+        // A new state touches down afresh: no friction anchors.
+        self.anchors.iter_mut().for_each(|a| *a = [0.0; 4]);
         self.constraint_kinematics();
         self.forces_current = false;
         self.ext_current = true;

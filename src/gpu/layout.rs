@@ -20,8 +20,23 @@ pub struct GpuPlate {
     pub mu: f32,
     /// The boundary bits that halve its penalty on a node (`Plate::share_bits`).
     pub share_bits: u32,
+    /// Coulomb's friction coefficient; [`STICK`] for `"stick"`, negative without friction.
+    pub friction: f32,
     /// Padding.
-    pub pad: [u32; 2],
+    pub pad: u32,
+}
+
+/// The friction coefficient that stands for `"stick"` (finite: WGSL may assume no
+/// infinities).
+pub const STICK: f32 = 1e30;
+
+/// A model friction as the kernels read it: the coefficient, [`STICK`], or -1 (none).
+pub fn friction_coefficient(f: Option<crate::model::Friction>) -> f32 {
+    match f {
+        None => -1.0,
+        Some(f) if f.coefficient.is_finite() => f.coefficient as f32,
+        Some(_) => STICK,
+    }
 }
 
 /// Mirror of WGSL `Params`: the scene's constants, one uniform buffer.
@@ -53,8 +68,11 @@ pub struct GpuParams {
     /// Implicit integrator: tolerance^2, h times the links' backward-Euler damping (kg),
     /// h^2 (s^2), unused.
     pub implicit_f: [f32; 4],
-    /// Volume term: x 1 when on; yzw unused.
+    /// x 1 with the volume term; y 1 with friction (anchors bound); z planes (plates and
+    /// the floor) per node in the anchor buffer; w unused.
     pub cells_on: [u32; 4],
+    /// x the floor's friction coefficient (as [`GpuPlate::friction`]); yzw unused.
+    pub friction_f: [f32; 4],
     /// Volume term: bulk (Pa), bulk_viscosity (Pa*s), a cell's rest volume V0 (m^3),
     /// `h (bulk_viscosity + h bulk) / V0` (kg/m^4).
     pub volume: [f32; 4],
@@ -71,7 +89,7 @@ pub struct GpuParams {
 }
 
 const _: () = assert!(std::mem::size_of::<GpuPlate>() == 32);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 14 * 16 + 3 * 13 * 16 + 16 * 32);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 15 * 16 + 3 * 13 * 16 + 16 * 32);
 
 /// Words of the contact accumulator buffer before the first tool's header, and per tool
 /// header (`CACC_HEADER` in `contact_common.wgsl`).

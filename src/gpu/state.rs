@@ -66,6 +66,8 @@ pub struct GpuState {
     pub(super) node_info: GpuBuffer<[u32; 2]>,
     /// The volume term's per-corner `(dV/dx_k, p)` (one dummy element without it).
     pub(super) cell_corner: GpuBuffer<[f32; 4]>,
+    /// Friction anchors per node per plane (one dummy element without friction).
+    pub(super) anchor: GpuBuffer<[f32; 4]>,
     pub(super) kin: GpuBuffer<[f32; 4]>,
     pub(super) step_info: wgpu::Buffer,
     pub(super) entries: GpuBuffer<[u32; 2]>,
@@ -109,6 +111,7 @@ impl GpuState {
             self.link_ext.size_bytes(),
             self.node_info.size_bytes(),
             self.cell_corner.size_bytes(),
+            self.anchor.size_bytes(),
             self.kin.size_bytes(),
             self.step_info.size(),
             self.entries.size_bytes(),
@@ -207,6 +210,16 @@ impl GpuState {
             (8 * cell_count).max(1),
             U::STORAGE,
         );
+        let anchor = GpuBuffer::zeroed(
+            d,
+            "friction anchors per node and plane",
+            if model.has_friction() {
+                n * model.plane_count()
+            } else {
+                1
+            },
+            state_usage,
+        );
         let lattice_bg = bind_group(
             d,
             "lattice state",
@@ -219,6 +232,7 @@ impl GpuState {
                 ("link_ext", link_ext.raw().as_entire_binding()),
                 ("node_info", node_info.raw().as_entire_binding()),
                 ("cell_corner", cell_corner.raw().as_entire_binding()),
+                ("anchor", anchor.raw().as_entire_binding()),
             ],
         )?;
 
@@ -331,6 +345,7 @@ impl GpuState {
             link_ext,
             node_info,
             cell_corner,
+            anchor,
             kin,
             step_info,
             entries: entries_buf,
@@ -589,7 +604,18 @@ fn scene_params(
             (model.h_s * model.h_s) as f32,
             0.0,
         ],
-        cells_on: [model.volume.is_some() as u32, 0, 0, 0],
+        cells_on: [
+            model.volume.is_some() as u32,
+            model.has_friction() as u32,
+            model.plane_count() as u32,
+            0,
+        ],
+        friction_f: [
+            super::layout::friction_coefficient(model.floor.as_ref().and_then(|f| f.friction)),
+            0.0,
+            0.0,
+            0.0,
+        ],
         volume: model.volume.map_or([0.0; 4], |v| {
             let h = model.h_s;
             [
@@ -646,7 +672,8 @@ fn scene_params(
             ],
             mu: p.mu as f32,
             share_bits: p.share_bits,
-            pad: [0; 2],
+            friction: super::layout::friction_coefficient(p.friction),
+            pad: 0,
         };
     }
     params

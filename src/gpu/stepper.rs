@@ -154,6 +154,11 @@ impl GpuStepper {
         if !x.is_empty() {
             self.state.link_ext.write(q, 0, &x);
         }
+        // A new state touches down afresh: no friction anchors.
+        if self.model.has_friction() {
+            let zero = vec![[0.0f32; 4]; self.state.anchor.len()];
+            self.state.anchor.write(q, 0, &zero);
+        }
         if self.state.cacc.len() >= 6 {
             let words = super::state::object_box_words(&self.model.lattice.rest_m, disp_m);
             self.state.cacc.write(q, 0, &words);
