@@ -257,7 +257,11 @@ fn plane_friction(normal: vec3<f32>, point: vec3<f32>, plane_vel: vec3<f32>, pos
     let vt = dv - dot(dv, normal) * normal;
     var f = -k_t * (rel - a) - c_t * vt;
     let mag = length(f);
-    let limit = coef * max(fn_mag, 0.0);
+    // No normal force, no friction (as the CPU, which has "stick" as an infinite coef).
+    var limit = 0.0;
+    if (fn_mag > 0.0) {
+        limit = coef * fn_mag;
+    }
     if (mag > limit) {
         f = f * (limit / mag);
         a = rel;

@@ -173,3 +173,49 @@ fn a_block_between_sticky_plates_holds_its_faces_and_barrels() {
         assert!(r.1 > free.1, "{r:?} against {free:?}");
     }
 }
+
+#[test]
+fn bad_friction_settings_are_refused_with_the_key() {
+    let base = rheotouch::scene::DEFAULT_SCENE_TOML;
+    let with = |f: &str| base.replacen("mu = 1.0 ", &format!("mu = 1.0\nfriction = {f}\n"), 1);
+    for (f, words) in [
+        ("-0.3", "negative"),
+        ("\"glue\"", "\"stick\""),
+        ("nan", "finite"),
+    ] {
+        let e = Scene::from_toml_str(&with(f), "s.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("tool[0].friction") || e.contains("friction"),
+            "{f}: {e}"
+        );
+        assert!(e.contains(words), "{f}: {e}");
+    }
+    let prism =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml")).unwrap();
+    let text = prism.replacen(
+        "penalty = \"volume\"",
+        "penalty = \"volume\"\nfriction = 0.5",
+        1,
+    );
+    let e = Scene::from_toml_str(&text, "p.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("friction") && e.contains("plates"), "{e}");
+    assert!(Scene::from_toml_str(&with("\"stick\""), "ok.toml").is_ok());
+    assert!(Scene::from_toml_str(&with("0.4"), "ok.toml").is_ok());
+}
+
+#[test]
+fn the_dough_example_scene_has_both_terms() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/dough.toml");
+    let s = Scene::from_toml_str(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+    let m = rheotouch::Model::from_scene(&s).unwrap();
+    assert!(m.volume.is_some_and(|v| v.bulk_pa == 1.08e6));
+    assert!(
+        m.plates
+            .iter()
+            .all(|p| p.friction.is_some_and(|f| f.coefficient.is_infinite()))
+    );
+}

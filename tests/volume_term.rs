@@ -369,3 +369,37 @@ fn identification_fits_the_bulk_modulus_and_holds_it_when_asked() {
         assert!(!p.free.contains(&6) && !p.free.contains(&7) && !p.present[6]);
     }
 }
+
+#[test]
+fn bad_volume_settings_are_refused_with_the_key() {
+    let base = rheotouch::scene::DEFAULT_SCENE_TOML;
+    let with = |k: &str| {
+        base.replacen(
+            "link_weights = \"cell\"\n",
+            &format!("link_weights = \"cell\"\n{k}\n"),
+            1,
+        )
+    };
+    for (k, words) in [
+        ("bulk = -1.0", "material.bulk"),
+        ("bulk_viscosity = -2.0", "material.bulk_viscosity"),
+        ("bulk = nan", "material.bulk"),
+    ] {
+        let e = Scene::from_toml_str(&with(k), "s.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(words), "{k}: {e}");
+    }
+    let flat = with("bulk = 1e5").replace("divisions = [10, 5, 7]", "divisions = [10, 5, 0]");
+    let e = Scene::from_toml_str(&flat, "f.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("material.bulk") && e.contains("3D"), "{e}");
+    // Absent is today's model: no volume term, no cell pass.
+    assert!(
+        Model::from_scene(&Scene::default_scene())
+            .unwrap()
+            .volume
+            .is_none()
+    );
+}

@@ -93,7 +93,12 @@ pub(crate) fn plane_friction(
         f[e] = -k_t * (rel[e] - a[e]) - c_t * vt[e];
     }
     let mag = dot(f, f).sqrt();
-    let limit = coefficient * f_normal.max(0.0);
+    // No normal force, no friction (and no 0 x infinity for "stick").
+    let limit = if f_normal > 0.0 {
+        coefficient * f_normal
+    } else {
+        0.0
+    };
     if mag > limit {
         // Sliding: the force on the cone, the anchor where the spring alone gives it.
         let s = limit / mag;
