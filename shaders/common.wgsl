@@ -210,22 +210,28 @@ fn grid_of(i: u32) -> vec3<u32> {
     return vec3<u32>(i % px, (i / px) % py, i / (px * py));
 }
 
+// The cell whose corner k is grid point g: xyz its cell coordinates, w its index, or w
+// 0xffffffff where there is none (for_cells_of in src/cpu/kernels/common.rs).
+fn cell_of_corner(g: vec3<u32>, k: u32) -> vec4<u32> {
+    let nc = cells();
+    let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
+    if (any(g < b) || any(g - b >= nc)) {
+        return vec4<u32>(0u, 0u, 0u, 0xffffffffu);
+    }
+    let c = g - b;
+    return vec4<u32>(c, c.x + nc.x * (c.y + nc.y * c.z));
+}
+
 // The volume term's force on the node at grid point g (N): p dV/dx_k over the cells whose
 // corner k it is, in ascending k (cell_gather in src/cpu/kernels/common.rs).
 fn cell_gather(g: vec3<u32>) -> vec3<f32> {
-    let nc = cells();
     var f = vec3<f32>(0.0);
     for (var k = 0u; k < 8u; k++) {
-        let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
-        if (any(g < b)) {
-            continue;
+        let c = cell_of_corner(g, k);
+        if (c.w != 0xffffffffu) {
+            let e = cell_corner[c.w * 8u + k];
+            f += e.w * e.xyz;
         }
-        let c = g - b;
-        if (any(c >= nc)) {
-            continue;
-        }
-        let e = cell_corner[(c.x + nc.x * (c.y + nc.y * c.z)) * 8u + k];
-        f += e.w * e.xyz;
     }
     return f;
 }

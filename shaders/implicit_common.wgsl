@@ -157,19 +157,12 @@ fn cell_rate(ci: u32, c: vec3<u32>, base: u32) -> f32 {
 // The volume term's part of the system at the node at grid point g for the vector at
 // cg_vec[base + ..]: h (bulk_viscosity + h bulk) / V0 (dV/dx . v) dV/dx_k over its cells.
 fn cell_apply(g: vec3<u32>, base: u32) -> vec3<f32> {
-    let nc = cells();
     var out = vec3<f32>(0.0);
     for (var k = 0u; k < 8u; k++) {
-        let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
-        if (any(g < b)) {
-            continue;
+        let c = cell_of_corner(g, k);
+        if (c.w != 0xffffffffu) {
+            out += cell_corner[c.w * 8u + k].xyz * (params.volume.w * cell_rate(c.w, c.xyz, base));
         }
-        let c = g - b;
-        if (any(c >= nc)) {
-            continue;
-        }
-        let ci = c.x + nc.x * (c.y + nc.y * c.z);
-        out += cell_corner[ci * 8u + k].xyz * (params.volume.w * cell_rate(ci, c, base));
     }
     return out;
 }

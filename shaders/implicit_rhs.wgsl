@@ -61,17 +61,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (params.cells_on.x != 0u) {
         // The pressure at the step's end, linearised: p - h bulk (dV/dt) / V0.
         let g = grid_of(i);
-        let nc = cells();
         let kr = h * params.volume.x / params.volume.z;
         for (var k = 0u; k < 8u; k++) {
-            let b = vec3<u32>(k & 1u, (k >> 1u) & 1u, (k >> 2u) & 1u);
-            if (any(g < b) || any(g - b >= nc)) {
+            let c = cell_of_corner(g, k);
+            if (c.w == 0xffffffffu) {
                 continue;
             }
-            let c = g - b;
-            let ci = c.x + nc.x * (c.y + nc.y * c.z);
-            let e = cell_corner[ci * 8u + k];
-            f += e.xyz * (e.w - kr * cell_rate(ci, c, 0xffffffffu));
+            let e = cell_corner[c.w * 8u + k];
+            f += e.xyz * (e.w - kr * cell_rate(c.w, c.xyz, 0xffffffffu));
             diag += params.volume.w * e.xyz * e.xyz;
         }
     }

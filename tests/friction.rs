@@ -13,33 +13,9 @@ const G: f64 = 9.81;
 /// Coulomb's coefficient of the floor.
 const MU_C: f64 = 0.5;
 
-/// A 4 x 4 x 2 cm block of 4 x 4 x 2 cells resting on a friction floor at z = 0, with
-/// gravity tilted by `theta` (rad) in the x-z plane: the same as a floor tilted by theta.
+/// The slope of [`common::slope_scene`] with [`MU_C`], for 2 s.
 fn slope(theta: f64, integrator: &str, dt: f64) -> Scene {
-    scene(&format!(
-        r#"
-        [object]
-        size = [0.04, 0.04, 0.02]
-        divisions = [4, 4, 2]
-        mass = 0.05
-        [material]
-        k = 200.0
-        c1 = 0.5
-        c2 = 50.0
-        [floor]
-        point = [0.0, 0.0, 0.0]
-        lambda = 500.0
-        mu = 0.5
-        friction = {MU_C}
-        [simulation]
-        dt = {dt:e}
-        duration = 2.0
-        gravity = [{gx:e}, 0.0, {gz:e}]
-        integrator = "{integrator}"
-        "#,
-        gx = -G * theta.sin(),
-        gz = -G * theta.cos(),
-    ))
+    common::slope_scene(theta, MU_C, integrator, dt, 2.0)
 }
 
 /// The centre of mass's x position (m) and velocity (m/s) after `t_s`.

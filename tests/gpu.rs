@@ -393,29 +393,7 @@ fn friction_agrees_with_cpu_on_both_integrators() {
             "{name}: positions differ by {dp:e} m"
         );
         let theta = 35f64.to_radians();
-        let slope = scene(&format!(
-            r#"
-            [object]
-            size = [0.04, 0.04, 0.02]
-            divisions = [4, 4, 2]
-            mass = 0.05
-            [material]
-            k = 200.0
-            c1 = 0.5
-            c2 = 50.0
-            [floor]
-            lambda = 500.0
-            mu = 0.5
-            friction = 0.5
-            [simulation]
-            dt = {dt:e}
-            duration = 0.3
-            gravity = [{:e}, 0.0, {:e}]
-            integrator = "{name}"
-            "#,
-            -9.81 * theta.sin(),
-            -9.81 * theta.cos()
-        ));
+        let slope = common::slope_scene(theta, 0.5, name, dt, 0.3);
         let model = Model::from_scene(&slope).unwrap();
         let mut cpu = CpuStepper::new(model.clone());
         let mut gpu = GpuStepper::new(ctx.clone(), model).unwrap();

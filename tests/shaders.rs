@@ -65,6 +65,10 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("corner_of", "Grid::cell_corners"),
     ("grid_of", "Lattice::grid_index"),
     (
+        "cell_of_corner",
+        "for_cells_of in common.rs (a loop with a closure)",
+    ),
+    (
         "plane_contact",
         "NodeCtx::plane_contact in nodes.rs (it reads the node context)",
     ),

@@ -142,3 +142,33 @@ pub fn variants(
     }
     out
 }
+
+/// A 4 x 4 x 2 cm block of 4 x 4 x 2 cells resting on a floor at z = 0 with Coulomb
+/// friction `mu_c`, gravity (9.81 m/s^2) tilted by `theta` (rad) in the x-z plane: the
+/// same as a floor tilted by theta.
+pub fn slope_scene(theta: f64, mu_c: f64, integrator: &str, dt: f64, duration: f64) -> Scene {
+    scene(&format!(
+        r#"
+        [object]
+        size = [0.04, 0.04, 0.02]
+        divisions = [4, 4, 2]
+        mass = 0.05
+        [material]
+        k = 200.0
+        c1 = 0.5
+        c2 = 50.0
+        [floor]
+        point = [0.0, 0.0, 0.0]
+        lambda = 500.0
+        mu = 0.5
+        friction = {mu_c}
+        [simulation]
+        dt = {dt:e}
+        duration = {duration}
+        gravity = [{gx:e}, 0.0, {gz:e}]
+        integrator = "{integrator}"
+        "#,
+        gx = -9.81 * theta.sin(),
+        gz = -9.81 * theta.cos(),
+    ))
+}

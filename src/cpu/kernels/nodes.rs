@@ -169,6 +169,9 @@ impl NodeCtx<'_> {
         vel: Vec3,
         anchors: &mut [Anchor],
     ) -> Vec3 {
+        if anchors.is_empty() {
+            return self.penalty_force(mask, pos, vel);
+        }
         let mut f = [0.0; 3];
         for t in 0..self.model.plane_count() {
             let a = anchors.get(t).copied().unwrap_or([0.0; 4]);
@@ -176,6 +179,42 @@ impl NodeCtx<'_> {
             f = add(f, fp);
             if let Some(slot) = anchors.get_mut(t) {
                 *slot = next;
+            }
+        }
+        f
+    }
+
+    /// The plates' and the floor's penalty on a surface node (no friction: the fast path of
+    /// [`Self::contact_force`] for scenes without it), N.
+    #[inline]
+    fn penalty_force(&self, mask: u32, pos: Vec3, vel: Vec3) -> Vec3 {
+        let mut f = [0.0; 3];
+        for (t, p) in self.model.plates.iter().enumerate() {
+            let w = share(mask, p.share_bits);
+            if let Some((fp, _)) = plane_penalty(
+                p.normal,
+                self.tool_pos[t],
+                self.tool_vel[t],
+                pos,
+                vel,
+                p.lambda * w,
+                p.mu * w,
+            ) {
+                f = add(f, fp);
+            }
+        }
+        if let Some(fl) = &self.model.floor {
+            let w = share(mask, fl.share_bits);
+            if let Some((fp, _)) = plane_penalty(
+                fl.normal,
+                fl.point,
+                [0.0; 3],
+                pos,
+                vel,
+                fl.lambda * w,
+                fl.mu * w,
+            ) {
+                f = add(f, fp);
             }
         }
         f

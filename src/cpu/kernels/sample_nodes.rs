@@ -3,13 +3,21 @@
 //! the rest of the lattice puts on them), summed in ascending node order as `reduce.wgsl`
 //! sums the GPU's entries.
 
+use super::common::plane_penalty;
 use crate::cpu::{CpuStepper, Vec3, add};
+use crate::model::weights::share;
 
 impl CpuStepper {
     /// Plate `t`'s penalty on node `i` at `pos` (m) moving at `v` (m/s), scaled by the
     /// node's share of its face, with its friction (the anchor unchanged): the force on
     /// the node (N) and its depth (m), when it is past the plate.
     pub(crate) fn plate_on(&self, t: usize, i: usize, pos: Vec3, v: Vec3) -> Option<(Vec3, f64)> {
+        if self.anchors.is_empty() {
+            let p = &self.model.plates[t];
+            let w = share(self.model.lattice.node_mask[i], p.share_bits);
+            let (pos_t, vel_t) = (self.tool_pos_m[t], self.tool_vel_m_s[t]);
+            return plane_penalty(p.normal, pos_t, vel_t, pos, v, p.lambda * w, p.mu * w);
+        }
         let ctx = self.node_ctx();
         let a = ctx.anchors_of(i).get(t).copied().unwrap_or([0.0; 4]);
         let (f, depth, _) = ctx.plane_contact(t, self.model.lattice.node_mask[i], pos, v, a);
