@@ -135,9 +135,18 @@ fn a_signal_stops_a_run_at_a_row_boundary_and_keeps_the_rows() {
 fn sigterm_zeroes_the_haptic_force_and_writes_the_statistics() {
     let d = tmp("haptic");
     let (stats, ticks) = (d.join("stats.json"), d.join("ticks.csv"));
+    // A coarse lattice (4 x 2 x 3 at 0.5 ms): the session runs in real time, and its physics
+    // must keep up while the other tests of this binary share the two cores; this test is
+    // about the signal, not the speed (the default lattice fell behind here under load).
+    let scene = d.join("coarse.toml");
+    let text = rheotouch::scene::DEFAULT_SCENE_TOML
+        .replace("divisions = [10, 5, 7]", "divisions = [4, 2, 3]")
+        .replace("dt = 1e-4 ", "dt = 5e-4 ");
+    std::fs::write(&scene, text).unwrap();
     let mut child = bin()
+        .arg("haptic")
+        .arg(&scene)
         .args([
-            "haptic",
             "--device",
             "scripted",
             "--backend",
