@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::common::{dot, for_cells_of, plane_friction, plane_penalty};
+use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
 use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
@@ -31,6 +31,7 @@ impl CpuStepper {
         im_anchors.clear();
         let mut contact_f: Vec<(u32, Vec3)> = Vec::new();
         let next_plate = self.plate_positions_at(self.time_s() + h);
+        let ctx = self.node_ctx();
         if m.has_contact() {
             for &s in &lat.surface {
                 let i = s as usize;
@@ -50,32 +51,16 @@ impl CpuStepper {
                                  friction: Option<Friction>| {
                     let w = share(mask, bits);
                     let (lambda, mu) = (lambda * w, mu * w);
-                    if let Some(fr) = friction {
-                        // Friction is explicit: at the step's start, as the node kernel
-                        // has it, with the anchor moved on for the next step.
-                        let pvel = sub(next, point).map(|x| x / h);
-                        let np = m.plane_count();
-                        let a = self.anchors[i * np + t];
-                        let (ft, next_anchor) =
-                            match plane_penalty(normal, point, pvel, pos, v, lambda, mu) {
-                                Some((fp, depth)) => plane_friction(
-                                    normal,
-                                    point,
-                                    pvel,
-                                    pos,
-                                    v,
-                                    depth,
-                                    dot(fp, normal),
-                                    lambda,
-                                    mu,
-                                    fr.coefficient,
-                                    a,
-                                ),
-                                None => ([0.0; 3], [0.0; 4]),
-                            };
+                    if friction.is_some() {
+                        // Friction is explicit: the node kernel's, at the step's start
+                        // (`NodeCtx::plane_contact`, as the GPU's implicit_rhs calls it),
+                        // with the anchor moved on for the next step.
+                        let k = i * m.plane_count() + t;
+                        let (_, ft, _, next_anchor) =
+                            ctx.plane_contact(t, mask, pos, v, self.anchors[k]);
                         fsum = add(fsum, ft);
                         any |= ft != [0.0; 3];
-                        im_anchors.push((i * np + t, next_anchor));
+                        im_anchors.push((k, next_anchor));
                     }
                     if let Some(fp) =
                         plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)

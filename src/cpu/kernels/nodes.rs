@@ -100,8 +100,9 @@ pub(crate) struct NodeCtx<'a> {
 impl NodeCtx<'_> {
     /// Plane `t`'s (the plates in order, then the floor) contact on a surface node with
     /// mask `mask` at `pos` (m) moving at `vel` (m/s), its friction anchor `anchor`: the
-    /// penalty times the node's share of its face plus, with friction, the tangential
-    /// force (N); the depth (m; > 0 in contact) and the anchor for the next step.
+    /// penalty times the node's share of its face and, with friction, the tangential
+    /// force (N, zero without); the depth (m; > 0 in contact) and the anchor for the next
+    /// step (the twin of `plane_contact` in common.wgsl).
     pub(crate) fn plane_contact(
         &self,
         t: usize,
@@ -109,7 +110,7 @@ impl NodeCtx<'_> {
         pos: Vec3,
         vel: Vec3,
         anchor: Anchor,
-    ) -> (Vec3, f64, Anchor) {
+    ) -> (Vec3, Vec3, f64, Anchor) {
         let (normal, point, pvel, lambda, mu, bits, friction) = match self.model.plates.get(t) {
             Some(p) => (
                 p.normal,
@@ -136,10 +137,10 @@ impl NodeCtx<'_> {
         let w = share(mask, bits);
         let Some((fp, depth)) = plane_penalty(normal, point, pvel, pos, vel, lambda * w, mu * w)
         else {
-            return ([0.0; 3], 0.0, [0.0; 4]);
+            return ([0.0; 3], [0.0; 3], 0.0, [0.0; 4]);
         };
         let Some(fr) = friction else {
-            return (fp, depth, [0.0; 4]);
+            return (fp, [0.0; 3], depth, [0.0; 4]);
         };
         let fn_mag = fp[0] * normal[0] + fp[1] * normal[1] + fp[2] * normal[2];
         let (ft, next) = plane_friction(
@@ -155,7 +156,7 @@ impl NodeCtx<'_> {
             fr.coefficient,
             anchor,
         );
-        (add(fp, ft), depth, next)
+        (fp, ft, depth, next)
     }
 
     /// Contact force on a surface node with node mask `mask` at `pos` (m) moving at `vel`
@@ -175,8 +176,8 @@ impl NodeCtx<'_> {
         let mut f = [0.0; 3];
         for t in 0..self.model.plane_count() {
             let a = anchors.get(t).copied().unwrap_or([0.0; 4]);
-            let (fp, _, next) = self.plane_contact(t, mask, pos, vel, a);
-            f = add(f, fp);
+            let (fp, ft, _, next) = self.plane_contact(t, mask, pos, vel, a);
+            f = add(add(f, fp), ft);
             if let Some(slot) = anchors.get_mut(t) {
                 *slot = next;
             }

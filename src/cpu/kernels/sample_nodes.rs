@@ -20,8 +20,8 @@ impl CpuStepper {
         }
         let ctx = self.node_ctx();
         let a = ctx.anchors_of(i).get(t).copied().unwrap_or([0.0; 4]);
-        let (f, depth, _) = ctx.plane_contact(t, self.model.lattice.node_mask[i], pos, v, a);
-        (depth > 0.0).then_some((f, depth))
+        let (fp, ft, depth, _) = ctx.plane_contact(t, self.model.lattice.node_mask[i], pos, v, a);
+        (depth > 0.0).then_some((add(fp, ft), depth))
     }
 
     /// Per plate the force on the tool (N) and the deepest node (m); per constraint the
