@@ -19,14 +19,14 @@ const ENTRY_WINDOW: i32 = 16;
 // Fixed-point unit of a voxel's trilinear weights (the node sums are 64-bit).
 const WEIGHT_ONE: f32 = 16777216.0;
 // vec4s of `cout` per contact tool, u32s of `cacc` per tool header.
-const COUT_STRIDE: u32 = 6u;
+const COUT_STRIDE: u32 = 9u;
 const CACC_HEADER: u32 = 32u;
 // Fixed-point unit of a voxel's occupancy.
 const OCC_ONE: f32 = 65536.0;
 
 struct ContactTool {
     // x: kind (CONTACT_DISTANCE, CONTACT_VOLUME); y: first voxel; z: voxel count;
-    // w: unused.
+    // w: the friction coefficient's f32 bits (STICK for "stick", negative: none).
     info: vec4<u32>,
     // xyz: voxel grid size; w: first u32 of its node accumulators in `cacc`.
     dims: vec4<u32>,
@@ -50,7 +50,10 @@ struct ContactTool {
 // Per contact tool, COUT_STRIDE vec4s: 0 force on the object (N) and penetration (m or
 // m^3); 1 contact point or centroid (m) and 1 when in contact; 2 force per overlapping
 // voxel (N) and the voxel count; 3 last force direction and 1 when set (volume);
-// 4 corner weights (distance); 5 previous point (m) and 1 when set (distance).
+// 4 corner weights (distance); 5 previous point (m) and 1 when set (distance); friction:
+// 6 the material point held, in rest coordinates (m), and 1 while held; 7 the tool's point
+// held there, in the tool's frame (m), and the tangential stiffness last used (N/m);
+// 8 the friction on the object (N) and the normal force (N).
 @group(1) @binding(7) var<storage, read_write> cout: array<vec4<f32>>;
 
 fn cells() -> vec3<u32> {

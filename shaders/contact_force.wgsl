@@ -2,12 +2,119 @@
 // voxel sums into the overlap volume, centroid, force direction and force (finalize in
 // src/cpu/kernels/contact_force.rs) and clears the sums; a distance tool runs its proxy (distance_update in
 // src/cpu/kernels/contact_force.rs). Results go to `cout` for the node and sample kernels.
+// A tool with friction holds its contact point to a material point (tool_friction).
 
 fn store_none(j: u32) {
     let o = COUT_STRIDE * j;
     cout[o] = vec4<f32>(0.0);
     cout[o + 1u] = vec4<f32>(0.0);
     cout[o + 2u] = vec4<f32>(0.0);
+    cout[o + 6u] = vec4<f32>(0.0);
+    cout[o + 8u] = vec4<f32>(0.0);
+}
+
+// A local map dX/dr with a determinant at or below this is singular (a collapsed cell).
+const SINGULAR_MAP: f32 = 1e-9;
+
+struct MaterialPoint {
+    // Position (m) and velocity (m/s).
+    p: vec3<f32>,
+    v: vec3<f32>,
+    // The columns of dX/dr (dimensionless).
+    j0: vec3<f32>,
+    j1: vec3<f32>,
+    j2: vec3<f32>,
+}
+
+// The material point at rest coordinates r (m, clamped to the rest box), trilinear in its
+// cell (material_point in src/cpu/kernels/contact_force.rs).
+fn material_point(r: vec3<f32>) -> MaterialPoint {
+    let n = cells();
+    let g = clamp(r / params.spacing_h.xyz, vec3<f32>(0.0), vec3<f32>(n));
+    let c = min(vec3<u32>(floor(g)), n - vec3<u32>(1u));
+    let xi = g - vec3<f32>(c);
+    let w = trilinear_weights(xi);
+    var m = MaterialPoint(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0),
+                          vec3<f32>(0.0));
+    for (var k = 0u; k < 8u; k++) {
+        let node = corner_of(c, k);
+        let x = node_pos(node);
+        m.p += w[k] * x;
+        m.v += w[k] * vel[node].xyz;
+        let b = vec3<f32>(f32(k & 1u), f32((k >> 1u) & 1u), f32((k >> 2u) & 1u));
+        let f = mix(vec3<f32>(1.0) - xi, xi, b);
+        let s = 2.0 * b - vec3<f32>(1.0);
+        m.j0 += (s.x * f.y * f.z) * x;
+        m.j1 += (f.x * s.y * f.z) * x;
+        m.j2 += (f.x * f.y * s.z) * x;
+    }
+    let h = params.spacing_h.xyz;
+    m.j0 /= h.x;
+    m.j1 /= h.y;
+    m.j2 /= h.z;
+    return m;
+}
+
+// Friction of contact tool j (tool_friction in src/cpu/kernels/contact_force.rs): where
+// contact begins, the tool's point at_tool (m) is held to the material point at_rest (rest
+// coordinates, m); with `follow` (a distance tool's proxy point on the face) at_tool is the
+// tool's point at every call, else it is kept in the tool's frame from the first; the tangential spring k_t (N/m) and damper c_t (N*s/m) between them,
+// inside the Coulomb cone coef times the normal force fn_mag (N) along `normal` (unit, on
+// the object); beyond it the material point moves so that the spring alone gives the cone's
+// force. Returns the friction on the object (N) and keeps the anchor in `cout`.
+fn tool_friction(j: u32, coef: f32, at_tool: vec3<f32>, follow: bool, at_rest: vec3<f32>,
+                 normal: vec3<f32>, fn_mag: f32, k_t: f32, c_t: f32) -> vec3<f32> {
+    let o = COUT_STRIDE * j;
+    let pos = tool_kin(j, 0u).xyz;
+    let q = tool_kin(j, 2u);
+    var held = cout[o + 6u];
+    var local = cout[o + 7u].xyz;
+    if (held.w == 0.0) {
+        held = vec4<f32>(at_rest, 1.0);
+        local = quat_rotate(vec4<f32>(-q.xyz, q.w), at_tool - pos);
+    }
+    let m = material_point(held.xyz);
+    var point = pos + quat_rotate(q, local);
+    if (follow) {
+        point = at_tool;
+    }
+    let d = point - m.p;
+    let rel = d - dot(d, normal) * normal;
+    let dv = tool_kin(j, 1u).xyz - m.v;
+    let vt = dv - dot(dv, normal) * normal;
+    // On the tool.
+    var f = -k_t * rel - c_t * vt;
+    // No normal force, no friction (as the CPU, which has "stick" as an infinite coef).
+    var limit = 0.0;
+    if (fn_mag > 0.0) {
+        limit = coef * fn_mag;
+    }
+    let mag = length(f);
+    if (mag > limit) {
+        f = f * (limit / mag);
+        var shift = rel;
+        if (k_t > 0.0) {
+            shift = rel + f / k_t;
+        }
+        // The inverse of the local map by its adjugate; the rest spacing where singular.
+        let a0 = cross(m.j1, m.j2);
+        let det = dot(m.j0, a0);
+        var dr = shift;
+        if (abs(det) > SINGULAR_MAP) {
+            dr = vec3<f32>(dot(a0, shift), dot(cross(m.j2, m.j0), shift),
+                           dot(cross(m.j0, m.j1), shift)) / det;
+        }
+        let size = vec3<f32>(cells()) * params.spacing_h.xyz;
+        held = vec4<f32>(clamp(held.xyz + dr, vec3<f32>(0.0), size), 1.0);
+    }
+    cout[o + 6u] = held;
+    cout[o + 7u] = vec4<f32>(local, k_t);
+    cout[o + 8u] = vec4<f32>(-f, fn_mag);
+    return -f;
+}
+
+fn friction_coef(j: u32) -> f32 {
+    return bitcast<f32>(ctools[j].info.w);
 }
 
 fn nearest_side_inward(p: vec3<f32>) -> vec3<f32> {
@@ -57,10 +164,23 @@ fn finalize_volume(j: u32) {
         dir = nearest_side_inward(centroid);
     }
     cout[o + 3u] = vec4<f32>(dir, 1.0);
-    let v_obj = velocity_at(locate(centroid));
+    let at = locate(centroid);
+    let v_obj = velocity_at(at);
     let closing = dot(tool_kin(j, 1u).xyz - v_obj, dir);
     let mag = max(t.coeffs.x * volume + t.coeffs.y * closing, 0.0);
-    let force = mag * dir;
+    var force = mag * dir;
+    let coef = friction_coef(j);
+    if (coef >= 0.0) {
+        // The tangential spring: lambda times the contact's projected area (the boundary
+        // normals' vector area), kept while that vanishes.
+        var k_t = cout[o + 7u].w;
+        if (dot(b, b) > 1e-12) {
+            k_t = t.coeffs.x * length(b) * t.coeffs.z * t.coeffs.z;
+        }
+        let rest = (vec3<f32>(at.cell) + clamp(at.xi, vec3<f32>(0.0), vec3<f32>(1.0)))
+            * params.spacing_h.xyz;
+        force += tool_friction(j, coef, centroid, false, rest, dir, mag, k_t, t.coeffs.y);
+    }
     cout[o] = vec4<f32>(force, volume);
     cout[o + 1u] = vec4<f32>(centroid, 1.0);
     cout[o + 2u] = vec4<f32>(force / n, n);
@@ -221,14 +341,21 @@ fn distance_update(j: u32) {
     atomicStore(&cacc[h], face + 1u);
     let w = bilinear_weights(u, v);
     var surf_vel = vec3<f32>(0.0);
+    var surf_rest = vec3<f32>(0.0);
     for (var k = 0u; k < 4u; k++) {
         let node = face_corner(f.x, f.y, f.z, k);
         atomicStore(&cacc[h + 1u + k], node);
         surf_vel += w[k] * vel[node].xyz;
+        surf_rest += w[k] * rest_position(node);
     }
     let closing = -dot(tool_kin(j, 1u).xyz - surf_vel, nrm);
     let mag = max(t.coeffs.x * depth + t.coeffs.y * closing, 0.0);
-    cout[o] = vec4<f32>(-mag * nrm, depth);
+    var force = -mag * nrm;
+    let coef = friction_coef(j);
+    if (coef >= 0.0) {
+        force += tool_friction(j, coef, surface, true, surf_rest, -nrm, mag, t.coeffs.x, t.coeffs.y);
+    }
+    cout[o] = vec4<f32>(force, depth);
     cout[o + 1u] = vec4<f32>(surface, 1.0);
     cout[o + 4u] = w;
 }

@@ -170,15 +170,27 @@ fn bad_friction_settings_are_refused_with_the_key() {
     }
     let prism =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml")).unwrap();
-    let text = prism.replacen(
-        "penalty = \"volume\"",
-        "penalty = \"volume\"\nfriction = 0.5",
-        1,
-    );
-    let e = Scene::from_toml_str(&text, "p.toml")
+    // A volume tool takes friction too (tests/tool_friction.rs), checked the same way.
+    let on_prism = |f: &str| {
+        prism.replacen(
+            "penalty = \"volume\"",
+            &format!("penalty = \"volume\"\nfriction = {f}"),
+            1,
+        )
+    };
+    let e = Scene::from_toml_str(&on_prism("-0.5"), "p.toml")
         .unwrap_err()
         .to_string();
-    assert!(e.contains("friction") && e.contains("plates"), "{e}");
+    assert!(
+        e.contains("(prism).friction") && e.contains("negative"),
+        "{e}"
+    );
+    let s = Scene::from_toml_str(&on_prism("0.5"), "p.toml").unwrap();
+    let m = rheotouch::Model::from_scene(&s).unwrap();
+    assert_eq!(
+        m.contact_tools[0].friction.map(|f| f.coefficient),
+        Some(0.5)
+    );
     assert!(Scene::from_toml_str(&with("\"stick\""), "ok.toml").is_ok());
     assert!(Scene::from_toml_str(&with("0.4"), "ok.toml").is_ok());
 }

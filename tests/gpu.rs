@@ -410,3 +410,33 @@ fn friction_agrees_with_cpu_on_both_integrators() {
         );
     }
 }
+
+#[test]
+fn tool_friction_agrees_with_cpu_on_both_integrators() {
+    // The block gripped by two tools (tests/tool_friction.rs): sliding at mu_c = 0.15 and
+    // bonded, both tool kinds, 0.06 s from the first touch.
+    let Some(ctx) = gpu() else { return };
+    for (integrator, dt, steps) in [("symplectic", 1e-4, 600), ("implicit", 5e-4, 120)] {
+        for kind in ["volume", "distance"] {
+            for friction in ["0.15", "\"stick\""] {
+                let s = common::grip_scene(kind, friction, integrator, dt, 0.002);
+                let (dp, df, peak, samples) = compare(&ctx, &s, steps, steps / 30, None, None);
+                eprintln!(
+                    "grip, {kind}, {friction}, {integrator}: max |dx| {dp:.3e} m, max |dF| \
+                     {df:.3e} N of peak {peak:.3e} N over {samples} samples"
+                );
+                // Each tool's tangential spring (lambda = 1000 N/m, or 3e6 N/m^3 times
+                // its 4 cm^2 face: 1200 N/m) turns the positions' f32 differences into
+                // force differences, on top of the frictionless bound.
+                assert!(
+                    df <= 2e-4 * peak + 1200.0 * dp,
+                    "{kind}, {friction}, {integrator}: forces differ by {df:e} N of {peak:e} N"
+                );
+                assert!(
+                    dp <= (steps as f64).sqrt() * 8.0 * U32 * 0.04,
+                    "{kind}, {friction}, {integrator}: positions differ by {dp:e} m"
+                );
+            }
+        }
+    }
+}

@@ -2,7 +2,7 @@
 //! have the layout naga computes. Needs no GPU.
 
 use rheotouch::gpu::layout::{
-    GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, WORKGROUP,
+    CACC_HEADER, COUT_STRIDE, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, WORKGROUP,
 };
 use rheotouch::gpu::shaders::{self, ALL};
 
@@ -35,6 +35,20 @@ fn every_kernel_validates() {
     known.extend(COMMONS.iter().map(|c| format!("{c}.wgsl")));
     known.sort();
     assert_eq!(files, known, "a shader file is not validated by this test");
+}
+
+/// The host's buffer strides are the ones the shaders index with.
+#[test]
+fn host_strides_match_the_shaders() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/contact_common.wgsl");
+    let src = std::fs::read_to_string(path).unwrap();
+    for (name, value) in [
+        ("COUT_STRIDE", COUT_STRIDE as u32),
+        ("CACC_HEADER", CACC_HEADER),
+    ] {
+        let line = format!("const {name}: u32 = {value}u;");
+        assert!(src.contains(&line), "contact_common.wgsl lacks `{line}`");
+    }
 }
 
 /// The `*_common.wgsl` files.

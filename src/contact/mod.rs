@@ -41,4 +41,7 @@ pub struct ContactResult {
     /// Contact point on the face (`distance`) or overlap centroid (`volume`), m; `None`
     /// without contact.
     pub point_m: Option<DVec3>,
+    /// The friction part of `force_on_object_n` (tangential to the normal force), N; zero
+    /// for a friction-free tool.
+    pub friction_n: DVec3,
 }

@@ -130,6 +130,14 @@ impl CpuStepper {
         }
         // A new state touches down afresh: no friction anchors.
         self.anchors.iter_mut().for_each(|a| *a = [0.0; 4]);
+        self.contact
+            .proxies
+            .iter_mut()
+            .for_each(|p| p.anchor = Default::default());
+        self.contact
+            .vstates
+            .iter_mut()
+            .for_each(|v| v.anchor = Default::default());
         self.constraint_kinematics();
         self.forces_current = false;
         self.ext_current = true;

@@ -12,8 +12,10 @@ use super::GpuContext;
 use super::MAX_BATCH;
 use super::bindings::BindGroupSpec;
 use super::buffer::GpuBuffer;
-use super::layout::{CACC_HEADER, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo};
-use super::layout::{MAX_OFFSETS, MAX_PLATES};
+use super::layout::{
+    CACC_HEADER, COUT_STRIDE, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo,
+};
+use super::layout::{MAX_OFFSETS, MAX_PLATES, friction_coefficient};
 use super::limits::groups_2d;
 use super::pipelines::GpuPipelines;
 use super::readback::ReadbackRing;
@@ -271,7 +273,7 @@ impl GpuState {
         let cout = GpuBuffer::zeroed(
             d,
             "contact results per tool",
-            6 * tables.tools.len(),
+            COUT_STRIDE * tables.tools.len(),
             U::STORAGE | U::COPY_DST,
         );
         let step_bg = bind_group(
@@ -518,10 +520,11 @@ impl ContactTables {
             let mut g = GpuContactTool {
                 half: [half.x as f32, half.y as f32, half.z as f32, 0.0],
                 coeffs: [t.lambda as f32, t.mu as f32, 0.0, 0.0],
+                info: [0, 0, 0, friction_coefficient(t.friction).to_bits()],
                 ..Default::default()
             };
             if let ContactKind::Volume(vox) = &t.kind {
-                g.info = [1, voxels.len() as u32, vox.voxels.len() as u32, 0];
+                g.info[..3].copy_from_slice(&[1, voxels.len() as u32, vox.voxels.len() as u32]);
                 g.dims = [vox.dims[0], vox.dims[1], vox.dims[2], acc_next];
                 g.coeffs[2] = vox.voxel_m as f32;
                 g.coeffs[3] = vox.voxel_volume_m3() as f32;

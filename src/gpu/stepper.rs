@@ -159,6 +159,12 @@ impl GpuStepper {
             let zero = vec![[0.0f32; 4]; self.state.anchor.len()];
             self.state.anchor.write(q, 0, &zero);
         }
+        for (j, t) in self.model.contact_tools.iter().enumerate() {
+            if t.friction.is_some() {
+                let held = super::layout::COUT_STRIDE * j + 6;
+                self.state.cout.write(q, held, &[[0.0f32; 4]; 3]);
+            }
+        }
         if self.state.cacc.len() >= 6 {
             let words = super::state::object_box_words(&self.model.lattice.rest_m, disp_m);
             self.state.cacc.write(q, 0, &words);

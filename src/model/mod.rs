@@ -113,6 +113,10 @@ pub struct ContactTool {
     pub lambda: f64,
     /// Penalty damping, N*s/m.
     pub mu: f64,
+    /// Friction with the object (`None`: friction-free): one anchor per tool, the tool's
+    /// contact point held to a material point of the object (see
+    /// [`crate::cpu::kernels::contact_force::tool_friction`]).
+    pub friction: Option<Friction>,
 }
 
 impl ContactTool {

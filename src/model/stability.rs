@@ -14,7 +14,8 @@
 //! `bulk_viscosity` for the damping), bounded the same way.
 //!
 //! Friction on a plane adds a tangential spring (`lambda`) and damper (`mu`) orthogonal to
-//! its normal penalty: the same bound. With the implicit integrator the links, plates'
+//! its normal penalty: the same bound. So does a distance or volume tool's friction (its
+//! tangential spring is as stiff as its normal penalty, spread over the same nodes). With the implicit integrator the links, plates'
 //! and floor's normal penalty and volume term are in the implicit system and set no limit;
 //! friction and the distance and volume tools stay explicit, so only they count.
 

@@ -242,6 +242,7 @@ fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
             .unwrap_or_else(OrientationTrack::identity),
         lambda: t.lambda,
         mu: t.mu,
+        friction: t.friction.as_ref().map(Friction::of),
     })
 }
 

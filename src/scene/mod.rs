@@ -241,7 +241,8 @@ pub struct ToolSpec {
     /// Voxel edge of the volume penalty, m (required for `volume`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub voxel: Option<f64>,
-    /// Friction of a plate on the surface nodes it touches: a Coulomb coefficient or
+    /// Friction of the tool on the object (a plate: on each surface node it touches; a
+    /// distance or volume tool: one anchor at its contact): a Coulomb coefficient or
     /// `"stick"` (absent: friction-free).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub friction: Option<FrictionSpec>,

@@ -67,13 +67,6 @@ impl Scene {
             };
             non_negative(&format!("{field}.lambda"), t.lambda, lambda_unit)?;
             non_negative(&format!("{field}.mu"), t.mu, "N*s/m")?;
-            if t.friction.is_some() && t.penalty != PenaltyKind::Nodes {
-                return Err(Error::invalid(
-                    format!("{field}.friction"),
-                    "friction is modelled for plates (penalty = \"nodes\") and the floor; a \
-                     distance or volume tool is friction-free",
-                ));
-            }
             friction(&format!("{field}.friction"), t.friction.as_ref())?;
         }
         if let Some(f) = &self.floor {

@@ -172,3 +172,62 @@ pub fn slope_scene(theta: f64, mu_c: f64, integrator: &str, dt: f64, duration: f
         gz = -9.81 * theta.cos(),
     ))
 }
+
+/// A 4 cm cube under gravity, no floor, gripped at mid-height by two tools pressed into
+/// its -x and +x faces by `press` m from the start: `volume` boxes (1 x 2 x 2 cm,
+/// `lambda` 3e6 N/m^3) or `distance` points (at the middle of a face, 1000 N/m); mass
+/// 0.05 kg, both tools with `friction` (a TOML value) and `mu` 0.5 N*s/m.
+pub fn grip_scene(kind: &str, friction: &str, integrator: &str, dt: f64, press: f64) -> Scene {
+    let tool = |name: &str, x: f64| match kind {
+        "volume" => format!(
+            r#"
+            [[tool]]
+            name = "{name}"
+            shape = {{ kind = "box", size = [0.01, 0.02, 0.02] }}
+            keyframes = [[0.0, {x}, 0.02, 0.02]]
+            penalty = "volume"
+            voxel = 0.001
+            lambda = 3.0e6
+            mu = 0.5
+            friction = {friction}
+            "#
+        ),
+        _ => format!(
+            r#"
+            [[tool]]
+            name = "{name}"
+            shape = {{ kind = "point" }}
+            keyframes = [[0.0, {x}, 0.025, 0.025]]
+            penalty = "distance"
+            lambda = 1000.0
+            mu = 0.5
+            friction = {friction}
+            "#
+        ),
+    };
+    let (xl, xr) = match kind {
+        "volume" => (press - 0.005, 0.04 - press + 0.005),
+        _ => (press, 0.04 - press),
+    };
+    scene(&format!(
+        r#"
+        [object]
+        size = [0.04, 0.04, 0.04]
+        divisions = [4, 4, 4]
+        mass = 0.05
+        [material]
+        young = 20000.0
+        eta1 = 50.0
+        eta2 = 2.0e6
+        {left}
+        {right}
+        [simulation]
+        dt = {dt:e}
+        duration = 2.0
+        gravity = [0.0, 0.0, -9.81]
+        integrator = "{integrator}"
+        "#,
+        left = tool("left", xl),
+        right = tool("right", xr),
+    ))
+}

@@ -22,8 +22,22 @@
 //!    closing) n` (clamped at zero: it only pushes), where `closing` is the rate at which
 //!    the point goes deeper relative to the surface; the object gets the opposite, spread
 //!    over the face's four corners by the bilinear weights of `(u, v)`.
+//!
+//! **Friction** of either tool ([`tool_friction`]): one anchor per tool, as a plate has
+//! one per node. Where contact begins, the tool's contact point (the point itself; a volume
+//! tool's overlap centroid, kept in the tool's frame so it turns and moves with the tool)
+//! is held to the object's material point under it, kept in rest coordinates so that it
+//! moves with the deformed object. A tangential spring between the two (the normal
+//! penalty's stiffness: `lambda` for a distance tool, `lambda` times the contact's
+//! projected area for a volume tool) and the damper `mu` give the friction, inside the
+//! Coulomb cone `coefficient` times the normal force; beyond it the tool slides at the
+//! cone's force and the material point moves so that the spring alone gives that force.
+//! A distance tool's point is the proxy's point on the face (the point projected on the
+//! surface), so that the spring sees only the tangential travel and not the depth, which
+//! a tilting face would otherwise leak into it.
+//! The object receives the friction with the normal force, spread the same way.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
 use super::contact_common::{self as geom, NodeField};
 use super::voxel_overlap;
@@ -32,7 +46,7 @@ use crate::contact::ContactResult;
 use crate::contact::ToolPose;
 use crate::contact::shape::ToolVoxels;
 use crate::cpu::{CpuField, CpuStepper};
-use crate::model::{ContactKind, Grid};
+use crate::model::{ContactKind, Friction, Grid};
 
 /// Face hand-overs per evaluation at most.
 pub const MAX_HANDOVER: u32 = 8;
@@ -46,7 +60,105 @@ pub struct DistanceProxy {
     pub face: Option<u32>,
     /// The point at the previous evaluation, m.
     pub prev_m: Option<DVec3>,
+    /// Friction's anchor.
+    pub anchor: ToolAnchor,
 }
+
+/// A distance or volume tool's friction memory ([`tool_friction`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ToolAnchor {
+    /// While in contact: the object's material point the tool holds to, in rest
+    /// coordinates (m), and the tool's point held there, in the tool's frame (m).
+    pub held: Option<(DVec3, DVec3)>,
+    /// The tangential stiffness last used, N/m (a volume tool keeps it while its boundary
+    /// normal vanishes, wholly inside the object).
+    pub k_t: f64,
+}
+
+/// The material point at rest coordinates `r` (m, clamped to the rest box): its position
+/// (m) and velocity (m/s), trilinear in its cell, and the derivative of its position with
+/// respect to `r` (dimensionless).
+pub fn material_point(grid: &Grid, field: &impl NodeField, r: DVec3) -> (DVec3, DVec3, DMat3) {
+    let cells = DVec3::new(
+        grid.cells[0] as f64,
+        grid.cells[1] as f64,
+        grid.cells[2] as f64,
+    );
+    let g = (r * grid.inv_spacing).clamp(DVec3::ZERO, cells);
+    let c: [u32; 3] = std::array::from_fn(|a| (g[a].floor() as u32).min(grid.cells[a] - 1));
+    let xi = g - DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+    let corners = grid.cell_corners(c);
+    let map = geom::CellMap::new(corners.map(|n| field.pos(n)));
+    let w = geom::trilinear_weights(xi);
+    let v = (0..8).map(|k| w[k] * field.vel(corners[k])).sum();
+    let jac = map.jacobian(xi) * DMat3::from_diagonal(grid.inv_spacing);
+    (map.eval(xi), v, jac)
+}
+
+/// Friction of a tool at `pose` (module docs): where contact begins, the tool's point
+/// `at_tool` (m, world) is held to the material point `at_rest` (rest coordinates, m);
+/// with `follow` (a distance tool's proxy point) `at_tool` is the tool's point at every
+/// evaluation, else it is kept in the tool's frame from the first.
+/// `normal` is the unit direction of the normal force on the object, `f_normal` its
+/// magnitude (N), `k_t` the tangential spring (N/m), `c_t` its damper (N*s/m). Returns
+/// the friction on the object (N, tangential to `normal`) and updates the anchor.
+#[allow(clippy::too_many_arguments)]
+pub fn tool_friction(
+    anchor: &mut ToolAnchor,
+    friction: Friction,
+    grid: &Grid,
+    field: &impl NodeField,
+    pose: &ToolPose,
+    at_tool: DVec3,
+    follow: bool,
+    at_rest: DVec3,
+    normal: DVec3,
+    f_normal: f64,
+    k_t: f64,
+    c_t: f64,
+) -> DVec3 {
+    let rot = pose.rotation;
+    let (rest, local) = *anchor
+        .held
+        .get_or_insert((at_rest, rot.inverse() * (at_tool - pose.position_m)));
+    anchor.k_t = k_t;
+    let (xa, va, jac) = material_point(grid, field, rest);
+    let tangential = |v: DVec3| v - v.dot(normal) * normal;
+    let point = if follow {
+        at_tool
+    } else {
+        pose.position_m + rot * local
+    };
+    let rel = tangential(point - xa);
+    let vt = tangential(pose.velocity_m_s - va);
+    // On the tool.
+    let mut f = -k_t * rel - c_t * vt;
+    // No normal force, no friction (and no 0 x infinity for "stick").
+    let limit = if f_normal > 0.0 {
+        friction.coefficient * f_normal
+    } else {
+        0.0
+    };
+    let mag = f.length();
+    if mag > limit {
+        // Sliding: the force on the cone, the material point where the spring alone
+        // gives it (moved through the inverse of the local map; by the rest spacing where
+        // the cell has collapsed).
+        f *= limit / mag;
+        let shift = if k_t > 0.0 { rel + f / k_t } else { rel };
+        let det = jac.determinant();
+        let dr = if det.is_finite() && det.abs() > SINGULAR_MAP {
+            jac.inverse() * shift
+        } else {
+            shift
+        };
+        anchor.held = Some(((rest + dr).clamp(DVec3::ZERO, grid.size_m), local));
+    }
+    -f
+}
+
+/// A local map `dX/dr` with a determinant at or below this is singular (a collapsed cell).
+pub const SINGULAR_MAP: f64 = 1e-9;
 
 /// A contact found by [`DistanceProxy::update`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +175,21 @@ pub struct DistanceHit {
     pub normal: DVec3,
     /// The contact point on the face, m.
     pub surface_point_m: DVec3,
+    /// That point's material point in rest coordinates, m.
+    pub surface_rest_m: DVec3,
+}
+
+/// Rest position of node `n` (m): its grid point times the spacing (the box's minimum
+/// corner at the origin).
+fn rest_of(grid: &Grid, n: usize) -> DVec3 {
+    let n = n as u32;
+    let (px, py) = (grid.points[0], grid.points[1]);
+    let g = DVec3::new(
+        (n % px) as f64,
+        ((n / px) % py) as f64,
+        (n / (px * py)) as f64,
+    );
+    g * grid.spacing_m
 }
 
 impl DistanceProxy {
@@ -78,6 +205,7 @@ impl DistanceProxy {
         if !here.inside {
             // Out of the object (through the entry face or any other): no contact.
             self.face = None;
+            self.anchor.held = None;
             return None;
         }
         if self.face.is_none() {
@@ -109,23 +237,27 @@ impl DistanceProxy {
                 _ => break,
             };
         }
-        let (s, _, _) = grid.face_of_id(face);
+        let (s, fi, fj) = grid.face_of_id(face);
         let sign = geom::side_axes(s).3;
         let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
         let (surface, normal) = geom::patch_normal(&x, u, v, sign);
         let depth = (surface - p).dot(normal);
         if depth <= 0.0 || normal == DVec3::ZERO {
             self.face = None;
+            self.anchor.held = None;
             return None;
         }
         self.face = Some(face);
+        let weights = geom::bilinear_weights(u, v);
+        let rest = grid.face_corners(s, fi, fj);
         Some(DistanceHit {
             face,
             corners,
-            weights: geom::bilinear_weights(u, v),
+            weights,
             depth_m: depth,
             normal,
             surface_point_m: surface,
+            surface_rest_m: (0..4).map(|k| weights[k] * rest_of(grid, rest[k])).sum(),
         })
     }
 }
@@ -253,6 +385,8 @@ pub fn nearest_side_face(grid: &Grid, g: DVec3) -> u32 {
 pub struct VolumeState {
     /// The last well-defined force direction (into the object).
     pub last_dir: Option<DVec3>,
+    /// Friction's anchor.
+    pub anchor: ToolAnchor,
 }
 
 /// The outcome of [`VolumeState::finalize`].
@@ -268,10 +402,14 @@ pub struct VolumeHit {
     pub force_on_object_n: DVec3,
     /// Force per overlapping voxel, N (`force / N`).
     pub per_voxel_n: DVec3,
+    /// The friction part of the force, N.
+    pub friction_n: DVec3,
 }
 
 impl VolumeState {
-    /// Step 3 from a pass's sums; `None` without overlap. `lambda` N/m^3, `mu` N*s/m.
+    /// Step 3 from a pass's sums; `None` without overlap. `lambda` N/m^3, `mu` N*s/m;
+    /// with `friction`, the tangential spring is `lambda` times the contact's projected
+    /// area (the boundary normals' vector area: the normal penalty's stiffness, N/m).
     #[allow(clippy::too_many_arguments)]
     pub fn finalize_volume(
         &mut self,
@@ -282,8 +420,10 @@ impl VolumeState {
         sums: &VolumeSums,
         lambda: f64,
         mu: f64,
+        friction: Option<Friction>,
     ) -> Option<VolumeHit> {
         if sums.count <= 0.0 {
+            self.anchor.held = None;
             return None;
         }
         let n = sums.count;
@@ -309,13 +449,41 @@ impl VolumeState {
         let v_obj = geom::velocity_at(grid, field, &at);
         let closing = (pose.velocity_m_s - v_obj).dot(dir);
         let mag = (lambda * volume + mu * closing).max(0.0);
-        let force = mag * dir;
+        let fric = match friction {
+            Some(fr) => {
+                let area = b.length() * voxels.voxel_m * voxels.voxel_m;
+                let k_t = if b.length_squared() > 1e-12 {
+                    lambda * area
+                } else {
+                    self.anchor.k_t
+                };
+                let cell = DVec3::new(at.cell[0] as f64, at.cell[1] as f64, at.cell[2] as f64);
+                let rest = (cell + at.xi.clamp(DVec3::ZERO, DVec3::ONE)) * grid.spacing_m;
+                tool_friction(
+                    &mut self.anchor,
+                    fr,
+                    grid,
+                    field,
+                    pose,
+                    centroid,
+                    false,
+                    rest,
+                    dir,
+                    mag,
+                    k_t,
+                    mu,
+                )
+            }
+            None => DVec3::ZERO,
+        };
+        let force = mag * dir + fric;
         Some(VolumeHit {
             volume_m3: volume,
             centroid_m: centroid,
             direction: dir,
             force_on_object_n: force,
             per_voxel_n: force / n,
+            friction_n: fric,
         })
     }
 }
@@ -370,7 +538,26 @@ impl CpuStepper {
                     else {
                         continue;
                     };
-                    let f = hit.force_on_object_n(&field, pose.velocity_m_s, tool.lambda, tool.mu);
+                    let f_n =
+                        hit.force_on_object_n(&field, pose.velocity_m_s, tool.lambda, tool.mu);
+                    let fric = match tool.friction {
+                        Some(fr) => tool_friction(
+                            &mut c.proxies[j].anchor,
+                            fr,
+                            &grid,
+                            &field,
+                            &pose,
+                            hit.surface_point_m,
+                            true,
+                            hit.surface_rest_m,
+                            -hit.normal,
+                            f_n.length(),
+                            tool.lambda,
+                            tool.mu,
+                        ),
+                        None => DVec3::ZERO,
+                    };
+                    let f = f_n + fric;
                     for k in 0..4 {
                         c.add_extra(hit.corners[k], hit.weights[k] * f);
                     }
@@ -378,6 +565,7 @@ impl CpuStepper {
                         force_on_object_n: f,
                         penetration: hit.depth_m,
                         point_m: Some(hit.surface_point_m),
+                        friction_n: fric,
                     };
                 }
                 ContactKind::Volume(vox) => {
@@ -405,6 +593,7 @@ impl CpuStepper {
                         &sums,
                         tool.lambda,
                         tool.mu,
+                        tool.friction,
                     );
                     let touched = std::mem::take(&mut c.touched);
                     for &n in &touched {
@@ -420,6 +609,7 @@ impl CpuStepper {
                             force_on_object_n: h.force_on_object_n,
                             penetration: h.volume_m3,
                             point_m: Some(h.centroid_m),
+                            friction_n: h.friction_n,
                         };
                     }
                 }
