@@ -10,8 +10,9 @@
 
 // Sections (vec4 each): per link slot JAC (unit direction a -> b in xyz, geometric
 // stiffness max(T, 0) / len in w, N/m); then per node X (dv, m/s), R (residual, kg*m/s;
-// the right-hand side h F* before cg_start), P (search direction), AP (A P) and DI
-// (inverse diagonal in xyz, 1/kg; zero on constrained nodes).
+// the right-hand side h F* before cg_start), P (search direction), AP (A P), DI
+// (inverse diagonal in xyz, 1/kg; zero on constrained nodes) and XP (the previous step's
+// dv, m/s: the start extrapolates the last two).
 @group(2) @binding(0) var<storage, read_write> cg_vec: array<vec4<f32>>;
 // [0]: rz, alpha, beta, goal (tolerance^2 times the reference residual^2); [1]: rr, done
 // (1 or 0), iterations, unused; from [2]: one partial sum per node workgroup.
@@ -31,6 +32,9 @@ fn sec_ap() -> u32 {
 }
 fn sec_di() -> u32 {
     return sec_x() + 4u * params.points.w;
+}
+fn sec_xp() -> u32 {
+    return sec_x() + 5u * params.points.w;
 }
 
 var<workgroup> cg_red: array<vec4<f32>, 64>;

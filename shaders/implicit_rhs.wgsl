@@ -23,6 +23,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         let k = constraint_kin(info.y);
         let dv = (kin[k].xyz - u.xyz) / h - v;
         cg_vec[sec_x() + i] = vec4<f32>(dv, 0.0);
+        cg_vec[sec_xp() + i] = vec4<f32>(dv, 0.0);
         cg_vec[sec_p() + i] = vec4<f32>(dv, 0.0);
         cg_vec[sec_r() + i] = vec4<f32>(0.0);
         cg_vec[sec_di() + i] = vec4<f32>(0.0);
@@ -76,6 +77,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         f += params.gravity.xyz * mass;
     }
     cg_vec[sec_r() + i] = vec4<f32>(h * f, 0.0);
-    cg_vec[sec_p() + i] = cg_vec[sec_x() + i];
+    // The start: the last two solutions extrapolated (cg_solve in src/cpu/kernels/cg.rs).
+    let x_last = cg_vec[sec_x() + i].xyz;
+    let x0 = vec4<f32>(2.0 * x_last - cg_vec[sec_xp() + i].xyz, 0.0);
+    cg_vec[sec_xp() + i] = vec4<f32>(x_last, 0.0);
+    cg_vec[sec_x() + i] = x0;
+    cg_vec[sec_p() + i] = x0;
     cg_vec[sec_di() + i] = vec4<f32>(1.0 / diag, 1.0);
 }

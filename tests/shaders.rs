@@ -107,6 +107,11 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("sec_p", "offsets into the solver's vector buffer"),
     ("sec_ap", "offsets into the solver's vector buffer"),
     ("sec_di", "offsets into the solver's vector buffer"),
+    ("sec_xp", "offsets into the solver's vector buffer"),
+    (
+        "friction_coef",
+        "reads a tool's coefficient from its table's bits (the CPU has ContactTool::friction)",
+    ),
     ("cg_finished", "the CPU loop stops instead"),
     ("wg_sum", "workgroup reduction: fixed_sum"),
     ("partials_sum", "workgroup reduction: fixed_sum"),

@@ -66,7 +66,7 @@ impl CpuStepper {
             implicit: model
                 .integrator
                 .is_implicit()
-                .then(|| super::kernels::implicit_common::Implicit::new(n, n * f)),
+                .then(|| super::kernels::implicit_common::Implicit::new(&model, stride, pad)),
             anchors: if model.has_friction() {
                 vec![[0.0; 4]; n * model.plane_count()]
             } else {

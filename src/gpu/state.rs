@@ -376,7 +376,7 @@ impl CgState {
         let vectors = GpuBuffer::zeroed(
             d,
             "implicit solver: link data and node vectors",
-            n * f + 5 * n,
+            n * f + 6 * n,
             U::STORAGE,
         );
         let scalars = GpuBuffer::zeroed(

@@ -159,6 +159,13 @@ impl GpuStepper {
             let zero = vec![[0.0f32; 4]; self.state.anchor.len()];
             self.state.anchor.write(q, 0, &zero);
         }
+        // The implicit solve's start comes from the previous steps: none for a new state.
+        if let Some(cg) = &self.state.cg {
+            let n = self.model.lattice.node_count();
+            let base = n * self.model.lattice.slots_per_node();
+            cg.vectors.write(q, base, &vec![[0.0f32; 4]; n]);
+            cg.vectors.write(q, base + 5 * n, &vec![[0.0f32; 4]; n]);
+        }
         for (j, t) in self.model.contact_tools.iter().enumerate() {
             if t.friction.is_some() {
                 let held = super::layout::COUT_STRIDE * j + 6;

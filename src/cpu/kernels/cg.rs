@@ -1,48 +1,151 @@
 //! CPU twin of `shaders/cg/`: the matrix-free product and the preconditioned conjugate
 //! gradients on the free nodes.
 
+use rayon::prelude::*;
+
 use super::implicit_common::cell_apply;
-use super::implicit_common::{
-    Implicit, SysCoeffs, dot, fixed_sum, for_chunks, link_apply, scale, sub,
-};
-use crate::cpu::{CpuStepper, PAR_MIN, Vec3, add};
-use crate::model::weights::share;
+use super::implicit_common::{Implicit, SysCoeffs, dot, fixed_sum, for_chunks, scale, sub};
+use super::links::run_range;
+use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
+use crate::model::Lattice;
+
+/// The implicit system's link part on the slot planes (plane `o`, node `a` at `o * stride
+/// + pad + a`, the stepper's layout): per link `K_s = a d d^T + b I`, `d` its unit
+/// direction, `a = h c w - h^2 k_g` and `b = h^2 k_g` (kg, `w` its cell weight, `k_g` its
+/// geometric stiffness); zero where a slot has no link. With it the product computes each
+/// link once, `K_s (v_a - v_b)` on its plane, and each node gathers its planes (forward
+/// minus backward, in offset order: deterministic), as the explicit kernels do; the GPU's
+/// `cg_matvec.wgsl` visits every link from both ends instead (one thread per node).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PlaneSystem {
+    pub(crate) stride: usize,
+    pub(crate) pad: usize,
+    /// Per slot: the link's cell weight, 0 where the slot has no link (fixed).
+    pub(crate) weight: Vec<f64>,
+    /// Per slot: the unit direction from `a` to `b` and `a`, `b` of `K_s`, kg.
+    pub(crate) d: Planes3,
+    pub(crate) a: Vec<f64>,
+    pub(crate) b: Vec<f64>,
+    /// Per slot: the link's predicted force on end `a`, N.
+    pub(crate) rhs: Planes3,
+    /// Per slot: `K_s`'s diagonal, kg (both ends' diagonals take it).
+    pub(crate) diag: Planes3,
+    /// The product's input on padded planes, m/s.
+    v: Planes3,
+    /// Per link slot, `K_s (v_a - v_b)`, kg*m/s.
+    out: Planes3,
+}
+
+impl PlaneSystem {
+    /// For `model`'s lattice on planes of `stride` elements with `pad` leading ones.
+    pub(crate) fn new(model: &crate::model::Model, stride: usize, pad: usize) -> PlaneSystem {
+        let lat = &model.lattice;
+        let f = lat.slots_per_node();
+        let mut weight = vec![0.0; f * stride];
+        for o in 0..f {
+            for a in 0..lat.node_count() {
+                if lat.node_mask[a] & (1 << o) != 0 {
+                    weight[o * stride + pad + a] = model.link_weight(a, o);
+                }
+            }
+        }
+        let planes = || Planes3::zeros(f * stride);
+        PlaneSystem {
+            stride,
+            pad,
+            weight,
+            d: planes(),
+            a: vec![0.0; f * stride],
+            b: vec![0.0; f * stride],
+            rhs: planes(),
+            diag: planes(),
+            v: Planes3::zeros(stride),
+            out: planes(),
+        }
+    }
+}
 
 impl CpuStepper {
-    /// `cg_matvec.wgsl`: `out = A v` (kg*m/s for v in m/s).
-    pub(crate) fn cg_matvec(&self, im: &Implicit, v: &[Vec3], out: &mut [Vec3]) {
+    /// `cg_matvec.wgsl`: `out = A v` (kg*m/s for v in m/s), the links on the slot planes
+    /// ([`PlaneSystem`]).
+    pub(crate) fn cg_matvec(
+        &self,
+        ps: &mut PlaneSystem,
+        blocks: &[(u32, [f64; 6])],
+        v: &[Vec3],
+        out: &mut [Vec3],
+    ) {
         let m = &self.model;
         let lat = &m.lattice;
-        let (n, f) = (lat.node_count(), lat.slots_per_node());
+        let n = lat.node_count();
         let sc = SysCoeffs::of(m);
-        let jac = &im.jac;
         let mass = &self.mass_kg;
-        let par = n * f.max(1) >= PAR_MIN;
+        let par = n * lat.slots_per_node().max(1) >= PAR_MIN;
         let cells = m
             .grid
             .filter(|_| !self.cells.is_empty())
             .map(|g| (g, &self.cells[..]));
+        let PlaneSystem {
+            stride,
+            pad,
+            d,
+            a,
+            b,
+            v: vp,
+            out: lf,
+            ..
+        } = ps;
+        let (stride, pad) = (*stride, *pad);
+        for (i, vi) in v.iter().enumerate() {
+            vp.x[pad + i] = vi[0];
+            vp.y[pad + i] = vi[1];
+            vp.z[pad + i] = vi[2];
+        }
+        // Each link once, plane by plane in runs (as `links`).
+        let mut items = Vec::new();
+        let planes =
+            lf.x.chunks_mut(stride)
+                .zip(lf.y.chunks_mut(stride))
+                .zip(lf.z.chunks_mut(stride));
+        for (o, ((ox, oy), oz)) in planes.enumerate() {
+            let (lo, hi) = run_range(n, lat.offset_delta[o]);
+            let r = pad + lo..pad + hi;
+            let body = ox[r.clone()]
+                .chunks_mut(CHUNK)
+                .zip(oy[r.clone()].chunks_mut(CHUNK))
+                .zip(oz[r].chunks_mut(CHUNK));
+            for (k, ((x, y), z)) in body.enumerate() {
+                items.push((o, lo + k * CHUNK, [x, y, z]));
+            }
+        }
+        let (d, a, b, vp) = (&*d, &*a, &*b, &*vp);
+        let run = |(o, a0, [ox, oy, oz]): (usize, usize, [&mut [f64]; 3])| {
+            let len = ox.len();
+            let s = o * stride + pad + a0;
+            let vb = (pad as i64 + a0 as i64 + lat.offset_delta[o]) as usize;
+            let row = ProductRow {
+                d: d.run(s, len),
+                a: &a[s..s + len],
+                b: &b[s..s + len],
+                va: vp.run(pad + a0, len),
+                vb: vp.run(vb, len),
+            };
+            product_row(&row, [ox, oy, oz]);
+        };
+        if par {
+            items.into_par_iter().for_each(run);
+        } else {
+            items.into_iter().for_each(run);
+        }
+        let lf = &*lf;
         for_chunks(out, 1, par, |i0, ys| {
+            let len = ys.len();
+            let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+            let (ax, ay, az) = (&mut ax[..len], &mut ay[..len], &mut az[..len]);
+            gather_planes(lat, stride, pad, i0, lf, -1.0, [ax, ay, az]);
             for (k, y) in ys.iter_mut().enumerate() {
                 let i = i0 + k;
-                let vi = v[i];
-                let mut acc = scale(vi, mass[i]);
-                let mask = lat.node_mask[i];
-                for o in 0..f {
-                    // Both ends of a link share its weight's boundary bits.
-                    let w = share(mask, m.offset_share_bits[o]);
-                    let mut link = |s: usize, other: usize| {
-                        acc = add(acc, link_apply(jac[s], sub(vi, v[other]), sc, w));
-                    };
-                    let delta = lat.offset_delta[o];
-                    if mask & (1 << o) != 0 {
-                        link(i * f + o, (i as i64 + delta) as usize);
-                    }
-                    if mask & (1 << (f + o)) != 0 {
-                        let b = (i as i64 - delta) as usize;
-                        link(b * f + o, b);
-                    }
-                }
+                let mut acc = add(scale(v[i], mass[i]), [ax[k], ay[k], az[k]]);
                 if let Some((grid, cells)) = cells {
                     let g = lat.grid_index(i as u32);
                     acc = add(acc, cell_apply(cells, &grid, g, sc.cell, |j| v[j]));
@@ -50,7 +153,7 @@ impl CpuStepper {
                 *y = acc;
             }
         });
-        for &(s, blk) in &im.blocks {
+        for &(s, blk) in blocks {
             let i = s as usize;
             let p = v[i];
             out[i] = add(
@@ -73,11 +176,27 @@ impl CpuStepper {
         let par = n * self.model.lattice.slots_per_node().max(1) >= PAR_MIN;
         let cap = self.model.integrator.max_iterations;
         let mut ap = std::mem::take(&mut im.ap);
-        self.cg_start(im, &mut ap);
+        // The start: the last two solutions extrapolated (the velocity change varies
+        // smoothly from step to step; the previous one alone leaves a residual about 100
+        // times larger once the motion is steady), on the free nodes.
+        let free = &self.model.node_constraint;
+        for ((x, p), &c) in im.x.iter_mut().zip(im.x_prev.iter_mut()).zip(free) {
+            let (xi, pi) = (*x, *p);
+            *p = xi;
+            if c == 0 {
+                *x = [
+                    2.0 * xi[0] - pi[0],
+                    2.0 * xi[1] - pi[1],
+                    2.0 * xi[2] - pi[2],
+                ];
+            }
+        }
+        let mut ps = std::mem::take(&mut im.planes);
+        self.cg_start(im, &mut ps, &mut ap);
         let mut sc = self.cg_begin(im, par);
         let mut iterations = 0u32;
         while sc.rr > sc.goal && iterations < cap {
-            self.cg_matvec(im, &im.p, &mut ap);
+            self.cg_matvec(&mut ps, &im.blocks, &im.p, &mut ap);
             let Some(alpha) = cg_alpha(im, &ap, sc.rz, par) else {
                 break;
             };
@@ -89,6 +208,7 @@ impl CpuStepper {
             cg_direction(im, beta);
         }
         im.ap = ap;
+        im.planes = ps;
         let s = &mut im.stats;
         s.iterations = iterations;
         s.relative_residual = if sc.ref2 > 0.0 {
@@ -103,9 +223,9 @@ impl CpuStepper {
 
     /// `cg_start.wgsl`: the starting residual `r = b - A x` on the free nodes (zero on
     /// constrained ones), `z = M^-1 r` and the first search direction `p = z`.
-    fn cg_start(&self, im: &mut Implicit, ap: &mut [Vec3]) {
+    fn cg_start(&self, im: &mut Implicit, ps: &mut PlaneSystem, ap: &mut [Vec3]) {
         let free = &self.model.node_constraint;
-        self.cg_matvec(im, &im.x, ap);
+        self.cg_matvec(ps, &im.blocks, &im.x, ap);
         for i in 0..im.r.len() {
             im.r[i] = if free[i] == 0 {
                 sub(im.b[i], ap[i])
@@ -194,5 +314,186 @@ fn cg_beta(im: &mut Implicit, sc: &mut CgScalars, par: bool) -> Option<f64> {
 fn cg_direction(im: &mut Implicit, beta: f64) {
     for i in 0..im.p.len() {
         im.p[i] = add(im.z[i], scale(im.p[i], beta));
+    }
+}
+
+/// One run of one plane of the product: coefficients and both ends' velocities.
+struct ProductRow<'a> {
+    d: [&'a [f64]; 3],
+    a: &'a [f64],
+    b: &'a [f64],
+    va: [&'a [f64]; 3],
+    vb: [&'a [f64]; 3],
+}
+
+/// `K_s (v_a - v_b)` over a run (the AVX2 build where the processor has it: the same IEEE
+/// operations, so the same bits).
+fn product_row(r: &ProductRow, out: [&mut [f64]; 3]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present (checked just above).
+            return unsafe { product_row_avx2(r, out) };
+        }
+    }
+    product_row_body(r, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn product_row_avx2(r: &ProductRow, out: [&mut [f64]; 3]) {
+    product_row_body(r, out)
+}
+
+#[inline(always)]
+fn product_row_body(r: &ProductRow, out: [&mut [f64]; 3]) {
+    let [ox, oy, oz] = out;
+    let n = ox.len();
+    let (oy, oz) = (&mut oy[..n], &mut oz[..n]);
+    let ([dx, dy, dz], a, b) = (r.d.map(|p| &p[..n]), &r.a[..n], &r.b[..n]);
+    let ([ax, ay, az], [bx, by, bz]) = (r.va.map(|p| &p[..n]), r.vb.map(|p| &p[..n]));
+    for j in 0..n {
+        let (ex, ey, ez) = (ax[j] - bx[j], ay[j] - by[j], az[j] - bz[j]);
+        let s = a[j] * (dx[j] * ex + dy[j] * ey + dz[j] * ez);
+        ox[j] = dx[j] * s + b[j] * ex;
+        oy[j] = dy[j] * s + b[j] * ey;
+        oz[j] = dz[j] * s + b[j] * ez;
+    }
+}
+
+/// Adds to `acc` each node's links of `planes`, `i0..i0 + len`: per offset the forward
+/// link plus `backward` (-1: minus, the explicit kernels' gather of forces; 1: plus, for
+/// a term both ends take) times the backward one.
+pub(crate) fn gather_planes(
+    lat: &Lattice,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    planes: &Planes3,
+    backward: f64,
+    acc: [&mut [f64]; 3],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present (checked just above).
+            return unsafe { gather_planes_avx2(lat, stride, pad, i0, planes, backward, acc) };
+        }
+    }
+    gather_planes_body(lat, stride, pad, i0, planes, backward, acc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_planes_avx2(
+    lat: &Lattice,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    planes: &Planes3,
+    backward: f64,
+    acc: [&mut [f64]; 3],
+) {
+    gather_planes_body(lat, stride, pad, i0, planes, backward, acc)
+}
+
+#[inline(always)]
+fn gather_planes_body(
+    lat: &Lattice,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    planes: &Planes3,
+    backward: f64,
+    acc: [&mut [f64]; 3],
+) {
+    let [ax, ay, az] = acc;
+    let n = ax.len();
+    let (ay, az) = (&mut ay[..n], &mut az[..n]);
+    for o in 0..lat.slots_per_node() {
+        let fw = o * stride + pad + i0;
+        let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+        let [fx, fy, fz] = planes.run(fw, n);
+        let [bx, by, bz] = planes.run(bw, n);
+        for j in 0..n {
+            ax[j] += fx[j] + backward * bx[j];
+            ay[j] += fy[j] + backward * by[j];
+            az[j] += fz[j] + backward * bz[j];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::implicit_common::link_apply;
+    use super::*;
+    use crate::stepper::Stepper;
+
+    /// The plane product equals the GPU's per-end form (`link_apply` from both ends of
+    /// every link, per node) on a deformed, moving lattice, and is symmetric.
+    #[test]
+    fn plane_product_matches_the_per_end_form_and_is_symmetric() {
+        let mut scene = crate::Scene::default_scene();
+        scene.simulation.integrator = crate::model::IntegratorKind::Implicit;
+        scene.simulation.dt = 1e-3;
+        let mut st = CpuStepper::new(crate::Model::from_scene(&scene).unwrap());
+        st.advance(400).unwrap();
+        let mut im = st.implicit.take().unwrap();
+        st.implicit_links(&mut im);
+        let m = &st.model;
+        let lat = &m.lattice;
+        let (n, f) = (lat.node_count(), lat.slots_per_node());
+        let sc = SysCoeffs::of(m);
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let v: Vec<Vec3> = (0..n).map(|_| [next(), next(), next()]).collect();
+        let w: Vec<Vec3> = (0..n).map(|_| [next(), next(), next()]).collect();
+        let mut ps = std::mem::take(&mut im.planes);
+        let (mut av, mut aw) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n]);
+        st.cg_matvec(&mut ps, &[], &v, &mut av);
+        st.cg_matvec(&mut ps, &[], &w, &mut aw);
+        let (stride, pad) = (ps.stride, ps.pad);
+        let mut worst = 0.0f64;
+        let mut scale_max = 0.0f64;
+        for i in 0..n {
+            let mut acc = scale(v[i], st.mass_kg[i]);
+            let mask = lat.node_mask[i];
+            for o in 0..f {
+                let mut link = |a: usize, other: usize| {
+                    let s = o * stride + pad + a;
+                    let d = ps.d.get(s);
+                    let kg = ps.b[s] / sc.h2;
+                    let jac = [d[0], d[1], d[2], kg];
+                    acc = add(acc, link_apply(jac, sub(v[i], v[other]), sc, ps.weight[s]));
+                };
+                let delta = lat.offset_delta[o];
+                if mask & (1 << o) != 0 {
+                    link(i, (i as i64 + delta) as usize);
+                }
+                if mask & (1 << (f + o)) != 0 {
+                    let b = (i as i64 - delta) as usize;
+                    link(b, b);
+                }
+            }
+            for e in 0..3 {
+                worst = worst.max((acc[e] - av[i][e]).abs());
+                scale_max = scale_max.max(acc[e].abs());
+            }
+        }
+        assert!(
+            worst <= 1e-13 * scale_max,
+            "differ by {worst:e} of {scale_max:e}"
+        );
+        let vaw: f64 = (0..n).map(|i| dot(v[i], aw[i])).sum();
+        let wav: f64 = (0..n).map(|i| dot(w[i], av[i])).sum();
+        assert!(
+            (vaw - wav).abs() <= 1e-12 * vaw.abs().max(wav.abs()),
+            "{vaw} vs {wav}"
+        );
     }
 }

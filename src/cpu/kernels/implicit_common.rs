@@ -60,11 +60,6 @@ pub struct SolveStats {
 /// The implicit integrator's work space.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Implicit {
-    /// Per link slot `a * F + o`: unit direction from `a` to `b`, and the geometric
-    /// stiffness `max(T, 0) / len` (N/m) in `w`; zero for slots without a link.
-    pub(crate) jac: Vec<[f64; 4]>,
-    /// Per link slot: the force on end `a` predicted for the step's end, N.
-    pub(crate) rhs_link: Vec<Vec3>,
     /// Per node: right-hand side `h F*` (kg*m/s), unknown `dv` (m/s), residual, search
     /// direction, matrix product, preconditioned residual.
     pub(crate) b: Vec<Vec3>,
@@ -73,6 +68,8 @@ pub(crate) struct Implicit {
     pub(crate) p: Vec<Vec3>,
     pub(crate) ap: Vec<Vec3>,
     pub(crate) z: Vec<Vec3>,
+    /// The previous step's solution `dv` (m/s): the start is extrapolated from the last two.
+    pub(crate) x_prev: Vec<Vec3>,
     /// Inverse of the system's diagonal, 1/kg; zero on constrained nodes.
     pub(crate) inv_diag: Vec<Vec3>,
     /// Surface nodes in plate or floor contact: `h (lambda h + mu) n n^T` summed over the
@@ -81,24 +78,30 @@ pub(crate) struct Implicit {
     /// Friction anchors for the next step (index node * planes + plane, anchor), set by
     /// the right-hand side (friction is explicit) and stored after the solve.
     pub(crate) anchor_updates: Vec<(usize, super::common::Anchor)>,
+    /// The product's per-link coefficients and scratch on the slot planes
+    /// ([`super::cg::PlaneSystem`]).
+    pub(crate) planes: super::cg::PlaneSystem,
     pub(crate) stats: SolveStats,
 }
 
 impl Implicit {
-    pub(crate) fn new(nodes: usize, slots: usize) -> Implicit {
+    /// The work space for `model`, on slot planes of `stride` elements with `pad`
+    /// leading ones (the stepper's layout).
+    pub(crate) fn new(model: &crate::model::Model, stride: usize, pad: usize) -> Implicit {
+        let nodes = model.lattice.node_count();
         let v = || vec![[0.0; 3]; nodes];
         Implicit {
-            jac: vec![[0.0; 4]; slots],
-            rhs_link: vec![[0.0; 3]; slots],
             b: v(),
             x: v(),
             r: v(),
             p: v(),
             ap: v(),
             z: v(),
+            x_prev: v(),
             inv_diag: v(),
             blocks: Vec::new(),
             anchor_updates: Vec::new(),
+            planes: super::cg::PlaneSystem::new(model, stride, pad),
             stats: SolveStats::default(),
         }
     }
@@ -157,7 +160,10 @@ pub(crate) fn for_chunks<T: Send>(
 /// One link's term of the product `A v` at a node: the link damping `h c w` along its
 /// direction and the geometric stiffness `h^2 T / len` across it (`T` already weighted),
 /// for the relative velocity `delta` (m/s) of the node to the link's other end, `w` the
-/// link's cell weight; kg*m/s.
+/// link's cell weight; kg*m/s. The GPU's per-end form (`cg_matvec.wgsl` visits each link
+/// from both ends); the CPU product computes `K_s (v_a - v_b)` once per link on the slot
+/// planes ([`super::cg::PlaneSystem`]), and its test checks the two agree.
+#[cfg_attr(not(test), allow(dead_code))]
 #[inline]
 pub(crate) fn link_apply(jac: [f64; 4], delta: Vec3, sc: SysCoeffs, w: f64) -> Vec3 {
     let d = [jac[0], jac[1], jac[2]];

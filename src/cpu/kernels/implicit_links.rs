@@ -1,14 +1,46 @@
-//! CPU twin of `shaders/implicit_links.wgsl`.
+//! CPU twin of `shaders/implicit_links.wgsl`: per link slot its direction, geometric
+//! stiffness and the tension predicted for the step's end, here on the slot planes (plane
+//! `o`, node `a` at `o * stride + pad + a`) in contiguous runs, as the explicit link
+//! kernel runs, so that it vectorises. It writes the system's link coefficients
+//! ([`PlaneSystem`]: the product's `K_s = a d d^T + b I`), each link's predicted force on
+//! its end `a` and its share of both ends' diagonals; `implicit_rhs` gathers the last two
+//! per node, the product gathers `K_s (v_a - v_b)`.
 
 use rayon::prelude::*;
 
-use super::implicit_common::{Implicit, dot, scale, sub};
-use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
+use super::cg::PlaneSystem;
+use super::implicit_common::{Implicit, SysCoeffs};
+use super::links::run_range;
+use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3};
+use crate::model::LinkCoeffs;
+
+/// One run's slices of the planes `implicit_links` writes.
+struct LinkPlanesOut<'a> {
+    d: [&'a mut [f64]; 3],
+    a: &'a mut [f64],
+    b: &'a mut [f64],
+    rhs: [&'a mut [f64]; 3],
+    diag: [&'a mut [f64]; 3],
+}
+
+/// What one run reads.
+struct LinkPlanesIn<'a> {
+    c: LinkCoeffs,
+    sc: SysCoeffs,
+    h: f64,
+    r: Vec3,
+    eps: f64,
+    /// The links' cell weights (0: no link).
+    w: &'a [f64],
+    ext: &'a [f64],
+    ua: [&'a [f64]; 3],
+    ub: [&'a [f64]; 3],
+    va: [&'a [f64]; 3],
+    vb: [&'a [f64]; 3],
+}
 
 impl CpuStepper {
-    /// `implicit_links.wgsl`: per link slot its direction, geometric stiffness and the
-    /// tension predicted for the step's end (times the link's cell weight) as a force on
-    /// end `a`.
+    /// `implicit_links.wgsl`, on the slot planes (module docs).
     pub(crate) fn implicit_links(&self, im: &mut Implicit) {
         let lat = &self.model.lattice;
         let f = lat.slots_per_node();
@@ -16,50 +48,253 @@ impl CpuStepper {
         if f == 0 {
             return;
         }
-        let c = self.model.coeffs;
-        let damping = c.implicit_damping_n_s_per_m();
-        let keep = c.t_ext * (1.0 - c.x_loss);
-        let h = self.model.h_s;
-        let (disp, vel) = (&self.disp, &self.vel);
-        let par = n * f >= PAR_MIN;
-        let jac = &mut im.jac;
-        let rhs = &mut im.rhs_link;
-        let work = |a0: usize, jac: &mut [[f64; 4]], rhs: &mut [Vec3]| {
-            for (k, (j, t)) in jac.iter_mut().zip(rhs.iter_mut()).enumerate() {
-                let (a, o) = (a0 + k / f, k % f);
-                *j = [0.0; 4];
-                *t = [0.0; 3];
-                if lat.node_mask[a] & (1 << o) == 0 {
-                    continue;
-                }
-                let b = (a as i64 + lat.offset_delta[o]) as usize;
-                let d = add(lat.offset_rest_vec_m[o], sub(disp.get(b), disp.get(a)));
-                let len = dot(d, d).sqrt();
-                if len <= 1e-12 * lat.offset_rest_len_m[o] {
-                    continue;
-                }
-                let dir = scale(d, 1.0 / len);
-                let w = sub(vel.get(b), vel.get(a));
-                let ldot = dot(w, dir);
-                let tension = (damping * ldot + keep * self.ext[self.slot(a, o)])
-                    * self.model.link_weight(a, o);
-                let kg = tension.max(0.0) / len;
-                let across = sub(w, scale(dir, ldot));
-                *j = [dir[0], dir[1], dir[2], kg];
-                *t = add(scale(dir, tension), scale(across, h * kg));
+        let sc = SysCoeffs::of(&self.model);
+        let (stride, pad) = (self.stride, self.pad);
+        let ps = &mut im.planes;
+        let PlaneSystem {
+            d,
+            a,
+            b,
+            rhs,
+            diag,
+            weight,
+            ..
+        } = ps;
+        let weight = &*weight;
+        let mut items: Vec<(usize, usize, LinkPlanesOut)> = Vec::new();
+        let chunks = |p| run_chunks(p, n, stride, pad, &lat.offset_delta);
+        let mut heads = Vec::new();
+        for o in 0..f {
+            let (lo, hi) = run_range(n, lat.offset_delta[o]);
+            for a0 in (lo..hi).step_by(CHUNK) {
+                heads.push((o, a0));
             }
-        };
-        let size = CHUNK * f;
-        if par {
-            jac.par_chunks_mut(size)
-                .zip(rhs.par_chunks_mut(size))
-                .enumerate()
-                .for_each(|(k, (j, t))| work(k * CHUNK, j, t));
-        } else {
-            jac.chunks_mut(size)
-                .zip(rhs.chunks_mut(size))
-                .enumerate()
-                .for_each(|(k, (j, t))| work(k * CHUNK, j, t));
         }
+        let mut dx = chunks(&mut d.x[..]).into_iter();
+        let mut dy = chunks(&mut d.y[..]).into_iter();
+        let mut dz = chunks(&mut d.z[..]).into_iter();
+        let mut pa = chunks(&mut a[..]).into_iter();
+        let mut pb = chunks(&mut b[..]).into_iter();
+        let mut rx = chunks(&mut rhs.x[..]).into_iter();
+        let mut ry = chunks(&mut rhs.y[..]).into_iter();
+        let mut rz = chunks(&mut rhs.z[..]).into_iter();
+        let mut gx = chunks(&mut diag.x[..]).into_iter();
+        let mut gy = chunks(&mut diag.y[..]).into_iter();
+        let mut gz = chunks(&mut diag.z[..]).into_iter();
+        for (o, a0) in heads {
+            items.push((
+                o,
+                a0,
+                LinkPlanesOut {
+                    d: [
+                        dx.next().expect("run"),
+                        dy.next().expect("run"),
+                        dz.next().expect("run"),
+                    ],
+                    a: pa.next().expect("run"),
+                    b: pb.next().expect("run"),
+                    rhs: [
+                        rx.next().expect("run"),
+                        ry.next().expect("run"),
+                        rz.next().expect("run"),
+                    ],
+                    diag: [
+                        gx.next().expect("run"),
+                        gy.next().expect("run"),
+                        gz.next().expect("run"),
+                    ],
+                },
+            ));
+        }
+        let (disp, vel, ext) = (&self.disp, &self.vel, &self.ext);
+        let c = self.model.coeffs;
+        let h = self.model.h_s;
+        let run = |(o, a0, out): (usize, usize, LinkPlanesOut)| {
+            let len = out.a.len();
+            let s = o * stride + pad + a0;
+            let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
+            let args = LinkPlanesIn {
+                c,
+                sc,
+                h,
+                r: lat.offset_rest_vec_m[o],
+                eps: 1e-12 * lat.offset_rest_len_m[o],
+                w: &weight[s..s + len],
+                ext: &ext[s..s + len],
+                ua: disp.run(a0, len),
+                ub: disp.run(b0, len),
+                va: vel.run(a0, len),
+                vb: vel.run(b0, len),
+            };
+            link_planes_row(&args, out);
+        };
+        if n * f >= PAR_MIN {
+            items.into_par_iter().for_each(run);
+        } else {
+            items.into_iter().for_each(run);
+        }
+    }
+}
+
+/// Plane by plane, the `CHUNK`-long pieces of each plane's run of links (plane `o`'s
+/// nodes `a` with `a + delta_o` a node), in order.
+fn run_chunks<'a>(
+    p: &'a mut [f64],
+    n: usize,
+    stride: usize,
+    pad: usize,
+    deltas: &[i64],
+) -> Vec<&'a mut [f64]> {
+    let mut out = Vec::new();
+    for (o, plane) in p.chunks_mut(stride).enumerate() {
+        let (lo, hi) = run_range(n, deltas[o]);
+        out.extend(plane[pad + lo..pad + hi].chunks_mut(CHUNK));
+    }
+    out
+}
+
+/// One run of [`CpuStepper::implicit_links`] (the AVX2 build where the processor has it:
+/// the same IEEE operations, so the same bits).
+fn link_planes_row(r: &LinkPlanesIn, out: LinkPlanesOut) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present (checked just above).
+            return unsafe { link_planes_row_avx2(r, out) };
+        }
+    }
+    link_planes_row_body(r, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn link_planes_row_avx2(r: &LinkPlanesIn, out: LinkPlanesOut) {
+    link_planes_row_body(r, out)
+}
+
+/// Per slot: the direction `d` from `a` to `b`, the predicted tension `T = w (c r + t_ext
+/// x_keep x)` (`r` the length rate, `x` the Voigt extension, `w` the cell weight), the
+/// geometric stiffness `k_g = max(T, 0) / len`; the force on `a`, `T d + h k_g (the
+/// relative velocity across d)`; the system's `a = h c w - h^2 k_g`, `b = h^2 k_g`, and
+/// the diagonal `a d_e^2 + b`. A slot without a link (weight 0) or of zero length gets
+/// zeros.
+#[inline(always)]
+fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
+    let LinkPlanesOut { d, a, b, rhs, diag } = out;
+    let [dx, dy, dz] = d;
+    let [rx, ry, rz] = rhs;
+    let [gx, gy, gz] = diag;
+    let n = a.len();
+    // Three loops of few streams each, on slices passed as arguments (so the compiler
+    // knows they do not overlap): each vectorises. `b` holds 1 / len between the first
+    // two.
+    directions(
+        r.r,
+        r.eps,
+        &r.w[..n],
+        [r.ua, r.ub],
+        &mut dx[..n],
+        &mut dy[..n],
+        &mut dz[..n],
+        &mut b[..n],
+    );
+    let damping = r.c.implicit_damping_n_s_per_m();
+    let keep = r.c.t_ext * (1.0 - r.c.x_loss);
+    tensions(
+        [damping, keep, r.sc.hc, r.sc.h2, r.h],
+        &r.w[..n],
+        &r.ext[..n],
+        [r.va, r.vb],
+        [&dx[..n], &dy[..n], &dz[..n]],
+        &mut a[..n],
+        &mut b[..n],
+        &mut rx[..n],
+        &mut ry[..n],
+        &mut rz[..n],
+    );
+    for j in 0..n {
+        gx[j] = a[j] * dx[j] * dx[j] + b[j];
+        gy[j] = a[j] * dy[j] * dy[j] + b[j];
+        gz[j] = a[j] * dz[j] * dz[j] + b[j];
+    }
+}
+
+/// The unit directions `d` from `a` to `b` (rest vector `r` plus the displacements'
+/// difference), and `1 / len` in `inv`; zero for a slot without a link (`w` 0) or
+/// collapsed to under `eps` (m).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn directions(
+    r: Vec3,
+    eps: f64,
+    w: &[f64],
+    [ua, ub]: [[&[f64]; 3]; 2],
+    dx: &mut [f64],
+    dy: &mut [f64],
+    dz: &mut [f64],
+    inv: &mut [f64],
+) {
+    let n = w.len();
+    let (uax, uay, uaz) = (&ua[0][..n], &ua[1][..n], &ua[2][..n]);
+    let (ubx, uby, ubz) = (&ub[0][..n], &ub[1][..n], &ub[2][..n]);
+    let (dx, dy, dz, inv) = (&mut dx[..n], &mut dy[..n], &mut dz[..n], &mut inv[..n]);
+    for j in 0..n {
+        let ex = r[0] + ubx[j] - uax[j];
+        let ey = r[1] + uby[j] - uay[j];
+        let ez = r[2] + ubz[j] - uaz[j];
+        let len = (ex * ex + ey * ey + ez * ez).sqrt();
+        // 1 for a live link, 0 else: selects, not branches, so that the loop vectorises.
+        let live = ((w[j] != 0.0) & (len > eps)) as u8 as f64;
+        let i = live / len.max(eps);
+        dx[j] = ex * i;
+        dy[j] = ey * i;
+        dz[j] = ez * i;
+        inv[j] = i;
+    }
+}
+
+/// From the directions and `1 / len` (in `b`): the predicted tension `T = w (c r + t_ext
+/// x_keep x)`, the geometric stiffness `k_g = max(T, 0) / len`, the force on `a` (`T d +
+/// h k_g` times the relative velocity across `d`), and the system's `a = h c w - h^2 k_g`,
+/// `b = h^2 k_g`. `k = [c, t_ext x_keep, h c, h^2, h]`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn tensions(
+    k: [f64; 5],
+    w: &[f64],
+    ext: &[f64],
+    [va, vb]: [[&[f64]; 3]; 2],
+    [dx, dy, dz]: [&[f64]; 3],
+    a: &mut [f64],
+    b: &mut [f64],
+    rx: &mut [f64],
+    ry: &mut [f64],
+    rz: &mut [f64],
+) {
+    let [damping, keep, hc, h2, h] = k;
+    let n = w.len();
+    let (vax, vay, vaz) = (&va[0][..n], &va[1][..n], &va[2][..n]);
+    let (vbx, vby, vbz) = (&vb[0][..n], &vb[1][..n], &vb[2][..n]);
+    let (dx, dy, dz, ext) = (&dx[..n], &dy[..n], &dz[..n], &ext[..n]);
+    let (a, b, rx, ry, rz) = (
+        &mut a[..n],
+        &mut b[..n],
+        &mut rx[..n],
+        &mut ry[..n],
+        &mut rz[..n],
+    );
+    for j in 0..n {
+        let (ux, uy, uz) = (dx[j], dy[j], dz[j]);
+        let live = (b[j] != 0.0) as u8 as f64;
+        let (wx, wy, wz) = (vbx[j] - vax[j], vby[j] - vay[j], vbz[j] - vaz[j]);
+        let ldot = wx * ux + wy * uy + wz * uz;
+        let tension = (damping * ldot + keep * ext[j]) * w[j] * live;
+        let kg = ((tension > 0.0) as u8 as f64) * tension * b[j];
+        let (cx, cy, cz) = (wx - ux * ldot, wy - uy * ldot, wz - uz * ldot);
+        rx[j] = ux * tension + cx * (h * kg);
+        ry[j] = uy * tension + cy * (h * kg);
+        rz[j] = uz * tension + cz * (h * kg);
+        a[j] = hc * w[j] * live - h2 * kg;
+        b[j] = h2 * kg;
     }
 }

@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use super::cg::gather_planes;
 use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
@@ -113,33 +114,17 @@ impl CpuStepper {
         }
         let t_next = self.time_s() + h;
         let extra = (!m.contact_tools.is_empty()).then_some(&self.contact.extra);
-        let (jac, rhs_link) = (&im.jac, &im.rhs_link);
+        let ps = &im.planes;
         let (disp, vel, mass) = (&self.disp, &self.vel, &self.mass_kg);
         let cell_data = m
             .grid
             .filter(|_| !self.cells.is_empty())
             .map(|g| (g, &self.cells[..]));
-        let node = |i: usize| -> (Vec3, Option<Vec3>, Vec3) {
-            let mut acc = [0.0; 3];
-            let mut diag = [mass[i]; 3];
-            let mask = lat.node_mask[i];
-            for o in 0..f {
-                let w = share(mask, m.offset_share_bits[o]);
-                let mut visit = |s: usize, sign: f64| {
-                    acc = add(acc, scale(rhs_link[s], sign));
-                    let j = jac[s];
-                    for (a, d) in diag.iter_mut().enumerate() {
-                        *d += (sc.hc * w - sc.h2 * j[3]) * j[a] * j[a] + sc.h2 * j[3];
-                    }
-                };
-                if mask & (1 << o) != 0 {
-                    visit(i * f + o, 1.0);
-                }
-                if mask & (1 << (f + o)) != 0 {
-                    let b = (i as i64 - lat.offset_delta[o]) as usize;
-                    visit(b * f + o, -1.0);
-                }
-            }
+        // `link` and `link_diag`: the node's links' predicted forces and their share of
+        // its diagonal, gathered from the slot planes (`implicit_links`).
+        let node = |i: usize, link: Vec3, link_diag: Vec3| -> (Vec3, Option<Vec3>, Vec3) {
+            let mut acc = link;
+            let mut diag = add([mass[i]; 3], link_diag);
             if let Some(e) = extra {
                 acc = add(acc, e.get(i));
             }
@@ -169,8 +154,37 @@ impl CpuStepper {
         let x = &mut im.x;
         let inv = &mut im.inv_diag;
         let fill = |i0: usize, bs: &mut [Vec3], xs: &mut [Vec3], ds: &mut [Vec3]| {
-            for k in 0..bs.len() {
-                let (bb, xx, dd) = node(i0 + k);
+            let len = bs.len();
+            let mut lf = [[0.0; CHUNK]; 3];
+            let mut ld = [[0.0; CHUNK]; 3];
+            {
+                let [fx, fy, fz] = &mut lf;
+                gather_planes(
+                    lat,
+                    ps.stride,
+                    ps.pad,
+                    i0,
+                    &ps.rhs,
+                    -1.0,
+                    [&mut fx[..len], &mut fy[..len], &mut fz[..len]],
+                );
+                let [dx, dy, dz] = &mut ld;
+                gather_planes(
+                    lat,
+                    ps.stride,
+                    ps.pad,
+                    i0,
+                    &ps.diag,
+                    1.0,
+                    [&mut dx[..len], &mut dy[..len], &mut dz[..len]],
+                );
+            }
+            for k in 0..len {
+                let (bb, xx, dd) = node(
+                    i0 + k,
+                    [lf[0][k], lf[1][k], lf[2][k]],
+                    [ld[0][k], ld[1][k], ld[2][k]],
+                );
                 bs[k] = bb;
                 if let Some(x) = xx {
                     xs[k] = x;
