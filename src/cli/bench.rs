@@ -29,6 +29,11 @@ pub struct BenchArgs {
     /// contact evaluation and force error of the distance and volume penalties.
     #[arg(long)]
     pub contact: bool,
+    /// Instead of step throughput: the implicit integrator on the paper's experiment at
+    /// dt = 1 ms, refined 1, 2 and 4 times: wall time per simulated second and CG
+    /// iterations per step.
+    #[arg(long, conflicts_with = "contact")]
+    pub implicit: bool,
     /// With --contact: how many times the reference refines the default lattice per axis.
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub reference_refine: u64,
@@ -57,6 +62,9 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     if args.contact {
         return contact_report(&args);
+    }
+    if args.implicit {
+        return implicit_report(&args);
     }
     let sizes: Vec<[u64; 3]> = if args.divisions.is_empty() {
         vec![[15; 3], [31; 3], [63; 3]]
@@ -146,6 +154,64 @@ pub fn contact_report(args: &BenchArgs) -> Result<()> {
         out!("{}", report.json_lines());
     } else {
         out!("{}", report.markdown());
+    }
+    Ok(())
+}
+
+pub fn implicit_report(args: &BenchArgs) -> Result<()> {
+    use rheotouch::bench::implicit::{implicit_row, implicit_scene, time_implicit};
+    let ctx = match args.backend {
+        BenchBackend::Cpu => None,
+        b => open_gpu(b == BenchBackend::Both, "timing the CPU backend only")?,
+    };
+    if !args.json {
+        outln!(
+            "{:>10} {:>7}  {:<44} {:>6} {:>14} {:>10}",
+            "divisions",
+            "nodes",
+            "backend",
+            "steps",
+            "s per sim s",
+            "CG it/step"
+        );
+    }
+    for refine in [1.0, 2.0, 4.0] {
+        let scene = implicit_scene(refine)?;
+        let end = scene.simulation.duration - 0.5;
+        let model = rheotouch::Model::from_scene(&scene)?;
+        let mut steppers: Vec<Box<dyn Stepper>> = Vec::new();
+        if args.backend != BenchBackend::Gpu {
+            steppers.push(Box::new(rheotouch::CpuStepper::new(model.clone())));
+        }
+        if let Some(ctx) = &ctx {
+            match rheotouch::gpu::GpuStepper::new(ctx.clone(), model) {
+                Ok(st) => steppers.push(Box::new(st)),
+                Err(e @ rheotouch::Error::TooLargeForGpu { .. }) => eprintln!("gpu: {e}"),
+                Err(e) => return Err(e.into()),
+            }
+        }
+        for mut st in steppers {
+            let r = implicit_row(
+                &scene,
+                st.backend_name(),
+                time_implicit(st.as_mut(), args.min_time, end)?,
+            );
+            if args.json {
+                outln!("{}", serde_json::to_string(&r)?);
+            } else {
+                let d = r.divisions;
+                outln!(
+                    "{:>10} {:>7}  {:<44} {:>6} {:>14.3} {:>10}",
+                    format!("{}x{}x{}", d[0], d[1], d[2]),
+                    r.nodes,
+                    r.backend.chars().take(44).collect::<String>(),
+                    r.steps,
+                    r.wall_s_per_sim_s,
+                    r.cg_iterations_per_step
+                        .map_or("-".to_string(), |i| format!("{i:.1}"))
+                );
+            }
+        }
     }
     Ok(())
 }

@@ -1,11 +1,8 @@
 //! CPU twin of `shaders/cg/`: the matrix-free product and the preconditioned conjugate
 //! gradients on the free nodes.
 
-use rayon::prelude::*;
-
 use super::implicit_common::cell_apply;
 use super::implicit_common::{Implicit, SysCoeffs, dot, fixed_sum, for_chunks, scale, sub};
-use super::links::run_range;
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
 use crate::model::Lattice;
 
@@ -13,9 +10,10 @@ use crate::model::Lattice;
 /// + pad + a`, the stepper's layout): per link `K_s = a d d^T + b I`, `d` its unit
 /// direction, `a = h c w - h^2 k_g` and `b = h^2 k_g` (kg, `w` its cell weight, `k_g` its
 /// geometric stiffness); zero where a slot has no link. With it the product computes each
-/// link once, `K_s (v_a - v_b)` on its plane, and each node gathers its planes (forward
-/// minus backward, in offset order: deterministic), as the explicit kernels do; the GPU's
-/// `cg_matvec.wgsl` visits every link from both ends instead (one thread per node).
+/// link's `K_s (v_a - v_b)` as the same expression from both ends (so the same bits, and
+/// no per-link product through memory), per node forward minus backward in offset order
+/// (deterministic), over contiguous runs of the planes that vectorise, as the explicit
+/// kernels gather; the GPU's `cg_matvec.wgsl` does the same per node, one thread each.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PlaneSystem {
     pub(crate) stride: usize,
@@ -32,8 +30,6 @@ pub(crate) struct PlaneSystem {
     pub(crate) diag: Planes3,
     /// The product's input on padded planes, m/s.
     v: Planes3,
-    /// Per link slot, `K_s (v_a - v_b)`, kg*m/s.
-    out: Planes3,
 }
 
 impl PlaneSystem {
@@ -60,7 +56,6 @@ impl PlaneSystem {
             rhs: planes(),
             diag: planes(),
             v: Planes3::zeros(stride),
-            out: planes(),
         }
     }
 }
@@ -92,7 +87,6 @@ impl CpuStepper {
             a,
             b,
             v: vp,
-            out: lf,
             ..
         } = ps;
         let (stride, pad) = (*stride, *pad);
@@ -101,48 +95,37 @@ impl CpuStepper {
             vp.y[pad + i] = vi[1];
             vp.z[pad + i] = vi[2];
         }
-        // Each link once, plane by plane in runs (as `links`).
-        let mut items = Vec::new();
-        let planes =
-            lf.x.chunks_mut(stride)
-                .zip(lf.y.chunks_mut(stride))
-                .zip(lf.z.chunks_mut(stride));
-        for (o, ((ox, oy), oz)) in planes.enumerate() {
-            let (lo, hi) = run_range(n, lat.offset_delta[o]);
-            let r = pad + lo..pad + hi;
-            let body = ox[r.clone()]
-                .chunks_mut(CHUNK)
-                .zip(oy[r.clone()].chunks_mut(CHUNK))
-                .zip(oz[r].chunks_mut(CHUNK));
-            for (k, ((x, y), z)) in body.enumerate() {
-                items.push((o, lo + k * CHUNK, [x, y, z]));
-            }
-        }
+        // Per node chunk and offset, the forward links' `K_s (v_i - v_{i+delta})` minus
+        // the backward links' `K_s (v_{i-delta} - v_i)`: each link's product is the same
+        // expression from both ends (the same bits), computed where it is gathered, so
+        // that no per-link product goes through memory.
         let (d, a, b, vp) = (&*d, &*a, &*b, &*vp);
-        let run = |(o, a0, [ox, oy, oz]): (usize, usize, [&mut [f64]; 3])| {
-            let len = ox.len();
-            let s = o * stride + pad + a0;
-            let vb = (pad as i64 + a0 as i64 + lat.offset_delta[o]) as usize;
-            let row = ProductRow {
-                d: d.run(s, len),
-                a: &a[s..s + len],
-                b: &b[s..s + len],
-                va: vp.run(pad + a0, len),
-                vb: vp.run(vb, len),
-            };
-            product_row(&row, [ox, oy, oz]);
-        };
-        if par {
-            items.into_par_iter().for_each(run);
-        } else {
-            items.into_iter().for_each(run);
-        }
-        let lf = &*lf;
         for_chunks(out, 1, par, |i0, ys| {
             let len = ys.len();
             let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
             let (ax, ay, az) = (&mut ax[..len], &mut ay[..len], &mut az[..len]);
-            gather_planes(lat, stride, pad, i0, lf, -1.0, [ax, ay, az]);
+            for o in 0..lat.slots_per_node() {
+                let delta = lat.offset_delta[o];
+                let sf = o * stride + pad + i0;
+                let sb = (sf as i64 - delta) as usize;
+                let vi = pad + i0;
+                let (vf, vbk) = ((vi as i64 + delta) as usize, (vi as i64 - delta) as usize);
+                let fwd = ProductRow {
+                    d: d.run(sf, len),
+                    a: &a[sf..sf + len],
+                    b: &b[sf..sf + len],
+                    va: vp.run(vi, len),
+                    vb: vp.run(vf, len),
+                };
+                let bwd = ProductRow {
+                    d: d.run(sb, len),
+                    a: &a[sb..sb + len],
+                    b: &b[sb..sb + len],
+                    va: vp.run(vbk, len),
+                    vb: vp.run(vi, len),
+                };
+                product_gather(&fwd, &bwd, [&mut *ax, &mut *ay, &mut *az]);
+            }
             for (k, y) in ys.iter_mut().enumerate() {
                 let i = i0 + k;
                 let mut acc = add(scale(v[i], mass[i]), [ax[k], ay[k], az[k]]);
@@ -326,38 +309,62 @@ struct ProductRow<'a> {
     vb: [&'a [f64]; 3],
 }
 
-/// `K_s (v_a - v_b)` over a run (the AVX2 build where the processor has it: the same IEEE
-/// operations, so the same bits).
-fn product_row(r: &ProductRow, out: [&mut [f64]; 3]) {
+/// Adds `K_s (v_a - v_b)` of the forward run minus that of the backward run to `acc`
+/// (the AVX2 build where the processor has it: the same IEEE operations, so the same
+/// bits).
+fn product_gather(f: &ProductRow, b: &ProductRow, acc: [&mut [f64]; 3]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present (checked just above).
-            return unsafe { product_row_avx2(r, out) };
+            return unsafe { product_gather_avx2(f, b, acc) };
         }
     }
-    product_row_body(r, out)
+    let [ax, ay, az] = acc;
+    product_gather_body(f, b, ax, ay, az)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn product_row_avx2(r: &ProductRow, out: [&mut [f64]; 3]) {
-    product_row_body(r, out)
+unsafe fn product_gather_avx2(f: &ProductRow, b: &ProductRow, acc: [&mut [f64]; 3]) {
+    let [ax, ay, az] = acc;
+    product_gather_body(f, b, ax, ay, az)
 }
 
+/// The accumulators as separate arguments, so that the compiler knows they do not
+/// overlap the rows (and vectorises the loop).
 #[inline(always)]
-fn product_row_body(r: &ProductRow, out: [&mut [f64]; 3]) {
-    let [ox, oy, oz] = out;
-    let n = ox.len();
-    let (oy, oz) = (&mut oy[..n], &mut oz[..n]);
-    let ([dx, dy, dz], a, b) = (r.d.map(|p| &p[..n]), &r.a[..n], &r.b[..n]);
-    let ([ax, ay, az], [bx, by, bz]) = (r.va.map(|p| &p[..n]), r.vb.map(|p| &p[..n]));
+fn product_gather_body(
+    f: &ProductRow,
+    b: &ProductRow,
+    ax: &mut [f64],
+    ay: &mut [f64],
+    az: &mut [f64],
+) {
+    let n = ax.len();
+    let (ay, az) = (&mut ay[..n], &mut az[..n]);
+    let ([fdx, fdy, fdz], fa, fb) = (f.d.map(|p| &p[..n]), &f.a[..n], &f.b[..n]);
+    let ([fax, fay, faz], [fbx, fby, fbz]) = (f.va.map(|p| &p[..n]), f.vb.map(|p| &p[..n]));
+    let ([bdx, bdy, bdz], ba, bb) = (b.d.map(|p| &p[..n]), &b.a[..n], &b.b[..n]);
+    let ([wax, way, waz], [wbx, wby, wbz]) = (b.va.map(|p| &p[..n]), b.vb.map(|p| &p[..n]));
     for j in 0..n {
-        let (ex, ey, ez) = (ax[j] - bx[j], ay[j] - by[j], az[j] - bz[j]);
-        let s = a[j] * (dx[j] * ex + dy[j] * ey + dz[j] * ez);
-        ox[j] = dx[j] * s + b[j] * ex;
-        oy[j] = dy[j] * s + b[j] * ey;
-        oz[j] = dz[j] * s + b[j] * ez;
+        let (ex, ey, ez) = (fax[j] - fbx[j], fay[j] - fby[j], faz[j] - fbz[j]);
+        let s = fa[j] * (fdx[j] * ex + fdy[j] * ey + fdz[j] * ez);
+        let (px, py, pz) = (
+            fdx[j] * s + fb[j] * ex,
+            fdy[j] * s + fb[j] * ey,
+            fdz[j] * s + fb[j] * ez,
+        );
+        let (ex, ey, ez) = (wax[j] - wbx[j], way[j] - wby[j], waz[j] - wbz[j]);
+        let s = ba[j] * (bdx[j] * ex + bdy[j] * ey + bdz[j] * ez);
+        let (qx, qy, qz) = (
+            bdx[j] * s + bb[j] * ex,
+            bdy[j] * s + bb[j] * ey,
+            bdz[j] * s + bb[j] * ez,
+        );
+        ax[j] += px - qx;
+        ay[j] += py - qy;
+        az[j] += pz - qz;
     }
 }
 
