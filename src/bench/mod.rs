@@ -5,6 +5,7 @@
 //! slow x86 arithmetic several-fold and would make the numbers meaningless.
 
 pub mod contact;
+pub mod copy;
 pub mod implicit;
 
 use std::time::Instant;

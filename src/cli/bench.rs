@@ -34,6 +34,10 @@ pub struct BenchArgs {
     /// iterations per step.
     #[arg(long, conflicts_with = "contact")]
     pub implicit: bool,
+    /// Instead of step throughput: the GPU's memory bandwidth as a 256 MiB buffer copy
+    /// (capped at the adapter's buffer limit) moves it, GB/s read plus written.
+    #[arg(long, conflicts_with_all = ["contact", "implicit"])]
+    pub copy: bool,
     /// With --contact: how many times the reference refines the default lattice per axis.
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub reference_refine: u64,
@@ -65,6 +69,24 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     if args.implicit {
         return implicit_report(&args);
+    }
+    if args.copy {
+        let Some(ctx) = open_gpu(false, "")? else {
+            anyhow::bail!("bench --copy needs a GPU adapter");
+        };
+        let r = rheotouch::bench::copy::copy_bandwidth(&ctx, 256 << 20, args.min_time)?;
+        if args.json {
+            outln!("{}", serde_json::to_string(&r)?);
+        } else {
+            outln!(
+                "copy {} MiB on {}: {:.2} GB/s (read plus written, {} copies)",
+                r.bytes >> 20,
+                r.backend,
+                r.bandwidth_gb_s,
+                r.copies
+            );
+        }
+        return Ok(());
     }
     let sizes: Vec<[u64; 3]> = if args.divisions.is_empty() {
         vec![[15; 3], [31; 3], [63; 3]]

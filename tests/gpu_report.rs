@@ -1,0 +1,84 @@
+//! `scripts/gpu-report.sh` (issue 18's one-shot device report) runs end to end on the
+//! adapter at hand in its `--small` mode (lavapipe in CI; the contact report's minute of
+//! reference runs is left out) and writes a report whose numbers hold together.
+
+mod common;
+
+use std::process::Command;
+
+#[test]
+fn the_device_report_runs_end_to_end() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("rheotouch-gpu-report-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/gpu-report.sh");
+    let out = Command::new("bash")
+        .arg(script)
+        .args([
+            "--small",
+            "--skip",
+            "contact",
+            "--bin",
+            env!("CARGO_BIN_EXE_rheotouch"),
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .expect("bash runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "the report failed: {stderr}\n{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for section in [
+        "## Memory bandwidth and step throughput",
+        "## GPU against CPU (`check`)",
+        "## Sweep of the default scene on the GPU",
+        "## Haptic session on the GPU",
+        "## Contact report",
+    ] {
+        assert!(md.contains(section), "report.md lacks {section}:\n{md}");
+    }
+    assert!(!md.contains("failed"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    for step in [
+        "copy",
+        "bench",
+        "check_default",
+        "check_prism",
+        "sweep",
+        "haptic",
+    ] {
+        assert_eq!(json["steps"][step]["exit"], 0, "{step}: {json}");
+    }
+    assert_eq!(json["steps"]["contact"]["exit"], "skipped");
+    // The copy measures a bandwidth, and each bench row is a fraction of it (the step's
+    // traffic model counts bytes a copy would move, so it stays under about 1).
+    let peak = json["copy"]["bandwidth_gb_s"].as_f64().unwrap();
+    assert!(peak > 0.0, "{json}");
+    let rows = json["bench"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{json}");
+    for r in rows {
+        let f = r["fraction_of_copy"].as_f64().unwrap();
+        assert!(f > 0.0 && f < 1.5, "fraction {f} of the copy: {r}");
+    }
+    // GPU against CPU within the check's own tolerances.
+    for scene in ["check_default", "check_prism"] {
+        let c = &json[scene];
+        assert!(
+            c["max_position_dev_m"].as_f64().unwrap() <= c["position_tol_m"].as_f64().unwrap()
+                && c["max_force_dev_n"].as_f64().unwrap() <= c["force_tol_n"].as_f64().unwrap(),
+            "{scene}: {c}"
+        );
+    }
+    // The session ran its second at the servo rate, without faults.
+    let h = &json["haptic"];
+    assert!(h["fault"].is_null(), "{h}");
+    assert!(h["ticks"].as_u64().unwrap() >= 900, "{h}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
