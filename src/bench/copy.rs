@@ -26,7 +26,7 @@ pub fn copy_bandwidth(ctx: &GpuContext, max_bytes: u64, min_s: f64) -> Result<Co
     let limit = ctx
         .limits
         .max_buffer_size
-        .min(ctx.limits.max_storage_buffer_binding_size as u64);
+        .min(ctx.limits.max_storage_buffer_binding_size);
     let bytes = max_bytes.min(limit) / 256 * 256;
     if bytes == 0 {
         return Err(Error::Gpu("no buffer size to copy".into()));
