@@ -362,7 +362,16 @@ fn contact_report_gives_both_penalties_and_the_growth_table() {
 #[test]
 fn haptic_session_with_the_scripted_device_and_a_missing_libhd() {
     let d = tmp("haptic");
+    // A coarse lattice (4 x 2 x 3 at 0.5 ms, as tests/reliability.rs's session): this test
+    // is about the command's output and the missing library, not the speed, and the
+    // default lattice at 0.1 ms fell behind real time in the debug build while the other
+    // tests of this binary shared the two cores (7400 of 10 000 steps/s, one fresh run).
     let scene = short_default(&d, 0.4);
+    let text = std::fs::read_to_string(&scene)
+        .unwrap()
+        .replace("divisions = [10, 5, 7]", "divisions = [4, 2, 3]")
+        .replace("dt = 1e-4 ", "dt = 5e-4 ");
+    std::fs::write(&scene, text).unwrap();
     let (stats, ticks) = (d.join("stats.json"), d.join("ticks.csv"));
     let out = bin()
         .args(["haptic", "--backend", "cpu", "--duration", "0.4", "--stats"])

@@ -139,7 +139,30 @@ pub fn guard(model: &Model, dt_s: f64) -> Option<String> {
     }
     let substeps = (dt_s / (0.9 * critical)).ceil();
     let remedy = if model.integrator.is_implicit() {
-        "the distance and volume tools are explicit: lower their lambda or mu, or".to_string()
+        // Name what stays explicit with this integrator: what sets its limit.
+        let mut explicit: Vec<String> = model
+            .plates
+            .iter()
+            .filter(|p| p.friction.is_some())
+            .map(|p| format!("{}'s friction", p.name))
+            .collect();
+        if model.floor.as_ref().is_some_and(|f| f.friction.is_some()) {
+            explicit.push("the floor's friction".into());
+        }
+        explicit.extend(
+            model
+                .contact_tools
+                .iter()
+                .map(|t| format!("tool {}", t.name)),
+        );
+        format!(
+            "{} stay explicit with it: lower their lambda or mu, or",
+            if explicit.is_empty() {
+                "the distance and volume tools".to_string()
+            } else {
+                explicit.join(", ")
+            }
+        )
     } else {
         "integrator = \"implicit\", or".to_string()
     };
