@@ -294,7 +294,8 @@ impl Lattice {
     }
 }
 
-fn grid_index_of(i: u32, points: [u32; 3]) -> [u32; 3] {
+/// The grid point of node `i` on a grid of `points` per axis.
+pub(crate) fn grid_index_of(i: u32, points: [u32; 3]) -> [u32; 3] {
     [
         i % points[0],
         (i / points[0]) % points[1],

@@ -182,14 +182,8 @@ pub struct DistanceHit {
 /// Rest position of node `n` (m): its grid point times the spacing (the box's minimum
 /// corner at the origin).
 fn rest_of(grid: &Grid, n: usize) -> DVec3 {
-    let n = n as u32;
-    let (px, py) = (grid.points[0], grid.points[1]);
-    let g = DVec3::new(
-        (n % px) as f64,
-        ((n / px) % py) as f64,
-        (n / (px * py)) as f64,
-    );
-    g * grid.spacing_m
+    let g = crate::model::lattice::grid_index_of(n as u32, grid.points);
+    DVec3::new(g[0] as f64, g[1] as f64, g[2] as f64) * grid.spacing_m
 }
 
 impl DistanceProxy {
