@@ -14,8 +14,8 @@
 #
 # Usage: scripts/gpu-report.sh [--small] [--out DIR] [--bin PATH] [--skip STEP,...]
 #   --small  tiny sizes (8^3 and 16^3 points, refine 1 with the symplectic integrator,
-#            0.2 s scenes, a 1 s session on a 4 x 2 x 3 lattice): what the tests run on
-#            lavapipe
+#            0.2 s scenes, a 1 s session on a 4 x 2 x 3 lattice allowed to lag behind
+#            real time): what the tests run on lavapipe
 #   --skip   steps to leave out (copy, bench, check_default, check_prism, sweep, haptic,
 #            contact), reported as skipped
 #   --out    output folder (default gpu-report)
@@ -71,12 +71,16 @@ for s in default prism; do
     fi
 done
 # The haptic session's scene: the default experiment, on a 4 x 2 x 3 lattice at 0.5 ms in
-# --small mode (a software rasteriser cannot keep the full one in real time).
+# --small mode (a software rasteriser cannot keep the full one in real time), with a 30 s
+# haptic.max_lag there: --small checks that the session runs and reports through the
+# script, and a software rasteriser on a loaded CI machine falls more than the default
+# 0.1 s behind real time (what the session's steps/s then shows, instead of a fault).
 if [ "$small" = 1 ]; then
-    sed -E -e 's/^divisions = .*/divisions = [4, 2, 3]/' -e 's/^dt = [0-9.e+-]+/dt = 5e-4/' \
+    { sed -E -e 's/^divisions = .*/divisions = [4, 2, 3]/' -e 's/^dt = [0-9.e+-]+/dt = 5e-4/' \
         -e 's/^every = [0-9.e+-]+/every = 1e-3/' \
         -e 's/^k = /young = 10800.0 # /' -e 's/^c1 = /eta1 = 54.0 # /' -e 's/^c2 = /eta2 = 8100.0 # /' \
-        "$root/scenes/default.toml" > "$out/scenes/haptic.toml"
+        "$root/scenes/default.toml"
+      printf '\n[haptic]\nmax_lag = 30.0\n'; } > "$out/scenes/haptic.toml"
 else
     cp "$root/scenes/default.toml" "$out/scenes/haptic.toml"
 fi

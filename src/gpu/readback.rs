@@ -105,14 +105,13 @@ impl ReadbackRing {
         block: bool,
         mut take: impl FnMut(u64, &[f32]),
     ) -> Result<()> {
-        let poll = if block {
-            wgpu::PollType::wait_indefinitely()
+        if block && let Some(&k) = self.in_flight.front() {
+            wait_mapped(ctx, &self.slots[k].status, "a sample buffer")?;
         } else {
-            wgpu::PollType::Poll
-        };
-        ctx.device
-            .poll(poll)
-            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+            ctx.device
+                .poll(wgpu::PollType::Poll)
+                .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+        }
         while let Some(&k) = self.in_flight.front() {
             match self.slots[k].status.load(Ordering::Acquire) {
                 PENDING => break,
@@ -140,6 +139,37 @@ impl ReadbackRing {
     }
 }
 
+/// How long a blocking read waits for a map's callback after the GPU has finished, s.
+const MAP_CALLBACK_TIMEOUT_S: f64 = 60.0;
+
+/// Waits until the map whose callback sets `status` has finished: Ok when it mapped, an
+/// error naming `what` when it failed or its callback never came.
+///
+/// Polling until the GPU is idle is not enough where several threads share the device (the
+/// tests do): another thread's poll may have taken this map's callback off the device's
+/// list and not yet called it when this thread's poll returns, so the status is checked
+/// again, with short sleeps, until the callback has run.
+pub(crate) fn wait_mapped(ctx: &GpuContext, status: &AtomicU8, what: &str) -> Result<()> {
+    let start = std::time::Instant::now();
+    loop {
+        ctx.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(format!("reading back {what}: {e}")))?;
+        match status.load(Ordering::Acquire) {
+            MAPPED => return Ok(()),
+            FAILED => {
+                return Err(Error::Gpu(format!("reading back {what}: the map failed")));
+            }
+            _ if start.elapsed().as_secs_f64() > MAP_CALLBACK_TIMEOUT_S => {
+                return Err(Error::Gpu(format!(
+                    "reading back {what}: the map did not finish within {MAP_CALLBACK_TIMEOUT_S} s"
+                )));
+            }
+            _ => std::thread::sleep(std::time::Duration::from_micros(200)),
+        }
+    }
+}
+
 /// Blocking copy of the first `bytes` bytes of `src` (rounded up to whole words); an error
 /// when the copy or the map fails.
 pub fn read_buffer(ctx: &GpuContext, src: &wgpu::Buffer, bytes: usize) -> Result<Vec<u8>> {
@@ -162,15 +192,8 @@ pub fn read_buffer(ctx: &GpuContext, src: &wgpu::Buffer, bytes: usize) -> Result
     dst.map_async(wgpu::MapMode::Read, .., move |r| {
         flag.store(if r.is_ok() { MAPPED } else { FAILED }, Ordering::Release);
     });
-    ctx.device
-        .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| Error::Gpu(format!("reading back a state buffer: {e}")))?;
+    wait_mapped(ctx, &status, &format!("a state buffer of {bytes} bytes"))?;
     ctx.take_error()?;
-    if status.load(Ordering::Acquire) != MAPPED {
-        return Err(Error::Gpu(format!(
-            "reading back a state buffer of {bytes} bytes: the map failed"
-        )));
-    }
     let out = dst
         .get_mapped_range(..)
         .map_err(|e| Error::Gpu(format!("reading back a state buffer: {e}")))?

@@ -136,8 +136,10 @@ impl Offscreen {
         device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu(format!("waiting for a frame: {e}")))?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("the frame readback was dropped".into()))?
+        // Another thread sharing the device may still be about to call the callback (see
+        // gpu::readback::wait_mapped): wait for it, within a minute.
+        rx.recv_timeout(std::time::Duration::from_secs(60))
+            .map_err(|_| Error::Gpu("the frame readback did not finish within 60 s".into()))?
             .map_err(|e| Error::Gpu(format!("mapping the frame: {e}")))?;
         let mut out = Vec::with_capacity((4 * self.width * self.height) as usize);
         {
