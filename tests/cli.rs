@@ -370,7 +370,9 @@ fn haptic_session_with_the_scripted_device_and_a_missing_libhd() {
     let text = std::fs::read_to_string(&scene)
         .unwrap()
         .replace("divisions = [10, 5, 7]", "divisions = [4, 2, 3]")
-        .replace("dt = 1e-4 ", "dt = 5e-4 ");
+        .replace("dt = 1e-4 ", "dt = 5e-4 ")
+        // Not about keeping up: a loaded CI machine may put the physics behind real time.
+        + "\n[haptic]\nmax_lag = 30.0\n";
     std::fs::write(&scene, text).unwrap();
     let (stats, ticks) = (d.join("stats.json"), d.join("ticks.csv"));
     let out = bin()

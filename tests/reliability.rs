@@ -141,7 +141,9 @@ fn sigterm_zeroes_the_haptic_force_and_writes_the_statistics() {
     let scene = d.join("coarse.toml");
     let text = rheotouch::scene::DEFAULT_SCENE_TOML
         .replace("divisions = [10, 5, 7]", "divisions = [4, 2, 3]")
-        .replace("dt = 1e-4 ", "dt = 5e-4 ");
+        .replace("dt = 1e-4 ", "dt = 5e-4 ")
+        // Not about keeping up: a loaded CI machine may put the physics behind real time.
+        + "\n[haptic]\nmax_lag = 30.0\n";
     std::fs::write(&scene, text).unwrap();
     let mut child = bin()
         .arg("haptic")
