@@ -13,18 +13,14 @@ fn servo_tick(c: &mut Criterion) {
     let (pose_in, pose_out) = std::sync::mpsc::sync_channel::<PoseMsg>(4096);
     let (mut force_in, force_out) = triple_buffer::triple_buffer(&ForceMsg::default());
     let settings = ServoSettings {
-        rate_hz: 1000.0,
         force_scale: 0.5,
-        max_force_n: 3.3,
-        max_force_rate_n_per_s: 1000.0,
-        ramp_in_s: 0.0,
-        max_lag_s: 1e9,
-        max_local_stiffness_n_per_m: 1000.0,
+        ..ServoSettings::direct(1000.0, 3.3, 1000.0, 0.0, 1e9, 1000.0)
     };
     let map = DeviceMap {
         scale: 1.0,
         offset_m: DVec3::ZERO,
         rotation: DQuat::from_rotation_z(0.3),
+        base_orientation: DQuat::IDENTITY,
     };
     let mut core = ServoCore::new(
         settings,

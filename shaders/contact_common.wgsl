@@ -19,7 +19,7 @@ const ENTRY_WINDOW: i32 = 16;
 // Fixed-point unit of a voxel's trilinear weights (the node sums are 64-bit).
 const WEIGHT_ONE: f32 = 16777216.0;
 // vec4s of `cout` per contact tool, u32s of `cacc` per tool header.
-const COUT_STRIDE: u32 = 9u;
+const COUT_STRIDE: u32 = 10u;
 const CACC_HEADER: u32 = 32u;
 // Fixed-point unit of a voxel's occupancy.
 const OCC_ONE: f32 = 65536.0;

@@ -22,9 +22,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     let entry = entries[e];
     if (entry.y >= CONTACT_CODE) {
-        // A distance or volume tool's result: part 0 force and penetration, 1 the point.
+        // A distance or volume tool's result: part 0 force and penetration, 1 the point,
+        // 2 the torque (cout's slot 9).
         let c = entry.y - CONTACT_CODE;
-        contrib[e] = cout[COUT_STRIDE * (c >> 1u) + (c & 1u)];
+        let part = c % 3u;
+        contrib[e] = cout[COUT_STRIDE * (c / 3u) + select(part, 9u, part == 2u)];
         return;
     }
     let i = entry.x;

@@ -36,13 +36,16 @@ pub fn plate_position(model: &Model, live: Option<ToolState>, i: usize, t_s: f64
     }
 }
 
-/// Distance or volume tool `i`'s pose at `t_s`; `live` overrides its position and velocity
-/// (the orientation keeps its keyframes).
+/// Distance or volume tool `i`'s pose at `t_s`; `live` overrides its position and velocity,
+/// and its orientation where it carries one (else the keyframed orientation holds).
 pub fn contact_pose(model: &Model, live: Option<ToolState>, i: usize, t_s: f64) -> ToolPose {
     let mut pose = model.contact_tools[i].pose_at(t_s, model.h_s);
     if let Some(s) = live {
         pose.position_m = DVec3::from_array(s.position_at(t_s));
         pose.velocity_m_s = DVec3::from_array(s.velocity_m_s);
+        if let Some(q) = s.orientation_at(t_s) {
+            pose.rotation = q;
+        }
     }
     pose
 }

@@ -18,6 +18,10 @@ pub struct Sample {
     /// Each tool's contact point (`distance`) or overlap centroid (`volume`), m; `None`
     /// without contact and for plates.
     pub tool_point_m: Vec<Option<[f64; 3]>>,
+    /// Torque the object exerts on each tool about the tool's centre, N*m: for a volume
+    /// tool the sum over its overlapping voxels of their offset from the centre crossed
+    /// with their (equal) share of the force; zero for plates and distance tools.
+    pub tool_torque_n_m: Vec<[f64; 3]>,
     /// Force the object exerts on each constraint's support, N: the sum over the
     /// constrained nodes of every force acting on them (links, tools, floor, gravity).
     pub constraint_force_n: Vec<[f64; 3]>,
@@ -115,16 +119,49 @@ pub struct ToolState {
     pub velocity_m_s: [f64; 3],
     /// Simulated time (s) at which `position_m` holds.
     pub time_s: f64,
+    /// The tool's orientation at `time_s` (tool frame to scene, quaternion `[w, x, y,
+    /// z]`, unit); `None` keeps the keyframed orientation. Distance and volume tools only
+    /// (a plate is a plane of fixed normal).
+    pub orientation: Option<[f64; 4]>,
+    /// Its angular velocity, rad/s (scene frame): between updates the orientation turns on
+    /// at this rate, extrapolated as the position is.
+    pub angular_velocity_rad_s: [f64; 3],
 }
 
 impl ToolState {
     /// Longest time a pose is extrapolated ahead, s.
     pub const MAX_EXTRAPOLATION_S: f64 = 0.01;
 
+    /// A pose with position `position_m` (m) and velocity `velocity_m_s` (m/s) at
+    /// `time_s` (s), the orientation left to the keyframes.
+    pub fn at_position(position_m: [f64; 3], velocity_m_s: [f64; 3], time_s: f64) -> ToolState {
+        ToolState {
+            position_m,
+            velocity_m_s,
+            time_s,
+            orientation: None,
+            angular_velocity_rad_s: [0.0; 3],
+        }
+    }
+
     /// The position at simulated time `t_s` (s), m.
     pub fn position_at(&self, t_s: f64) -> [f64; 3] {
-        let dt = (t_s - self.time_s).clamp(-Self::MAX_EXTRAPOLATION_S, Self::MAX_EXTRAPOLATION_S);
+        let dt = self.extrapolation_s(t_s);
         std::array::from_fn(|a| self.position_m[a] + self.velocity_m_s[a] * dt)
+    }
+
+    /// The orientation at simulated time `t_s` (s), turned on along the angular velocity;
+    /// `None` where the keyframes hold.
+    pub fn orientation_at(&self, t_s: f64) -> Option<glam::DQuat> {
+        let q = self.orientation?;
+        let q = glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
+        let w = glam::DVec3::from_array(self.angular_velocity_rad_s);
+        let turn = w * self.extrapolation_s(t_s);
+        Some((glam::DQuat::from_scaled_axis(turn) * q).normalize())
+    }
+
+    fn extrapolation_s(&self, t_s: f64) -> f64 {
+        (t_s - self.time_s).clamp(-Self::MAX_EXTRAPOLATION_S, Self::MAX_EXTRAPOLATION_S)
     }
 }
 

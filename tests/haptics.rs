@@ -96,15 +96,7 @@ fn scripted_session_reproduces_the_offline_run() {
 }
 
 fn settings() -> ServoSettings {
-    ServoSettings {
-        rate_hz: 1000.0,
-        force_scale: 1.0,
-        max_force_n: 3.3,
-        max_force_rate_n_per_s: 1000.0,
-        ramp_in_s: 0.0,
-        max_lag_s: 0.1,
-        max_local_stiffness_n_per_m: 1000.0,
-    }
+    ServoSettings::direct(1000.0, 3.3, 1000.0, 0.0, 0.1, 1000.0)
 }
 
 fn core() -> (
@@ -118,6 +110,7 @@ fn core() -> (
         scale: 1.0,
         offset_m: DVec3::ZERO,
         rotation: DQuat::IDENTITY,
+        base_orientation: DQuat::IDENTITY,
     };
     let c = ServoCore::new(
         settings(),
@@ -157,6 +150,7 @@ fn safety_clamps_limits_and_faults_to_zero() {
     let mut last = [0.0; 3];
     for k in 0..10 {
         let (f, go) = c.tick(reading(0.001 * k as f64));
+        let f = f.force_n;
         assert!(go);
         let d = DVec3::from_array(f) - DVec3::from_array(last);
         assert!(d.length() <= 1.0 + 1e-12 && DVec3::from_array(f).length() <= 3.3 + 1e-12);
@@ -168,6 +162,7 @@ fn safety_clamps_limits_and_faults_to_zero() {
     // A NaN from the physics: zero at once, and the loop stops.
     fi.write(force_msg(2, [f64::NAN, 0.0, 0.0]));
     let (f, go) = c.tick(reading(0.02));
+    let f = f.force_n;
     assert_eq!(f, [0.0; 3]);
     assert!(!go);
     assert!(c.stats().fault.unwrap().contains("non-finite"));
@@ -182,6 +177,7 @@ fn safety_clamps_limits_and_faults_to_zero() {
         ..Default::default()
     });
     let (f, go) = c.tick(reading(0.001));
+    let f = f.force_n;
     assert_eq!((f, go), ([0.0; 3], false));
     assert!(c.stats().fault.unwrap().contains("diverged"));
 
@@ -189,6 +185,7 @@ fn safety_clamps_limits_and_faults_to_zero() {
     let (mut c, _po, mut fi) = core();
     fi.write(force_msg(1, [1.0, 0.0, 0.0]));
     let (f, go) = c.tick(Err(Error::Device("cable unplugged".into())));
+    let f = f.force_n;
     assert_eq!((f, go), ([0.0; 3], false));
     assert!(c.stats().fault.unwrap().contains("cable unplugged"));
 
@@ -199,6 +196,7 @@ fn safety_clamps_limits_and_faults_to_zero() {
         ..force_msg(1, [1.0, 0.0, 0.0])
     });
     let (f, go) = c.tick(reading(0.5));
+    let f = f.force_n;
     assert_eq!((f, go), ([0.0; 3], false));
     assert!(c.stats().fault.unwrap().contains("behind real time"));
 
@@ -207,8 +205,10 @@ fn safety_clamps_limits_and_faults_to_zero() {
     fi.write(force_msg(1, [1.0, 0.0, 0.0]));
     c.tick(reading(0.0));
     let (f, _) = c.tick(reading(0.05));
+    let f = f.force_n;
     assert!(f[0] > 0.0);
     let (f, go) = c.tick(reading(0.2));
+    let f = f.force_n;
     assert_eq!((f, go), ([0.0; 3], false));
     assert!(c.stats().fault.unwrap().contains("fell behind"));
 }
@@ -221,6 +221,7 @@ fn ramp_in_and_the_local_model() {
         scale: 1.0,
         offset_m: DVec3::ZERO,
         rotation: DQuat::IDENTITY,
+        base_orientation: DQuat::IDENTITY,
     };
     let mut s = settings();
     s.ramp_in_s = 0.1;
@@ -247,11 +248,13 @@ fn ramp_in_and_the_local_model() {
     };
     fi.write(msg(1, 0.0, 1.0));
     let (f, _) = c.tick(at(0.05, 0.0));
+    let f = f.force_n;
     assert!((f[0] - 0.5).abs() < 1e-12, "half ramped: {f:?}");
     fi.write(msg(2, -0.001, 1.5));
     c.tick(at(0.2, -0.001));
     // Between updates the stylus goes 1 mm deeper: the local model adds k * 1 mm.
     let (f, _) = c.tick(at(0.201, -0.002));
+    let f = f.force_n;
     assert!(f[0] > 1.5 && f[0] < 1.5 + 0.5 + 1e-9, "{f:?}");
 }
 
@@ -383,7 +386,7 @@ fn fake_libhd(tag: &str) -> PathBuf {
         .args(["-shared", "-fPIC", "-O2", "-o"])
         .arg(&out)
         .arg(src)
-        .arg("-lpthread")
+        .args(["-lpthread", "-lm"])
         .status()
         .expect("gcc (the test suite builds a fake libHD with it)");
     assert!(st.success());
@@ -408,9 +411,13 @@ fn openhaptics_binding_against_a_fake_libhd() {
         std::env::remove_var("FAKE_HD_FAIL");
     }
     let mut scene = common::default_scene_until(1.0);
+    // The binding, not the speed: the debug build's physics on the default lattice runs
+    // near real time beside the fake's scheduler thread (6300-7600 of 10 000 steps/s
+    // measured), so the lag limit is wide.
     scene.haptic = Some(rheotouch::scene::HapticSpec {
         tool: Some("plate_left".into()),
         ramp_in: Some(0.05),
+        max_lag: Some(30.0),
         ..Default::default()
     });
     // The specifications, read at open (from a copy of its own, whose log goes elsewhere).
@@ -434,7 +441,7 @@ fn openhaptics_binding_against_a_fake_libhd() {
         true,
     )
     .unwrap();
-    assert_eq!(report.stats.fault, None);
+    assert_eq!(report.stats.fault, None, "{:?}", report.stats);
     let text = std::fs::read_to_string(&log).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     let order: Vec<&str> = lines

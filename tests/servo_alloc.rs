@@ -45,19 +45,12 @@ fn allocations() -> u64 {
 
 #[test]
 fn servo_tick_allocates_nothing_and_its_statistics_stay_bounded() {
-    let settings = ServoSettings {
-        rate_hz: 1000.0,
-        force_scale: 1.0,
-        max_force_n: 3.3,
-        max_force_rate_n_per_s: 1000.0,
-        ramp_in_s: 0.0,
-        max_lag_s: 10.0,
-        max_local_stiffness_n_per_m: 1000.0,
-    };
+    let settings = ServoSettings::direct(1000.0, 3.3, 1000.0, 0.0, 10.0, 1000.0);
     let map = DeviceMap {
         scale: 1.0,
         offset_m: DVec3::ZERO,
         rotation: DQuat::IDENTITY,
+        base_orientation: DQuat::IDENTITY,
     };
     let (pi, po) = std::sync::mpsc::sync_channel::<PoseMsg>(64);
     let (mut fi, fo) = triple_buffer::triple_buffer(&ForceMsg::default());
@@ -85,7 +78,7 @@ fn servo_tick_allocates_nothing_and_its_statistics_stay_bounded() {
                     force_n: [0.5 * t.sin(), 0.0, 0.0],
                     sim_time_s: t,
                     steps: k,
-                    fault: None,
+                    ..Default::default()
                 });
             }
             while po.try_recv().is_ok() {}
@@ -95,6 +88,7 @@ fn servo_tick_allocates_nothing_and_its_statistics_stay_bounded() {
                 ..Default::default()
             };
             let (f, go_on) = core.tick(Ok(state));
+            let f = f.force_n;
             assert!(go_on && f.iter().all(|x| x.is_finite() && x.abs() <= 3.3));
         }
     };

@@ -371,11 +371,7 @@ impl PySimulation {
             let time_s = st.time_s();
             st.set_tool_state(
                 tool,
-                Some(ToolState {
-                    position_m: position,
-                    velocity_m_s: velocity,
-                    time_s,
-                }),
+                Some(ToolState::at_position(position, velocity, time_s)),
             );
             Ok(())
         })

@@ -44,4 +44,7 @@ pub struct ContactResult {
     /// The friction part of `force_on_object_n` (tangential to the normal force), N; zero
     /// for a friction-free tool.
     pub friction_n: DVec3,
+    /// Torque of the object on the tool about the tool's centre, N*m (volume tools; zero
+    /// for a distance tool, a point).
+    pub torque_on_tool_n_m: DVec3,
 }

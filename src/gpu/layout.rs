@@ -96,7 +96,7 @@ const _: () = assert!(std::mem::size_of::<GpuParams>() == 15 * 16 + 3 * 13 * 16 
 pub const CACC_HEADER: u32 = 32;
 
 /// vec4s of the contact results buffer per tool (`COUT_STRIDE` in `contact_common.wgsl`).
-pub const COUT_STRIDE: usize = 9;
+pub const COUT_STRIDE: usize = 10;
 
 /// Most distance and volume tools a GPU scene may have (one workgroup runs them).
 pub const MAX_CONTACT_TOOLS: usize = WORKGROUP as usize;

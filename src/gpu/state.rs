@@ -445,7 +445,7 @@ struct SamplePlan {
 }
 
 impl SamplePlan {
-    /// Per plate its surface nodes, per distance or volume tool its result and point, per
+    /// Per plate its surface nodes, per distance or volume tool its result, point and torque, per
     /// constraint its nodes, then the health partials.
     fn new(model: &Model, max_dim: u32) -> Option<SamplePlan> {
         let lat = &model.lattice;
@@ -466,13 +466,14 @@ impl SamplePlan {
         for t in 0..nt {
             push(&mut lat.surface.iter().map(|&i| [i, t as u32]));
         }
-        // Per distance or volume tool: its result (force and penetration), then its point.
+        // Per distance or volume tool: its result (force and penetration), its point, its
+        // torque.
         const CONTACT_CODE: u32 = 0x4000_0000;
         for j in 0..model.contact_tools.len() {
-            for part in 0..2u32 {
+            for part in 0..3u32 {
                 push(&mut std::iter::once([
                     0,
-                    CONTACT_CODE + 2 * j as u32 + part,
+                    CONTACT_CODE + 3 * j as u32 + part,
                 ]));
             }
         }

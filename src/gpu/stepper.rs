@@ -533,7 +533,7 @@ fn decode(model: &Model, v: &[f32], step: u64) -> Sample {
     let nc = model.constraints.len();
     let at = |slot: usize, c: usize| v[slot * 4 + c] as f64;
     let big = |x: f64| if x >= 3.0e38 { f64::INFINITY } else { x };
-    let cbase = np + 2 * nct;
+    let cbase = np + 3 * nct;
     let health = cbase + nc;
     let mut s = Sample {
         time_s: step as f64 * model.h_s,
@@ -546,17 +546,18 @@ fn decode(model: &Model, v: &[f32], step: u64) -> Sample {
         ..Sample::default()
     };
     for slot in &model.tool_slots {
-        let (k, point) = match *slot {
-            ToolSlot::Plate(i) => (i, None),
+        let (k, point, torque) = match *slot {
+            ToolSlot::Plate(i) => (i, None, [0.0; 3]),
             ToolSlot::Contact(i) => {
-                let k = np + 2 * i;
+                let k = np + 3 * i;
                 let p = (at(k + 1, 3) > 0.0).then(|| [at(k + 1, 0), at(k + 1, 1), at(k + 1, 2)]);
-                (k, p)
+                (k, p, [at(k + 2, 0), at(k + 2, 1), at(k + 2, 2)])
             }
         };
         s.tool_force_n.push([-at(k, 0), -at(k, 1), -at(k, 2)]);
         s.tool_penetration.push(at(k, 3));
         s.tool_point_m.push(point);
+        s.tool_torque_n_m.push(torque);
     }
     s
 }

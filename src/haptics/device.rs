@@ -17,6 +17,9 @@ pub struct DeviceSpecs {
     pub max_stiffness_n_per_m: f64,
     /// Usable workspace, lower and upper corners in the device frame, m.
     pub workspace_m: [[f64; 3]; 2],
+    /// Peak torque it can output, N*m; 0 for a device without torque output (3-DoF force
+    /// feedback, as the Touch): the servo loop then sends no torque.
+    pub max_torque_n_m: f64,
 }
 
 impl DeviceSpecs {
@@ -29,7 +32,34 @@ impl DeviceSpecs {
             max_continuous_force_n: 0.88,
             max_stiffness_n_per_m: 1260.0,
             workspace_m: [[-0.08, -0.06, -0.035], [0.08, 0.06, 0.035]],
+            max_torque_n_m: 0.0,
         }
+    }
+}
+
+/// What the servo loop sends each period: a force and, for a device with torque output, a
+/// torque (device frame).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Wrench {
+    /// Force, N.
+    pub force_n: [f64; 3],
+    /// Torque, N*m (zero for a device without torque output).
+    pub torque_n_m: [f64; 3],
+}
+
+impl Wrench {
+    /// Zero force and torque.
+    pub const ZERO: Wrench = Wrench {
+        force_n: [0.0; 3],
+        torque_n_m: [0.0; 3],
+    };
+
+    /// Whether every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.force_n
+            .iter()
+            .chain(&self.torque_n_m)
+            .all(|c| c.is_finite())
     }
 }
 
@@ -42,7 +72,11 @@ pub struct DeviceState {
     pub position_m: [f64; 3],
     /// Its velocity, m/s.
     pub velocity_m_s: [f64; 3],
-    /// Buttons held, one bit each.
+    /// Stylus orientation in the device frame (stylus frame to device, quaternion `[w, x,
+    /// y, z]`), where the device reports one (`None`: the tool keeps its keyframed
+    /// orientation).
+    pub orientation: Option<[f64; 4]>,
+    /// Buttons held, one bit each (bit 0 is button 1).
     pub buttons: u32,
 }
 
@@ -66,9 +100,9 @@ pub fn precise_sleeps() -> bool {
 }
 
 /// The servo loop's body as a device drives it: called once per servo period with the
-/// reading (or the device's error), it returns the force to send (N, device frame) and
-/// whether to go on.
-pub type Tick<'a> = dyn FnMut(Result<DeviceState>) -> ([f64; 3], bool) + Send + 'a;
+/// reading (or the device's error), it returns the force and torque to send (device
+/// frame) and whether to go on.
+pub type Tick<'a> = dyn FnMut(Result<DeviceState>) -> (Wrench, bool) + Send + 'a;
 
 /// A haptic device. The servo loop never calls it from more than one thread at a time.
 pub trait HapticDevice: Send {
@@ -80,6 +114,12 @@ pub trait HapticDevice: Send {
     fn read(&mut self) -> Result<DeviceState>;
     /// Sends a force, N, device frame. The caller has clamped and checked it.
     fn write_force(&mut self, force_n: [f64; 3]) -> Result<()>;
+    /// Sends a force and a torque (device frame; clamped and checked). The default sends
+    /// the force alone: a device without torque output ([`DeviceSpecs::max_torque_n_m`]
+    /// 0) is never given a torque.
+    fn write_wrench(&mut self, w: &Wrench) -> Result<()> {
+        self.write_force(w.force_n)
+    }
     /// Sends zero force and closes the device.
     fn close(&mut self) -> Result<()>;
 
@@ -87,11 +127,11 @@ pub trait HapticDevice: Send {
     /// see [`super::clock`]). Real devices keep their own and ignore it.
     fn use_clock(&mut self, _clock: std::sync::Arc<dyn super::clock::Clock>) {}
 
-    /// Runs `tick` once per period of `rate_hz` until it returns `false`, sending each force
-    /// it returns. The default paces a loop on the calling thread against absolute
+    /// Runs `tick` once per period of `rate_hz` until it returns `false`, sending each
+    /// force and torque it returns. The default paces a loop on the calling thread against absolute
     /// deadlines (sleep until [`SPIN_US`] before, then spin), reading before and writing
     /// after each tick; a device with its own scheduler (OpenHaptics) runs the ticks on it.
-    /// A zero force is sent last.
+    /// A zero force and torque are sent last.
     fn serve(&mut self, rate_hz: f64, tick: &mut Tick<'_>) -> Result<()> {
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let spin = Duration::from_micros(SPIN_US);
@@ -99,10 +139,10 @@ pub trait HapticDevice: Send {
         let mut deadline = Instant::now() + period;
         loop {
             let state = self.read();
-            let (force, go_on) = tick(state);
-            let sent = self.write_force(force);
+            let (wrench, go_on) = tick(state);
+            let sent = self.write_wrench(&wrench);
             if !go_on || sent.is_err() {
-                let _ = self.write_force([0.0; 3]);
+                let _ = self.write_wrench(&Wrench::ZERO);
                 return sent;
             }
             let now = Instant::now();

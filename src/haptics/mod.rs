@@ -6,7 +6,9 @@
 //! ([`servo`]) against the physics on its own thread.
 
 pub mod clock;
+pub mod coupling;
 pub mod device;
+pub mod mapping;
 pub mod mouse;
 pub mod openhaptics;
 pub mod scripted;
@@ -14,7 +16,8 @@ pub mod servo;
 pub mod session;
 
 pub use clock::{Clock, RealClock, SimClock};
-pub use device::{DeviceSpecs, DeviceState, HapticDevice};
+pub use coupling::CouplingParams;
+pub use device::{DeviceSpecs, DeviceState, HapticDevice, Wrench};
 pub use mouse::{MouseDevice, MouseHandle};
 pub use openhaptics::OpenHapticsDevice;
 pub use scripted::ScriptedDevice;

@@ -15,7 +15,7 @@ use std::time::Instant;
 use glam::DVec3;
 
 use super::device::{DeviceSpecs, DeviceState, HapticDevice};
-use super::servo::DeviceMap;
+use super::mapping::DeviceMap;
 use crate::error::{Error, Result};
 
 /// Time constant with which the stylus follows the mouse's target, s.
@@ -32,6 +32,9 @@ pub struct MouseState {
     pub force_n: [f64; 3],
     /// Buttons held, one bit each.
     pub buttons: u32,
+    /// Stylus orientation, device frame (`[w, x, y, z]`; `None` until first turned, so the
+    /// tool keeps its keyframed orientation).
+    pub orientation: Option<[f64; 4]>,
 }
 
 /// The window's (or a test's) handle on a [`MouseDevice`].
@@ -54,6 +57,17 @@ impl MouseHandle {
     pub fn set_scene_target(&self, p_m: DVec3) {
         if let Ok(mut s) = self.state.lock() {
             s.target_m = self.map.to_device(p_m).to_array();
+        }
+    }
+
+    /// Turns the stylus by `angle_rad` (rad) about the scene axis `axis` (unit), as the
+    /// viewer's rotate keys do.
+    pub fn turn_scene(&self, axis: DVec3, angle_rad: f64) {
+        if let Ok(mut s) = self.state.lock() {
+            let q = super::mapping::quat(s.orientation.unwrap_or([1.0, 0.0, 0.0, 0.0]));
+            let device_axis = self.map.vector_to_device(axis.normalize_or_zero());
+            let turned = glam::DQuat::from_axis_angle(device_axis, angle_rad) * q;
+            s.orientation = Some(super::mapping::wxyz(turned.normalize()));
         }
     }
 
@@ -134,6 +148,7 @@ impl MouseDevice {
             max_continuous_force_n: 100.0,
             max_stiffness_n_per_m: 1e5,
             workspace_m: [[-1.0; 3], [1.0; 3]],
+            max_torque_n_m: 0.0,
         }
     }
 }
@@ -177,6 +192,7 @@ impl HapticDevice for MouseDevice {
             time_s: t,
             position_m: s.position_m,
             velocity_m_s: self.velocity,
+            orientation: s.orientation,
             buttons: s.buttons,
         })
     }

@@ -4,14 +4,18 @@
 //! `hdInitDevice`, `hdEnable(HD_FORCE_OUTPUT)`, `hdScheduleAsynchronous` at the highest
 //! priority, `hdStartScheduler`; each callback is `hdBeginFrame`, `hdGetDoublev` of the
 //! position and velocity, the tick, `hdSetDoublev(HD_CURRENT_FORCE)`, `hdEndFrame`, errors
-//! through `hdGetError`. OpenHaptics works in millimetres: positions and velocities are
-//! converted to metres (and stiffness from N/mm to N/m) at this boundary.
+//! through `hdGetError`. The stylus orientation comes from `HD_CURRENT_TRANSFORM` (the
+//! rotation part of its column-major 4 x 4 matrix); a device that reports 6 output degrees
+//! of freedom (`HD_OUTPUT_DOF`) also gets the torque (`HD_CURRENT_TORQUE`), bounded by
+//! `HD_NOMINAL_MAX_TORQUE_FORCE`. OpenHaptics works in millimetres: positions and
+//! velocities are converted to metres, stiffness from N/mm to N/m and torques from N*mm to
+//! N*m at this boundary.
 
 use std::ffi::{c_char, c_void};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use super::device::{DeviceSpecs, DeviceState, HapticDevice, Tick};
+use super::device::{DeviceSpecs, DeviceState, HapticDevice, Tick, Wrench};
 use crate::error::{Error, Result};
 
 const HD_DEFAULT_DEVICE: *const c_char = std::ptr::null();
@@ -24,7 +28,11 @@ const HD_FORCE_OUTPUT: u32 = 0x4000;
 const HD_CURRENT_BUTTONS: u32 = 0x2000;
 const HD_CURRENT_POSITION: u32 = 0x2050;
 const HD_CURRENT_VELOCITY: u32 = 0x2051;
+const HD_CURRENT_TRANSFORM: u32 = 0x2052;
 const HD_CURRENT_FORCE: u32 = 0x2700;
+const HD_CURRENT_TORQUE: u32 = 0x2701;
+const HD_OUTPUT_DOF: u32 = 0x2554;
+const HD_NOMINAL_MAX_TORQUE_FORCE: u32 = 0x2622;
 const HD_USABLE_WORKSPACE_DIMENSIONS: u32 = 0x2551;
 const HD_NOMINAL_MAX_STIFFNESS: u32 = 0x2602;
 const HD_NOMINAL_MAX_FORCE: u32 = 0x2603;
@@ -152,6 +160,41 @@ impl OpenHapticsDevice {
         unsafe { (api.get_doublev)(what, v.as_mut_ptr()) };
         v
     }
+
+    /// The stylus orientation from `HD_CURRENT_TRANSFORM` (`[w, x, y, z]`); `None` when
+    /// the matrix is not a rotation.
+    fn orientation(api: &HdApi) -> Option<[f64; 4]> {
+        let mut m = [0.0f64; 16];
+        // SAFETY: the HD API writes sixteen doubles for the transform.
+        unsafe { (api.get_doublev)(HD_CURRENT_TRANSFORM, m.as_mut_ptr()) };
+        rotation_of(&m)
+    }
+
+    /// Sends a torque (N*m) to a device with torque output, inside a frame.
+    fn set_torque(api: &HdApi, torque_n_m: [f64; 3]) {
+        let mnm = torque_n_m.map(|c| c * 1e3);
+        // SAFETY: the HD API reads three doubles.
+        unsafe { (api.set_doublev)(HD_CURRENT_TORQUE, mnm.as_ptr()) };
+    }
+}
+
+/// The rotation part of a column-major 4 x 4 transform as a unit quaternion `[w, x, y,
+/// z]`; `None` when it is not a rotation (to 1e-3) or not finite.
+pub fn rotation_of(m: &[f64; 16]) -> Option<[f64; 4]> {
+    let r = glam::DMat3::from_cols(
+        glam::DVec3::new(m[0], m[1], m[2]),
+        glam::DVec3::new(m[4], m[5], m[6]),
+        glam::DVec3::new(m[8], m[9], m[10]),
+    );
+    let ortho = (r.transpose() * r - glam::DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .all(|c| c.abs() < 1e-3);
+    if !r.is_finite() || !ortho || r.determinant() <= 0.0 {
+        return None;
+    }
+    let q = glam::DQuat::from_mat3(&r).normalize();
+    Some([q.w, q.x, q.y, q.z])
 }
 
 /// What the scheduler callback needs.
@@ -162,6 +205,8 @@ struct Frame<'a, 'b> {
     tick: &'a mut Tick<'b>,
     done: &'a AtomicBool,
     error: Option<Error>,
+    /// The device has torque output.
+    torque: bool,
 }
 
 /// One servo period on HD's scheduler thread.
@@ -173,27 +218,35 @@ extern "C" fn servo_callback(user: *mut c_void) -> u32 {
     unsafe { (api.begin_frame)(f.handle) };
     let pos = OpenHapticsDevice::get3(api, HD_CURRENT_POSITION);
     let vel = OpenHapticsDevice::get3(api, HD_CURRENT_VELOCITY);
+    let orientation = OpenHapticsDevice::orientation(api);
     let mut buttons = 0i32;
     unsafe { (api.get_integerv)(HD_CURRENT_BUTTONS, &mut buttons) };
     let reading = api.error("reading the device").map(|_| DeviceState {
         time_s: f.start.elapsed().as_secs_f64(),
         position_m: pos.map(|c| c * 1e-3),
         velocity_m_s: vel.map(|c| c * 1e-3),
+        orientation,
         buttons: buttons as u32,
     });
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (f.tick)(reading)));
-    let (force, go_on) = match outcome {
-        Ok((force, true)) if force.iter().all(|c| c.is_finite()) => (force, true),
-        // The last frame (or a bad force) leaves the device at zero force.
-        _ => ([0.0; 3], false),
+    let (w, go_on) = match outcome {
+        Ok((w, true)) if w.is_finite() => (w, true),
+        // The last frame (or a bad force) leaves the device at zero force and torque.
+        _ => (Wrench::ZERO, false),
     };
-    unsafe { (api.set_doublev)(HD_CURRENT_FORCE, force.as_ptr()) };
+    unsafe { (api.set_doublev)(HD_CURRENT_FORCE, w.force_n.as_ptr()) };
+    if f.torque {
+        OpenHapticsDevice::set_torque(api, w.torque_n_m);
+    }
     unsafe { (api.end_frame)(f.handle) };
     if let Err(e) = api.error("sending the force") {
-        // Leave the device at zero force.
+        // Leave the device at zero force and torque.
         unsafe {
             (api.begin_frame)(f.handle);
             (api.set_doublev)(HD_CURRENT_FORCE, [0.0f64; 3].as_ptr());
+            if f.torque {
+                OpenHapticsDevice::set_torque(api, [0.0; 3]);
+            }
             (api.end_frame)(f.handle);
         }
         f.error = Some(e);
@@ -234,6 +287,19 @@ impl HapticDevice for OpenHapticsDevice {
         let stiffness_n_per_mm = get1(HD_NOMINAL_MAX_STIFFNESS);
         unsafe { (api.get_doublev)(HD_USABLE_WORKSPACE_DIMENSIONS, ws.as_mut_ptr()) };
         api.error("reading the device's specifications")?;
+        let mut dof = 0i32;
+        unsafe { (api.get_integerv)(HD_OUTPUT_DOF, &mut dof) };
+        // A device that does not answer has no torque output.
+        let max_torque_n_m = if api.error("HD_OUTPUT_DOF").is_ok() && dof >= 6 {
+            let mut t = 0.0f64;
+            unsafe { (api.get_doublev)(HD_NOMINAL_MAX_TORQUE_FORCE, &mut t) };
+            match api.error("HD_NOMINAL_MAX_TORQUE_FORCE") {
+                Ok(()) if t.is_finite() && t > 0.0 => t * 1e-3,
+                _ => 0.0,
+            }
+        } else {
+            0.0
+        };
         let d = DeviceSpecs::phantom_touch();
         let pick = |v: f64, default: f64| if v.is_finite() && v > 0.0 { v } else { default };
         self.specs = DeviceSpecs {
@@ -249,6 +315,7 @@ impl HapticDevice for OpenHapticsDevice {
             } else {
                 d.workspace_m
             },
+            max_torque_n_m,
         };
         self.handle = handle;
         self.api = Some(api);
@@ -261,13 +328,17 @@ impl HapticDevice for OpenHapticsDevice {
         unsafe { (api.begin_frame)(self.handle) };
         let pos = Self::get3(api, HD_CURRENT_POSITION);
         let vel = Self::get3(api, HD_CURRENT_VELOCITY);
+        let orientation = Self::orientation(api);
+        let mut buttons = 0i32;
+        unsafe { (api.get_integerv)(HD_CURRENT_BUTTONS, &mut buttons) };
         unsafe { (api.end_frame)(self.handle) };
         api.error("reading the device")?;
         Ok(DeviceState {
             time_s: self.start.elapsed().as_secs_f64(),
             position_m: pos.map(|c| c * 1e-3),
             velocity_m_s: vel.map(|c| c * 1e-3),
-            buttons: 0,
+            orientation,
+            buttons: buttons as u32,
         })
     }
 
@@ -278,6 +349,20 @@ impl HapticDevice for OpenHapticsDevice {
             (api.set_doublev)(HD_CURRENT_FORCE, force_n.as_ptr());
             (api.end_frame)(self.handle);
         }
+        api.error("sending a force")
+    }
+
+    fn write_wrench(&mut self, w: &Wrench) -> Result<()> {
+        let torque = self.specs.max_torque_n_m > 0.0;
+        let api = self.api()?;
+        unsafe {
+            (api.begin_frame)(self.handle);
+            (api.set_doublev)(HD_CURRENT_FORCE, w.force_n.as_ptr());
+        }
+        if torque {
+            Self::set_torque(api, w.torque_n_m);
+        }
+        unsafe { (api.end_frame)(self.handle) };
         api.error("sending a force")
     }
 
@@ -294,6 +379,7 @@ impl HapticDevice for OpenHapticsDevice {
     fn serve(&mut self, _rate_hz: f64, tick: &mut Tick<'_>) -> Result<()> {
         let handle = self.handle;
         let start = self.start;
+        let torque = self.specs.max_torque_n_m > 0.0;
         let api = self.api()?;
         let done = AtomicBool::new(false);
         let mut frame = Frame {
@@ -303,6 +389,7 @@ impl HapticDevice for OpenHapticsDevice {
             tick,
             done: &done,
             error: None,
+            torque,
         };
         let user = &mut frame as *mut Frame as *mut c_void;
         // SAFETY: `frame` outlives the callback: the scheduler is stopped and the callback

@@ -1,54 +1,36 @@
-//! The servo loop's body ([`ServoCore::tick`]), its mapping from device to scene, the local
-//! contact model between physics updates, the safety chain and the loop statistics.
+//! The servo loop's body ([`ServoCore::tick`]), the local contact model between physics
+//! updates, the safety chain and the loop statistics.
 //!
-//! Each tick: map the device pose into the scene and hand it to the physics (a bounded
-//! channel, `try_send`: never blocks; the physics keeps the history and interpolates the
-//! pose at its own simulated time); take the newest force the physics finished (a triple
-//! buffer); render it through a local model (the physics force plus a contact stiffness,
-//! estimated from successive physics updates, times the depth gained since the pose that
-//! force was computed for), so the force is smooth at the servo rate even when physics
-//! updates come slower; then the safety chain, always on: a non-finite force, a physics
-//! fault (divergence), a device error or physics falling more than `max_lag` behind zero
-//! the force and latch a fault; otherwise the force is ramped in over `ramp_in`, clamped
-//! to `max_force` and limited in its rate of change.
+//! Each tick: read the newest force the physics finished (a triple buffer); map the device
+//! pose into the scene ([`DeviceMap`]: position, velocity and, where the device reports
+//! one, orientation) and through the buttons ([`Buttons`]: the clutch holds the tool and
+//! re-indexes on release, the pause button toggles the force off); move the tool there
+//! (`coupling = "direct"`) or let the virtual coupling's simulated tool move towards it
+//! ([`super::coupling`]); hand the tool's pose to the physics (a bounded channel,
+//! `try_send`: never blocks; the physics keeps the history and interpolates the pose at its
+//! own simulated time). The contact force on the tool comes from a local model (the physics
+//! force plus a contact stiffness, estimated from successive physics updates, times the
+//! depth gained since the pose that force was computed for), so the force is smooth at the
+//! servo rate even when physics updates come slower; the hand feels it directly, or the
+//! coupling's spring-damper. The physics' torque on the tool goes to a device with torque
+//! output. Then the safety chain, always on: a non-finite force or torque, a physics fault
+//! (divergence), a device error or physics falling more than `max_lag` behind zero both
+//! and latch a fault; otherwise they are ramped in over `ramp_in`, clamped to `max_force`
+//! (`max_torque`) and limited in their rate of change (the clutch and the pause bring them
+//! to zero through the same rate limit).
 
 use std::time::Instant;
 
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 use std::sync::mpsc::SyncSender;
 
 use triple_buffer::Output;
 
-use super::device::DeviceState;
+use super::coupling::{ContactLoad, CouplingParams, VirtualTool};
+use super::device::{DeviceState, Wrench};
+pub use super::mapping::DeviceMap;
+use super::mapping::{Buttons, ScenePose, wxyz};
 use crate::error::Result;
-
-/// Device frame to scene frame: `scene = offset + scale * rotation * device`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DeviceMap {
-    /// Scene metres per device metre.
-    pub scale: f64,
-    /// Scene position of the device origin, m.
-    pub offset_m: DVec3,
-    /// Device axes to scene axes.
-    pub rotation: DQuat,
-}
-
-impl DeviceMap {
-    /// A device position (m) in the scene, m.
-    pub fn position(&self, p: [f64; 3]) -> DVec3 {
-        self.offset_m + self.scale * (self.rotation * DVec3::from_array(p))
-    }
-
-    /// A device velocity (m/s) in the scene, m/s.
-    pub fn velocity(&self, v: [f64; 3]) -> DVec3 {
-        self.scale * (self.rotation * DVec3::from_array(v))
-    }
-
-    /// A scene position (m) in the device frame, m.
-    pub fn to_device(&self, p: DVec3) -> DVec3 {
-        self.rotation.inverse() * ((p - self.offset_m) / self.scale)
-    }
-}
 
 /// The servo loop's settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -68,6 +50,40 @@ pub struct ServoSettings {
     /// Upper bound of the local model's stiffness, scene N/m (from the device's
     /// renderable stiffness).
     pub max_local_stiffness_n_per_m: f64,
+    /// Largest torque sent, N*m; 0 sends none (a device without torque output).
+    pub max_torque_n_m: f64,
+    /// The virtual coupling (scene units); `None` renders the contact directly.
+    pub coupling: Option<CouplingParams>,
+    /// Buttons (bit mask) that clutch while held; 0 for none.
+    pub clutch_buttons: u32,
+    /// Buttons (bit mask) that toggle the force off and on; 0 for none.
+    pub pause_buttons: u32,
+}
+
+impl ServoSettings {
+    /// Settings with the given rate and limits, direct rendering, no torque, no buttons.
+    pub fn direct(
+        rate_hz: f64,
+        max_force_n: f64,
+        max_force_rate_n_per_s: f64,
+        ramp_in_s: f64,
+        max_lag_s: f64,
+        max_local_stiffness_n_per_m: f64,
+    ) -> ServoSettings {
+        ServoSettings {
+            rate_hz,
+            force_scale: 1.0,
+            max_force_n,
+            max_force_rate_n_per_s,
+            ramp_in_s,
+            max_lag_s,
+            max_local_stiffness_n_per_m,
+            max_torque_n_m: 0.0,
+            coupling: None,
+            clutch_buttons: 0,
+            pause_buttons: 0,
+        }
+    }
 }
 
 /// The device's pose as handed to the physics.
@@ -81,6 +97,11 @@ pub struct PoseMsg {
     pub position_m: [f64; 3],
     /// Tool velocity in the scene, m/s.
     pub velocity_m_s: [f64; 3],
+    /// Tool orientation in the scene (tool frame to scene, `[w, x, y, z]`), where the
+    /// device reports one.
+    pub orientation: Option<[f64; 4]>,
+    /// Tool angular velocity in the scene, rad/s.
+    pub angular_velocity_rad_s: [f64; 3],
 }
 
 /// A force the physics finished.
@@ -92,6 +113,8 @@ pub struct ForceMsg {
     pub pose: PoseMsg,
     /// Force of the object on the tool, scene frame, N.
     pub force_n: [f64; 3],
+    /// Torque of the object on the tool about its centre, scene frame, N*m.
+    pub torque_n_m: [f64; 3],
     /// Simulated time of the force, s.
     pub sim_time_s: f64,
     /// Steps the physics has taken.
@@ -107,10 +130,13 @@ pub struct TickRecord {
     pub time_s: f64,
     /// Device position, m.
     pub device_position_m: [f64; 3],
-    /// Tool position in the scene, m.
+    /// The tool's position in the scene as handed to the physics, m (the mapped device
+    /// position, or the virtual coupling's simulated tool).
     pub scene_position_m: [f64; 3],
     /// Force sent to the device, N (device frame).
     pub force_n: [f64; 3],
+    /// Torque sent to the device, N*m (device frame).
+    pub torque_n_m: [f64; 3],
 }
 
 /// Loop statistics, as printed and as `--stats` JSON.
@@ -147,6 +173,10 @@ pub struct LoopStats {
     pub clamp_events: u64,
     /// Ticks whose force change was limited.
     pub rate_limit_events: u64,
+    /// Ticks with the clutch held.
+    pub clutched_ticks: u64,
+    /// Ticks with the force paused.
+    pub paused_ticks: u64,
     /// Why the loop stopped the force, if it did.
     pub fault: Option<String>,
     /// Session length, s.
@@ -171,7 +201,11 @@ pub struct ServoCore {
     prev: Option<ForceMsg>,
     current: Option<ForceMsg>,
     k_local: f64,
-    sent: DVec3,
+    sent: Wrench,
+    buttons: Buttons,
+    tool: Option<VirtualTool>,
+    /// The previous reading's orientation (scene) and time, for the angular velocity.
+    last_orientation: Option<(glam::DQuat, f64)>,
     stats: LoopStats,
     steps: u64,
     updates: u64,
@@ -211,7 +245,10 @@ impl ServoCore {
             prev: None,
             current: None,
             k_local: 0.0,
-            sent: DVec3::ZERO,
+            sent: Wrench::ZERO,
+            buttons: Buttons::new(settings.clutch_buttons, settings.pause_buttons),
+            tool: settings.coupling.map(VirtualTool::new),
+            last_orientation: None,
             steps: 0,
             updates: 0,
             log: Vec::new(),
@@ -227,9 +264,9 @@ impl ServoCore {
         }
     }
 
-    /// One servo tick: see the module docs. Returns the force to send (N, device frame)
-    /// and whether the loop goes on.
-    pub fn tick(&mut self, reading: Result<DeviceState>) -> ([f64; 3], bool) {
+    /// One servo tick: see the module docs. Returns the force and torque to send (device
+    /// frame) and whether the loop goes on.
+    pub fn tick(&mut self, reading: Result<DeviceState>) -> (Wrench, bool) {
         let wall = self.clock.elapsed().as_secs_f64();
         if let Some(last) = self.last_tick_s {
             self.timing.period(wall - last, 1.0 / self.settings.rate_hz);
@@ -242,24 +279,105 @@ impl ServoCore {
             Ok(s) => s,
             Err(e) => {
                 self.fault(format!("device error: {e}"));
-                return ([0.0; 3], false);
+                return (Wrench::ZERO, false);
             }
         };
-        let pos = self.map.position(state.position_m);
-        let vel = self.map.velocity(state.velocity_m_s);
+        self.take_physics(state.time_s);
+        let device = self.scene_pose(&state);
+        let (target, effect) = self.buttons.apply(device, state.buttons);
+        self.stats.clutched_ticks += effect.clutched as u64;
+        self.stats.paused_ticks += effect.paused as u64;
+        let h = 1.0 / self.settings.rate_hz;
+        // The tool's pose and the force on the hand (scene frame, N).
+        let (tool, hand) = match self.tool.map(|t| t.position_m()) {
+            None => (target, self.contact_at(target.position_m).force_n),
+            Some(at) => {
+                let load = self.contact_at(at.unwrap_or(target.position_m));
+                match self.tool.as_mut() {
+                    Some(t) => t.step(&target, load, h),
+                    None => (target, DVec3::ZERO),
+                }
+            }
+        };
         self.seq += 1;
-        // A full channel (physics stalled) drops the pose; the stall is caught below.
+        // A full channel (physics stalled) drops the pose; the stall is caught above.
         let _ = self.poses.try_send(PoseMsg {
             seq: self.seq,
             time_s: state.time_s,
-            position_m: pos.to_array(),
-            velocity_m_s: vel.to_array(),
+            position_m: tool.position_m.to_array(),
+            velocity_m_s: tool.velocity_m_s.to_array(),
+            orientation: tool.orientation.map(wxyz),
+            angular_velocity_rad_s: tool.angular_velocity_rad_s.to_array(),
         });
+        let s = &self.settings;
+        let torque = match &self.current {
+            Some(m) if s.max_torque_n_m > 0.0 => {
+                // Lengths scale by `scale`, forces by `force_scale`.
+                let scale = s.force_scale / self.map.scale;
+                scale * self.map.vector_to_device(DVec3::from_array(m.torque_n_m))
+            }
+            _ => DVec3::ZERO,
+        };
+        let wanted = Wrench {
+            force_n: (s.force_scale * self.map.vector_to_device(hand)).to_array(),
+            torque_n_m: torque.to_array(),
+        };
+        if !wanted.is_finite() {
+            self.fault("a non-finite force or torque was computed".into());
+        }
+        // A fault, or the last tick of the session: zero at once. The clutch and the
+        // pause: zero through the rate limit.
+        let out = if self.stats.fault.is_some() || !go_on {
+            Wrench::ZERO
+        } else if effect.clutched || effect.paused {
+            self.safe(Wrench::ZERO, state.time_s)
+        } else {
+            self.safe(wanted, state.time_s)
+        };
+        self.sent = out;
+        if self.record {
+            self.log.push(TickRecord {
+                time_s: state.time_s,
+                device_position_m: state.position_m,
+                scene_position_m: tool.position_m.to_array(),
+                force_n: out.force_n,
+                torque_n_m: out.torque_n_m,
+            });
+        }
+        (out, go_on && self.stats.fault.is_none())
+    }
+
+    /// The device reading mapped into the scene, with the angular velocity from the last
+    /// two orientations.
+    fn scene_pose(&mut self, state: &DeviceState) -> ScenePose {
+        let orientation = state.orientation.map(|q| self.map.orientation(q));
+        let mut omega = DVec3::ZERO;
+        if let Some(q) = orientation {
+            if let Some((q0, t0)) = self.last_orientation
+                && state.time_s > t0
+            {
+                let d = q * q0.inverse();
+                // The shorter way round.
+                let d = if d.w < 0.0 { -d } else { d };
+                omega = d.to_scaled_axis() / (state.time_s - t0);
+            }
+            self.last_orientation = Some((q, state.time_s));
+        }
+        ScenePose {
+            position_m: self.map.position(state.position_m),
+            velocity_m_s: self.map.velocity(state.velocity_m_s),
+            orientation,
+            angular_velocity_rad_s: omega,
+        }
+    }
+
+    /// Takes the newest physics force: faults, the lag checks, the local stiffness.
+    fn take_physics(&mut self, now_s: f64) {
         let msg = self.forces.read().clone();
         if let Some(f) = &msg.fault {
             self.fault(format!("physics: {f}"));
         }
-        let behind = state.time_s - msg.sim_time_s;
+        let behind = now_s - msg.sim_time_s;
         if msg.seq > 0 && behind > self.settings.max_lag_s {
             self.fault(format!(
                 "physics fell behind: simulated time is {:.1} ms behind real time (limit \
@@ -270,16 +388,16 @@ impl ServoCore {
         }
         if msg.seq != self.last_force_seq {
             self.last_force_seq = msg.seq;
-            self.last_force_at_s = state.time_s;
+            self.last_force_at_s = now_s;
             self.updates += 1;
             self.steps = msg.steps;
             if msg.pose.seq > 0 {
-                self.timing.lag(state.time_s - msg.pose.time_s);
+                self.timing.lag(now_s - msg.pose.time_s);
             }
             self.update_stiffness(&msg);
             self.prev = self.current.replace(msg);
         } else {
-            let waited = state.time_s - self.last_force_at_s;
+            let waited = now_s - self.last_force_at_s;
             let limit = if self.last_force_seq == 0 {
                 self.settings.max_lag_s.max(1.0)
             } else {
@@ -293,48 +411,37 @@ impl ServoCore {
                 ));
             }
         }
-        let mut force = self.render(pos);
-        if !force.is_finite() {
-            self.fault("a non-finite force was computed".into());
-            force = DVec3::ZERO;
-        }
-        // A fault, or the last tick of the session: zero force.
-        let out = if self.stats.fault.is_some() || !go_on {
-            DVec3::ZERO
-        } else {
-            self.safe(force, state.time_s)
-        };
-        self.sent = out;
-        if self.record {
-            self.log.push(TickRecord {
-                time_s: state.time_s,
-                device_position_m: state.position_m,
-                scene_position_m: pos.to_array(),
-                force_n: out.to_array(),
-            });
-        }
-        (out.to_array(), go_on && self.stats.fault.is_none())
     }
 
-    /// The local model's force at scene position `pos` (device frame, scaled, N).
-    fn render(&self, pos: DVec3) -> DVec3 {
+    /// The local model's contact force on the tool at scene position `pos` (scene frame,
+    /// N) and its stiffness along it (N/m).
+    fn contact_at(&self, pos: DVec3) -> ContactLoad {
         let Some(m) = &self.current else {
-            return DVec3::ZERO;
+            return ContactLoad::default();
         };
         let f = DVec3::from_array(m.force_n);
         let mag = f.length();
         if !f.is_finite() {
-            return f;
+            return ContactLoad {
+                force_n: f,
+                stiffness_n_per_m: 0.0,
+            };
         }
         if mag == 0.0 {
-            return DVec3::ZERO;
+            return ContactLoad::default();
         }
         let n = f / mag;
         let used = DVec3::from_array(m.pose.position_m);
         // Depth gained since the physics' pose: against the force direction.
         let deeper = -(pos - used).dot(n);
-        let scene = (mag + self.k_local * deeper).max(0.0) * n;
-        self.settings.force_scale * (self.map.rotation.inverse() * scene)
+        let total = mag + self.k_local * deeper;
+        if total <= 0.0 {
+            return ContactLoad::default();
+        }
+        ContactLoad {
+            force_n: total * n,
+            stiffness_n_per_m: self.k_local,
+        }
     }
 
     /// Estimates the contact stiffness (scene N/m) from two successive physics updates.
@@ -354,26 +461,50 @@ impl ServoCore {
         }
     }
 
-    /// Ramp-in, magnitude clamp and rate limit.
-    fn safe(&mut self, force: DVec3, t_s: f64) -> DVec3 {
-        let s = &self.settings;
+    /// Ramp-in, magnitude clamp and rate limit of the force and the torque.
+    fn safe(&mut self, want: Wrench, t_s: f64) -> Wrench {
+        let s = self.settings;
         let ramp = if s.ramp_in_s > 0.0 {
             (t_s / s.ramp_in_s).clamp(0.0, 1.0)
         } else {
             1.0
         };
-        let mut f = force * ramp;
-        if f.length() > s.max_force_n {
-            f *= s.max_force_n / f.length();
+        let force = self.limit(
+            DVec3::from_array(want.force_n) * ramp,
+            DVec3::from_array(self.sent.force_n),
+            s.max_force_n,
+            s.max_force_rate_n_per_s / s.rate_hz,
+        );
+        let torque = if s.max_torque_n_m > 0.0 {
+            // The torque's rate limit in the force's proportion.
+            let rate = s.max_force_rate_n_per_s * s.max_torque_n_m / s.max_force_n.max(1e-12);
+            self.limit(
+                DVec3::from_array(want.torque_n_m) * ramp,
+                DVec3::from_array(self.sent.torque_n_m),
+                s.max_torque_n_m,
+                rate / s.rate_hz,
+            )
+        } else {
+            DVec3::ZERO
+        };
+        Wrench {
+            force_n: force.to_array(),
+            torque_n_m: torque.to_array(),
+        }
+    }
+
+    /// `v` clamped to `max` and moved at most `step` from `sent`.
+    fn limit(&mut self, mut v: DVec3, sent: DVec3, max: f64, step: f64) -> DVec3 {
+        if v.length() > max {
+            v *= max / v.length();
             self.stats.clamp_events += 1;
         }
-        let step = s.max_force_rate_n_per_s / s.rate_hz;
-        let d = f - self.sent;
+        let d = v - sent;
         if d.length() > step {
-            f = self.sent + d * (step / d.length());
+            v = sent + d * (step / d.length());
             self.stats.rate_limit_events += 1;
         }
-        f
+        v
     }
 
     /// The statistics so far.

@@ -48,25 +48,56 @@ impl HapticSetup {
         .ok_or_else(|| Error::invalid("haptic.tool", "the scene has no tool to drive"))?;
         let k = scene.tools[tool].keyframes[0];
         let q = h.rotation.unwrap_or([1.0, 0.0, 0.0, 0.0]);
+        let base = scene.tools[tool]
+            .orientation
+            .as_ref()
+            .and_then(|o| o.first())
+            .map_or(DQuat::IDENTITY, |r| {
+                super::mapping::quat([r[1], r[2], r[3], r[4]])
+            });
         let map = DeviceMap {
             scale: h.scale.unwrap_or(1.0),
             offset_m: DVec3::from_array(h.offset.unwrap_or([k[1], k[2], k[3]])),
             rotation: DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize(),
+            base_orientation: base,
         };
         let force_scale = h.force_scale.unwrap_or(1.0);
         let max_force = h
             .max_force
             .unwrap_or(specs.max_force_n)
             .min(specs.max_force_n);
+        let rate_hz = h.rate.unwrap_or(1000.0);
+        // The device renders stiffness k_dev = force_scale * k_scene * scale.
+        let k_scene = specs.max_stiffness_n_per_m / (force_scale * map.scale);
+        let coupling = match h.coupling {
+            Some(crate::scene::CouplingKind::Virtual) => Some(
+                super::coupling::CouplingParams::for_device(k_scene, rate_hz, h.tool_mass),
+            ),
+            _ => None,
+        };
+        // Buttons 1 and 2 by default, unless one of them is given to the other role.
+        let clutch = h
+            .clutch_button
+            .unwrap_or(if h.pause_button == Some(1) { 2 } else { 1 });
+        let pause = h
+            .pause_button
+            .unwrap_or(if h.clutch_button == Some(2) { 1 } else { 2 });
+        let mask = |b: u32| if b == 0 { 0 } else { 1u32 << (b - 1) };
         let settings = ServoSettings {
-            rate_hz: h.rate.unwrap_or(1000.0),
+            rate_hz,
             force_scale,
             max_force_n: max_force,
             max_force_rate_n_per_s: h.max_force_rate.unwrap_or(1000.0),
             ramp_in_s: h.ramp_in.unwrap_or(0.5),
             max_lag_s: h.max_lag.unwrap_or(0.1),
-            // The device renders stiffness k_dev = force_scale * k_scene * scale.
-            max_local_stiffness_n_per_m: specs.max_stiffness_n_per_m / (force_scale * map.scale),
+            max_local_stiffness_n_per_m: k_scene,
+            max_torque_n_m: h
+                .max_torque
+                .unwrap_or(specs.max_torque_n_m)
+                .min(specs.max_torque_n_m),
+            coupling,
+            clutch_buttons: if clutch == pause { 0 } else { mask(clutch) },
+            pause_buttons: mask(pause),
         };
         Ok(HapticSetup {
             tool,
@@ -90,6 +121,8 @@ pub fn pose_at(history: &VecDeque<PoseMsg>, t: f64) -> Option<ToolState> {
         position_m: p.position_m,
         velocity_m_s: p.velocity_m_s,
         time_s: p.time_s,
+        orientation: p.orientation,
+        angular_velocity_rad_s: p.angular_velocity_rad_s,
     };
     if t >= newest.time_s {
         return Some(state(newest));
@@ -103,10 +136,20 @@ pub fn pose_at(history: &VecDeque<PoseMsg>, t: f64) -> Option<ToolState> {
     let (a, b) = (&history[j - 1], &history[j]);
     let w = (t - a.time_s) / (b.time_s - a.time_s).max(1e-12);
     let lerp = |x: [f64; 3], y: [f64; 3]| std::array::from_fn(|k| x[k] + w * (y[k] - x[k]));
+    let quat = |q: [f64; 4]| DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
+    let orientation = match (a.orientation, b.orientation) {
+        (Some(qa), Some(qb)) => {
+            let q = quat(qa).slerp(quat(qb), w);
+            Some([q.w, q.x, q.y, q.z])
+        }
+        (qa, qb) => qb.or(qa),
+    };
     Some(ToolState {
         position_m: lerp(a.position_m, b.position_m),
         velocity_m_s: lerp(a.velocity_m_s, b.velocity_m_s),
         time_s: t,
+        orientation,
+        angular_velocity_rad_s: lerp(a.angular_velocity_rad_s, b.angular_velocity_rad_s),
     })
 }
 
@@ -355,10 +398,10 @@ fn lockstep(
         if duration_s.is_some_and(|d| t >= d - 0.5 * period) {
             stop.store(true, Ordering::Relaxed);
         }
-        let (force, go_on) = tick(device.read());
-        let sent = device.write_force(force);
+        let (wrench, go_on) = tick(device.read());
+        let sent = device.write_wrench(&wrench);
         if !go_on || sent.is_err() {
-            let _ = device.write_force([0.0; 3]);
+            let _ = device.write_wrench(&super::device::Wrench::ZERO);
             // No more advances: the physics must not wait for one.
             clock.close();
             return sent;
@@ -478,6 +521,7 @@ fn physics_loop(
                 seq,
                 pose,
                 force_n: s.tool_force_n.get(tool).copied().unwrap_or([0.0; 3]),
+                torque_n_m: s.tool_torque_n_m.get(tool).copied().unwrap_or([0.0; 3]),
                 sim_time_s: s.time_s - offset,
                 steps: stepper.step_count(),
                 fault: None,

@@ -1,8 +1,9 @@
 //! The force record as CSV: `t`, then per tool `<name>_fx,<name>_fy,<name>_fz,<name>_pen`
 //! (and, for distance and volume tools, the contact point or overlap centroid
-//! `<name>_cx,<name>_cy,<name>_cz`, empty without contact), then per constraint
-//! `<name>_fx,<name>_fy,<name>_fz`. Forces in N, time in s, positions in m, `_pen` in m
-//! (depth) or m^3 (overlap volume of a volume tool).
+//! `<name>_cx,<name>_cy,<name>_cz`, empty without contact; for volume tools the torque on
+//! the tool about its centre `<name>_tx,<name>_ty,<name>_tz`), then per constraint
+//! `<name>_fx,<name>_fy,<name>_fz`. Forces in N, torques in N*m, time in s, positions in
+//! m, `_pen` in m (depth) or m^3 (overlap volume of a volume tool).
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -21,6 +22,11 @@ pub fn header(scene: &Scene) -> Vec<String> {
         }
         if point {
             for c in ["cx", "cy", "cz"] {
+                h.push(format!("{}_{c}", t.name));
+            }
+        }
+        if t.penalty == PenaltyKind::Volume {
+            for c in ["tx", "ty", "tz"] {
                 h.push(format!("{}_{c}", t.name));
             }
         }
@@ -51,6 +57,9 @@ pub fn row(scene: &Scene, sample: &Sample) -> Vec<f64> {
         if point {
             let c = sample.tool_point_m.get(i).copied().flatten();
             r.extend_from_slice(&c.unwrap_or([f64::NAN; 3]));
+        }
+        if scene.tools[i].penalty == PenaltyKind::Volume {
+            r.extend_from_slice(&sample.tool_torque_n_m.get(i).copied().unwrap_or([0.0; 3]));
         }
     }
     for f in &sample.constraint_force_n {

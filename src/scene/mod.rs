@@ -453,6 +453,37 @@ pub struct HapticSpec {
     /// (default 0.1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_lag: Option<f64>,
+    /// How the device drives the tool: `"direct"` (default: the tool is where the device
+    /// is, the hand feels the contact) or `"virtual"` (a virtual coupling: a spring-damper
+    /// between the device and a simulated tool, the hand feels the coupling).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coupling: Option<CouplingKind>,
+    /// The virtual coupling's simulated tool mass, kg (default: the mass that puts the
+    /// coupling's natural frequency at a tenth of the servo rate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool_mass: Option<f64>,
+    /// Largest torque sent to a device with torque output, N*m (default and upper bound:
+    /// the device's peak torque).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_torque: Option<f64>,
+    /// The button (1, 2, ... as the device numbers them; 0 for none) that clutches while
+    /// held: the stylus moves without the tool, and the workspace is re-indexed on release
+    /// (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clutch_button: Option<u32>,
+    /// The button that toggles the force off and on (default 2; 0 for none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pause_button: Option<u32>,
+}
+
+/// `[haptic] coupling`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CouplingKind {
+    /// The tool is where the device is.
+    Direct,
+    /// A spring-damper to a simulated tool.
+    Virtual,
 }
 
 /// `[output]`: sampling of the force record.

@@ -166,6 +166,8 @@ impl Scene {
             ("max_force_rate", h.max_force_rate, "N/s"),
             ("ramp_in", h.ramp_in.map(|r| r.max(1e-300)), "s"),
             ("max_lag", h.max_lag, "s"),
+            ("tool_mass", h.tool_mass, "kg"),
+            ("max_torque", h.max_torque, "N*m"),
         ] {
             if let Some(v) = v {
                 positive(&format!("haptic.{key}"), v, unit)?;
@@ -186,6 +188,25 @@ impl Scene {
                     "the quaternion [w, x, y, z] has zero length",
                 ));
             }
+        }
+        for (key, b) in [
+            ("clutch_button", h.clutch_button),
+            ("pause_button", h.pause_button),
+        ] {
+            if let Some(b) = b
+                && b > 32
+            {
+                return Err(Error::invalid(
+                    format!("haptic.{key}"),
+                    format!("{b} is not a button: give 1 to 32, or 0 for none"),
+                ));
+            }
+        }
+        if h.clutch_button.is_some_and(|b| b > 0) && h.clutch_button == h.pause_button {
+            return Err(Error::invalid(
+                "haptic.pause_button",
+                "is the clutch button too: give them different buttons",
+            ));
         }
         if let Some(r) = h.rate
             && !(10.0..=10000.0).contains(&r)

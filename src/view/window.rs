@@ -668,6 +668,14 @@ impl ApplicationHandler for App {
                     Key::Character(c) if c.eq_ignore_ascii_case("w") => {
                         self.options.wireframe = !self.options.wireframe;
                     }
+                    // Turn the mouse's stylus (and its tool) about the view axis, 5
+                    // degrees a press.
+                    Key::Character(c) if c == "[" || c == "]" => {
+                        if let Some(m) = &self.mouse {
+                            let sign = if c == "[" { 1.0 } else { -1.0 };
+                            m.turn_scene(self.camera.back(), sign * 5f64.to_radians());
+                        }
+                    }
                     _ => {}
                 }
             }

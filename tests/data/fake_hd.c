@@ -1,7 +1,11 @@
 /* A fake OpenHaptics HD library for rheotouch's tests: the entry points rheotouch uses,
- * a 1 kHz scheduler thread, a stylus moving along +x at 20 mm/s from the origin, and a
- * log of every call that matters (FAKE_HD_LOG, one line each). FAKE_HD_FAIL=init makes
- * hdInitDevice fail; FAKE_HD_FAIL=frame makes hdEndFrame fail from the 200th frame. */
+ * a 1 kHz scheduler thread, a stylus moving along +x at 20 mm/s from the origin and
+ * turning about z at 0.5 rad/s (HD_CURRENT_TRANSFORM), and a log of every call that
+ * matters (FAKE_HD_LOG, one line each). FAKE_HD_DOF=6 makes it a 6-DoF output device
+ * (HD_OUTPUT_DOF 6, 0.5 N*m = 500 N*mm peak torque, HD_CURRENT_TORQUE accepted and logged);
+ * otherwise it has 3 and refuses a torque. FAKE_HD_FAIL=init makes hdInitDevice fail;
+ * FAKE_HD_FAIL=frame makes hdEndFrame fail from the 200th frame. */
+#include <math.h>
 #define _GNU_SOURCE
 #include <pthread.h>
 #include <stdio.h>
@@ -30,6 +34,11 @@ static void logline(const char *fmt, double a, double b, double c) {
         if (p) logf_ = fopen(p, "w");
     }
     if (logf_) { fprintf(logf_, fmt, a, b, c); fputc('\n', logf_); fflush(logf_); }
+}
+
+static int six_dof(void) {
+    const char *d = getenv("FAKE_HD_DOF");
+    return d && strcmp(d, "6") == 0;
 }
 
 static int failing(const char *what) {
@@ -93,11 +102,23 @@ void hdGetDoublev(unsigned int what, double *v) {
     case 0x2603: v[0] = 3.3; break;                                    /* N */
     case 0x2604: v[0] = 0.88; break;                                   /* N */
     case 0x2551: v[0] = -80; v[1] = -60; v[2] = -35; v[3] = 80; v[4] = 60; v[5] = 35; break;
+    case 0x2052: {                                                     /* column-major 4x4 */
+        double a = 0.5 * t, c = cos(a), s = sin(a);
+        double m[16] = {c, s, 0, 0, -s, c, 0, 0, 0, 0, 1, 0, 20.0 * t, 0, 0, 1};
+        memcpy(v, m, sizeof m);
+        break;
+    }
+    case 0x2622: if (six_dof()) v[0] = 500.0; else err_.errorCode = 0x0100; break; /* N*mm */
     default: err_.errorCode = 0x0100; break;
     }
 }
-void hdGetIntegerv(unsigned int what, int *v) { if (what == 0x2000) v[0] = 0; else err_.errorCode = 0x0100; }
+void hdGetIntegerv(unsigned int what, int *v) {
+    if (what == 0x2000) v[0] = 0;
+    else if (what == 0x2554) v[0] = six_dof() ? 6 : 3;
+    else err_.errorCode = 0x0100;
+}
 void hdSetDoublev(unsigned int what, const double *v) {
     if (what == 0x2700) logline("force %.17g %.17g %.17g", v[0], v[1], v[2]);
+    else if (what == 0x2701 && six_dof()) logline("torque %.17g %.17g %.17g", v[0], v[1], v[2]);
     else err_.errorCode = 0x0100;
 }

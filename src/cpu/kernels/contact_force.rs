@@ -398,6 +398,10 @@ pub struct VolumeHit {
     pub per_voxel_n: DVec3,
     /// The friction part of the force, N.
     pub friction_n: DVec3,
+    /// Torque on the tool about its centre, N*m: every voxel's share of the force
+    /// (`-per_voxel_n`) at its offset from the centre, summed, which is the centroid's
+    /// offset crossed with the force on the tool.
+    pub torque_on_tool_n_m: DVec3,
 }
 
 impl VolumeState {
@@ -478,6 +482,7 @@ impl VolumeState {
             force_on_object_n: force,
             per_voxel_n: force / n,
             friction_n: fric,
+            torque_on_tool_n_m: (pose.rotation * local).cross(-force),
         })
     }
 }
@@ -560,6 +565,7 @@ impl CpuStepper {
                         penetration: hit.depth_m,
                         point_m: Some(hit.surface_point_m),
                         friction_n: fric,
+                        torque_on_tool_n_m: DVec3::ZERO,
                     };
                 }
                 ContactKind::Volume(vox) => {
@@ -604,6 +610,7 @@ impl CpuStepper {
                             penetration: h.volume_m3,
                             point_m: Some(h.centroid_m),
                             friction_n: h.friction_n,
+                            torque_on_tool_n_m: h.torque_on_tool_n_m,
                         };
                     }
                 }

@@ -21,20 +21,22 @@ impl CpuStepper {
             ..Sample::default()
         };
         for slot in &self.model.tool_slots {
-            let (f, pen, point) = match *slot {
-                ToolSlot::Plate(i) => (plate_force[i].0, plate_force[i].1, None),
+            let (f, pen, point, torque) = match *slot {
+                ToolSlot::Plate(i) => (plate_force[i].0, plate_force[i].1, None, [0.0; 3]),
                 ToolSlot::Contact(i) => {
                     let r = &self.contact.results[i];
                     (
                         (-r.force_on_object_n).to_array(),
                         r.penetration,
                         r.point_m.map(|p| p.to_array()),
+                        r.torque_on_tool_n_m.to_array(),
                     )
                 }
             };
             s.tool_force_n.push(f);
             s.tool_penetration.push(pen);
             s.tool_point_m.push(point);
+            s.tool_torque_n_m.push(torque);
         }
         (s.max_displacement_m, s.max_speed_m_s) = self.health();
         self.limits.check(&s)?;
