@@ -177,6 +177,13 @@ pub struct LoopStats {
     pub clutched_ticks: u64,
     /// Ticks with the force paused.
     pub paused_ticks: u64,
+    /// Ticks where the virtual coupling's passivity controller added damping.
+    pub passivity_ticks: u64,
+    /// The energy it took out, J.
+    pub passivity_dissipated_j: f64,
+    /// The energy the forces sent put into the device over the session, J (the passivity
+    /// observer; at most 0 for a passive interface).
+    pub energy_into_device_j: f64,
     /// Why the loop stopped the force, if it did.
     pub fault: Option<String>,
     /// Session length, s.
@@ -206,6 +213,10 @@ pub struct ServoCore {
     tool: Option<VirtualTool>,
     /// The previous reading's orientation (scene) and time, for the angular velocity.
     last_orientation: Option<(glam::DQuat, f64)>,
+    /// The passivity observer: the energy the forces sent have put into the device so
+    /// far (J, device frame), and the device position at the last tick (m).
+    port_energy_j: f64,
+    last_device_m: Option<DVec3>,
     stats: LoopStats,
     steps: u64,
     updates: u64,
@@ -249,6 +260,8 @@ impl ServoCore {
             buttons: Buttons::new(settings.clutch_buttons, settings.pause_buttons),
             tool: settings.coupling.map(VirtualTool::new),
             last_orientation: None,
+            port_energy_j: 0.0,
+            last_device_m: None,
             steps: 0,
             updates: 0,
             log: Vec::new(),
@@ -282,6 +295,12 @@ impl ServoCore {
                 return (Wrench::ZERO, false);
             }
         };
+        // The observer: the last force sent, held while the device moved here.
+        let here = DVec3::from_array(state.position_m);
+        if let Some(prev) = self.last_device_m {
+            self.port_energy_j += DVec3::from_array(self.sent.force_n).dot(here - prev);
+        }
+        self.last_device_m = Some(here);
         self.take_physics(state.time_s);
         let device = self.scene_pose(&state);
         let (target, effect) = self.buttons.apply(device, state.buttons);
@@ -334,6 +353,11 @@ impl ServoCore {
         } else {
             self.safe(wanted, state.time_s)
         };
+        let out = if self.tool.is_some() {
+            self.passivity_control(out, DVec3::from_array(state.velocity_m_s), h)
+        } else {
+            out
+        };
         self.sent = out;
         if self.record {
             self.log.push(TickRecord {
@@ -345,6 +369,36 @@ impl ServoCore {
             });
         }
         (out, go_on && self.stats.fault.is_none())
+    }
+
+    /// The passivity controller of the virtual coupling's port (Hannaford and Ryu's
+    /// time-domain passivity control): where the force `out` held over the coming period
+    /// `h_s` at the device's velocity `v_m_s` (device frame) would leave the observed
+    /// energy into the device positive, a damper against that velocity takes out the
+    /// excess (bounded by the force limit).
+    fn passivity_control(&mut self, out: Wrench, v_m_s: DVec3, h_s: f64) -> Wrench {
+        let f = DVec3::from_array(out.force_n);
+        let predicted = self.port_energy_j + f.dot(v_m_s) * h_s;
+        let v2 = v_m_s.length_squared();
+        if predicted <= 0.0 || v2 * h_s <= 0.0 || !predicted.is_finite() {
+            return out;
+        }
+        let alpha = predicted / (v2 * h_s);
+        let mut extra = -alpha * v_m_s;
+        let max = self.settings.max_force_n;
+        if extra.length() > max {
+            extra *= max / extra.length();
+        }
+        let mut g = f + extra;
+        if g.length() > max {
+            g *= max / g.length();
+        }
+        self.stats.passivity_ticks += 1;
+        self.stats.passivity_dissipated_j += (f - g).dot(v_m_s) * h_s;
+        Wrench {
+            force_n: g.to_array(),
+            ..out
+        }
     }
 
     /// The device reading mapped into the scene, with the angular velocity from the last
@@ -521,6 +575,7 @@ impl ServoCore {
             st.physics_updates_per_s = self.updates as f64 / span;
         }
         st.overruns = self.timing.overruns;
+        st.energy_into_device_j = self.port_energy_j;
         if span > 0.0 {
             st.overruns_per_min = st.overruns as f64 * 60.0 / span;
         }

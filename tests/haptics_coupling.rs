@@ -1,0 +1,307 @@
+//! The servo loop's coupling, buttons and orientation on a simulated clock (issue 22):
+//! virtual coupling keeps the device passive against a stiff object where direct
+//! rendering does not; the clutch holds the tool and re-indexes the workspace; the pause
+//! button toggles the force; the stylus turns a volume tool as its keyframes would.
+
+mod common;
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use rheotouch::haptics::{
+    DeviceSpecs, HapticDevice, HapticSetup, ScriptedDevice, SessionReport, SimClock,
+    run_session_simulated,
+};
+use rheotouch::keyframes::Track;
+use rheotouch::scene::{CouplingKind, HapticSpec};
+use rheotouch::{CpuStepper, Model, Scene};
+
+/// A rigid block (every node fixed) under a point probe of `lambda` N/m and no damping,
+/// 2 mm above the top face's centre, the servo's physics updated every 1 ms.
+fn wall_scene(lambda: f64, coupling: CouplingKind) -> Scene {
+    let side = common::SIDE;
+    let tool = format!(
+        "name = \"probe\"\nshape = {{ kind = \"point\" }}\n\
+         keyframes = [[0.0, {h}, {h}, {z}]]\npenalty = \"distance\"\nlambda = {lambda}\nmu = 0.0\n",
+        h = side / 2.0,
+        z = side + 0.002,
+    );
+    let mut s = common::block_scene(&tool, true);
+    s.output.every = Some(1e-3);
+    s.simulation.duration = 10.0;
+    s.haptic = Some(HapticSpec {
+        tool: Some("probe".into()),
+        coupling: Some(coupling),
+        ramp_in: Some(0.0),
+        max_lag: Some(10.0),
+        ..Default::default()
+    });
+    s
+}
+
+fn session(scene: &Scene, device: ScriptedDevice, duration_s: f64) -> SessionReport {
+    let setup = HapticSetup::new(scene, &HapticDevice::specs(&device)).unwrap();
+    let stepper = Box::new(CpuStepper::new(Model::from_scene(scene).unwrap()));
+    run_session_simulated(
+        scene,
+        stepper,
+        Box::new(device),
+        &setup,
+        duration_s,
+        Arc::new(SimClock::new()),
+    )
+    .unwrap()
+}
+
+/// Work done on the hand by the forces sent (J): each tick's force held while the device
+/// moves to the next tick's position, `sum F_k . (x_{k+1} - x_k)`.
+fn energy_into_device(r: &SessionReport) -> f64 {
+    r.ticks
+        .windows(2)
+        .map(|w| {
+            let dx = DVec3::from_array(w[1].device_position_m)
+                - DVec3::from_array(w[0].device_position_m);
+            DVec3::from_array(w[0].force_n).dot(dx)
+        })
+        .sum()
+}
+
+/// Down 2.5 mm (0.5 mm into the face) and back up, `loops` times at `speed` (m/s), then
+/// at rest: the track and the times each loop closes (s).
+fn press_loops(loops: usize, speed: f64) -> (Track, Vec<f64>) {
+    let half = 0.0025 / speed;
+    let mut rows = vec![[0.0, 0.0, 0.0, 0.0]];
+    let mut ends = Vec::new();
+    let mut t = 0.0;
+    for _ in 0..loops {
+        rows.push([t + half, 0.0, 0.0, -0.0025]);
+        rows.push([t + 2.0 * half, 0.0, 0.0, 0.0]);
+        t += 2.0 * half;
+        ends.push(t);
+    }
+    (Track::new(&rows), ends)
+}
+
+/// The energy into the device (J) up to each of `times` (s).
+fn energy_at(r: &SessionReport, times: &[f64]) -> Vec<f64> {
+    times
+        .iter()
+        .map(|&t| {
+            let upto: Vec<_> = r
+                .ticks
+                .iter()
+                .filter(|k| k.time_s <= t + 1e-9)
+                .copied()
+                .collect();
+            energy_into_device(&SessionReport {
+                ticks: upto,
+                ..r.clone()
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn the_virtual_coupling_is_passive_where_direct_rendering_is_not() {
+    // The probe's penalty is four (and sixteen) times what the device renders stably
+    // (1260 N/m), so the servo's local model is capped below it and the 1-2 ms old
+    // physics force leads the rendered one out of the wall: direct rendering returns more
+    // energy on the way out than it took on the way in. With the coupling the hand feels
+    // at most the coupling's stiffness in series with the wall, and its damper takes out
+    // what the lag puts in.
+    for (lambda, speed) in [
+        (5000.0, 0.05),
+        (5000.0, 0.15),
+        (20000.0, 0.05),
+        (20000.0, 0.15),
+    ] {
+        let (track, ends) = press_loops(3, speed);
+        let end = ends[2] + 0.05;
+        let mut energies = Vec::new();
+        for coupling in [CouplingKind::Direct, CouplingKind::Virtual] {
+            let s = wall_scene(lambda, coupling);
+            let r = session(
+                &s,
+                ScriptedDevice::new(track.clone(), DeviceSpecs::phantom_touch()),
+                end,
+            );
+            assert_eq!(r.stats.fault, None);
+            let peak = r
+                .ticks
+                .iter()
+                .map(|t| DVec3::from_array(t.force_n).length())
+                .fold(0.0, f64::max);
+            let w = energy_at(&r, &ends);
+            eprintln!(
+                "lambda {lambda} N/m, {speed} m/s, {coupling:?}: energy into the device after each \
+                 loop {:?} J, peak force {peak:.3} N; passivity controller on {} ticks, took \
+                 {:.3e} J",
+                w.iter().map(|e| format!("{e:.3e}")).collect::<Vec<_>>(),
+                r.stats.passivity_ticks,
+                r.stats.passivity_dissipated_j
+            );
+            assert!(peak > 0.3, "{coupling:?}: the wall was felt: {peak} N");
+            if coupling == CouplingKind::Virtual {
+                // Never positive at any tick, not only at the loops' ends.
+                let mut e = 0.0f64;
+                for k in r.ticks.windows(2) {
+                    let dx = DVec3::from_array(k[1].device_position_m)
+                        - DVec3::from_array(k[0].device_position_m);
+                    e += DVec3::from_array(k[0].force_n).dot(dx);
+                    assert!(e <= 1e-12 * peak, "positive at {} s: {e} J", k[1].time_s);
+                }
+                assert!(
+                    (e - r.stats.energy_into_device_j).abs() < 1e-9,
+                    "the observer's sum"
+                );
+            }
+            energies.push((w, peak));
+        }
+        let (direct, _) = &energies[0];
+        let (virt, peak) = &energies[1];
+        // The test can fail: direct rendering of the same case is active.
+        assert!(
+            direct[2] > 1e-5,
+            "direct rendering should be active here: {direct:?} J"
+        );
+        // Rounding: forces of a few N over mm of travel summed in f64.
+        for w in virt {
+            assert!(
+                *w <= 1e-12 * peak,
+                "the virtual coupling gave the hand {w} J"
+            );
+        }
+    }
+}
+
+/// The tick at time `t` (s).
+fn tick_at(r: &SessionReport, t: f64) -> rheotouch::haptics::TickRecord {
+    *r.ticks
+        .iter()
+        .min_by(|a, b| (a.time_s - t).abs().total_cmp(&(b.time_s - t).abs()))
+        .unwrap()
+}
+
+#[test]
+fn the_clutch_holds_the_tool_and_the_pause_button_toggles_the_force() {
+    // Into the face by 0.3 mm; clutch (button 1) from 0.2 to 0.35 s while the stylus rises
+    // 3 mm; after the release it goes down 1 mm, taking the tool 1 mm deeper from where the
+    // clutch held it; pause (button 2) pressed at 0.5 s and again at 0.6 s.
+    let track = Track::new(&[
+        [0.0, 0.0, 0.0, 0.0],
+        [0.1, 0.0, 0.0, -0.0023],
+        [0.2, 0.0, 0.0, -0.0023],
+        [0.3, 0.0, 0.0, 0.0007],
+        [0.36, 0.0, 0.0, 0.0007],
+        [0.45, 0.0, 0.0, -0.0003],
+    ]);
+    let buttons = [
+        (0.0, 0),
+        (0.2, 1),
+        (0.35, 0),
+        (0.5, 2),
+        (0.51, 0),
+        (0.6, 2),
+        (0.61, 0),
+    ];
+    let s = wall_scene(1000.0, CouplingKind::Direct);
+    let device = ScriptedDevice::new(track, DeviceSpecs::phantom_touch()).with_buttons(&buttons);
+    let r = session(&s, device, 0.7);
+    assert_eq!(r.stats.fault, None);
+    let z = |t: f64| tick_at(&r, t).scene_position_m[2];
+    let fz = |t: f64| tick_at(&r, t).force_n[2];
+    let surface = common::SIDE;
+    let held = z(0.2);
+    assert!((held - (surface - 0.0003)).abs() < 1e-9, "{held}");
+    assert!(fz(0.19) > 0.25, "the wall pushes back: {} N", fz(0.19));
+    // Clutched: the tool stays, the force is off within the rate limit (1 N per tick).
+    for t in [0.21, 0.25, 0.3, 0.34] {
+        assert_eq!(z(t), held, "at {t} s");
+        assert_eq!(fz(t), 0.0, "at {t} s");
+    }
+    // Released: the tool goes on from where it was held, and moves with the stylus.
+    assert!((z(0.36) - held).abs() < 1e-12, "{} against {held}", z(0.36));
+    assert!((z(0.45) - (held - 0.001)).abs() < 1e-12, "{}", z(0.45));
+    assert!((fz(0.48) - 1.3).abs() < 0.05, "1.3 mm deep: {} N", fz(0.48));
+    // Paused from the first press to the second.
+    assert!(fz(0.49) > 1.0);
+    for t in [0.505, 0.55, 0.595] {
+        assert_eq!(fz(t), 0.0, "paused at {t} s");
+    }
+    assert!(fz(0.65) > 1.0, "resumed: {} N", fz(0.65));
+    assert!(r.stats.clutched_ticks >= 149 && r.stats.clutched_ticks <= 151);
+}
+
+#[test]
+fn the_stylus_turns_a_volume_tool_as_its_keyframes_would() {
+    // The prism scene's box pressed 3 mm into the block's +x face, turned 20 degrees about
+    // z over 0.3 s by the stylus (a corner digs in: the overlap becomes a wedge, off the
+    // axis); against the same turn as orientation keyframes.
+    let half = (10f64).to_radians();
+    let turn = [
+        [0.0, 1.0, 0.0, 0.0, 0.0],
+        [0.3, half.cos(), 0.0, 0.0, half.sin()],
+    ];
+    let mut s = Scene::from_toml_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml"))
+            .unwrap(),
+        "prism",
+    )
+    .unwrap();
+    s.tools[0].keyframes = vec![[0.0, 0.103, 0.025, 0.035]];
+    s.simulation.duration = 0.4;
+    let mut offline = s.clone();
+    offline.tools[0].orientation = Some(turn.to_vec());
+    s.haptic = Some(HapticSpec {
+        max_lag: Some(10.0),
+        ..Default::default()
+    });
+    let device = ScriptedDevice::new(Track::constant([0.0; 3]), DeviceSpecs::phantom_touch())
+        .with_orientation(rheotouch::keyframes::OrientationTrack::new(&turn));
+    let r = session(&s, device, 0.4);
+    assert_eq!(r.stats.fault, None);
+    let mut st = common::stepper(&offline);
+    let (reference, _) = rheotouch::run::record_samples(&offline, &mut st).unwrap();
+    let by_step: std::collections::HashMap<u64, &rheotouch::Sample> =
+        reference.iter().map(|x| (x.step, x)).collect();
+    let peak_t = reference
+        .iter()
+        .map(|x| x.tool_torque_n_m[0][2].abs())
+        .fold(0.0, f64::max);
+    let peak_f = reference
+        .iter()
+        .map(|x| DVec3::from_array(x.tool_force_n[0]).length())
+        .fold(0.0, f64::max);
+    let (mut worst_t, mut worst_f, mut n) = (0.0f64, 0.0f64, 0);
+    for x in &r.physics {
+        // The turn stops at 0.3 s: the first tick after it still turns on at the old rate.
+        if (x.time_s - 0.3).abs() < 0.005 {
+            continue;
+        }
+        if let Some(y) = by_step.get(&x.step) {
+            worst_t = worst_t.max(
+                (DVec3::from_array(x.tool_torque_n_m[0]) - DVec3::from_array(y.tool_torque_n_m[0]))
+                    .length(),
+            );
+            worst_f = worst_f.max(
+                (DVec3::from_array(x.tool_force_n[0]) - DVec3::from_array(y.tool_force_n[0]))
+                    .length(),
+            );
+            n += 1;
+        }
+    }
+    eprintln!(
+        "stylus-turned against keyframed: {n} samples, torque worst {worst_t:.3e} of peak \
+         {peak_t:.3e} N*m, force worst {worst_f:.3e} of peak {peak_f:.3e} N"
+    );
+    assert!(n > 350, "{n}");
+    assert!(
+        peak_t > 2e-5,
+        "the turn makes a torque about z: {peak_t} N*m"
+    );
+    // The servo's pose is exact at every tick and turns on at the angular velocity of the
+    // last two readings, which is exact for this constant-rate turn, except over the first
+    // tick (no earlier reading: 1.2 mrad behind for 1 ms): the viscoelastic block keeps a
+    // trace of that (measured 2e-6 N of 0.6 N, 4e-5 of the torque).
+    assert!(worst_t <= 2e-4 * peak_t && worst_f <= 2e-5 * peak_f);
+}
