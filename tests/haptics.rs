@@ -483,6 +483,9 @@ fn openhaptics_binding_against_a_fake_libhd() {
     let (a, b) = (report.ticks[50], report.ticks[300]);
     let speed = (b.device_position_m[0] - a.device_position_m[0]) / (b.time_s - a.time_s);
     assert!((speed - 0.02).abs() < 2e-3, "{speed} m/s");
+    // A 3-DoF device (the fake's default) reports no torque output and is sent none.
+    assert_eq!(specs.max_torque_n_m, 0.0);
+    assert!(!lines.iter().any(|l| l.starts_with("torque")), "{text}");
 
     // An HD error at initialisation: a clear message, nothing scheduled.
     let lib = fake_libhd("init");
@@ -713,4 +716,92 @@ fn a_session_on_a_simulated_clock_gives_the_same_result_on_a_busy_machine() {
         [0.0; 3],
         "zero at the end"
     );
+}
+
+#[test]
+fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
+    let _g = serial();
+    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
+    let lib = fake_libhd("6dof");
+    let log = dir.join("calls-6dof.log");
+    // SAFETY (env): these tests run one at a time (SERIAL).
+    unsafe {
+        std::env::set_var("FAKE_HD_LOG", &log);
+        std::env::set_var("FAKE_HD_DOF", "6");
+        std::env::remove_var("FAKE_HD_FAIL");
+    }
+    let mut probe = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    probe.open().unwrap();
+    let specs = probe.specs();
+    probe.close().unwrap();
+    // 500 N*mm reported: 0.5 N*m.
+    assert!((specs.max_torque_n_m - 0.5).abs() < 1e-12, "{specs:?}");
+    // The prism pressed into the block: the fake stylus moves along device +x at 20 mm/s
+    // and turns about z at 0.5 rad/s; a half turn about z maps device +x to scene -x, into
+    // the block's +x face, and the turn tilts the prism's end so that a corner digs in.
+    let mut scene = Scene::from_toml_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml"))
+            .unwrap(),
+        "prism",
+    )
+    .unwrap();
+    scene.simulation.duration = 0.4;
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        rotation: Some([0.0, 0.0, 0.0, 1.0]),
+        ramp_in: Some(0.01),
+        max_lag: Some(30.0),
+        ..Default::default()
+    });
+    let setup = HapticSetup::new(&scene, &specs).unwrap();
+    assert!((setup.settings.max_torque_n_m - 0.5).abs() < 1e-12);
+    let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    let report = run_session(
+        &scene,
+        cpu(&scene),
+        Box::new(dev),
+        &setup,
+        Some(0.4),
+        Arc::new(AtomicBool::new(false)),
+        true,
+    )
+    .unwrap();
+    unsafe { std::env::remove_var("FAKE_HD_DOF") };
+    assert_eq!(report.stats.fault, None, "{:?}", report.stats);
+    let text = std::fs::read_to_string(&log).unwrap();
+    // The torques libHD received (N*mm) are the ones the loop computed (N*m), in order,
+    // the last one zero.
+    let sent: Vec<[f64; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("torque "))
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            [v[0] * 1e-3, v[1] * 1e-3, v[2] * 1e-3]
+        })
+        .collect();
+    let computed: Vec<[f64; 3]> = report.ticks.iter().map(|t| t.torque_n_m).collect();
+    assert!(sent.len() >= computed.len() && computed.len() > 200);
+    for (a, b) in sent.iter().zip(&computed) {
+        for k in 0..3 {
+            assert!(
+                (a[k] - b[k]).abs() <= 1e-15 + 1e-12 * b[k].abs(),
+                "{a:?} against {b:?}"
+            );
+        }
+    }
+    assert_eq!(sent.last().unwrap(), &[0.0; 3]);
+    // The turned prism is felt as a torque about z, within the device's limit: the physics
+    // saw the stylus's turn (pressed straight, the prism's torque about z is zero by
+    // symmetry).
+    let peak = computed.iter().map(|t| t[2].abs()).fold(0.0, f64::max);
+    eprintln!(
+        "6-DoF fake: peak torque {peak:.3e} N*m over {} ticks",
+        computed.len()
+    );
+    assert!(peak > 1e-5 && peak <= 0.5, "{peak}");
+    let physics_peak = report
+        .physics
+        .iter()
+        .map(|s| s.tool_torque_n_m[0][2].abs())
+        .fold(0.0, f64::max);
+    assert!(physics_peak > 1e-5);
 }

@@ -415,3 +415,29 @@ impl HapticDevice for OpenHapticsDevice {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::rotation_of;
+
+    #[test]
+    fn the_transform_gives_the_stylus_rotation() {
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        // Column-major, a turn of 0.3 rad about z and a translation (ignored).
+        let m = [
+            c, s, 0.0, 0.0, -s, c, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 5.0, 6.0, 7.0, 1.0,
+        ];
+        let q = rotation_of(&m).unwrap();
+        let want = glam::DQuat::from_rotation_z(0.3);
+        let got = glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
+        assert!(got.angle_between(want) < 1e-12);
+        // Not a rotation: scaled, mirrored, zero.
+        let mut scaled = m;
+        scaled[0] *= 2.0;
+        assert!(rotation_of(&scaled).is_none());
+        let mut mirrored = m;
+        mirrored[10] = -1.0;
+        assert!(rotation_of(&mirrored).is_none());
+        assert!(rotation_of(&[0.0; 16]).is_none());
+    }
+}
