@@ -622,3 +622,58 @@ fn frames_with_the_overlay() {
     let n = std::fs::read_dir(&frames).unwrap().count();
     assert!(n >= 2, "{n} frames");
 }
+
+#[test]
+fn the_pacing_bench_reports_the_bare_loop_and_the_servo_loop_round_by_round() {
+    let out = bin()
+        .args([
+            "bench",
+            "--pacing",
+            "--seconds",
+            "0.3",
+            "--rounds",
+            "2",
+            "--load",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let kinds: Vec<(u64, &str)> = rows
+        .iter()
+        .map(|r| (r["round"].as_u64().unwrap(), r["kind"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        kinds,
+        [(1, "bare"), (1, "servo"), (2, "bare"), (2, "servo")]
+    );
+    for r in &rows {
+        // About 300 ticks at 1 kHz (the session's end is polled every 2 ms: a few more);
+        // a loaded machine may lose some.
+        let ticks = r["ticks"].as_u64().unwrap();
+        assert!((100..=310).contains(&ticks), "{r}");
+        assert_eq!(r["load_threads"], 1);
+        let (p50, p99, max) = (
+            r["jitter_p50_us"].as_f64().unwrap(),
+            r["jitter_p99_us"].as_f64().unwrap(),
+            r["jitter_max_us"].as_f64().unwrap(),
+        );
+        assert!(p50 <= p99 && p99 <= max, "{r}");
+    }
+    let bad = bin()
+        .args(["bench", "--pacing", "--rounds", "0"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--rounds must be at least 1"));
+}

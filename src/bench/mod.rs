@@ -7,6 +7,7 @@
 pub mod contact;
 pub mod copy;
 pub mod implicit;
+pub mod pacing;
 
 use std::time::Instant;
 

@@ -38,6 +38,20 @@ pub struct BenchArgs {
     /// (capped at the adapter's buffer limit) moves it, GB/s read plus written.
     #[arg(long, conflicts_with_all = ["contact", "implicit"])]
     pub copy: bool,
+    /// Instead of step throughput: the servo loop's timing against the machine's: a bare
+    /// pacing loop and a haptic session's servo loop (default scene, CPU, scripted
+    /// device) in turn, round by round (overruns per minute, period jitter).
+    #[arg(long, conflicts_with_all = ["contact", "implicit", "copy"])]
+    pub pacing: bool,
+    /// With --pacing: seconds per loop and round.
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
+    pub seconds: f64,
+    /// With --pacing: rounds (each runs both loops).
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub rounds: usize,
+    /// With --pacing: busy threads to run beside the loops (other load on the machine).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub load: usize,
     /// With --contact: how many times the reference refines the default lattice per axis.
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub reference_refine: u64,
@@ -69,6 +83,9 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     if args.implicit {
         return implicit_report(&args);
+    }
+    if args.pacing {
+        return pacing_report(&args);
     }
     if args.copy {
         let Some(ctx) = open_gpu(false, "")? else {
@@ -233,6 +250,52 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
                         .map_or("-".to_string(), |i| format!("{i:.1}"))
                 );
             }
+        }
+    }
+    Ok(())
+}
+
+/// `bench --pacing`: see [`rheotouch::bench::pacing`].
+fn pacing_report(args: &BenchArgs) -> Result<()> {
+    if !(args.seconds > 0.0 && args.seconds.is_finite()) {
+        anyhow::bail!("--seconds must be a positive number of seconds");
+    }
+    if args.rounds == 0 {
+        anyhow::bail!("--rounds must be at least 1");
+    }
+    let scene = rheotouch::Scene::default_scene();
+    let rows =
+        rheotouch::bench::pacing::pacing_bench(&scene, args.seconds, args.rounds, args.load)?;
+    if !args.json {
+        outln!(
+            "{:>5} {:>6} {:>5} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9}",
+            "round",
+            "loop",
+            "load",
+            "ticks",
+            "overrun",
+            "per min",
+            "p50 us",
+            "p99 us",
+            "max us"
+        );
+    }
+    for r in &rows {
+        if args.json {
+            outln!("{}", serde_json::to_string(r)?);
+        } else {
+            outln!(
+                "{:>5} {:>6} {:>5} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                r.round,
+                r.kind,
+                r.load_threads,
+                r.ticks,
+                r.overruns,
+                r.overruns_per_min,
+                r.jitter_p50_us,
+                r.jitter_p99_us,
+                r.jitter_max_us
+            );
         }
     }
     Ok(())
