@@ -4,7 +4,6 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
@@ -377,21 +376,6 @@ fn a_diverging_simulation_sends_zero_never_the_bad_value() {
 }
 
 /// Builds the fake libHD under a name of its own (each copy has its own state).
-fn fake_libhd(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let out = dir.join(format!("libHD-{tag}.so"));
-    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fake_hd.c");
-    let st = std::process::Command::new("gcc")
-        .args(["-shared", "-fPIC", "-O2", "-o"])
-        .arg(&out)
-        .arg(src)
-        .args(["-lpthread", "-lm"])
-        .status()
-        .expect("gcc (the test suite builds a fake libHD with it)");
-    assert!(st.success());
-    out
-}
 
 #[test]
 fn openhaptics_binding_against_a_fake_libhd() {
@@ -405,7 +389,7 @@ fn openhaptics_binding_against_a_fake_libhd() {
     // SAFETY (env): these tests run one at a time (SERIAL), and the fake reads its
     // variables when it is called.
     let log = dir.join("calls.log");
-    let lib = fake_libhd("ok");
+    let lib = common::fake_libhd("ok");
     unsafe {
         std::env::set_var("FAKE_HD_LOG", dir.join("calls-specs.log"));
         std::env::remove_var("FAKE_HD_FAIL");
@@ -421,7 +405,7 @@ fn openhaptics_binding_against_a_fake_libhd() {
         ..Default::default()
     });
     // The specifications, read at open (from a copy of its own, whose log goes elsewhere).
-    let mut probe = OpenHapticsDevice::new(Some(fake_libhd("specs").display().to_string()));
+    let mut probe = OpenHapticsDevice::new(Some(common::fake_libhd("specs").display().to_string()));
     probe.open().unwrap();
     let specs = probe.specs();
     probe.close().unwrap();
@@ -488,7 +472,7 @@ fn openhaptics_binding_against_a_fake_libhd() {
     assert!(!lines.iter().any(|l| l.starts_with("torque")), "{text}");
 
     // An HD error at initialisation: a clear message, nothing scheduled.
-    let lib = fake_libhd("init");
+    let lib = common::fake_libhd("init");
     unsafe { std::env::set_var("FAKE_HD_FAIL", "init") };
     let mut dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
     let e = dev.open().unwrap_err().to_string();
@@ -498,7 +482,7 @@ fn openhaptics_binding_against_a_fake_libhd() {
     );
 
     // An HD error while running: the session ends with it and the last force is zero.
-    let lib = fake_libhd("frame");
+    let lib = common::fake_libhd("frame");
     let log2 = dir.join("calls-frame.log");
     unsafe {
         std::env::set_var("FAKE_HD_FAIL", "frame");
@@ -716,92 +700,4 @@ fn a_session_on_a_simulated_clock_gives_the_same_result_on_a_busy_machine() {
         [0.0; 3],
         "zero at the end"
     );
-}
-
-#[test]
-fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
-    let _g = serial();
-    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
-    let lib = fake_libhd("6dof");
-    let log = dir.join("calls-6dof.log");
-    // SAFETY (env): these tests run one at a time (SERIAL).
-    unsafe {
-        std::env::set_var("FAKE_HD_LOG", &log);
-        std::env::set_var("FAKE_HD_DOF", "6");
-        std::env::remove_var("FAKE_HD_FAIL");
-    }
-    let mut probe = OpenHapticsDevice::new(Some(lib.display().to_string()));
-    probe.open().unwrap();
-    let specs = probe.specs();
-    probe.close().unwrap();
-    // 500 N*mm reported: 0.5 N*m.
-    assert!((specs.max_torque_n_m - 0.5).abs() < 1e-12, "{specs:?}");
-    // The prism pressed into the block: the fake stylus moves along device +x at 20 mm/s
-    // and turns about z at 0.5 rad/s; a half turn about z maps device +x to scene -x, into
-    // the block's +x face, and the turn tilts the prism's end so that a corner digs in.
-    let mut scene = Scene::from_toml_str(
-        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml"))
-            .unwrap(),
-        "prism",
-    )
-    .unwrap();
-    scene.simulation.duration = 0.4;
-    scene.haptic = Some(rheotouch::scene::HapticSpec {
-        rotation: Some([0.0, 0.0, 0.0, 1.0]),
-        ramp_in: Some(0.01),
-        max_lag: Some(30.0),
-        ..Default::default()
-    });
-    let setup = HapticSetup::new(&scene, &specs).unwrap();
-    assert!((setup.settings.max_torque_n_m - 0.5).abs() < 1e-12);
-    let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
-    let report = run_session(
-        &scene,
-        cpu(&scene),
-        Box::new(dev),
-        &setup,
-        Some(0.4),
-        Arc::new(AtomicBool::new(false)),
-        true,
-    )
-    .unwrap();
-    unsafe { std::env::remove_var("FAKE_HD_DOF") };
-    assert_eq!(report.stats.fault, None, "{:?}", report.stats);
-    let text = std::fs::read_to_string(&log).unwrap();
-    // The torques libHD received (N*mm) are the ones the loop computed (N*m), in order,
-    // the last one zero.
-    let sent: Vec<[f64; 3]> = text
-        .lines()
-        .filter_map(|l| l.strip_prefix("torque "))
-        .map(|l| {
-            let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
-            [v[0] * 1e-3, v[1] * 1e-3, v[2] * 1e-3]
-        })
-        .collect();
-    let computed: Vec<[f64; 3]> = report.ticks.iter().map(|t| t.torque_n_m).collect();
-    assert!(sent.len() >= computed.len() && computed.len() > 200);
-    for (a, b) in sent.iter().zip(&computed) {
-        for k in 0..3 {
-            assert!(
-                (a[k] - b[k]).abs() <= 1e-15 + 1e-12 * b[k].abs(),
-                "{a:?} against {b:?}"
-            );
-        }
-    }
-    assert_eq!(sent.last().unwrap(), &[0.0; 3]);
-    // The turned prism is felt as a torque about z, within the device's limit: the physics
-    // saw the stylus's turn (pressed straight, the prism's torque about z is zero by
-    // symmetry).
-    let peak = computed.iter().map(|t| t[2].abs()).fold(0.0, f64::max);
-    eprintln!(
-        "6-DoF fake: peak torque {peak:.3e} N*m over {} ticks",
-        computed.len()
-    );
-    assert!(peak > 1e-5 && peak <= 0.5, "{peak}");
-    let physics_peak = report
-        .physics
-        .iter()
-        .map(|s| s.tool_torque_n_m[0][2].abs())
-        .fold(0.0, f64::max);
-    assert!(physics_peak > 1e-5);
 }

@@ -1,16 +1,18 @@
 //! The servo loop's coupling, buttons and orientation on a simulated clock (issue 22):
 //! virtual coupling keeps the device passive against a stiff object where direct
 //! rendering does not; the clutch holds the tool and re-indexes the workspace; the pause
-//! button toggles the force; the stylus turns a volume tool as its keyframes would.
+//! button toggles the force; the stylus turns a volume tool as its keyframes would; a
+//! 6-DoF device (the fake libHD in its 6-DoF mode) gets the torque.
 
 mod common;
 
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 use glam::DVec3;
 use rheotouch::haptics::{
-    DeviceSpecs, HapticDevice, HapticSetup, ScriptedDevice, SessionReport, SimClock,
-    run_session_simulated,
+    DeviceSpecs, HapticDevice, HapticSetup, OpenHapticsDevice, ScriptedDevice, SessionReport,
+    SimClock, run_session, run_session_simulated,
 };
 use rheotouch::keyframes::Track;
 use rheotouch::scene::{CouplingKind, HapticSpec};
@@ -304,4 +306,116 @@ fn the_stylus_turns_a_volume_tool_as_its_keyframes_would() {
     // tick (no earlier reading: 1.2 mrad behind for 1 ms): the viscoelastic block keeps a
     // trace of that (measured 2e-6 N of 0.6 N, 4e-5 of the torque).
     assert!(worst_t <= 2e-4 * peak_t && worst_f <= 2e-5 * peak_f);
+}
+
+#[test]
+fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
+    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
+    let lib = common::fake_libhd("6dof");
+    let log = dir.join("calls-6dof.log");
+    // SAFETY (env): these tests run one at a time (SERIAL).
+    unsafe {
+        std::env::set_var("FAKE_HD_LOG", &log);
+        std::env::set_var("FAKE_HD_DOF", "6");
+        std::env::set_var("FAKE_HD_CLUTCH", "0.15,0.25");
+        std::env::remove_var("FAKE_HD_FAIL");
+    }
+    let mut probe = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    probe.open().unwrap();
+    let specs = probe.specs();
+    probe.close().unwrap();
+    // 500 N*mm reported: 0.5 N*m.
+    assert!((specs.max_torque_n_m - 0.5).abs() < 1e-12, "{specs:?}");
+    // The prism pressed into the block: the fake stylus moves along device +x at 20 mm/s
+    // and turns about z at 0.5 rad/s; a half turn about z maps device +x to scene -x, into
+    // the block's +x face, and the turn tilts the prism's end so that a corner digs in.
+    let mut scene = Scene::from_toml_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/prism.toml"))
+            .unwrap(),
+        "prism",
+    )
+    .unwrap();
+    scene.simulation.duration = 0.4;
+    // Through the virtual coupling, with the clutch (button 1) held from 0.15 to 0.25 s.
+    scene.haptic = Some(rheotouch::scene::HapticSpec {
+        rotation: Some([0.0, 0.0, 0.0, 1.0]),
+        ramp_in: Some(0.01),
+        max_lag: Some(30.0),
+        coupling: Some(CouplingKind::Virtual),
+        ..Default::default()
+    });
+    let setup = HapticSetup::new(&scene, &specs).unwrap();
+    assert!((setup.settings.max_torque_n_m - 0.5).abs() < 1e-12);
+    let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
+    let report = run_session(
+        &scene,
+        Box::new(CpuStepper::new(Model::from_scene(&scene).unwrap())),
+        Box::new(dev),
+        &setup,
+        Some(0.4),
+        Arc::new(AtomicBool::new(false)),
+        true,
+    )
+    .unwrap();
+    unsafe {
+        std::env::remove_var("FAKE_HD_DOF");
+        std::env::remove_var("FAKE_HD_CLUTCH");
+    }
+    assert_eq!(report.stats.fault, None, "{:?}", report.stats);
+    let text = std::fs::read_to_string(&log).unwrap();
+    // The torques libHD received (N*mm) are the ones the loop computed (N*m), in order,
+    // the last one zero.
+    let sent: Vec<[f64; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("torque "))
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            [v[0] * 1e-3, v[1] * 1e-3, v[2] * 1e-3]
+        })
+        .collect();
+    let computed: Vec<[f64; 3]> = report.ticks.iter().map(|t| t.torque_n_m).collect();
+    assert!(sent.len() >= computed.len() && computed.len() > 200);
+    for (a, b) in sent.iter().zip(&computed) {
+        for k in 0..3 {
+            assert!(
+                (a[k] - b[k]).abs() <= 1e-15 + 1e-12 * b[k].abs(),
+                "{a:?} against {b:?}"
+            );
+        }
+    }
+    assert_eq!(sent.last().unwrap(), &[0.0; 3]);
+    // The turned prism is felt as a torque about z, within the device's limit: the physics
+    // saw the stylus's turn (pressed straight, the prism's torque about z is zero by
+    // symmetry).
+    let peak = computed.iter().map(|t| t[2].abs()).fold(0.0, f64::max);
+    eprintln!(
+        "6-DoF fake: peak torque {peak:.3e} N*m over {} ticks",
+        computed.len()
+    );
+    assert!(peak > 1e-5 && peak <= 0.5, "{peak}");
+    let physics_peak = report
+        .physics
+        .iter()
+        .map(|s| s.tool_torque_n_m[0][2].abs())
+        .fold(0.0, f64::max);
+    assert!(physics_peak > 1e-5);
+    // The clutch: about 100 ticks held, the force and torque off while it was (after the
+    // rate limit's few ticks), passive throughout.
+    let st = &report.stats;
+    assert!((90..=110).contains(&st.clutched_ticks), "{st:?}");
+    for t in report
+        .ticks
+        .iter()
+        .filter(|t| t.time_s > 0.17 && t.time_s < 0.245)
+    {
+        assert_eq!(t.force_n, [0.0; 3], "at {} s", t.time_s);
+        assert_eq!(t.torque_n_m, [0.0; 3], "at {} s", t.time_s);
+    }
+    assert!(
+        report
+            .ticks
+            .iter()
+            .any(|t| t.time_s > 0.3 && t.force_n[0] < -0.05)
+    );
+    assert!(st.energy_into_device_j <= 1e-9, "{st:?}");
 }

@@ -231,3 +231,21 @@ pub fn grip_scene(kind: &str, friction: &str, integrator: &str, dt: f64, press: 
         right = tool("right", xr),
     ))
 }
+
+/// Builds the fake OpenHaptics library (`tests/data/fake_hd.c`) with gcc, one copy per
+/// `tag` (its log goes where `FAKE_HD_LOG` says when it is called).
+pub fn fake_libhd(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join(format!("libHD-{tag}.so"));
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fake_hd.c");
+    let st = std::process::Command::new("gcc")
+        .args(["-shared", "-fPIC", "-O2", "-o"])
+        .arg(&out)
+        .arg(src)
+        .args(["-lpthread", "-lm"])
+        .status()
+        .expect("gcc (the test suite builds a fake libHD with it)");
+    assert!(st.success());
+    out
+}

@@ -3,7 +3,8 @@
  * turning about z at 0.5 rad/s (HD_CURRENT_TRANSFORM), and a log of every call that
  * matters (FAKE_HD_LOG, one line each). FAKE_HD_DOF=6 makes it a 6-DoF output device
  * (HD_OUTPUT_DOF 6, 0.5 N*m = 500 N*mm peak torque, HD_CURRENT_TORQUE accepted and logged);
- * otherwise it has 3 and refuses a torque. FAKE_HD_FAIL=init makes hdInitDevice fail;
+ * otherwise it has 3 and refuses a torque. FAKE_HD_CLUTCH="t0,t1" holds button 1 from t0 to
+ * t1 seconds after init. FAKE_HD_FAIL=init makes hdInitDevice fail;
  * FAKE_HD_FAIL=frame makes hdEndFrame fail from the 200th frame. */
 #include <math.h>
 #define _GNU_SOURCE
@@ -112,8 +113,13 @@ void hdGetDoublev(unsigned int what, double *v) {
     default: err_.errorCode = 0x0100; break;
     }
 }
+static int button1(void) {
+    const char *c = getenv("FAKE_HD_CLUTCH");
+    double a, b, t = now_s();
+    return c && sscanf(c, "%lf,%lf", &a, &b) == 2 && t >= a && t < b;
+}
 void hdGetIntegerv(unsigned int what, int *v) {
-    if (what == 0x2000) v[0] = 0;
+    if (what == 0x2000) v[0] = button1() ? 1 : 0;
     else if (what == 0x2554) v[0] = six_dof() ? 6 : 3;
     else err_.errorCode = 0x0100;
 }
