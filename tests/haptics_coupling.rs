@@ -419,3 +419,39 @@ fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
     );
     assert!(st.energy_into_device_j <= 1e-9, "{st:?}");
 }
+
+#[test]
+fn the_setup_resolves_the_coupling_and_the_buttons() {
+    let mut s = wall_scene(1000.0, CouplingKind::Virtual);
+    let touch = DeviceSpecs::phantom_touch();
+    let st = HapticSetup::new(&s, &touch).unwrap().settings;
+    let c = st.coupling.unwrap();
+    // The Touch's 1260 N/m; the mass for 100 Hz at 1 kHz; critical damping.
+    assert!((c.stiffness_n_per_m - 1260.0).abs() < 1e-9);
+    assert!((c.tool_mass_kg - 1260.0 / (200.0 * std::f64::consts::PI).powi(2)).abs() < 1e-12);
+    assert!((c.damping_n_s_per_m - 2.0 * (1260.0 * c.tool_mass_kg).sqrt()).abs() < 1e-12);
+    assert_eq!((st.clutch_buttons, st.pause_buttons), (1, 2));
+    // No torque for a device without torque output, whatever the scene asks.
+    assert_eq!(st.max_torque_n_m, 0.0);
+    let h = s.haptic.as_mut().unwrap();
+    h.pause_button = Some(1);
+    h.max_torque = Some(0.2);
+    h.tool_mass = Some(0.05);
+    let six = DeviceSpecs {
+        max_torque_n_m: 0.5,
+        ..touch.clone()
+    };
+    let st = HapticSetup::new(&s, &six).unwrap().settings;
+    // Pause on button 1 moves the clutch to button 2.
+    assert_eq!((st.clutch_buttons, st.pause_buttons), (2, 1));
+    assert_eq!(st.max_torque_n_m, 0.2);
+    assert_eq!(st.coupling.unwrap().tool_mass_kg, 0.05);
+    s.haptic.as_mut().unwrap().coupling = Some(CouplingKind::Direct);
+    assert!(
+        HapticSetup::new(&s, &six)
+            .unwrap()
+            .settings
+            .coupling
+            .is_none()
+    );
+}

@@ -277,3 +277,26 @@ fn a_relative_mesh_path_is_the_scene_files_and_the_mesh_is_read_once() {
     rheotouch::Model::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bad_haptic_coupling_and_buttons_are_refused_with_the_key() {
+    let haptic = |body: &str| format!("{BASE}[haptic]\n{body}\n");
+    expect(&haptic("tool_mass = -0.01"), &["haptic.tool_mass", "kg"]);
+    expect(&haptic("max_torque = 0.0"), &["haptic.max_torque", "N*m"]);
+    expect(
+        &haptic("clutch_button = 40"),
+        &["haptic.clutch_button", "1 to 32"],
+    );
+    expect(
+        &haptic("clutch_button = 2\npause_button = 2"),
+        &["haptic.pause_button", "clutch button"],
+    );
+    expect(
+        &haptic("coupling = \"springy\""),
+        &["coupling", "direct", "virtual"],
+    );
+    // Good values pass.
+    let ok =
+        haptic("coupling = \"virtual\"\ntool_mass = 0.01\nclutch_button = 0\npause_button = 1");
+    Scene::from_toml_str(&ok, "ok").unwrap();
+}
