@@ -128,3 +128,51 @@ fn gpu_torque_agrees_with_the_closed_form() {
     let f = DVec3::from_array(got.tool_force_n[0]);
     assert!((f - force).length() <= 1e-5 * force.length());
 }
+
+#[test]
+fn a_live_turning_pose_agrees_between_the_backends() {
+    // The box pressed into a free block (not fixed) and turned by a live pose about z at
+    // 2 rad/s (as a stylus does), 0.05 s: the CPU and GPU see the same turning tool.
+    let Some(ctx) = common::gpu() else { return };
+    let mut s = scene(2.0 * MM, 0.0);
+    s.constraints.clear();
+    let model = Model::from_scene(&s).unwrap();
+    let mut cpu = rheotouch::CpuStepper::new(model.clone());
+    let mut gpu = rheotouch::gpu::GpuStepper::new(ctx, model).unwrap();
+    let k = s.tools[0].keyframes[0];
+    let pose = rheotouch::ToolState {
+        orientation: Some([1.0, 0.0, 0.0, 0.0]),
+        angular_velocity_rad_s: [0.0, 0.0, 2.0],
+        ..rheotouch::ToolState::at_position([k[1], k[2], k[3]], [0.0; 3], 0.0)
+    };
+    let (mut worst, mut peak) = (0.0f64, 0.0f64);
+    for chunk in 0..50 {
+        let t = chunk as f64 * 1e-3;
+        // A fresh pose each chunk, at the turned orientation (within the extrapolation cap).
+        let q = glam::DQuat::from_rotation_z(2.0 * t);
+        let live = rheotouch::ToolState {
+            orientation: Some([q.w, q.x, q.y, q.z]),
+            time_s: t,
+            ..pose
+        };
+        for st in [&mut cpu as &mut dyn Stepper, &mut gpu] {
+            st.set_tool_state(0, Some(live));
+        }
+        let a = cpu.sample().unwrap();
+        let b = gpu.sample().unwrap();
+        let (ta, tb) = (
+            DVec3::from_array(a.tool_torque_n_m[0]),
+            DVec3::from_array(b.tool_torque_n_m[0]),
+        );
+        worst = worst.max((ta - tb).length());
+        peak = peak.max(ta.length());
+        cpu.advance(10).unwrap();
+        gpu.advance(10).unwrap();
+    }
+    eprintln!("live turn: torque CPU against GPU worst {worst:.3e} of peak {peak:.3e} N*m");
+    assert!(peak > 1e-3);
+    // f32: positions near 4 cm round at 2.4e-9 m, which moves a 1 mm voxel's fractional
+    // occupancy by about 2.4e-6 of a voxel and the lever by as much of a mm; over the
+    // voxels and steps that stays well inside 1e-4 of the peak (measured 6e-6).
+    assert!(worst <= 1e-4 * peak, "{worst} of {peak}");
+}

@@ -106,6 +106,16 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         stepper.backend_name(),
         setup.settings.rate_hz
     );
+    match setup.settings.coupling {
+        Some(c) => outln!(
+            "coupling: virtual, {:.0} N/m, {:.2} N*s/m, tool {:.4} kg (with the passivity \
+             controller)",
+            c.stiffness_n_per_m,
+            c.damping_n_s_per_m,
+            c.tool_mass_kg
+        ),
+        None => outln!("coupling: direct"),
+    }
     // A second signal must not end the process before the force is zeroed and the
     // statistics are written.
     super::HARD_STOP_ON_SECOND.store(false, Ordering::SeqCst);
@@ -156,6 +166,12 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         st.clamp_events,
         st.rate_limit_events
     );
+    outln!(
+        "energy into the device {:.3e} J; clutch held {} ticks, force paused {} ticks",
+        st.energy_into_device_j,
+        st.clutched_ticks,
+        st.paused_ticks
+    );
     if let Some(p) = &args.stats {
         std::fs::write(p, serde_json::to_string_pretty(st)? + "\n")
             .with_context(|| format!("cannot write {}", p.display()))?;
@@ -164,13 +180,14 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         let mut w =
             csv::Writer::from_path(p).with_context(|| format!("cannot write {}", p.display()))?;
         w.write_record([
-            "t", "dev_x", "dev_y", "dev_z", "x", "y", "z", "fx", "fy", "fz",
+            "t", "dev_x", "dev_y", "dev_z", "x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz",
         ])?;
         for t in &report.ticks {
             let mut r = vec![t.time_s];
             r.extend(t.device_position_m);
             r.extend(t.scene_position_m);
             r.extend(t.force_n);
+            r.extend(t.torque_n_m);
             w.write_record(r.iter().map(|v| format!("{v:e}")))?;
         }
         w.flush()?;
