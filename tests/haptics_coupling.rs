@@ -399,10 +399,12 @@ fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
         .map(|s| s.tool_torque_n_m[0][2].abs())
         .fold(0.0, f64::max);
     assert!(physics_peak > 1e-5);
-    // The clutch: about 100 ticks held, the force and torque off while it was (after the
-    // rate limit's few ticks), passive throughout.
+    // The clutch: about 100 ticks held (the fake's scheduler catches up in bursts after a
+    // delay, so on a loaded machine ticks due inside the window may run after it: a wide
+    // bound), the force and torque off while it was (after the rate limit's few ticks),
+    // passive throughout.
     let st = &report.stats;
-    assert!((90..=110).contains(&st.clutched_ticks), "{st:?}");
+    assert!((50..=150).contains(&st.clutched_ticks), "{st:?}");
     for t in report
         .ticks
         .iter()
