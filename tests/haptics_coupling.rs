@@ -457,3 +457,46 @@ fn the_setup_resolves_the_coupling_and_the_buttons() {
             .is_none()
     );
 }
+
+#[test]
+fn a_repeated_or_wild_orientation_reading_cannot_spin_the_tool() {
+    use rheotouch::haptics::servo::{ForceMsg, MAX_ANGULAR_VELOCITY_RAD_S, PoseMsg, ServoCore};
+    use rheotouch::haptics::{DeviceMap, DeviceState, ServoSettings};
+    let (pi, po) = std::sync::mpsc::sync_channel::<PoseMsg>(64);
+    let (_fi, fo) = triple_buffer::triple_buffer(&ForceMsg::default());
+    let map = DeviceMap {
+        scale: 1.0,
+        offset_m: DVec3::ZERO,
+        rotation: glam::DQuat::IDENTITY,
+        base_orientation: glam::DQuat::IDENTITY,
+    };
+    let settings = ServoSettings::direct(1000.0, 3.3, 1000.0, 0.0, 10.0, 1000.0);
+    let mut core = ServoCore::new(
+        settings,
+        map,
+        pi,
+        fo,
+        Arc::new(AtomicBool::new(false)),
+        false,
+    );
+    let at = |t: f64, angle: f64| {
+        let q = glam::DQuat::from_rotation_z(angle);
+        Ok(DeviceState {
+            time_s: t,
+            orientation: Some([q.w, q.x, q.y, q.z]),
+            ..Default::default()
+        })
+    };
+    let omega = |core: &mut ServoCore, t: f64, angle: f64| {
+        core.tick(at(t, angle));
+        po.try_iter().last().unwrap().angular_velocity_rad_s[2]
+    };
+    assert_eq!(omega(&mut core, 0.0, 0.0), 0.0);
+    // 2 rad/s, read every 1 ms.
+    assert!((omega(&mut core, 0.001, 0.002) - 2.0).abs() < 1e-9);
+    // A reading 1 us later, turned 0.01 rad (jitter): the estimate stays.
+    assert!((omega(&mut core, 0.001001, 0.012) - 2.0).abs() < 1e-9);
+    // A wild jump of 2 rad in 1 ms is bounded.
+    let w = omega(&mut core, 0.002, 2.012);
+    assert!((w - MAX_ANGULAR_VELOCITY_RAD_S).abs() < 1e-9, "{w}");
+}

@@ -32,6 +32,10 @@ pub use super::mapping::DeviceMap;
 use super::mapping::{Buttons, ScenePose, wxyz};
 use crate::error::Result;
 
+/// The largest angular velocity the tool is given, rad/s (a hand turns a stylus at a few
+/// tens of rad/s at most).
+pub const MAX_ANGULAR_VELOCITY_RAD_S: f64 = 100.0;
+
 /// The servo loop's settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ServoSettings {
@@ -213,6 +217,8 @@ pub struct ServoCore {
     tool: Option<VirtualTool>,
     /// The previous reading's orientation (scene) and time, for the angular velocity.
     last_orientation: Option<(glam::DQuat, f64)>,
+    /// The angular velocity estimate, rad/s (scene frame).
+    omega: DVec3,
     /// The passivity observer: the energy the forces sent have put into the device so
     /// far (J, device frame), and the device position at the last tick (m).
     port_energy_j: f64,
@@ -260,6 +266,7 @@ impl ServoCore {
             buttons: Buttons::new(settings.clutch_buttons, settings.pause_buttons),
             tool: settings.coupling.map(VirtualTool::new),
             last_orientation: None,
+            omega: DVec3::ZERO,
             port_energy_j: 0.0,
             last_device_m: None,
             steps: 0,
@@ -402,21 +409,34 @@ impl ServoCore {
     }
 
     /// The device reading mapped into the scene, with the angular velocity from the last
-    /// two orientations.
+    /// two orientations: over at least half a servo period (readings closer in time keep
+    /// the last estimate, so that a repeated or jittered reading cannot make a spin of
+    /// it), bounded by [`MAX_ANGULAR_VELOCITY_RAD_S`].
     fn scene_pose(&mut self, state: &DeviceState) -> ScenePose {
         let orientation = state.orientation.map(|q| self.map.orientation(q));
-        let mut omega = DVec3::ZERO;
         if let Some(q) = orientation {
-            if let Some((q0, t0)) = self.last_orientation
-                && state.time_s > t0
-            {
-                let d = q * q0.inverse();
-                // The shorter way round.
-                let d = if d.w < 0.0 { -d } else { d };
-                omega = d.to_scaled_axis() / (state.time_s - t0);
+            match self.last_orientation {
+                Some((q0, t0)) if state.time_s - t0 >= 0.5 / self.settings.rate_hz => {
+                    let d = q * q0.inverse();
+                    // The shorter way round.
+                    let d = if d.w < 0.0 { -d } else { d };
+                    let w = d.to_scaled_axis() / (state.time_s - t0);
+                    self.omega = if w.length() > MAX_ANGULAR_VELOCITY_RAD_S {
+                        w * (MAX_ANGULAR_VELOCITY_RAD_S / w.length())
+                    } else {
+                        w
+                    };
+                    self.last_orientation = Some((q, state.time_s));
+                }
+                Some(_) => {}
+                None => self.last_orientation = Some((q, state.time_s)),
             }
-            self.last_orientation = Some((q, state.time_s));
         }
+        let omega = if orientation.is_some() {
+            self.omega
+        } else {
+            DVec3::ZERO
+        };
         ScenePose {
             position_m: self.map.position(state.position_m),
             velocity_m_s: self.map.velocity(state.velocity_m_s),
