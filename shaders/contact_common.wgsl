@@ -21,6 +21,10 @@ const WEIGHT_ONE: f32 = 16777216.0;
 // vec4s of `cout` per contact tool, u32s of `cacc` per tool header.
 const COUT_STRIDE: u32 = 10u;
 const CACC_HEADER: u32 = 32u;
+// The `cout` slot of a contact tool's torque; sample slots per contact tool (force and
+// penetration, point, torque).
+const COUT_TORQUE: u32 = 9u;
+const CONTACT_PARTS: u32 = 3u;
 // Fixed-point unit of a voxel's occupancy.
 const OCC_ONE: f32 = 65536.0;
 

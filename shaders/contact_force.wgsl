@@ -11,7 +11,7 @@ fn store_none(j: u32) {
     cout[o + 2u] = vec4<f32>(0.0);
     cout[o + 6u] = vec4<f32>(0.0);
     cout[o + 8u] = vec4<f32>(0.0);
-    cout[o + 9u] = vec4<f32>(0.0);
+    cout[o + COUT_TORQUE] = vec4<f32>(0.0);
 }
 
 // A local map dX/dr with a determinant at or below this is singular (a collapsed cell).
@@ -187,7 +187,7 @@ fn finalize_volume(j: u32) {
     cout[o + 2u] = vec4<f32>(force / n, n);
     // The torque on the tool about its centre: every voxel's equal share of -force at its
     // offset, summed (the centroid's offset crossed with the force on the tool).
-    cout[o + 9u] = vec4<f32>(cross(quat_rotate(q, local), -force), 0.0);
+    cout[o + COUT_TORQUE] = vec4<f32>(cross(quat_rotate(q, local), -force), 0.0);
     for (var k = 0u; k < 20u; k++) {
         atomicStore(&cacc[h + k], 0u);
     }
@@ -363,7 +363,7 @@ fn distance_update(j: u32) {
     cout[o + 1u] = vec4<f32>(surface, 1.0);
     cout[o + 4u] = w;
     // A point takes no torque.
-    cout[o + 9u] = vec4<f32>(0.0);
+    cout[o + COUT_TORQUE] = vec4<f32>(0.0);
 }
 
 @compute @workgroup_size(WG)

@@ -23,10 +23,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let entry = entries[e];
     if (entry.y >= CONTACT_CODE) {
         // A distance or volume tool's result: part 0 force and penetration, 1 the point,
-        // 2 the torque (cout's slot 9).
+        // 2 the torque.
         let c = entry.y - CONTACT_CODE;
-        let part = c % 3u;
-        contrib[e] = cout[COUT_STRIDE * (c / 3u) + select(part, 9u, part == 2u)];
+        let part = c % CONTACT_PARTS;
+        contrib[e] = cout[COUT_STRIDE * (c / CONTACT_PARTS) + select(part, COUT_TORQUE, part == 2u)];
         return;
     }
     let i = entry.x;

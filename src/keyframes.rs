@@ -65,6 +65,16 @@ impl Track {
     }
 }
 
+/// The quaternion `[w, x, y, z]` (the order of scene files, devices and poses) as glam's.
+pub fn quat_wxyz(q: [f64; 4]) -> glam::DQuat {
+    glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0])
+}
+
+/// glam's quaternion as `[w, x, y, z]`.
+pub fn wxyz(q: glam::DQuat) -> [f64; 4] {
+    [q.w, q.x, q.y, q.z]
+}
+
 /// A validated orientation track: `[t, w, x, y, z]` quaternion keys (tool frame to world),
 /// normalised, interpolated by slerp (the shorter way), held before the first key and
 /// after the last.
@@ -81,7 +91,7 @@ impl OrientationTrack {
             times_s: rows.iter().map(|r| r[0]).collect(),
             values: rows
                 .iter()
-                .map(|r| glam::DQuat::from_xyzw(r[2], r[3], r[4], r[1]).normalize())
+                .map(|r| quat_wxyz([r[1], r[2], r[3], r[4]]).normalize())
                 .collect(),
         }
     }

@@ -154,7 +154,7 @@ impl ToolState {
     /// `None` where the keyframes hold.
     pub fn orientation_at(&self, t_s: f64) -> Option<glam::DQuat> {
         let q = self.orientation?;
-        let q = glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
+        let q = crate::keyframes::quat_wxyz(q).normalize();
         let w = glam::DVec3::from_array(self.angular_velocity_rad_s);
         let turn = w * self.extrapolation_s(t_s);
         Some((glam::DQuat::from_scaled_axis(turn) * q).normalize())

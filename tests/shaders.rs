@@ -2,7 +2,8 @@
 //! have the layout naga computes. Needs no GPU.
 
 use rheotouch::gpu::layout::{
-    CACC_HEADER, COUT_STRIDE, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo, WORKGROUP,
+    CACC_HEADER, CONTACT_PARTS, COUT_STRIDE, COUT_TORQUE, GpuContactTool, GpuParams, GpuPlate,
+    GpuRange, GpuStepInfo, WORKGROUP,
 };
 use rheotouch::gpu::shaders::{self, ALL};
 
@@ -45,6 +46,8 @@ fn host_strides_match_the_shaders() {
     for (name, value) in [
         ("COUT_STRIDE", COUT_STRIDE as u32),
         ("CACC_HEADER", CACC_HEADER),
+        ("COUT_TORQUE", COUT_TORQUE),
+        ("CONTACT_PARTS", CONTACT_PARTS),
     ] {
         let line = format!("const {name}: u32 = {value}u;");
         assert!(src.contains(&line), "contact_common.wgsl lacks `{line}`");

@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use crate::error::{Error, Result};
 use crate::haptics::device::{DeviceSpecs, DeviceState, HapticDevice, Wrench};
+use crate::haptics::servo::TickTiming;
 use crate::haptics::{HapticSetup, ScriptedDevice, run_session};
 use crate::scene::Scene;
 
@@ -68,12 +69,12 @@ impl HapticDevice for NullDevice {
     }
 }
 
-/// The bare pacing loop at `rate_hz` for `seconds`.
+/// The bare pacing loop at `rate_hz` for `seconds`: ticks, overruns and the period
+/// jitter's median, 99th percentile and largest (us), timed as the servo loop times itself.
 pub fn bare_round(rate_hz: f64, seconds: f64) -> Result<(u64, u64, [f64; 3])> {
-    let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 1_000_000_000_000, 3)
-        .map_err(|e| Error::Device(format!("pacing histogram: {e}")))?;
+    let mut timing = TickTiming::new();
     let target = 1.0 / rate_hz;
-    let (mut ticks, mut overruns) = (0u64, 0u64);
+    let mut ticks = 0u64;
     let mut last: Option<Instant> = None;
     let start = Instant::now();
     let mut device = NullDevice { start };
@@ -81,17 +82,15 @@ pub fn bare_round(rate_hz: f64, seconds: f64) -> Result<(u64, u64, [f64; 3])> {
     let mut tick = |_r: Result<DeviceState>| {
         let now = Instant::now();
         if let Some(l) = last {
-            let p = (now - l).as_secs_f64();
-            overruns += (p > 1.5 * target) as u64;
-            h.saturating_record(((p - target).abs() * 1e9) as u64);
+            timing.period((now - l).as_secs_f64(), target);
         }
         last = Some(now);
         ticks += 1;
         (Wrench::ZERO, start.elapsed().as_secs_f64() < seconds)
     };
     device.serve(rate_hz, &mut tick)?;
-    let q = |p: f64| h.value_at_quantile(p) as f64 * 1e-3;
-    Ok((ticks, overruns, [q(0.5), q(0.99), h.max() as f64 * 1e-3]))
+    let (p50, p99, max) = timing.jitter_us();
+    Ok((ticks, timing.overruns, [p50, p99, max]))
 }
 
 /// Runs `rounds` rounds of `seconds` each: the bare loop, then the servo loop of a

@@ -98,6 +98,13 @@ pub const CACC_HEADER: u32 = 32;
 /// vec4s of the contact results buffer per tool (`COUT_STRIDE` in `contact_common.wgsl`).
 pub const COUT_STRIDE: usize = 10;
 
+/// The `cout` slot of a contact tool's torque (`COUT_TORQUE` in `contact_common.wgsl`).
+pub const COUT_TORQUE: u32 = 9;
+
+/// Sample slots per distance or volume tool: its force and penetration, its point, its
+/// torque (`CONTACT_PARTS` in `contact_common.wgsl`).
+pub const CONTACT_PARTS: u32 = 3;
+
 /// Most distance and volume tools a GPU scene may have (one workgroup runs them).
 pub const MAX_CONTACT_TOOLS: usize = WORKGROUP as usize;
 

@@ -15,7 +15,7 @@ use super::buffer::GpuBuffer;
 use super::layout::{
     CACC_HEADER, COUT_STRIDE, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo,
 };
-use super::layout::{MAX_OFFSETS, MAX_PLATES, friction_coefficient};
+use super::layout::{CONTACT_PARTS, MAX_OFFSETS, MAX_PLATES, friction_coefficient};
 use super::limits::groups_2d;
 use super::pipelines::GpuPipelines;
 use super::readback::ReadbackRing;
@@ -470,10 +470,10 @@ impl SamplePlan {
         // torque.
         const CONTACT_CODE: u32 = 0x4000_0000;
         for j in 0..model.contact_tools.len() {
-            for part in 0..3u32 {
+            for part in 0..CONTACT_PARTS {
                 push(&mut std::iter::once([
                     0,
-                    CONTACT_CODE + 3 * j as u32 + part,
+                    CONTACT_CODE + CONTACT_PARTS * j as u32 + part,
                 ]));
             }
         }

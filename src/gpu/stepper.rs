@@ -533,7 +533,8 @@ fn decode(model: &Model, v: &[f32], step: u64) -> Sample {
     let nc = model.constraints.len();
     let at = |slot: usize, c: usize| v[slot * 4 + c] as f64;
     let big = |x: f64| if x >= 3.0e38 { f64::INFINITY } else { x };
-    let cbase = np + 3 * nct;
+    let parts = super::layout::CONTACT_PARTS as usize;
+    let cbase = np + parts * nct;
     let health = cbase + nc;
     let mut s = Sample {
         time_s: step as f64 * model.h_s,
@@ -549,7 +550,7 @@ fn decode(model: &Model, v: &[f32], step: u64) -> Sample {
         let (k, point, torque) = match *slot {
             ToolSlot::Plate(i) => (i, None, [0.0; 3]),
             ToolSlot::Contact(i) => {
-                let k = np + 3 * i;
+                let k = np + parts * i;
                 let p = (at(k + 1, 3) > 0.0).then(|| [at(k + 1, 0), at(k + 1, 1), at(k + 1, 2)]);
                 (k, p, [at(k + 2, 0), at(k + 2, 1), at(k + 2, 2)])
             }

@@ -143,9 +143,9 @@ mod tests {
         assert!((p.damping_n_s_per_m - 2.0 * p.tool_mass_kg * omega).abs() < 1e-12);
         let mut t = VirtualTool::new(p);
         let h = 1e-3;
-        // The device moves at 0.1 m/s: after the transient the tool trails by the lag of a
-        // critically damped follower, 2 zeta v / omega... which the damper cancels: with
-        // the damper on the relative velocity the steady lag is zero and so is the force.
+        // The device moves at 0.1 m/s: with the damper on the relative velocity, the tool
+        // settles to the device's velocity, one servo step's travel behind (the
+        // semi-implicit step), where spring and damper cancel: no force on the hand.
         let mut hand = DVec3::ZERO;
         let mut pose = device(0.0, 0.0);
         for k in 0..400 {

@@ -51,19 +51,16 @@ impl DeviceMap {
     }
 }
 
+pub use crate::keyframes::wxyz;
+
 /// A `[w, x, y, z]` quaternion as glam's, normalised (identity for a zero one).
 pub fn quat(q: [f64; 4]) -> DQuat {
-    let g = DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
+    let g = crate::keyframes::quat_wxyz(q);
     if g.length_squared() > 0.0 {
         g.normalize()
     } else {
         DQuat::IDENTITY
     }
-}
-
-/// glam's quaternion as `[w, x, y, z]`.
-pub fn wxyz(q: DQuat) -> [f64; 4] {
-    [q.w, q.x, q.y, q.z]
 }
 
 /// The tool's pose in the scene as the device asks for it.
@@ -125,13 +122,20 @@ impl Buttons {
             self.paused = !self.paused;
         }
         self.pause_was_held = pause_held;
+        let clutched = buttons & self.clutch_mask != 0;
+        if !clutched && let Some(f) = self.frozen.take() {
+            // Re-index: the tool goes on from where the clutch held it.
+            self.shift_m = f.position_m - dev.position_m;
+            if let (Some(qf), Some(qd)) = (f.orientation, dev.orientation) {
+                self.turn = (qf * qd.inverse()).normalize();
+            }
+        }
         let shifted = ScenePose {
             position_m: dev.position_m + self.shift_m,
             velocity_m_s: dev.velocity_m_s,
             orientation: dev.orientation.map(|q| (self.turn * q).normalize()),
             angular_velocity_rad_s: self.turn * dev.angular_velocity_rad_s,
         };
-        let clutched = buttons & self.clutch_mask != 0;
         let out = if clutched {
             *self.frozen.get_or_insert(ScenePose {
                 velocity_m_s: DVec3::ZERO,
@@ -139,14 +143,6 @@ impl Buttons {
                 ..shifted
             })
         } else {
-            if let Some(f) = self.frozen.take() {
-                // Re-index: the tool goes on from where the clutch held it.
-                self.shift_m = f.position_m - dev.position_m;
-                if let (Some(qf), Some(qd)) = (f.orientation, dev.orientation) {
-                    self.turn = (qf * qd.inverse()).normalize();
-                }
-                return self.apply(dev, buttons);
-            }
             shifted
         };
         (

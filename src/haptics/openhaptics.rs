@@ -170,11 +170,15 @@ impl OpenHapticsDevice {
         rotation_of(&m)
     }
 
-    /// Sends a torque (N*m) to a device with torque output, inside a frame.
-    fn set_torque(api: &HdApi, torque_n_m: [f64; 3]) {
-        let mnm = torque_n_m.map(|c| c * 1e3);
-        // SAFETY: the HD API reads three doubles.
-        unsafe { (api.set_doublev)(HD_CURRENT_TORQUE, mnm.as_ptr()) };
+    /// Sets the force and, for a device with torque output (`torque`), the torque (N*m,
+    /// sent in N*mm), inside a frame.
+    fn set_wrench(api: &HdApi, w: &Wrench, torque: bool) {
+        // SAFETY: the HD API reads three doubles each.
+        unsafe { (api.set_doublev)(HD_CURRENT_FORCE, w.force_n.as_ptr()) };
+        if torque {
+            let mnm = w.torque_n_m.map(|c| c * 1e3);
+            unsafe { (api.set_doublev)(HD_CURRENT_TORQUE, mnm.as_ptr()) };
+        }
     }
 }
 
@@ -193,8 +197,9 @@ pub fn rotation_of(m: &[f64; 16]) -> Option<[f64; 4]> {
     if !r.is_finite() || !ortho || r.determinant() <= 0.0 {
         return None;
     }
-    let q = glam::DQuat::from_mat3(&r).normalize();
-    Some([q.w, q.x, q.y, q.z])
+    Some(crate::keyframes::wxyz(
+        glam::DQuat::from_mat3(&r).normalize(),
+    ))
 }
 
 /// What the scheduler callback needs.
@@ -234,21 +239,13 @@ extern "C" fn servo_callback(user: *mut c_void) -> u32 {
         // The last frame (or a bad force) leaves the device at zero force and torque.
         _ => (Wrench::ZERO, false),
     };
-    unsafe { (api.set_doublev)(HD_CURRENT_FORCE, w.force_n.as_ptr()) };
-    if f.torque {
-        OpenHapticsDevice::set_torque(api, w.torque_n_m);
-    }
+    OpenHapticsDevice::set_wrench(api, &w, f.torque);
     unsafe { (api.end_frame)(f.handle) };
     if let Err(e) = api.error("sending the force") {
         // Leave the device at zero force and torque.
-        unsafe {
-            (api.begin_frame)(f.handle);
-            (api.set_doublev)(HD_CURRENT_FORCE, [0.0f64; 3].as_ptr());
-            if f.torque {
-                OpenHapticsDevice::set_torque(api, [0.0; 3]);
-            }
-            (api.end_frame)(f.handle);
-        }
+        unsafe { (api.begin_frame)(f.handle) };
+        OpenHapticsDevice::set_wrench(api, &Wrench::ZERO, f.torque);
+        unsafe { (api.end_frame)(f.handle) };
         f.error = Some(e);
         f.done.store(true, Ordering::Release);
         return HD_CALLBACK_DONE;
@@ -343,25 +340,17 @@ impl HapticDevice for OpenHapticsDevice {
     }
 
     fn write_force(&mut self, force_n: [f64; 3]) -> Result<()> {
-        let api = self.api()?;
-        unsafe {
-            (api.begin_frame)(self.handle);
-            (api.set_doublev)(HD_CURRENT_FORCE, force_n.as_ptr());
-            (api.end_frame)(self.handle);
-        }
-        api.error("sending a force")
+        self.write_wrench(&Wrench {
+            force_n,
+            torque_n_m: [0.0; 3],
+        })
     }
 
     fn write_wrench(&mut self, w: &Wrench) -> Result<()> {
         let torque = self.specs.max_torque_n_m > 0.0;
         let api = self.api()?;
-        unsafe {
-            (api.begin_frame)(self.handle);
-            (api.set_doublev)(HD_CURRENT_FORCE, w.force_n.as_ptr());
-        }
-        if torque {
-            Self::set_torque(api, w.torque_n_m);
-        }
+        unsafe { (api.begin_frame)(self.handle) };
+        Self::set_wrench(api, w, torque);
         unsafe { (api.end_frame)(self.handle) };
         api.error("sending a force")
     }

@@ -224,10 +224,10 @@ impl HapticDevice for ScriptedDevice {
             time_s: t,
             position_m: self.track.at(at),
             velocity_m_s: self.track.chord_velocity(at, h),
-            orientation: self.orientation.as_ref().map(|o| {
-                let q = o.at(at);
-                [q.w, q.x, q.y, q.z]
-            }),
+            orientation: self
+                .orientation
+                .as_ref()
+                .map(|o| crate::keyframes::wxyz(o.at(at))),
             buttons: self.buttons_at(at),
         })
     }

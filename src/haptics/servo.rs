@@ -315,14 +315,13 @@ impl ServoCore {
         self.stats.paused_ticks += effect.paused as u64;
         let h = 1.0 / self.settings.rate_hz;
         // The tool's pose and the force on the hand (scene frame, N).
-        let (tool, hand) = match self.tool.map(|t| t.position_m()) {
+        let (tool, hand) = match self.tool {
             None => (target, self.contact_at(target.position_m).force_n),
-            Some(at) => {
-                let load = self.contact_at(at.unwrap_or(target.position_m));
-                match self.tool.as_mut() {
-                    Some(t) => t.step(&target, load, h),
-                    None => (target, DVec3::ZERO),
-                }
+            Some(mut t) => {
+                let load = self.contact_at(t.position_m().unwrap_or(target.position_m));
+                let moved = t.step(&target, load, h);
+                self.tool = Some(t);
+                moved
             }
         };
         self.seq += 1;
@@ -599,9 +598,7 @@ impl ServoCore {
         if span > 0.0 {
             st.overruns_per_min = st.overruns as f64 * 60.0 / span;
         }
-        let (p50, p99, max) = percentiles_ns(&self.timing.jitter_ns);
-        (st.jitter_p50_us, st.jitter_p99_us, st.jitter_max_us) =
-            (p50 * 1e-3, p99 * 1e-3, max * 1e-3);
+        (st.jitter_p50_us, st.jitter_p99_us, st.jitter_max_us) = self.timing.jitter_us();
         let (p50, p99, max) = percentiles_ns(&self.timing.lag_ns);
         (st.lag_p50_ms, st.lag_p99_ms, st.lag_max_ms) = (p50 * 1e-6, p99 * 1e-6, max * 1e-6);
         st
@@ -618,8 +615,9 @@ impl ServoCore {
 const MAX_RECORDED_NS: u64 = 1_000_000_000_000;
 
 /// Periods and lags of the servo loop as fixed-size histograms (3 significant digits, 1 ns
-/// to [`MAX_RECORDED_NS`]): recording a value is a counter increment, no allocation.
-struct TickTiming {
+/// to [`MAX_RECORDED_NS`]): recording a value is a counter increment, no allocation. The
+/// pacing bench times its bare loop with the same statistics.
+pub(crate) struct TickTiming {
     /// `|period - target|`, ns.
     jitter_ns: hdrhistogram::Histogram<u64>,
     /// Pose-to-force lag, ns.
@@ -627,11 +625,11 @@ struct TickTiming {
     /// Periods recorded.
     periods: u64,
     /// Periods longer than 1.5 targets.
-    overruns: u64,
+    pub(crate) overruns: u64,
 }
 
 impl TickTiming {
-    fn new() -> TickTiming {
+    pub(crate) fn new() -> TickTiming {
         let h = || {
             let mut h = hdrhistogram::Histogram::new_with_bounds(1, MAX_RECORDED_NS, 3)
                 .expect("valid histogram bounds");
@@ -647,7 +645,7 @@ impl TickTiming {
     }
 
     /// One period of `period_s` s against the target `target_s` s.
-    fn period(&mut self, period_s: f64, target_s: f64) {
+    pub(crate) fn period(&mut self, period_s: f64, target_s: f64) {
         self.periods += 1;
         self.overruns += (period_s > 1.5 * target_s) as u64;
         self.jitter_ns
@@ -657,6 +655,12 @@ impl TickTiming {
     /// One pose-to-force lag, s.
     fn lag(&mut self, lag_s: f64) {
         self.lag_ns.saturating_record(to_ns(lag_s));
+    }
+
+    /// Period jitter `|period - target|`: median, 99th percentile and largest, us.
+    pub(crate) fn jitter_us(&self) -> (f64, f64, f64) {
+        let (p50, p99, max) = percentiles_ns(&self.jitter_ns);
+        (p50 * 1e-3, p99 * 1e-3, max * 1e-3)
     }
 
     fn memory_bytes(&self) -> usize {

@@ -19,6 +19,7 @@ use super::clock::{Clock, RealClock, SimClock};
 use super::device::HapticDevice;
 use super::servo::{DeviceMap, ForceMsg, LoopStats, PoseMsg, ServoCore, ServoSettings, TickRecord};
 use crate::error::{Error, Result};
+use crate::keyframes::{quat_wxyz, wxyz};
 use crate::scene::{PenaltyKind, Scene};
 use crate::stepper::{LiveParams, Sample, Stepper, ToolState};
 
@@ -58,7 +59,7 @@ impl HapticSetup {
         let map = DeviceMap {
             scale: h.scale.unwrap_or(1.0),
             offset_m: DVec3::from_array(h.offset.unwrap_or([k[1], k[2], k[3]])),
-            rotation: DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize(),
+            rotation: quat_wxyz(q).normalize(),
             base_orientation: base,
         };
         let force_scale = h.force_scale.unwrap_or(1.0);
@@ -136,12 +137,8 @@ pub fn pose_at(history: &VecDeque<PoseMsg>, t: f64) -> Option<ToolState> {
     let (a, b) = (&history[j - 1], &history[j]);
     let w = (t - a.time_s) / (b.time_s - a.time_s).max(1e-12);
     let lerp = |x: [f64; 3], y: [f64; 3]| std::array::from_fn(|k| x[k] + w * (y[k] - x[k]));
-    let quat = |q: [f64; 4]| DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
     let orientation = match (a.orientation, b.orientation) {
-        (Some(qa), Some(qb)) => {
-            let q = quat(qa).slerp(quat(qb), w);
-            Some([q.w, q.x, q.y, q.z])
-        }
+        (Some(qa), Some(qb)) => Some(wxyz(quat_wxyz(qa).slerp(quat_wxyz(qb), w))),
         (qa, qb) => qb.or(qa),
     };
     Some(ToolState {
