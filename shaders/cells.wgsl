@@ -65,9 +65,7 @@ fn cell_geometry(ci: u32, c: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn cells_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let ci = linear_id(wid, nwg, lid);
     let nc = cells();
     if (params.cells_on.x == 0u || ci >= nc.x * nc.y * nc.z) {

@@ -104,6 +104,13 @@ struct StepInfo {
     // 1 when the stored link state is already the current one (after set_state), so it
     // is not advanced; set by the host for one submission.
     ext_current: u32,
+    // The fused kernels (read in the first step's slot): the steps of this submission,
+    // and 1 when the first step's links (and cells) have already run (a sampled batch:
+    // the samples see them before the nodes move).
+    fused_steps: u32,
+    fused_links_done: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 // Per step: per plate its position (m) and velocity (m/s) at the step's start; then per
@@ -113,6 +120,9 @@ struct StepInfo {
 @group(1) @binding(0) var<storage, read> kin: array<vec4<f32>>;
 // One StepInfo per step, bound at a dynamic offset.
 @group(1) @binding(1) var<uniform> step_info: StepInfo;
+// The step being computed: every function reads this, not `step_info`. Each kernel's
+// entry point sets it from `step_info`; the fused kernels set it per step of their loop.
+var<private> si: StepInfo;
 // Sample entries (node, code): code < plates is that plate's penalty on a surface node,
 // otherwise the node's total force (a constrained node's reaction).
 @group(1) @binding(2) var<storage, read> entries: array<vec2<u32>>;
@@ -128,7 +138,7 @@ fn linear_id(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
 // First kinematics vec4 of constraint `c` (1-based, as node_info.y) in this step: its
 // displacement (m) at the step's end, then its velocity (m/s).
 fn constraint_kin(c: u32) -> u32 {
-    return step_info.kin_base + 2u * params.counts.y + 2u * (c - 1u);
+    return si.kin_base + 2u * params.counts.y + 2u * (c - 1u);
 }
 
 fn rest_position(i: u32) -> vec3<f32> {
@@ -298,7 +308,7 @@ fn plane_contact(t: u32, i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>, store:
     var bits: u32;
     if (t < params.counts.y) {
         let p = params.plates[t];
-        let base = step_info.kin_base;
+        let base = si.kin_base;
         normal = p.normal_lambda.xyz;
         point = kin[base + 2u * t].xyz;
         pvel = kin[base + 2u * t + 1u].xyz;
@@ -326,4 +336,23 @@ fn plane_contact(t: u32, i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>, store:
         anchor[k] = fr.anchor;
     }
     return Contact(pen, fr.f);
+}
+
+// The fused kernels (fused.wgsl, fused_implicit.wgsl): step j of the batch, from the first
+// step's slot (the slots lie `params.counts.w` kinematics vec4 apart; only the first step
+// may find the link state already current).
+fn fused_step(j: u32) -> StepInfo {
+    var s = step_info;
+    s.kin_base = step_info.kin_base + j * params.counts.w;
+    s.step = step_info.step + j;
+    s.commit = 1u;
+    if (j > 0u) {
+        s.ext_current = 0u;
+    }
+    return s;
+}
+
+// Workgroups of WG threads a per-phase kernel over `count` elements has.
+fn fused_groups(count: u32) -> u32 {
+    return (count + WG - 1u) / WG;
 }

@@ -83,7 +83,7 @@ fn tool_header(j: u32) -> u32 {
 
 // Pose of contact tool j at this step: position (m), velocity (m/s), quaternion (xyzw).
 fn tool_kin(j: u32, part: u32) -> vec4<f32> {
-    return kin[step_info.kin_base + params.contact.z + 3u * j + part];
+    return kin[si.kin_base + params.contact.z + 3u * j + part];
 }
 
 fn corner_of(c: vec3<u32>, k: u32) -> u32 {

@@ -366,8 +366,7 @@ fn distance_update(j: u32) {
     cout[o + COUT_TORQUE] = vec4<f32>(0.0);
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(local_invocation_index) lid: u32) {
+fn contact_force_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let j = lid;
     if (j < params.contact.x) {
         if (ctools[j].info.x == CONTACT_VOLUME) {
@@ -378,7 +377,7 @@ fn main(@builtin(local_invocation_index) lid: u32) {
     }
     // The voxel pass has read the box of node positions; the node kernel of a real step
     // measures it afresh.
-    if (lid == 0u && step_info.commit != 0u) {
+    if (lid == 0u && si.commit != 0u) {
         for (var a = 0u; a < 6u; a++) {
             atomicStore(&cacc[a], 0u);
         }

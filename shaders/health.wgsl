@@ -14,9 +14,7 @@ fn finite_or_big(x: f32) -> f32 {
     return BIG;
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn health_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     var m = vec2<f32>(0.0);
     if (i < params.points.w) {

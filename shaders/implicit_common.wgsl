@@ -41,16 +41,20 @@ var<workgroup> cg_red: array<vec4<f32>, 64>;
 var<workgroup> cg_flag: f32;
 
 // Whether the solve has finished, as a value uniform over the workgroup (so that kernels
-// with barriers may return on it).
+// with barriers may return on it). The first barrier lets a fused kernel call it again:
+// every thread has read the last value before thread 0 writes the next.
 fn cg_finished(lid: u32) -> bool {
+    workgroupBarrier();
     if (lid == 0u) {
         cg_flag = cg_scal[1].y;
     }
     return workgroupUniformLoad(&cg_flag) != 0.0;
 }
 
-// Sum of `v` over the workgroup in a fixed (tree) order; valid in thread 0.
+// Sum of `v` over the workgroup in a fixed (tree) order; valid in thread 0. The first
+// barrier lets a fused kernel call it again (the last sum has been read).
 fn wg_sum(lid: u32, v: vec4<f32>) -> vec4<f32> {
+    workgroupBarrier();
     cg_red[lid] = v;
     workgroupBarrier();
     for (var s = WG / 2u; s > 0u; s = s / 2u) {
@@ -103,7 +107,7 @@ struct PlateLinear {
 fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
     var out = PlateLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
     let h = params.spacing_h.w;
-    let base = step_info.kin_base;
+    let base = si.kin_base;
     let np = params.counts.y;
     for (var t = 0u; t <= np; t++) {
         var n: vec3<f32>;

@@ -2,9 +2,7 @@
 // take their prescribed displacement and velocity for the step's end. Mirrors
 // implicit_finish in src/cpu/implicit.rs.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn implicit_finish_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     if (i >= params.points.w) {
         return;

@@ -4,9 +4,7 @@
 // relative velocity, as the force on end a. Mirrors implicit_links in src/cpu/implicit.rs.
 // Thread 0 also resets the solve's flags.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn implicit_links_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let s = linear_id(wid, nwg, lid);
     if (s == 0u) {
         cg_scal[1] = vec4<f32>(0.0);

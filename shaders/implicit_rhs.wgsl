@@ -4,9 +4,7 @@
 // velocity change on constrained nodes, the previous step's solution elsewhere. Mirrors
 // implicit_rhs in src/cpu/implicit.rs.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     if (i >= params.points.w) {
         return;

@@ -4,9 +4,7 @@
 // force on end a. Mirrors
 // link_row in src/cpu.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn links_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let s = linear_id(wid, nwg, lid);
     let nf = params.counts.x;
     if (s >= params.points.w * nf) {
@@ -19,11 +17,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         return;
     }
     let b = u32(i32(a) + params.offsets[o].w);
-    let advance = step_info.ext_current == 0u;
+    let advance = si.ext_current == 0u;
     let w = share(mask, params.offset_bits[o].x);
     let r = link_update(o, disp[a].xyz, disp[b].xyz, vel[a].xyz, vel[b].xyz, link_ext[s], advance, w);
     link_force[s] = vec4<f32>(r.xyz, 0.0);
-    if (advance && step_info.commit != 0u) {
+    if (advance && si.commit != 0u) {
         link_ext[s] = r.w;
     }
 }

@@ -16,9 +16,7 @@ fn contact_force(i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     return f;
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     if (i >= params.points.w) {
         return;
@@ -27,7 +25,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (params.contact.x != 0u) {
         tools_f = contact_tools_force(i, true);
     }
-    if (step_info.commit == 0u) {
+    if (si.commit == 0u) {
         // A sample taken without a step only clears the volume tools' node sums.
         return;
     }

@@ -13,9 +13,7 @@ fn plate_on(t: u32, i: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
     return vec4<f32>(c.pen.xyz + c.fric, c.pen.w);
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn sample_nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let e = linear_id(wid, nwg, lid);
     if (e >= params.flags.z) {
         return;

@@ -25,9 +25,7 @@ fn may_touch(j: u32, lo_obj: vec3<f32>, hi_obj: vec3<f32>) -> bool {
     return all(lo <= hi_obj) && all(hi >= lo_obj);
 }
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn voxel_overlap_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let e = linear_id(wid, nwg, lid);
     if (e >= params.contact.w) {
         return;

@@ -26,8 +26,14 @@ fn every_kernel_validates() {
             .iter()
             .find(|e| e.name == "main" && e.stage == naga::ShaderStage::Compute)
             .unwrap_or_else(|| panic!("{} has no compute entry point `main`", k.name));
-        // The host sizes its dispatches by this workgroup size.
-        assert_eq!(main.workgroup_size, [WORKGROUP, 1, 1], "{}", k.name);
+        // The host sizes its dispatches by this workgroup size; the explicit fused
+        // kernel is one workgroup of its own size (the host checks the adapter allows it).
+        let want = if k.name == "fused" {
+            rheotouch::gpu::fused::FUSED_THREADS
+        } else {
+            WORKGROUP
+        };
+        assert_eq!(main.workgroup_size, [want, 1, 1], "{}", k.name);
     }
     // Every file in shaders/ (but the render shaders) is one of the kernels or a common file.
     let mut files = wgsl_files();
@@ -60,6 +66,14 @@ const COMMONS: [&str; 3] = ["common", "contact_common", "implicit_common"];
 /// WGSL helper functions with no CPU function of their name, and why.
 const GPU_ONLY: &[(&str, &str)] = &[
     ("linear_id", "a thread's index from its workgroup ids"),
+    (
+        "fused_step",
+        "a fused kernel's step info per step of its batch (the CPU steps one by one)",
+    ),
+    (
+        "fused_groups",
+        "the workgroups a fused kernel stands in for (the CPU has none)",
+    ),
     ("constraint_kin", "indexes the per-step kinematics buffer"),
     (
         "rest_position",
@@ -186,11 +200,13 @@ fn every_kernel_has_its_cpu_twin_with_its_functions() {
         let has = |name: &str| {
             twin.contains(&format!("fn {name}(")) || twin.contains(&format!("fn {name}<"))
         };
-        for name in entry
-            .into_iter()
-            .map(String::from)
-            .chain(wgsl_functions(wgsl))
-        {
+        // A per-phase kernel's body `<name>_kernel` is its entry point's twin.
+        let body = entry.map(|e| format!("{e}_kernel"));
+        for name in entry.into_iter().map(String::from).chain(
+            wgsl_functions(wgsl)
+                .into_iter()
+                .filter(|f| Some(f) != body.as_ref()),
+        ) {
             if !has(&name) && !GPU_ONLY.iter().any(|(g, _)| *g == name) {
                 missing.push(format!("{wgsl_path}: fn {name} not in {twin_file}"));
             }
@@ -263,6 +279,7 @@ fn a_broken_shader_is_reported_with_its_line() {
         source: "@compute @workgroup_size(64)\nfn main() { let x: f32 = 1u; }\n",
         uses_common: false,
         implicit: false,
+        parts: &[],
     };
     let err = shaders::validate(&broken).unwrap_err();
     assert!(err.contains("2:") || err.contains("main"), "{err}");
@@ -367,6 +384,7 @@ fn bind_group_layouts_come_from_the_shaders() {
                  @compute @workgroup_size(64)\nfn main() { _ = other[0]; }\n",
         uses_common: false,
         implicit: false,
+        parts: &[],
     };
     let mut kernels = lattice_kernels();
     kernels.push(clash);

@@ -1,8 +1,7 @@
 // Kernel (implicit integrator), one workgroup: the step length alpha = r.z / p.Ap; a
 // non-positive or non-finite curvature ends the solve with the current iterate.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(local_invocation_index) lid: u32) {
+fn cg_alpha_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (cg_finished(lid)) {
         return;
     }

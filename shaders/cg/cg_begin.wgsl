@@ -1,8 +1,7 @@
 // Kernel (implicit integrator), one workgroup: the starting r.z, the goal (tolerance^2
 // times the larger of |b|^2 and |r0|^2) and whether the guess already meets it.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(local_invocation_index) lid: u32) {
+fn cg_begin_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let s = partials_sum(lid);
     if (lid == 0u) {
         let goal = params.implicit_f.x * max(s.z, s.y);

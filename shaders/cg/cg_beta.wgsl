@@ -1,8 +1,7 @@
 // Kernel (implicit integrator), one workgroup: counts the iteration, ends the solve when
 // r.r meets the goal, else beta = r.z (new) / r.z (old).
 
-@compute @workgroup_size(WG)
-fn main(@builtin(local_invocation_index) lid: u32) {
+fn cg_beta_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (cg_finished(lid)) {
         return;
     }

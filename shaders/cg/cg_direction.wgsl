@@ -1,9 +1,7 @@
 // Kernel (implicit integrator), one thread per node: the next search direction
 // P = D^-1 R + beta P on free nodes (constrained nodes keep zero).
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn cg_direction_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     if (i >= params.points.w || cg_scal[1].y != 0.0 || node_info[i].y != 0u) {
         return;

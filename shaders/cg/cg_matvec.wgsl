@@ -3,9 +3,7 @@
 // workgroup's partial sum of P . AP over the free nodes. Mirrors matvec in
 // src/cpu/implicit.rs.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn cg_matvec_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (cg_finished(lid)) {
         return;
     }

@@ -2,9 +2,7 @@
 // residual r = b - A X0 (zero on constrained nodes), z = D^-1 r as the first search
 // direction, and partial sums of r.z, r.r and b.b.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn cg_start_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     var part = vec4<f32>(0.0);
     if (i < params.points.w) {

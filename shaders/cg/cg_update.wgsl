@@ -1,9 +1,7 @@
 // Kernel (implicit integrator), one thread per node: X += alpha P, R -= alpha AP on free
 // nodes, and partial sums of r.z (z = D^-1 r) and r.r.
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn cg_update_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (cg_finished(lid)) {
         return;
     }

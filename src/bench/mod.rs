@@ -6,6 +6,7 @@
 
 pub mod contact;
 pub mod copy;
+pub mod dispatch;
 pub mod implicit;
 pub mod pacing;
 

@@ -43,6 +43,11 @@ pub struct BenchArgs {
     /// device) in turn, round by round (overruns per minute, period jitter).
     #[arg(long, conflicts_with_all = ["contact", "implicit", "copy"])]
     pub pacing: bool,
+    /// Instead of step throughput: the default scene, symplectic at 0.1 ms and implicit
+    /// at 1 ms, on the CPU and on the GPU's per-phase and fused kernels: wall time per
+    /// simulated second and dispatches per simulated second.
+    #[arg(long, conflicts_with_all = ["contact", "implicit", "copy", "pacing"])]
+    pub dispatch: bool,
     /// With --pacing: seconds per loop and round.
     #[arg(long, default_value_t = 5.0, value_name = "S")]
     pub seconds: f64,
@@ -52,6 +57,10 @@ pub struct BenchArgs {
     /// With --pacing: busy threads to run beside the loops (other load on the machine).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub load: usize,
+    /// With --dispatch: refine the default lattice this many times per axis (repeatable;
+    /// default 1).
+    #[arg(long, value_name = "F")]
+    pub refine: Vec<f64>,
     /// With --contact: how many times the reference refines the default lattice per axis.
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub reference_refine: u64,
@@ -86,6 +95,9 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     if args.pacing {
         return pacing_report(&args);
+    }
+    if args.dispatch {
+        return dispatch_report(&args);
     }
     if args.copy {
         let Some(ctx) = open_gpu(false, "")? else {
@@ -295,6 +307,49 @@ fn pacing_report(args: &BenchArgs) -> Result<()> {
                 r.jitter_p50_us,
                 r.jitter_p99_us,
                 r.jitter_max_us
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `bench --dispatch`: see [`rheotouch::bench::dispatch`].
+fn dispatch_report(args: &BenchArgs) -> Result<()> {
+    let ctx = match args.backend {
+        BenchBackend::Cpu => None,
+        b => open_gpu(b == BenchBackend::Both, "timing the CPU path only")?,
+    };
+    let rows =
+        rheotouch::bench::dispatch::dispatch_rows(ctx.as_ref(), args.min_time, &args.refine)?;
+    if !args.json {
+        outln!(
+            "{:>10} {:<11} {:>7}  {:<14} {:>7} {:>13} {:>16} {:>7}",
+            "divisions",
+            "integrator",
+            "dt s",
+            "path",
+            "steps",
+            "s per sim s",
+            "dispatch/sim s",
+            "vs cpu"
+        );
+    }
+    for r in rows {
+        if args.json {
+            outln!("{}", serde_json::to_string(&r)?);
+        } else {
+            let d = r.divisions;
+            outln!(
+                "{:>10} {:<11} {:>7.0e}  {:<14} {:>7} {:>13.3} {:>16} {:>7}",
+                format!("{}x{}x{}", d[0], d[1], d[2]),
+                r.integrator,
+                r.dt_s,
+                r.path,
+                r.steps,
+                r.wall_s_per_sim_s,
+                r.dispatches_per_sim_s
+                    .map_or("-".to_string(), |d| format!("{d:.0}")),
+                r.vs_cpu.map_or("-".to_string(), |v| format!("{v:.1}x"))
             );
         }
     }

@@ -271,7 +271,7 @@ impl CpuStepper {
     }
 
     /// One full step; with `sample`, the forces at the step's start are queued.
-    fn step_once(&mut self, sample: bool) -> Result<()> {
+    pub(crate) fn step_once(&mut self, sample: bool) -> Result<()> {
         self.tool_kinematics();
         self.links(!self.ext_current);
         self.ext_current = false;
@@ -377,11 +377,12 @@ impl Stepper for CpuStepper {
     }
 
     fn advance(&mut self, steps: u64) -> Result<()> {
-        for s in 0..steps {
-            self.step_once(false)?;
-            if (s + 1) % CHECK_EVERY == 0 || s + 1 == steps {
-                self.check()?;
-            }
+        let mut done = 0;
+        while done < steps {
+            let run = CHECK_EVERY.min(steps - done);
+            self.fused(run)?;
+            done += run;
+            self.check()?;
         }
         Ok(())
     }

@@ -136,9 +136,15 @@ pub struct GpuStepInfo {
     pub commit: u32,
     /// 1 when the stored link state is already current (after `set_state`).
     pub ext_current: u32,
+    /// The fused kernels, read in the first step's slot: the submission's steps.
+    pub fused_steps: u32,
+    /// 1 when a sampled batch's first links and cells ran before the fused kernel.
+    pub fused_links_done: u32,
+    /// Padding.
+    pub pad: [u32; 2],
 }
 
-const _: () = assert!(std::mem::size_of::<GpuStepInfo>() == 16);
+const _: () = assert!(std::mem::size_of::<GpuStepInfo>() == 32);
 
 /// Mirror of WGSL `Range` in `reduce.wgsl`.
 #[repr(C)]

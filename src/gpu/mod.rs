@@ -13,6 +13,7 @@
 pub mod bindings;
 mod buffer;
 pub mod context;
+pub mod fused;
 pub mod layout;
 pub mod limits;
 pub mod pipelines;

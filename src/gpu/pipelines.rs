@@ -3,6 +3,8 @@
 //! dispatch; the bind-group layouts come from the shaders by naga reflection
 //! ([`super::bindings`]).
 
+use std::sync::OnceLock;
+
 use super::GpuContext;
 use super::bindings::{self, BindGroupSpec};
 use super::shaders::{self, Kernel};
@@ -44,12 +46,14 @@ impl ComputeKernel {
         }
     }
 
-    /// Records this kernel over its threads for `state` (nothing when there are none).
+    /// Records this kernel over its threads for `state` (nothing when there are none)
+    /// and counts the dispatch in `state`.
     pub fn dispatch(&self, state: &GpuState, pass: &mut wgpu::ComputePass<'_>) {
         let (x, y) = state.groups(self.over);
         if x > 0 {
             pass.set_pipeline(&self.pipeline);
             pass.dispatch_workgroups(x, y, 1);
+            state.dispatches.set(state.dispatches.get() + 1);
         }
     }
 }
@@ -81,6 +85,13 @@ pub struct GpuPipelines {
     pub(super) reduce: ComputeKernel,
     pub(super) voxel_overlap: ComputeKernel,
     pub(super) contact_force: ComputeKernel,
+    /// The fused kernels ([`super::fused`]), compiled on first use (a scene that never
+    /// runs fused does not pay for them): explicit, then implicit.
+    fused: [OnceLock<ComputeKernel>; 2],
+    /// What the fused kernels are built with.
+    device: wgpu::Device,
+    lattice_pl: wgpu::PipelineLayout,
+    implicit_pl: Option<wgpu::PipelineLayout>,
     pub(super) layouts: Layouts,
     /// The implicit integrator's kernels (`None` on an adapter that cannot bind their
     /// storage buffers).
@@ -176,24 +187,24 @@ impl GpuPipelines {
         });
         let build =
             |k: &Kernel, pl: &wgpu::PipelineLayout, over| ComputeKernel::build(d, k, pl, over);
-        let implicit = implicit_layout.as_ref().map(|(_, il)| {
-            let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        let implicit_pl = implicit_layout.as_ref().map(|(_, il)| {
+            d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("implicit integrator kernels"),
                 bind_group_layouts: &[Some(&lattice.1), Some(&step.1), Some(il)],
                 immediate_size: 0,
-            });
-            ImplicitPipelines {
-                links: build(&shaders::IMPLICIT_LINKS, &pl, Dispatch::Slots),
-                rhs: build(&shaders::IMPLICIT_RHS, &pl, Dispatch::Nodes),
-                matvec: build(&shaders::CG_MATVEC, &pl, Dispatch::Nodes),
-                start: build(&shaders::CG_START, &pl, Dispatch::Nodes),
-                begin: build(&shaders::CG_BEGIN, &pl, Dispatch::One),
-                alpha: build(&shaders::CG_ALPHA, &pl, Dispatch::One),
-                update: build(&shaders::CG_UPDATE, &pl, Dispatch::Nodes),
-                beta: build(&shaders::CG_BETA, &pl, Dispatch::One),
-                direction: build(&shaders::CG_DIRECTION, &pl, Dispatch::Nodes),
-                finish: build(&shaders::IMPLICIT_FINISH, &pl, Dispatch::Nodes),
-            }
+            })
+        });
+        let implicit = implicit_pl.as_ref().map(|pl| ImplicitPipelines {
+            links: build(&shaders::IMPLICIT_LINKS, pl, Dispatch::Slots),
+            rhs: build(&shaders::IMPLICIT_RHS, pl, Dispatch::Nodes),
+            matvec: build(&shaders::CG_MATVEC, pl, Dispatch::Nodes),
+            start: build(&shaders::CG_START, pl, Dispatch::Nodes),
+            begin: build(&shaders::CG_BEGIN, pl, Dispatch::One),
+            alpha: build(&shaders::CG_ALPHA, pl, Dispatch::One),
+            update: build(&shaders::CG_UPDATE, pl, Dispatch::Nodes),
+            beta: build(&shaders::CG_BETA, pl, Dispatch::One),
+            direction: build(&shaders::CG_DIRECTION, pl, Dispatch::Nodes),
+            finish: build(&shaders::IMPLICIT_FINISH, pl, Dispatch::Nodes),
         });
         let p = GpuPipelines {
             implicit,
@@ -205,6 +216,10 @@ impl GpuPipelines {
             reduce: build(&shaders::REDUCE, &reduce_pl, Dispatch::OutSlots),
             voxel_overlap: build(&shaders::VOXEL_OVERLAP, &lattice_pl, Dispatch::Voxels),
             contact_force: build(&shaders::CONTACT_FORCE, &lattice_pl, Dispatch::ContactTools),
+            fused: [OnceLock::new(), OnceLock::new()],
+            device: d.clone(),
+            lattice_pl,
+            implicit_pl,
             layouts: Layouts {
                 lattice,
                 step,
@@ -215,6 +230,31 @@ impl GpuPipelines {
         };
         ctx.take_error()?;
         Ok(p)
+    }
+
+    /// The fused kernel of the explicit or implicit integrator, compiled on the first call
+    /// (an error from the device names it).
+    pub(super) fn fused_kernel(&self, ctx: &GpuContext, implicit: bool) -> Result<&ComputeKernel> {
+        let layout = if implicit {
+            self.implicit_pl.as_ref().ok_or_else(|| {
+                Error::Gpu("the adapter cannot bind the implicit integrator's buffers".into())
+            })?
+        } else {
+            &self.lattice_pl
+        };
+        let cell = &self.fused[implicit as usize];
+        if let Some(k) = cell.get() {
+            return Ok(k);
+        }
+        let k = if implicit {
+            &shaders::FUSED_IMPLICIT
+        } else {
+            &shaders::FUSED
+        };
+        let built = ComputeKernel::build(&self.device, k, layout, Dispatch::One);
+        ctx.take_error()
+            .map_err(|e| Error::Gpu(format!("building the {} kernel: {e}", k.name)))?;
+        Ok(cell.get_or_init(|| built))
     }
 
     /// Encodes `steps` steps starting at batch-local kinematics slot 0; when `sample` is
@@ -236,6 +276,10 @@ impl GpuPipelines {
             timestamp_writes: None,
         });
         pass.set_bind_group(0, &state.lattice_bg, &[]);
+        if state.fused && steps > 0 {
+            self.encode_fused(state, &mut pass, sample);
+            return;
+        }
         let runs = steps.max(sample as usize);
         for j in 0..runs {
             let slot = if steps == 0 { super::MAX_BATCH } else { j };
@@ -262,6 +306,30 @@ impl GpuPipelines {
             if steps > 0 || state.groups(Dispatch::Voxels).0 > 0 {
                 self.nodes.dispatch(state, &mut pass);
             }
+        }
+    }
+
+    /// A batch in one dispatch of a fused kernel (a scene without contact tools; the
+    /// batch's step count and `fused_links_done` are in slot 0's step info). A sampled
+    /// batch runs its first step's links and cells and the sample's kernels first.
+    fn encode_fused(&self, state: &GpuState, pass: &mut wgpu::ComputePass<'_>, sample: bool) {
+        pass.set_bind_group(1, &state.step_bg, &[0]);
+        if sample {
+            self.links.dispatch(state, pass);
+            self.cells.dispatch(state, pass);
+            self.sample_nodes.dispatch(state, pass);
+            self.health.dispatch(state, pass);
+            pass.set_bind_group(0, &state.reduce_bg, &[]);
+            self.reduce.dispatch(state, pass);
+            pass.set_bind_group(0, &state.lattice_bg, &[]);
+        }
+        let implicit = state.cg.as_ref();
+        if let Some(cg) = implicit {
+            pass.set_bind_group(2, &cg.bind_group, &[]);
+        }
+        // Built when the stepper chose the fused path (`fused_kernel`).
+        if let Some(k) = self.fused[implicit.is_some() as usize].get() {
+            k.dispatch(state, pass);
         }
     }
 }

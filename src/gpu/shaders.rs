@@ -22,21 +22,50 @@ pub struct Kernel {
     /// Whether `implicit_common.wgsl` comes before it too (the implicit integrator's
     /// kernels, bound with the solver's group 2).
     pub implicit: bool,
+    /// A fused kernel's phases: their files come before its own, which has its `main`
+    /// (empty for the per-phase kernels, whose files hold `fn <name>_kernel(wid, nwg,
+    /// lid)` and get an entry point that sets the step info and calls it).
+    pub parts: &'static [Kernel],
 }
 
 impl Kernel {
     /// The complete WGSL module text.
     pub fn module_source(&self) -> String {
-        if self.implicit {
-            format!(
-                "{COMMON}\n{CONTACT_COMMON}\n{IMPLICIT_COMMON}\n{}",
-                self.source
-            )
-        } else if self.uses_common {
-            format!("{COMMON}\n{CONTACT_COMMON}\n{}", self.source)
-        } else {
-            self.source.to_string()
+        if !self.uses_common {
+            return self.source.to_string();
         }
+        let mut src = format!("{COMMON}\n{CONTACT_COMMON}\n");
+        if self.implicit {
+            src.push_str(IMPLICIT_COMMON);
+            src.push('\n');
+        }
+        for p in self.parts {
+            src.push_str(p.source);
+            src.push('\n');
+        }
+        src.push_str(self.source);
+        if self.parts.is_empty() {
+            src.push_str(&self.entry_point());
+        }
+        src
+    }
+
+    /// The name of the function a per-phase kernel's file holds (its entry point calls
+    /// it; a fused kernel calls it per workgroup it stands in for).
+    pub fn body_name(&self) -> String {
+        format!("{}_kernel", self.name)
+    }
+
+    /// A per-phase kernel's entry point: the step info of its dispatch, then its body.
+    fn entry_point(&self) -> String {
+        format!(
+            "\n@compute @workgroup_size(WG)\n\
+             fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,\n\
+             \x20       @builtin(local_invocation_index) lid: u32) {{\n\
+             \x20   si = step_info;\n\
+             \x20   {}(wid, nwg, lid);\n}}\n",
+            self.body_name()
+        )
     }
 }
 
@@ -47,6 +76,7 @@ pub const LINKS: Kernel = Kernel {
     source: include_str!("../../shaders/links.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 /// Gather, contact, gravity and symplectic Euler, per node.
 pub const NODES: Kernel = Kernel {
@@ -55,6 +85,7 @@ pub const NODES: Kernel = Kernel {
     source: include_str!("../../shaders/nodes.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 /// Per-entry tool penalties and constraint reactions at a sample time.
 pub const SAMPLE_NODES: Kernel = Kernel {
@@ -63,6 +94,7 @@ pub const SAMPLE_NODES: Kernel = Kernel {
     source: include_str!("../../shaders/sample_nodes.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 /// Per-workgroup largest displacement and speed at a sample time.
 pub const HEALTH: Kernel = Kernel {
@@ -71,6 +103,7 @@ pub const HEALTH: Kernel = Kernel {
     source: include_str!("../../shaders/health.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 /// Fixed-order reduction of contributions into the sample's slots.
 pub const REDUCE: Kernel = Kernel {
@@ -79,6 +112,7 @@ pub const REDUCE: Kernel = Kernel {
     source: include_str!("../../shaders/reduce.wgsl"),
     uses_common: false,
     implicit: false,
+    parts: &[],
 };
 
 /// The volume term, per cell (scenes with `bulk` or `bulk_viscosity`).
@@ -88,6 +122,7 @@ pub const CELLS: Kernel = Kernel {
     source: include_str!("../../shaders/cells.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 /// Volume tools: locate every tool voxel, sum the overlap, spread its weights.
 pub const VOXEL_OVERLAP: Kernel = Kernel {
@@ -96,6 +131,7 @@ pub const VOXEL_OVERLAP: Kernel = Kernel {
     source: include_str!("../../shaders/voxel_overlap.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 /// Distance and volume tools: the proxy, and the overlap's volume, direction and force.
 pub const CONTACT_FORCE: Kernel = Kernel {
@@ -104,6 +140,7 @@ pub const CONTACT_FORCE: Kernel = Kernel {
     source: include_str!("../../shaders/contact_force.wgsl"),
     uses_common: true,
     implicit: false,
+    parts: &[],
 };
 
 /// Implicit integrator: link directions, geometric stiffness and predicted tensions, per link slot.
@@ -113,6 +150,7 @@ pub const IMPLICIT_LINKS: Kernel = Kernel {
     source: include_str!("../../shaders/implicit_links.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: right-hand side, diagonal and starting guess, per node.
 pub const IMPLICIT_RHS: Kernel = Kernel {
@@ -121,6 +159,7 @@ pub const IMPLICIT_RHS: Kernel = Kernel {
     source: include_str!("../../shaders/implicit_rhs.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: the matrix-free product `A p`, per node.
 pub const CG_MATVEC: Kernel = Kernel {
@@ -129,6 +168,7 @@ pub const CG_MATVEC: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_matvec.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: the starting residual and search direction, per node.
 pub const CG_START: Kernel = Kernel {
@@ -137,6 +177,7 @@ pub const CG_START: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_start.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: the solve's starting scalars (one workgroup).
 pub const CG_BEGIN: Kernel = Kernel {
@@ -145,6 +186,7 @@ pub const CG_BEGIN: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_begin.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: the step length (one workgroup).
 pub const CG_ALPHA: Kernel = Kernel {
@@ -153,6 +195,7 @@ pub const CG_ALPHA: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_alpha.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: iterate and residual update, per node.
 pub const CG_UPDATE: Kernel = Kernel {
@@ -161,6 +204,7 @@ pub const CG_UPDATE: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_update.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: convergence test and beta (one workgroup).
 pub const CG_BETA: Kernel = Kernel {
@@ -169,6 +213,7 @@ pub const CG_BETA: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_beta.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: the next search direction, per node.
 pub const CG_DIRECTION: Kernel = Kernel {
@@ -177,6 +222,7 @@ pub const CG_DIRECTION: Kernel = Kernel {
     source: include_str!("../../shaders/cg/cg_direction.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
 };
 /// Implicit integrator: velocities and positions at the step's end, per node.
 pub const IMPLICIT_FINISH: Kernel = Kernel {
@@ -185,10 +231,44 @@ pub const IMPLICIT_FINISH: Kernel = Kernel {
     source: include_str!("../../shaders/implicit_finish.wgsl"),
     uses_common: true,
     implicit: true,
+    parts: &[],
+};
+
+/// A batch of explicit steps in one dispatch (small lattices without contact tools).
+pub const FUSED: Kernel = Kernel {
+    name: "fused",
+    path: "fused.wgsl",
+    source: include_str!("../../shaders/fused.wgsl"),
+    uses_common: true,
+    implicit: false,
+    parts: &[LINKS, CELLS, NODES],
+};
+/// A batch of implicit steps, every solver iteration, in one dispatch (small lattices
+/// without contact tools).
+pub const FUSED_IMPLICIT: Kernel = Kernel {
+    name: "fused_implicit",
+    path: "fused_implicit.wgsl",
+    source: include_str!("../../shaders/fused_implicit.wgsl"),
+    uses_common: true,
+    implicit: true,
+    parts: &[
+        LINKS,
+        CELLS,
+        IMPLICIT_LINKS,
+        IMPLICIT_RHS,
+        CG_MATVEC,
+        CG_START,
+        CG_BEGIN,
+        CG_ALPHA,
+        CG_UPDATE,
+        CG_BETA,
+        CG_DIRECTION,
+        IMPLICIT_FINISH,
+    ],
 };
 
 /// Every kernel.
-pub const ALL: [Kernel; 18] = [
+pub const ALL: [Kernel; 20] = [
     LINKS,
     CELLS,
     NODES,
@@ -207,6 +287,8 @@ pub const ALL: [Kernel; 18] = [
     CG_BETA,
     CG_DIRECTION,
     IMPLICIT_FINISH,
+    FUSED,
+    FUSED_IMPLICIT,
 ];
 
 /// Parses and validates a kernel with naga (no GPU needed); returns the module.

@@ -97,6 +97,11 @@ pub struct GpuState {
     out_slots: usize,
     /// The implicit integrator's buffers, when the scene uses it.
     pub(super) cg: Option<CgState>,
+    /// Batches run as one dispatch of a fused kernel ([`super::fused`]; the stepper
+    /// decides).
+    pub(super) fused: bool,
+    /// Dispatches recorded for this state so far.
+    pub(super) dispatches: std::cell::Cell<u64>,
     /// Host copies of the constants and the contact tool table (for live edits).
     pub(super) params_host: GpuParams,
     pub(super) ctools_host: Vec<GpuContactTool>,
@@ -283,12 +288,12 @@ impl GpuState {
             vec![
                 ("kin", kin.raw().as_entire_binding()),
                 (
-                    // Bound 16 bytes at a time, at a dynamic offset.
+                    // Bound one GpuStepInfo at a time, at a dynamic offset.
                     "step_info",
                     wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer: &step_info,
                         offset: 0,
-                        size: NonZeroU64::new(16),
+                        size: NonZeroU64::new(std::mem::size_of::<GpuStepInfo>() as u64),
                     }),
                 ),
                 ("entries", entries_buf.raw().as_entire_binding()),
@@ -329,6 +334,8 @@ impl GpuState {
             params_host: params,
             ctools_host: tables.tools.clone(),
             cg,
+            fused: false,
+            dispatches: std::cell::Cell::new(0),
             slot_groups: groups_2d((n * f) as u64, max_dim).ok_or_else(too_small)?,
             node_groups: plan.node_groups,
             entry_groups: groups_2d(plan.entries.len() as u64, max_dim).ok_or_else(too_small)?,
@@ -377,7 +384,8 @@ impl CgState {
             d,
             "implicit solver: link data and node vectors",
             n * f + 6 * n,
-            U::STORAGE,
+            // COPY_DST: set_state clears the warm start.
+            U::STORAGE | U::COPY_DST,
         );
         let scalars = GpuBuffer::zeroed(
             d,
@@ -694,9 +702,11 @@ fn step_info_buffer(d: &wgpu::Device, kin_stride: usize, align: u64) -> wgpu::Bu
             // Link state advances except in the reserved no-step sample slot.
             commit: (j < MAX_BATCH) as u32,
             ext_current: 0,
+            ..GpuStepInfo::default()
         };
         let at = (j as u64 * align) as usize;
-        step_bytes[at..at + 16].copy_from_slice(bytemuck::bytes_of(&info));
+        step_bytes[at..at + std::mem::size_of::<GpuStepInfo>()]
+            .copy_from_slice(bytemuck::bytes_of(&info));
     }
     wgpu::util::DeviceExt::create_buffer_init(
         d,

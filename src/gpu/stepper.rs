@@ -50,6 +50,11 @@ pub struct GpuStepper {
     ext_current: bool,
     /// Steps per submission at most.
     batch: usize,
+    /// The same for the per-phase kernels (the fused ones may take fewer).
+    per_phase_batch: usize,
+    /// The first step slot's info as last written (the fused kernels read the batch's
+    /// step count there).
+    slot0: GpuStepInfo,
 }
 
 impl std::fmt::Debug for GpuStepper {
@@ -95,10 +100,26 @@ impl GpuStepper {
         let max_dim = max_groups
             .unwrap_or(u32::MAX)
             .clamp(1, ctx.limits.max_compute_workgroups_per_dimension);
-        let state = GpuState::new(&ctx, &pipelines, &model, max_dim)?;
+        let fused = super::fused::choose(
+            super::fused::FusedMode::from_env()?,
+            &model,
+            ctx.info.device_type,
+            &ctx.limits,
+        )?;
+        if fused {
+            pipelines.fused_kernel(&ctx, model.integrator.is_implicit())?;
+        }
+        let mut state = GpuState::new(&ctx, &pipelines, &model, max_dim)?;
+        state.fused = fused;
         ctx.take_error()?;
         let extent = model.lattice.extent_m();
         let tools = model.tool_count();
+        let per_phase_batch = batch;
+        let batch = if fused {
+            super::fused::fused_batch(&model, ctx.info.device_type, batch)
+        } else {
+            batch
+        };
         let mut s = GpuStepper {
             limits: HealthLimits::new(extent, model.h_s),
             ctx,
@@ -113,6 +134,11 @@ impl GpuStepper {
             kin_host: Vec::new(),
             ext_current: true,
             batch,
+            per_phase_batch,
+            slot0: GpuStepInfo {
+                commit: 1,
+                ..GpuStepInfo::default()
+            },
         };
         s.write_initial_kinematics();
         Ok(s)
@@ -281,6 +307,13 @@ impl GpuStepper {
         if self.ext_current {
             self.mark_ext_current(1);
         }
+        if self.state.fused && steps > 0 {
+            self.write_slot0(GpuStepInfo {
+                fused_steps: steps as u32,
+                fused_links_done: sample as u32,
+                ..self.slot0
+            });
+        }
         let mut encoder = self
             .ctx
             .device
@@ -315,20 +348,68 @@ impl GpuStepper {
 
     /// Sets `ext_current` in the first step slot and the no-step sample slot (queued
     /// before the next submission).
-    fn mark_ext_current(&self, value: u32) {
-        let stride = self.state.kin_stride;
-        for slot in [0, MAX_BATCH] {
-            let info = GpuStepInfo {
-                kin_base: (slot * stride) as u32,
-                step: slot as u32,
-                commit: (slot < MAX_BATCH) as u32,
-                ext_current: value,
-            };
-            let at = slot as u64 * self.state.step_stride;
+    fn mark_ext_current(&mut self, value: u32) {
+        self.write_slot0(GpuStepInfo {
+            ext_current: value,
+            ..self.slot0
+        });
+        let info = GpuStepInfo {
+            kin_base: (MAX_BATCH * self.state.kin_stride) as u32,
+            step: MAX_BATCH as u32,
+            commit: 0,
+            ext_current: value,
+            ..GpuStepInfo::default()
+        };
+        let at = MAX_BATCH as u64 * self.state.step_stride;
+        self.ctx
+            .queue
+            .write_buffer(&self.state.step_info, at, bytemuck::bytes_of(&info));
+    }
+
+    /// Queues `info` into the first step slot unless it is there already.
+    fn write_slot0(&mut self, info: GpuStepInfo) {
+        if bytemuck::bytes_of(&info) != bytemuck::bytes_of(&self.slot0) {
             self.ctx
                 .queue
-                .write_buffer(&self.state.step_info, at, bytemuck::bytes_of(&info));
+                .write_buffer(&self.state.step_info, 0, bytemuck::bytes_of(&info));
+            self.slot0 = info;
         }
+    }
+
+    /// Whether this scene's batches run as one dispatch of a fused kernel
+    /// ([`super::fused`]).
+    pub fn fused(&self) -> bool {
+        self.state.fused
+    }
+
+    /// Chooses the fused or per-phase kernels as `mode` asks (the stepper starts with
+    /// `RHEOTOUCH_GPU_FUSED`'s choice); waits for queued work first. `On` is refused for a
+    /// scene the fused kernels do not take.
+    pub fn set_fused(&mut self, mode: super::fused::FusedMode) -> Result<()> {
+        let fused = super::fused::choose(
+            mode,
+            &self.model,
+            self.ctx.info.device_type,
+            &self.ctx.limits,
+        )?;
+        if fused {
+            self.pipelines
+                .fused_kernel(&self.ctx, self.model.integrator.is_implicit())?;
+        }
+        self.finish()?;
+        self.state.fused = fused;
+        self.batch = if fused {
+            super::fused::fused_batch(&self.model, self.ctx.info.device_type, self.per_phase_batch)
+        } else {
+            self.per_phase_batch
+        };
+        Ok(())
+    }
+
+    /// Compute dispatches recorded so far (every kernel launch, those that exit at once
+    /// included).
+    pub fn dispatches(&self) -> u64 {
+        self.state.dispatches.get()
     }
 
     /// Moves finished samples from the ring to `finished`; with `block`, waits for at

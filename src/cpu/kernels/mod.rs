@@ -14,6 +14,8 @@ pub mod cg;
 pub mod common;
 pub mod contact_common;
 pub mod contact_force;
+pub mod fused;
+pub mod fused_implicit;
 pub mod health;
 pub mod implicit_common;
 pub mod implicit_finish;

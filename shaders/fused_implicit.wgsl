@@ -1,0 +1,81 @@
+// Kernel: a whole batch of implicit steps in one dispatch of one workgroup, every
+// conjugate-gradient iteration included, for lattices so small that dispatch latency sets
+// a step's time (src/gpu/fused.rs decides). Per step, with a storage barrier after each
+// phase: links and cells (unless a sampled batch's first step ran them), implicit_links,
+// implicit_rhs, cg_matvec, cg_start, cg_begin, then per iteration cg_matvec, cg_alpha,
+// cg_update, cg_beta, cg_direction until the solve has finished (the loop ends there:
+// the per-phase path dispatches every iteration, whose kernels then exit at once), and
+// implicit_finish. Each phase runs the per-phase kernels' own functions over the
+// workgroups they would have, in order, so the partial sums are the same ones, summed in
+// the same order: the results are those of the per-phase kernels. Mirrors fused_implicit
+// in src/cpu/kernels/fused_implicit.rs.
+
+@compute @workgroup_size(WG)
+fn main(@builtin(local_invocation_index) lid: u32) {
+    let nodes = params.points.w;
+    let sg = fused_groups(nodes * params.counts.x);
+    let ng = fused_groups(nodes);
+    let nc = cells();
+    var cg = 0u;
+    if (params.cells_on.x != 0u) {
+        cg = fused_groups(nc.x * nc.y * nc.z);
+    }
+    let one = vec3<u32>(1u, 1u, 1u);
+    let slots = vec3<u32>(sg, 1u, 1u);
+    let all = vec3<u32>(ng, 1u, 1u);
+    for (var j = 0u; j < step_info.fused_steps; j++) {
+        si = fused_step(j);
+        if (j > 0u || step_info.fused_links_done == 0u) {
+            for (var g = 0u; g < sg; g++) {
+                links_kernel(vec3<u32>(g, 0u, 0u), slots, lid);
+            }
+            for (var g = 0u; g < cg; g++) {
+                cells_kernel(vec3<u32>(g, 0u, 0u), vec3<u32>(cg, 1u, 1u), lid);
+            }
+            storageBarrier();
+        }
+        for (var g = 0u; g < sg; g++) {
+            implicit_links_kernel(vec3<u32>(g, 0u, 0u), slots, lid);
+        }
+        storageBarrier();
+        for (var g = 0u; g < ng; g++) {
+            implicit_rhs_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+        }
+        storageBarrier();
+        for (var g = 0u; g < ng; g++) {
+            cg_matvec_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+        }
+        storageBarrier();
+        for (var g = 0u; g < ng; g++) {
+            cg_start_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+        }
+        storageBarrier();
+        cg_begin_kernel(vec3<u32>(0u), one, lid);
+        storageBarrier();
+        for (var it = 0u; it < params.implicit.y; it++) {
+            if (cg_finished(lid)) {
+                break;
+            }
+            for (var g = 0u; g < ng; g++) {
+                cg_matvec_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+            }
+            storageBarrier();
+            cg_alpha_kernel(vec3<u32>(0u), one, lid);
+            storageBarrier();
+            for (var g = 0u; g < ng; g++) {
+                cg_update_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+            }
+            storageBarrier();
+            cg_beta_kernel(vec3<u32>(0u), one, lid);
+            storageBarrier();
+            for (var g = 0u; g < ng; g++) {
+                cg_direction_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+            }
+            storageBarrier();
+        }
+        for (var g = 0u; g < ng; g++) {
+            implicit_finish_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+        }
+        storageBarrier();
+    }
+}
