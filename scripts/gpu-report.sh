@@ -8,6 +8,9 @@
 #   4. sweep --backend gpu    the default scene, refine 1, 2, 3, both integrators
 #   5. haptic --backend gpu   a 20 s scripted session (overruns, jitter)
 #   6. bench --contact        the contact report, the volume penalty's cost ratio
+#   7. bench --dispatch       the default scene on the CPU and on the GPU's per-phase
+#                             and fused kernels, both integrators: wall time and
+#                             dispatches per simulated second (refine 1 and 2)
 # and writes <out>/report.md and <out>/report.json (plus each step's raw output). A step
 # that fails is reported as failed with its exit status and the last lines of its output;
 # the others still run.
@@ -17,7 +20,7 @@
 #            0.2 s scenes, a 1 s session on a 4 x 2 x 3 lattice allowed to lag behind
 #            real time): what the tests run on lavapipe
 #   --skip   steps to leave out (copy, bench, check_default, check_prism, sweep, haptic,
-#            contact), reported as skipped
+#            contact, dispatch), reported as skipped
 #   --out    output folder (default gpu-report)
 #   --bin    the rheotouch binary (default: build target/release/rheotouch)
 set -uo pipefail
@@ -54,12 +57,14 @@ if [ "$small" = 1 ]; then
     session_s=1
     scene_s=0.2
     min_time=0.2
+    dispatch_refine=(--refine 1)
 else
     divisions=(31,31,31 63,63,63 127,127,127)
     sweep_grid=(--refine=1,2,3 --dt=0.0001,0.001 --integrator=symplectic,implicit)
     session_s=20
     scene_s=""
     min_time=1
+    dispatch_refine=(--refine 1 --refine 2)
 fi
 
 # The scenes, shortened in --small mode.
@@ -116,6 +121,7 @@ step sweep 300 "$bin" sweep "$out/scenes/default.toml" "${sweep_args[@]}"
 step haptic 120 "$bin" haptic "$out/scenes/haptic.toml" --device scripted --backend gpu \
     --duration "$session_s" --stats "$out/haptic.json"
 step contact 240 "$bin" bench --contact --json --backend both --min-time "$min_time"
+step dispatch 240 "$bin" bench --dispatch --json --min-time "$min_time" "${dispatch_refine[@]}"
 
 python3 - "$out" "$small" <<'EOF'
 import json, os, sys
@@ -157,7 +163,7 @@ def tail(name, n=6):
 
 report = {"small": small, "steps": {}}
 md = ["# rheotouch device report", ""]
-for name in ["copy", "bench", "check_default", "check_prism", "sweep", "haptic", "contact"]:
+for name in ["copy", "bench", "check_default", "check_prism", "sweep", "haptic", "contact", "dispatch"]:
     rc, wall = status(name)
     report["steps"][name] = {"exit": rc, "wall_s": wall}
 copy = lines("copy")
@@ -215,6 +221,18 @@ if contact:
         md.append("- " + json.dumps(r)[:400])
 else:
     md.append(why("contact"))
+md += ["", "## Dispatches: per-phase against fused kernels", "",
+       "| divisions | integrator | dt s | path | s per sim s | dispatches per sim s | vs cpu |",
+       "|---|---|---|---|---|---|---|"]
+dispatch = lines("dispatch")
+report["dispatch"] = dispatch
+for r in dispatch:
+    d = "x".join(str(x) for x in r["divisions"])
+    per = "-" if r["dispatches_per_sim_s"] is None else f"{r['dispatches_per_sim_s']:.0f}"
+    vs = "-" if r["vs_cpu"] is None else f"{r['vs_cpu']:.2f}x"
+    md.append(f"| {d} | {r['integrator']} | {r['dt_s']:g} | {r['path']} | {r['wall_s_per_sim_s']:.3f} | {per} | {vs} |")
+if not dispatch:
+    md.append(why("dispatch"))
 open(os.path.join(out, "report.md"), "w").write("\n".join(md) + "\n")
 json.dump(report, open(os.path.join(out, "report.json"), "w"), indent=1)
 failed = [n for n, s in report["steps"].items() if s["exit"] not in (0, "skipped")]

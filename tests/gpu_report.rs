@@ -40,6 +40,7 @@ fn the_device_report_runs_end_to_end() {
         "## Sweep of the default scene on the GPU",
         "## Haptic session on the GPU",
         "## Contact report",
+        "## Dispatches: per-phase against fused kernels",
     ] {
         assert!(md.contains(section), "report.md lacks {section}:\n{md}");
     }
@@ -53,6 +54,7 @@ fn the_device_report_runs_end_to_end() {
         "check_prism",
         "sweep",
         "haptic",
+        "dispatch",
     ] {
         assert_eq!(json["steps"][step]["exit"], 0, "{step}: {json}");
     }
@@ -80,5 +82,18 @@ fn the_device_report_runs_end_to_end() {
     let h = &json["haptic"];
     assert!(h["fault"].is_null(), "{h}");
     assert!(h["ticks"].as_u64().unwrap() >= 900, "{h}");
+    // Per integrator the CPU, the per-phase and the fused kernels; the fused ones take
+    // one dispatch per batch (and the sample's), the per-phase ones two per explicit
+    // step and 5 per solver iteration up to the cap.
+    let d = json["dispatch"].as_array().unwrap();
+    assert_eq!(d.len(), 6, "{json}");
+    for pair in d.chunks(3) {
+        let rate = |r: &serde_json::Value| r["dispatches_per_sim_s"].as_f64().unwrap();
+        assert_eq!(pair[0]["path"], "cpu");
+        assert_eq!(pair[1]["path"], "gpu per-phase");
+        assert_eq!(pair[2]["path"], "gpu fused");
+        assert!(rate(&pair[2]) * 4.0 <= rate(&pair[1]), "{pair:?}");
+        assert!(md.contains(pair[2]["integrator"].as_str().unwrap()), "{md}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
