@@ -352,7 +352,12 @@ fn fused_step(j: u32) -> StepInfo {
     return s;
 }
 
-// Workgroups of WG threads a per-phase kernel over `count` elements has.
-fn fused_groups(count: u32) -> u32 {
-    return (count + WG - 1u) / WG;
+// Workgroups of WG threads the per-phase kernels over the link slots, the nodes and (with
+// the volume term) the cells have: what a fused kernel stands in for.
+fn fused_groups() -> vec3<u32> {
+    let nodes = params.points.w;
+    let nc = cells();
+    let cells_on = params.cells_on.x != 0u;
+    let c = select(0u, nc.x * nc.y * nc.z, cells_on);
+    return (vec3<u32>(nodes * params.counts.x, nodes, c) + vec3<u32>(WG - 1u)) / WG;
 }

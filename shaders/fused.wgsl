@@ -14,14 +14,10 @@ const FUSED_LANES: u32 = FUSED_WG / WG;
 fn main(@builtin(local_invocation_index) lid: u32) {
     let lane = lid / WG;
     let l = lid % WG;
-    let nodes = params.points.w;
-    let sg = fused_groups(nodes * params.counts.x);
-    let ng = fused_groups(nodes);
-    let nc = cells();
-    var cg = 0u;
-    if (params.cells_on.x != 0u) {
-        cg = fused_groups(nc.x * nc.y * nc.z);
-    }
+    let groups = fused_groups();
+    let sg = groups.x;
+    let ng = groups.y;
+    let cg = groups.z;
     for (var j = 0u; j < step_info.fused_steps; j++) {
         si = fused_step(j);
         if (j > 0u || step_info.fused_links_done == 0u) {

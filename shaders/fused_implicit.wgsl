@@ -12,14 +12,10 @@
 
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32) {
-    let nodes = params.points.w;
-    let sg = fused_groups(nodes * params.counts.x);
-    let ng = fused_groups(nodes);
-    let nc = cells();
-    var cg = 0u;
-    if (params.cells_on.x != 0u) {
-        cg = fused_groups(nc.x * nc.y * nc.z);
-    }
+    let groups = fused_groups();
+    let sg = groups.x;
+    let ng = groups.y;
+    let cg = groups.z;
     let one = vec3<u32>(1u, 1u, 1u);
     let slots = vec3<u32>(sg, 1u, 1u);
     let all = vec3<u32>(ng, 1u, 1u);
