@@ -27,7 +27,11 @@
 //!   every iteration up to the cap (they exit at once after convergence, but each still
 //!   costs a dispatch), while the node count fits [`GPU_IMPLICIT_NODE_GROUPS`] workgroups.
 //!   These are estimates from that reasoning, not measurements (no GPU was lent);
-//!   `scripts/gpu-report.sh` measures both paths on the default scene.
+//!   `scripts/gpu-report.sh` measures both paths on the default scene. A GPU's watchdog
+//!   (Windows resets a device whose work runs past 2 s) bounds a dispatch too: a fused
+//!   batch on a GPU is cut to [`GPU_LOOP_BUDGET`] loop iterations per invocation at its
+//!   worst case (every step at the solver's iteration cap; a loop iteration costs about
+//!   one memory round trip, 0.5-1 us, so 50-100 ms), see [`fused_batch`].
 //!
 //! `RHEOTOUCH_GPU_FUSED=on|off|auto` overrides the choice (benchmarks, parity tests).
 //! Scenes with distance or volume tools always use the per-phase kernels.
@@ -47,6 +51,9 @@ pub const GPU_EXPLICIT_PASSES: usize = 8;
 /// On a GPU, the implicit kernel is fused while the nodes fill at most this many
 /// workgroups of 64.
 pub const GPU_IMPLICIT_NODE_GROUPS: usize = 64;
+/// Loop iterations per invocation a fused dispatch on a GPU may take at its worst case
+/// (against the operating system's GPU watchdog; see the module docs).
+pub const GPU_LOOP_BUDGET: u64 = 100_000;
 
 /// What `RHEOTOUCH_GPU_FUSED` asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -183,14 +190,16 @@ pub fn software_max_steps(model: &Model) -> usize {
     ((SOFTWARE_LOOP_LIMIT / 2) / loops_per_step(model).max(1)) as usize
 }
 
-/// Steps per submission for the fused kernels: `batch`, cut to
-/// [`software_max_steps`] on a software adapter.
+/// Steps per submission for the fused kernels: `batch`, cut to [`software_max_steps`]
+/// on a software adapter and to [`GPU_LOOP_BUDGET`] over [`loops_per_step`] on a GPU (at
+/// least one step).
 pub fn fused_batch(model: &Model, device_type: wgpu::DeviceType, batch: usize) -> usize {
-    if device_type == wgpu::DeviceType::Cpu {
-        batch.min(software_max_steps(model)).max(1)
+    let most = if device_type == wgpu::DeviceType::Cpu {
+        software_max_steps(model)
     } else {
-        batch
-    }
+        (GPU_LOOP_BUDGET / loops_per_step(model).max(1)) as usize
+    };
+    batch.min(most).max(1)
 }
 
 #[cfg(test)]
@@ -234,6 +243,11 @@ mod tests {
             Model::from_scene(&s).unwrap()
         };
         assert!(auto(&tiny, gpu));
+        // The watchdog's bound on a GPU: the default lattice's implicit batches at 3
+        // steps (each at most about 30 000 loop iterations), explicit ones whole.
+        assert_eq!(fused_batch(&imp, gpu, 32), 3);
+        assert_eq!(fused_batch(&sym, gpu, 512), 512);
+        assert_eq!(fused_batch(&model("implicit", 2.0), gpu, 32), 1);
         // Off never, on wherever the scene allows.
         assert!(!choose(FusedMode::Off, &imp, gpu, &limits).unwrap());
         assert!(choose(FusedMode::On, &sym, cpu, &limits).unwrap());
