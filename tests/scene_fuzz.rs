@@ -125,10 +125,11 @@ fn apply(v: &mut Value, all: &[Vec<String>], e: &Edit) {
                         0,
                         -1,
                         i64::MAX,
-                        *n * 1000,
-                        *n * 1_000_000,
+                        // Saturating: a key mutated twice may already hold i64::MAX.
+                        n.saturating_mul(1000),
+                        n.saturating_mul(1_000_000),
                         *x as i64,
-                        -*n,
+                        n.saturating_neg(),
                         1,
                         2,
                     ][*kind as usize]
