@@ -45,20 +45,25 @@ pub fn dispatch_scene(integrator: IntegratorKind, dt_s: f64, refine: f64) -> Res
     Ok(scene)
 }
 
-/// Times `st` on `scene`: a warm-up of `warm_s` simulated, then sampled batches of one
-/// output interval until at least `min_s` of wall time has passed (or `end_s` simulated
-/// is reached). Returns the steps and the wall time, s.
+/// Simulated time every path steps untimed before it is timed, s.
+const WARM_S: f64 = 0.02;
+
+/// Steps `st` through the warm-up ([`WARM_S`]) and waits for it.
+fn warm_up(st: &mut dyn Stepper) -> Result<()> {
+    st.advance((WARM_S / st.step_s()).round() as u64)?;
+    st.finish()
+}
+
+/// Times `st` on `scene`: sampled batches of one output interval until at least `min_s`
+/// of wall time has passed (or `end_s` simulated is reached). Returns the steps and the
+/// wall time, s.
 pub fn time_sampled(
     st: &mut dyn Stepper,
     scene: &Scene,
-    warm_s: f64,
     min_s: f64,
     end_s: f64,
 ) -> Result<(u64, f64)> {
     let per = (scene.sample_interval_s() / st.step_s()).round().max(1.0) as u64;
-    let warm = (warm_s / st.step_s()).round() as u64;
-    st.advance(warm)?;
-    st.finish()?;
     let start = Instant::now();
     let mut steps = 0u64;
     loop {
@@ -118,7 +123,8 @@ pub fn dispatch_rows(
             }
         };
         let mut cpu = crate::cpu::CpuStepper::new(model.clone());
-        let t = time_sampled(&mut cpu, &scene, 0.02, min_s, end)?;
+        warm_up(&mut cpu)?;
+        let t = time_sampled(&mut cpu, &scene, min_s, end)?;
         let cpu_row = row("cpu", &mut cpu, None, t);
         let cpu_wall = cpu_row.wall_s_per_sim_s;
         rows.push(cpu_row);
@@ -139,11 +145,9 @@ pub fn dispatch_rows(
                 continue;
             }
             // The warm-up's dispatches are not counted.
-            let warm = (0.02 / dt).round() as u64;
-            st.advance(warm)?;
-            st.finish()?;
+            warm_up(&mut st)?;
             let d0 = st.dispatches();
-            let t = time_sampled(&mut st, &scene, 0.0, min_s, end)?;
+            let t = time_sampled(&mut st, &scene, min_s, end)?;
             let d = st.dispatches() - d0;
             let mut r = row(path, &mut st, Some(d), t);
             r.vs_cpu = Some(r.wall_s_per_sim_s / cpu_wall);

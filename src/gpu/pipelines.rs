@@ -276,8 +276,10 @@ impl GpuPipelines {
             timestamp_writes: None,
         });
         pass.set_bind_group(0, &state.lattice_bg, &[]);
-        if state.fused && steps > 0 {
-            self.encode_fused(state, &mut pass, sample);
+        // The stepper builds the fused kernel when it chooses it (`fused_kernel`).
+        let fused = self.fused[state.cg.is_some() as usize].get();
+        if let (true, true, Some(k)) = (state.fused, steps > 0, fused) {
+            self.encode_fused(k, state, &mut pass, sample);
             return;
         }
         let runs = steps.max(sample as usize);
@@ -312,7 +314,13 @@ impl GpuPipelines {
     /// A batch in one dispatch of a fused kernel (a scene without contact tools; the
     /// batch's step count and `fused_links_done` are in slot 0's step info). A sampled
     /// batch runs its first step's links and cells and the sample's kernels first.
-    fn encode_fused(&self, state: &GpuState, pass: &mut wgpu::ComputePass<'_>, sample: bool) {
+    fn encode_fused(
+        &self,
+        fused: &ComputeKernel,
+        state: &GpuState,
+        pass: &mut wgpu::ComputePass<'_>,
+        sample: bool,
+    ) {
         pass.set_bind_group(1, &state.step_bg, &[0]);
         if sample {
             self.links.dispatch(state, pass);
@@ -323,14 +331,10 @@ impl GpuPipelines {
             self.reduce.dispatch(state, pass);
             pass.set_bind_group(0, &state.lattice_bg, &[]);
         }
-        let implicit = state.cg.as_ref();
-        if let Some(cg) = implicit {
+        if let Some(cg) = &state.cg {
             pass.set_bind_group(2, &cg.bind_group, &[]);
         }
-        // Built when the stepper chose the fused path (`fused_kernel`).
-        if let Some(k) = self.fused[implicit.is_some() as usize].get() {
-            k.dispatch(state, pass);
-        }
+        fused.dispatch(state, pass);
     }
 }
 

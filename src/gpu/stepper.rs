@@ -100,26 +100,10 @@ impl GpuStepper {
         let max_dim = max_groups
             .unwrap_or(u32::MAX)
             .clamp(1, ctx.limits.max_compute_workgroups_per_dimension);
-        let fused = super::fused::choose(
-            super::fused::FusedMode::from_env()?,
-            &model,
-            ctx.info.device_type,
-            &ctx.limits,
-        )?;
-        if fused {
-            pipelines.fused_kernel(&ctx, model.integrator.is_implicit())?;
-        }
-        let mut state = GpuState::new(&ctx, &pipelines, &model, max_dim)?;
-        state.fused = fused;
+        let state = GpuState::new(&ctx, &pipelines, &model, max_dim)?;
         ctx.take_error()?;
         let extent = model.lattice.extent_m();
         let tools = model.tool_count();
-        let per_phase_batch = batch;
-        let batch = if fused {
-            super::fused::fused_batch(&model, ctx.info.device_type, batch)
-        } else {
-            batch
-        };
         let mut s = GpuStepper {
             limits: HealthLimits::new(extent, model.h_s),
             ctx,
@@ -134,13 +118,14 @@ impl GpuStepper {
             kin_host: Vec::new(),
             ext_current: true,
             batch,
-            per_phase_batch,
+            per_phase_batch: batch,
             slot0: GpuStepInfo {
                 commit: 1,
                 ..GpuStepInfo::default()
             },
         };
         s.write_initial_kinematics();
+        s.set_fused(super::fused::FusedMode::from_env()?)?;
         Ok(s)
     }
 
