@@ -30,6 +30,7 @@
 //! file per WGSL kernel, named as in `shaders/` (the CPU twins, read side by side).
 
 pub mod kernels;
+mod simd;
 mod stepper;
 
 pub use kernels::implicit_common::SolveStats;

@@ -8,7 +8,7 @@ use glam::DVec3;
 
 use super::kernels::contact_force::{DistanceProxy, VolumeState};
 use super::kernels::links::run_range;
-use super::{Bounds, CpuContact, CpuStepper, Planes3, Vec3, add};
+use super::{Bounds, CpuContact, CpuStepper, PAR_MIN, Planes3, Vec3, add};
 use crate::contact::ContactResult;
 use crate::error::{Error, Result};
 use crate::kinematics;
@@ -377,14 +377,27 @@ impl Stepper for CpuStepper {
     }
 
     fn advance(&mut self, steps: u64) -> Result<()> {
-        let mut done = 0;
-        while done < steps {
-            let run = CHECK_EVERY.min(steps - done);
-            self.fused(run)?;
-            done += run;
-            self.check()?;
+        let lat = &self.model.lattice;
+        let parallel = lat.node_count() * lat.slots_per_node().max(1) >= PAR_MIN;
+        let mut body = || {
+            let mut done = 0;
+            while done < steps {
+                let run = CHECK_EVERY.min(steps - done);
+                self.fused(run)?;
+                done += run;
+                self.check()?;
+            }
+            Ok(())
+        };
+        if parallel && rayon::current_thread_index().is_none() {
+            // On a thread of rayon's pool, so that each kernel's parallel loop forks
+            // there instead of waking the pool and waiting for it (a kernel's loop is tens
+            // of microseconds here; the hand-over costs some of them each time). The
+            // results do not depend on the thread.
+            rayon::scope(|_| body())
+        } else {
+            body()
         }
-        Ok(())
     }
 
     fn advance_sampled(&mut self, steps: u64) -> Result<()> {

@@ -72,6 +72,9 @@ pub(crate) struct Implicit {
     pub(crate) x_prev: Vec<Vec3>,
     /// Inverse of the system's diagonal, 1/kg; zero on constrained nodes.
     pub(crate) inv_diag: Vec<Vec3>,
+    /// Per node and component: 1 where the node is free, 0 where it is constrained (the
+    /// solve's unknowns).
+    pub(crate) free: Vec<f64>,
     /// Surface nodes in plate or floor contact: `h (lambda h + mu) n n^T` summed over the
     /// contacts (kg; xx, yy, zz, xy, xz, yz).
     pub(crate) blocks: Vec<(u32, [f64; 6])>,
@@ -79,8 +82,8 @@ pub(crate) struct Implicit {
     /// the right-hand side (friction is explicit) and stored after the solve.
     pub(crate) anchor_updates: Vec<(usize, super::common::Anchor)>,
     /// The product's per-link coefficients and scratch on the slot planes
-    /// ([`super::cg::PlaneSystem`]).
-    pub(crate) planes: super::cg::PlaneSystem,
+    /// ([`super::cg_planes::PlaneSystem`]).
+    pub(crate) planes: super::cg_planes::PlaneSystem,
     pub(crate) stats: SolveStats,
 }
 
@@ -99,9 +102,14 @@ impl Implicit {
             z: v(),
             x_prev: v(),
             inv_diag: v(),
+            free: model
+                .node_constraint
+                .iter()
+                .flat_map(|&c| [(c == 0) as u8 as f64; 3])
+                .collect(),
             blocks: Vec::new(),
             anchor_updates: Vec::new(),
-            planes: super::cg::PlaneSystem::new(model, stride, pad),
+            planes: super::cg_planes::PlaneSystem::new(model, stride, pad),
             stats: SolveStats::default(),
         }
     }
@@ -122,39 +130,36 @@ pub(crate) fn sub(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
-/// Sum of `f(i)` over `0..n` in a fixed order (chunk partials, then in sequence), so the
-/// result does not depend on the thread count.
-pub(crate) fn fixed_sum(n: usize, par: bool, f: impl Fn(usize) -> f64 + Sync) -> f64 {
-    let chunk = |k: usize| {
-        let lo = k * CHUNK;
-        (lo..(lo + CHUNK).min(n)).map(&f).sum::<f64>()
-    };
-    let chunks = n.div_ceil(CHUNK);
-    if par {
-        let parts: Vec<f64> = (0..chunks).into_par_iter().map(chunk).collect();
-        parts.iter().sum()
-    } else {
-        (0..chunks).map(chunk).sum()
-    }
-}
-
-/// Runs `f(first index, chunk)` over `CHUNK`-sized pieces of `out`, in parallel when `par`.
-pub(crate) fn for_chunks<T: Send>(
+/// Runs `f(first index, piece)` over `len`-sized pieces of `out`, in parallel when
+/// `par`.
+pub(crate) fn for_pieces<T: Send>(
     out: &mut [T],
-    per: usize,
+    len: usize,
     par: bool,
     f: impl Fn(usize, &mut [T]) + Sync,
 ) {
-    let size = CHUNK * per;
     if par {
-        out.par_chunks_mut(size)
+        out.par_chunks_mut(len)
             .enumerate()
-            .for_each(|(k, c)| f(k * CHUNK, c));
+            .for_each(|(k, c)| f(k * len, c));
     } else {
-        out.chunks_mut(size)
+        out.chunks_mut(len)
             .enumerate()
-            .for_each(|(k, c)| f(k * CHUNK, c));
+            .for_each(|(k, c)| f(k * len, c));
     }
+}
+
+/// Nodes per piece of a node pass over `n` nodes: `CHUNK` on one thread; in parallel the
+/// nodes in equal pieces of at most `CHUNK`, as many as a multiple of the threads (so
+/// that the threads finish together). Where a result sums over pieces it must not use
+/// these (they depend on the thread count); per-node results do not depend on them.
+pub(crate) fn piece_len(n: usize, par: bool) -> usize {
+    if !par {
+        return CHUNK;
+    }
+    let threads = rayon::current_num_threads().max(1);
+    let pieces = n.div_ceil(CHUNK).div_ceil(threads).max(1) * threads;
+    n.div_ceil(pieces).max(1)
 }
 
 /// One link's term of the product `A v` at a node: the link damping `h c w` along its
@@ -162,7 +167,7 @@ pub(crate) fn for_chunks<T: Send>(
 /// for the relative velocity `delta` (m/s) of the node to the link's other end, `w` the
 /// link's cell weight; kg*m/s. The GPU's per-end form (`cg_matvec.wgsl` visits each link
 /// from both ends); the CPU product computes `K_s (v_a - v_b)` once per link on the slot
-/// planes ([`super::cg::PlaneSystem`]), and its test checks the two agree.
+/// planes ([`super::cg_planes::PlaneSystem`]), and its test checks the two agree.
 #[cfg_attr(not(test), allow(dead_code))]
 #[inline]
 pub(crate) fn link_apply(jac: [f64; 4], delta: Vec3, sc: SysCoeffs, w: f64) -> Vec3 {

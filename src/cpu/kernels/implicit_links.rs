@@ -2,13 +2,14 @@
 //! stiffness and the tension predicted for the step's end, here on the slot planes (plane
 //! `o`, node `a` at `o * stride + pad + a`) in contiguous runs, as the explicit link
 //! kernel runs, so that it vectorises. It writes the system's link coefficients
-//! ([`PlaneSystem`]: the product's `K_s = a d d^T + b I`), each link's predicted force on
-//! its end `a` and its share of both ends' diagonals; `implicit_rhs` gathers the last two
-//! per node, the product gathers `K_s (v_a - v_b)`.
+//! ([`PlaneSystem`]: the product's `K_s = a d d^T + b I`) and each link's predicted force
+//! on its end `a`; `implicit_rhs` gathers the force and the diagonal of `K_s` (its share
+//! of both ends' diagonals, computed there from the coefficients: one set of planes fewer
+//! to write and read) per node, the product gathers `K_s (v_a - v_b)`.
 
 use rayon::prelude::*;
 
-use super::cg::PlaneSystem;
+use super::cg_planes::PlaneSystem;
 use super::implicit_common::{Implicit, SysCoeffs};
 use super::links::run_range;
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3};
@@ -16,11 +17,10 @@ use crate::model::LinkCoeffs;
 
 /// One run's slices of the planes `implicit_links` writes.
 struct LinkPlanesOut<'a> {
-    d: [&'a mut [f64]; 3],
+    inv: &'a mut [f64],
     a: &'a mut [f64],
     b: &'a mut [f64],
     rhs: [&'a mut [f64]; 3],
-    diag: [&'a mut [f64]; 3],
 }
 
 /// What one run reads.
@@ -51,12 +51,17 @@ impl CpuStepper {
         let sc = SysCoeffs::of(&self.model);
         let (stride, pad) = (self.stride, self.pad);
         let ps = &mut im.planes;
+        // The step's displacements on padded planes, for the product (which computes each
+        // link's direction from them and `inv`).
+        let nd = self.disp.x.len();
+        ps.u.x[pad..pad + nd].copy_from_slice(&self.disp.x);
+        ps.u.y[pad..pad + nd].copy_from_slice(&self.disp.y);
+        ps.u.z[pad..pad + nd].copy_from_slice(&self.disp.z);
         let PlaneSystem {
-            d,
+            inv,
             a,
             b,
             rhs,
-            diag,
             weight,
             ..
         } = ps;
@@ -70,38 +75,24 @@ impl CpuStepper {
                 heads.push((o, a0));
             }
         }
-        let mut dx = chunks(&mut d.x[..]).into_iter();
-        let mut dy = chunks(&mut d.y[..]).into_iter();
-        let mut dz = chunks(&mut d.z[..]).into_iter();
+        let mut pi = chunks(&mut inv[..]).into_iter();
         let mut pa = chunks(&mut a[..]).into_iter();
         let mut pb = chunks(&mut b[..]).into_iter();
         let mut rx = chunks(&mut rhs.x[..]).into_iter();
         let mut ry = chunks(&mut rhs.y[..]).into_iter();
         let mut rz = chunks(&mut rhs.z[..]).into_iter();
-        let mut gx = chunks(&mut diag.x[..]).into_iter();
-        let mut gy = chunks(&mut diag.y[..]).into_iter();
-        let mut gz = chunks(&mut diag.z[..]).into_iter();
         for (o, a0) in heads {
             items.push((
                 o,
                 a0,
                 LinkPlanesOut {
-                    d: [
-                        dx.next().expect("run"),
-                        dy.next().expect("run"),
-                        dz.next().expect("run"),
-                    ],
+                    inv: pi.next().expect("run"),
                     a: pa.next().expect("run"),
                     b: pb.next().expect("run"),
                     rhs: [
                         rx.next().expect("run"),
                         ry.next().expect("run"),
                         rz.next().expect("run"),
-                    ],
-                    diag: [
-                        gx.next().expect("run"),
-                        gy.next().expect("run"),
-                        gz.next().expect("run"),
                     ],
                 },
             ));
@@ -180,14 +171,14 @@ unsafe fn link_planes_row_avx2(r: &LinkPlanesIn, out: LinkPlanesOut) {
 /// zeros.
 #[inline(always)]
 fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
-    let LinkPlanesOut { d, a, b, rhs, diag } = out;
-    let [dx, dy, dz] = d;
+    let LinkPlanesOut { inv, a, b, rhs } = out;
     let [rx, ry, rz] = rhs;
-    let [gx, gy, gz] = diag;
     let n = a.len();
-    // Three loops of few streams each, on slices passed as arguments (so the compiler
-    // knows they do not overlap): each vectorises. `b` holds 1 / len between the first
-    // two.
+    // The directions, for the tensions (the product recomputes them from the
+    // displacements and `inv`, the same expression: the same bits).
+    let (mut dx, mut dy, mut dz) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+    // Two loops of few streams each, on slices passed as arguments (so the compiler
+    // knows they do not overlap): each vectorises.
     directions(
         r.r,
         r.eps,
@@ -196,7 +187,7 @@ fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
         &mut dx[..n],
         &mut dy[..n],
         &mut dz[..n],
-        &mut b[..n],
+        &mut inv[..n],
     );
     let damping = r.c.implicit_damping_n_s_per_m();
     let keep = r.c.t_ext * (1.0 - r.c.x_loss);
@@ -205,18 +196,13 @@ fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
         &r.w[..n],
         &r.ext[..n],
         [r.va, r.vb],
-        [&dx[..n], &dy[..n], &dz[..n]],
+        [&dx[..n], &dy[..n], &dz[..n], &inv[..n]],
         &mut a[..n],
         &mut b[..n],
         &mut rx[..n],
         &mut ry[..n],
         &mut rz[..n],
     );
-    for j in 0..n {
-        gx[j] = a[j] * dx[j] * dx[j] + b[j];
-        gy[j] = a[j] * dy[j] * dy[j] + b[j];
-        gz[j] = a[j] * dz[j] * dz[j] + b[j];
-    }
 }
 
 /// The unit directions `d` from `a` to `b` (rest vector `r` plus the displacements'
@@ -253,7 +239,7 @@ fn directions(
     }
 }
 
-/// From the directions and `1 / len` (in `b`): the predicted tension `T = w (c r + t_ext
+/// From the directions and `1 / len` (`inv`): the predicted tension `T = w (c r + t_ext
 /// x_keep x)`, the geometric stiffness `k_g = max(T, 0) / len`, the force on `a` (`T d +
 /// h k_g` times the relative velocity across `d`), and the system's `a = h c w - h^2 k_g`,
 /// `b = h^2 k_g`. `k = [c, t_ext x_keep, h c, h^2, h]`.
@@ -264,7 +250,7 @@ fn tensions(
     w: &[f64],
     ext: &[f64],
     [va, vb]: [[&[f64]; 3]; 2],
-    [dx, dy, dz]: [&[f64]; 3],
+    [dx, dy, dz, inv]: [&[f64]; 4],
     a: &mut [f64],
     b: &mut [f64],
     rx: &mut [f64],
@@ -275,7 +261,7 @@ fn tensions(
     let n = w.len();
     let (vax, vay, vaz) = (&va[0][..n], &va[1][..n], &va[2][..n]);
     let (vbx, vby, vbz) = (&vb[0][..n], &vb[1][..n], &vb[2][..n]);
-    let (dx, dy, dz, ext) = (&dx[..n], &dy[..n], &dz[..n], &ext[..n]);
+    let (dx, dy, dz, ext, inv) = (&dx[..n], &dy[..n], &dz[..n], &ext[..n], &inv[..n]);
     let (a, b, rx, ry, rz) = (
         &mut a[..n],
         &mut b[..n],
@@ -285,11 +271,11 @@ fn tensions(
     );
     for j in 0..n {
         let (ux, uy, uz) = (dx[j], dy[j], dz[j]);
-        let live = (b[j] != 0.0) as u8 as f64;
+        let live = (inv[j] != 0.0) as u8 as f64;
         let (wx, wy, wz) = (vbx[j] - vax[j], vby[j] - vay[j], vbz[j] - vaz[j]);
         let ldot = wx * ux + wy * uy + wz * uz;
         let tension = (damping * ldot + keep * ext[j]) * w[j] * live;
-        let kg = ((tension > 0.0) as u8 as f64) * tension * b[j];
+        let kg = ((tension > 0.0) as u8 as f64) * tension * inv[j];
         let (cx, cy, cz) = (wx - ux * ldot, wy - uy * ldot, wz - uz * ldot);
         rx[j] = ux * tension + cx * (h * kg);
         ry[j] = uy * tension + cy * (h * kg);

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::cg::gather_planes;
+use super::cg_planes::{gather_diagonal, gather_planes};
 use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
@@ -169,15 +169,7 @@ impl CpuStepper {
                     [&mut fx[..len], &mut fy[..len], &mut fz[..len]],
                 );
                 let [dx, dy, dz] = &mut ld;
-                gather_planes(
-                    lat,
-                    ps.stride,
-                    ps.pad,
-                    i0,
-                    &ps.diag,
-                    1.0,
-                    [&mut dx[..len], &mut dy[..len], &mut dz[..len]],
-                );
+                gather_diagonal(lat, ps, i0, &mut dx[..len], &mut dy[..len], &mut dz[..len]);
             }
             for k in 0..len {
                 let (bb, xx, dd) = node(

@@ -51,12 +51,16 @@ impl CpuStepper {
             }
         }
         let not_links = &self.not_links;
+        // The implicit integrator's system has its own predicted link forces
+        // (`implicit_links`): there these are read only for the constraints' reactions
+        // (`sample_nodes`), so not stored without constraints.
+        let forces = self.implicit.is_none() || !self.model.constraints.is_empty();
         let run = |(o, a0, out): (usize, usize, LinkOut)| {
             let len = out.ext.len();
             ctx.run(
                 o,
                 a0,
-                advance,
+                [advance, forces],
                 LinkOut {
                     ext: &mut *out.ext,
                     fx: &mut *out.fx,
@@ -73,9 +77,11 @@ impl CpuStepper {
             {
                 let j = a as usize - a0;
                 out.ext[j] = 0.0;
-                out.fx[j] = 0.0;
-                out.fy[j] = 0.0;
-                out.fz[j] = 0.0;
+                if forces {
+                    out.fx[j] = 0.0;
+                    out.fy[j] = 0.0;
+                    out.fz[j] = 0.0;
+                }
             }
         };
         if n * f < PAR_MIN {
@@ -102,8 +108,9 @@ struct LinkOut<'a> {
 }
 
 impl LinkCtx<'_> {
-    /// Kernel 1 on the slots `(a0 .. a0 + out.len(), o)`.
-    fn run(&self, o: usize, a0: usize, advance: bool, out: LinkOut) {
+    /// Kernel 1 on the slots `(a0 .. a0 + out.len(), o)`; `[advance, forces]`: whether
+    /// the extensions are advanced and the forces stored.
+    fn run(&self, o: usize, a0: usize, flags: [bool; 2], out: LinkOut) {
         let lat = &self.model.lattice;
         let len = out.ext.len();
         let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
@@ -118,7 +125,7 @@ impl LinkCtx<'_> {
             va: self.vel.run(a0, len),
             vb: self.vel.run(b0, len),
         };
-        link_row_dispatch(&args, out, advance);
+        link_row_dispatch(&args, out, flags);
     }
 }
 
@@ -145,33 +152,36 @@ struct RowArgs<'a> {
 }
 
 /// Runs [`link_row`] with AVX2 where the processor has it (the arithmetic is the same
-/// IEEE operations either way, so results do not depend on it).
-fn link_row_dispatch(a: &RowArgs, out: LinkOut, advance: bool) {
+/// IEEE operations either way, so results do not depend on it); `[advance, forces]` as
+/// its parameters.
+fn link_row_dispatch(a: &RowArgs, out: LinkOut, flags: [bool; 2]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor supports AVX2, checked just above.
             unsafe {
-                if advance {
-                    link_row_avx2::<true>(a, out)
-                } else {
-                    link_row_avx2::<false>(a, out)
+                match flags {
+                    [true, true] => link_row_avx2::<true, true>(a, out),
+                    [true, false] => link_row_avx2::<true, false>(a, out),
+                    [false, true] => link_row_avx2::<false, true>(a, out),
+                    [false, false] => link_row_avx2::<false, false>(a, out),
                 }
             }
             return;
         }
     }
-    if advance {
-        link_row::<true>(a, out)
-    } else {
-        link_row::<false>(a, out)
+    match flags {
+        [true, true] => link_row::<true, true>(a, out),
+        [true, false] => link_row::<true, false>(a, out),
+        [false, true] => link_row::<false, true>(a, out),
+        [false, false] => link_row::<false, false>(a, out),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn link_row_avx2<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
-    link_row::<ADVANCE>(a, out)
+unsafe fn link_row_avx2<const ADVANCE: bool, const FORCES: bool>(a: &RowArgs, out: LinkOut) {
+    link_row::<ADVANCE, FORCES>(a, out)
 }
 
 /// Kernel 1 for a contiguous run: the link from `a` to `b`, its rest vector plus the
@@ -179,9 +189,10 @@ unsafe fn link_row_avx2<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
 /// equation 3 eliminated) times the link's cell weight as a force on end `a`, and the
 /// exact Voigt update (which the weight does not change: it scales `K`, `C1` and `C2`
 /// alike, so the rate `K / (C1 + C2)` stays). A link
-/// collapsed to (almost) zero length has no direction and carries no force.
+/// collapsed to (almost) zero length has no direction and carries no force. Without
+/// `FORCES` only the extensions are updated.
 #[inline(always)]
-fn link_row<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
+fn link_row<const ADVANCE: bool, const FORCES: bool>(a: &RowArgs, out: LinkOut) {
     let n = out.ext.len();
     let (c, r, eps, bits) = (a.c, a.r, a.eps, a.bits);
     let mask = &a.mask[..n];
@@ -213,10 +224,12 @@ fn link_row<const ADVANCE: bool>(a: &RowArgs, out: LinkOut) {
         } else {
             ext[j]
         };
-        let tension = (c.t_rate * ldot + c.t_ext * x) * share(mask[j], bits);
-        let t = tension * inv;
-        fx[j] = t * dx;
-        fy[j] = t * dy;
-        fz[j] = t * dz;
+        if FORCES {
+            let tension = (c.t_rate * ldot + c.t_ext * x) * share(mask[j], bits);
+            let t = tension * inv;
+            fx[j] = t * dx;
+            fy[j] = t * dy;
+            fz[j] = t * dz;
+        }
     }
 }

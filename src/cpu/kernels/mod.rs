@@ -11,6 +11,8 @@
 
 pub mod cells;
 pub mod cg;
+pub(crate) mod cg_planes;
+pub(crate) mod cg_vectors;
 pub mod common;
 pub mod contact_common;
 pub mod contact_force;

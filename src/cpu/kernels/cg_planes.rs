@@ -1,0 +1,345 @@
+//! The CPU's implicit system on the slot planes: the link coefficients `implicit_links`
+//! writes ([`PlaneSystem`]), the product's link part per piece of nodes
+//! ([`product_piece`], which `cg_matvec` in `cg.rs` runs in parallel) and the gathers
+//! `implicit_rhs` uses ([`gather_planes`], [`gather_diagonal`]).
+
+use std::cell::RefCell;
+
+use crate::cpu::simd::avx2_dispatch;
+use crate::cpu::{CHUNK, Planes3, Vec3};
+use crate::model::Lattice;
+
+/// The implicit system's link part on the slot planes (plane `o`, node `a` at
+/// `o * stride + pad + a`, the stepper's layout): per link `K_s = a d d^T + b I`, `d` its
+/// unit direction, `a = h c w - h^2 k_g` and `b = h^2 k_g` (kg, `w` its cell weight,
+/// `k_g` its geometric stiffness); zero where a slot has no link. With it the product
+/// computes each link's `K_s (v_a - v_b)` once per piece of nodes and gathers it per node,
+/// forward minus backward in offset order (deterministic), over contiguous runs of the
+/// planes that vectorise, as the explicit kernels gather ([`product_piece`]); the GPU's
+/// `cg_matvec.wgsl` computes each link from both ends, one thread per node.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PlaneSystem {
+    pub(crate) stride: usize,
+    pub(crate) pad: usize,
+    /// Per slot: the link's cell weight, 0 where the slot has no link (fixed).
+    pub(crate) weight: Vec<f64>,
+    /// Per slot: `1 / len` of the link (1/m; 0 where there is none or it collapsed) and
+    /// `a`, `b` of `K_s`, kg. Its unit direction `d` is not stored: it is `(r_o + u_b -
+    /// u_a) / len` from the displacements `u` ([`link_direction`]), the expression
+    /// `implicit_links` evaluates (so the same bits), cheaper to recompute than to read.
+    pub(crate) inv: Vec<f64>,
+    pub(crate) a: Vec<f64>,
+    pub(crate) b: Vec<f64>,
+    /// Per slot: the link's predicted force on end `a`, N.
+    pub(crate) rhs: Planes3,
+    /// The step's displacements on padded planes (m; `implicit_links` loads them).
+    pub(crate) u: Planes3,
+    /// The product's input on padded planes, m/s.
+    pub(crate) v: Planes3,
+}
+
+impl PlaneSystem {
+    /// For `model`'s lattice on planes of `stride` elements with `pad` leading ones.
+    pub(crate) fn new(model: &crate::model::Model, stride: usize, pad: usize) -> PlaneSystem {
+        let lat = &model.lattice;
+        let f = lat.slots_per_node();
+        let mut weight = vec![0.0; f * stride];
+        for o in 0..f {
+            for a in 0..lat.node_count() {
+                if lat.node_mask[a] & (1 << o) != 0 {
+                    weight[o * stride + pad + a] = model.link_weight(a, o);
+                }
+            }
+        }
+        let planes = || Planes3::zeros(f * stride);
+        PlaneSystem {
+            stride,
+            pad,
+            weight,
+            inv: vec![0.0; f * stride],
+            a: vec![0.0; f * stride],
+            b: vec![0.0; f * stride],
+            rhs: planes(),
+            u: Planes3::zeros(stride),
+            v: Planes3::zeros(stride),
+        }
+    }
+}
+
+/// What [`product_piece`] reads.
+pub(crate) struct PieceInput<'a> {
+    /// Per offset, the node index difference to the forward neighbour and the rest
+    /// vector to it (m).
+    pub(crate) deltas: &'a [i64],
+    pub(crate) rest: &'a [Vec3],
+    /// The coefficients, and the product's input on its padded planes (`load_planes`).
+    pub(crate) system: &'a PlaneSystem,
+    /// Per node: mass (kg) and the product's input (m/s).
+    pub(crate) mass: &'a [f64],
+    pub(crate) v: &'a [Vec3],
+}
+
+/// Copies `v` (m/s) onto the padded planes `vp`, from element `pad` on.
+pub(crate) fn load_planes(v: &[Vec3], vp: &mut Planes3, pad: usize) {
+    load_planes_run(
+        v,
+        &mut vp.x[pad..pad + v.len()],
+        &mut vp.y[pad..pad + v.len()],
+        &mut vp.z[pad..pad + v.len()],
+    )
+}
+
+avx2_dispatch! {
+    fn load_planes_run(v: &[Vec3], x: &mut [f64], y: &mut [f64], z: &mut [f64]) {
+        let n = v.len();
+        let (x, y, z) = (&mut x[..n], &mut y[..n], &mut z[..n]);
+        for j in 0..n {
+            x[j] = v[j][0];
+            y[j] = v[j][1];
+            z[j] = v[j][2];
+        }
+    }
+}
+
+/// Elements of the product's per-thread buffer: per component two runs of a piece.
+const SCRATCH: usize = 6 * CHUNK;
+
+thread_local! {
+    static PRODUCT_SCRATCH: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with this thread's product buffer ([`SCRATCH`] elements, kept between
+/// calls: no allocation per product).
+pub(crate) fn with_scratch<R>(f: impl FnOnce(&mut [f64]) -> R) -> R {
+    PRODUCT_SCRATCH.with(|s| {
+        let mut s = s.borrow_mut();
+        if s.len() < SCRATCH {
+            s.resize(SCRATCH, 0.0);
+        }
+        f(&mut s[..SCRATCH])
+    })
+}
+
+avx2_dispatch! {
+    /// The product's mass and link part on the nodes `i0 .. i0 + ys.len()` (at most
+    /// `CHUNK`): `ys = m v + sum over the node's links` of, per offset, the forward link's
+    /// `K_s (v_i - v_{i+delta})` minus the backward link's `K_s (v_{i-delta} - v_i)`.
+    /// Each link's product is the same expression wherever it is computed (the same bits
+    /// as computing it from both ends): per offset it is computed once over the run that
+    /// covers both the piece's forward and backward links (a halo of `|delta|` links that
+    /// the neighbouring piece computes too), into `t` (`SCRATCH` elements), then gathered
+    /// forward minus backward in offset order (deterministic).
+    pub(crate) fn product_piece(inp: &PieceInput, i0: usize, ys: &mut [Vec3], t: &mut [f64]) {
+        let ps = inp.system;
+        let (stride, pad) = (ps.stride, ps.pad);
+        let len = ys.len();
+        let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+        let (ax, ay, az) = (&mut ax[..len], &mut ay[..len], &mut az[..len]);
+        let (tx, rest) = t.split_at_mut(2 * CHUNK);
+        let (ty, tz) = rest.split_at_mut(2 * CHUNK);
+        for (o, &delta) in inp.deltas.iter().enumerate() {
+            let (fw, bw) = (i0 as i64, i0 as i64 - delta);
+            let reach = delta.unsigned_abs() as usize;
+            // The run(s) of links to compute, and where the forward and backward links
+            // start in the buffer.
+            let (runs, f0, b0) = if reach >= len {
+                ([(fw, len), (bw, len)], 0, len)
+            } else {
+                let lo = fw.min(bw);
+                ([(lo, len + reach), (lo, 0)], (fw - lo) as usize, (bw - lo) as usize)
+            };
+            let mut at = 0;
+            for (s0, m) in runs {
+                if m == 0 {
+                    continue;
+                }
+                let slot = ((o * stride + pad) as i64 + s0) as usize;
+                let va = (pad as i64 + s0) as usize;
+                let vb = (va as i64 + delta) as usize;
+                let row = ProductRow {
+                    r: inp.rest[o],
+                    inv: &ps.inv[slot..slot + m],
+                    a: &ps.a[slot..slot + m],
+                    b: &ps.b[slot..slot + m],
+                    ua: ps.u.run(va, m),
+                    ub: ps.u.run(vb, m),
+                    va: ps.v.run(va, m),
+                    vb: ps.v.run(vb, m),
+                };
+                link_products(&row, &mut tx[at..at + m], &mut ty[at..at + m], &mut tz[at..at + m]);
+                at += m;
+            }
+            gather_difference(&tx[..at], f0, b0, ax);
+            gather_difference(&ty[..at], f0, b0, ay);
+            gather_difference(&tz[..at], f0, b0, az);
+        }
+        let (mass, v) = (&inp.mass[i0..i0 + len], &inp.v[i0..i0 + len]);
+        for k in 0..len {
+            ys[k] = [
+                v[k][0] * mass[k] + ax[k],
+                v[k][1] * mass[k] + ay[k],
+                v[k][2] * mass[k] + az[k],
+            ];
+        }
+    }
+}
+
+/// One run of one plane of the product: the offset's rest vector (m), the coefficients,
+/// both ends' displacements and velocities.
+struct ProductRow<'a> {
+    r: Vec3,
+    inv: &'a [f64],
+    a: &'a [f64],
+    b: &'a [f64],
+    ua: [&'a [f64]; 3],
+    ub: [&'a [f64]; 3],
+    va: [&'a [f64]; 3],
+    vb: [&'a [f64]; 3],
+}
+
+/// A link's unit direction from its rest vector `r`, its ends' displacements and `inv =
+/// 1 / len` (0: none): `implicit_links`' expression, so the same bits it computed.
+#[inline(always)]
+pub(crate) fn link_direction(r: Vec3, ua: Vec3, ub: Vec3, inv: f64) -> Vec3 {
+    [
+        (r[0] + ub[0] - ua[0]) * inv,
+        (r[1] + ub[1] - ua[1]) * inv,
+        (r[2] + ub[2] - ua[2]) * inv,
+    ]
+}
+
+/// Writes each link's `K_s (v_a - v_b)` of the run `q` to `px, py, pz` (separate
+/// arguments, so that the compiler knows they do not overlap the row, and vectorises).
+#[inline(always)]
+fn link_products(q: &ProductRow, px: &mut [f64], py: &mut [f64], pz: &mut [f64]) {
+    let n = px.len();
+    let (py, pz) = (&mut py[..n], &mut pz[..n]);
+    let (inv, a, b) = (&q.inv[..n], &q.a[..n], &q.b[..n]);
+    let ([uax, uay, uaz], [ubx, uby, ubz]) = (q.ua.map(|p| &p[..n]), q.ub.map(|p| &p[..n]));
+    let ([vax, vay, vaz], [vbx, vby, vbz]) = (q.va.map(|p| &p[..n]), q.vb.map(|p| &p[..n]));
+    for j in 0..n {
+        let [dx, dy, dz] = link_direction(
+            q.r,
+            [uax[j], uay[j], uaz[j]],
+            [ubx[j], uby[j], ubz[j]],
+            inv[j],
+        );
+        let (ex, ey, ez) = (vax[j] - vbx[j], vay[j] - vby[j], vaz[j] - vbz[j]);
+        let s = a[j] * (dx * ex + dy * ey + dz * ez);
+        px[j] = dx * s + b[j] * ex;
+        py[j] = dy * s + b[j] * ey;
+        pz[j] = dz * s + b[j] * ez;
+    }
+}
+
+/// Adds to `acc` the forward links' products (from `f0` in `t`) minus the backward
+/// links' (from `b0`).
+#[inline(always)]
+fn gather_difference(t: &[f64], f0: usize, b0: usize, acc: &mut [f64]) {
+    let n = acc.len();
+    let (f, b) = (&t[f0..f0 + n], &t[b0..b0 + n]);
+    for j in 0..n {
+        acc[j] += f[j] - b[j];
+    }
+}
+
+/// Adds to `acc` each node's links of `planes`, `i0..i0 + len`: per offset the forward
+/// link plus `backward` (-1: minus, the explicit kernels' gather of forces; 1: plus, for
+/// a term both ends take) times the backward one.
+pub(crate) fn gather_planes(
+    lat: &Lattice,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    planes: &Planes3,
+    backward: f64,
+    acc: [&mut [f64]; 3],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present (checked just above).
+            return unsafe { gather_planes_avx2(lat, stride, pad, i0, planes, backward, acc) };
+        }
+    }
+    gather_planes_body(lat, stride, pad, i0, planes, backward, acc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_planes_avx2(
+    lat: &Lattice,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    planes: &Planes3,
+    backward: f64,
+    acc: [&mut [f64]; 3],
+) {
+    gather_planes_body(lat, stride, pad, i0, planes, backward, acc)
+}
+
+#[inline(always)]
+fn gather_planes_body(
+    lat: &Lattice,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    planes: &Planes3,
+    backward: f64,
+    acc: [&mut [f64]; 3],
+) {
+    let [ax, ay, az] = acc;
+    let n = ax.len();
+    let (ay, az) = (&mut ay[..n], &mut az[..n]);
+    for o in 0..lat.slots_per_node() {
+        let fw = o * stride + pad + i0;
+        let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+        let [fx, fy, fz] = planes.run(fw, n);
+        let [bx, by, bz] = planes.run(bw, n);
+        for j in 0..n {
+            ax[j] += fx[j] + backward * bx[j];
+            ay[j] += fy[j] + backward * by[j];
+            az[j] += fz[j] + backward * bz[j];
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// Adds to `acc` the diagonal of each node's links' `K_s` (`a d_e^2 + b` per
+    /// component; both ends take it), from the coefficients of `ps`, nodes `i0 .. i0 +
+    /// len`: per offset the forward link plus the backward one.
+    pub(crate) fn gather_diagonal(
+        lat: &Lattice,
+        ps: &PlaneSystem,
+        i0: usize,
+        ax: &mut [f64],
+        ay: &mut [f64],
+        az: &mut [f64],
+    ) {
+        let n = ax.len();
+        let (ay, az) = (&mut ay[..n], &mut az[..n]);
+        for o in 0..lat.slots_per_node() {
+            let delta = lat.offset_delta[o];
+            let r = lat.offset_rest_vec_m[o];
+            let fw = o * ps.stride + ps.pad + i0;
+            let bw = (fw as i64 - delta) as usize;
+            // Node indices on the padded node planes: this node, its forward and its
+            // backward neighbour.
+            let i = ps.pad + i0;
+            let (f, b) = ((i as i64 + delta) as usize, (i as i64 - delta) as usize);
+            let ([ux, uy, uz], [fx, fy, fz], [bx, by, bz]) =
+                (ps.u.run(i, n), ps.u.run(f, n), ps.u.run(b, n));
+            let (fi, fa, fb) = (&ps.inv[fw..fw + n], &ps.a[fw..fw + n], &ps.b[fw..fw + n]);
+            let (bi, ba, bb) = (&ps.inv[bw..bw + n], &ps.a[bw..bw + n], &ps.b[bw..bw + n]);
+            for j in 0..n {
+                let u = [ux[j], uy[j], uz[j]];
+                let df = link_direction(r, u, [fx[j], fy[j], fz[j]], fi[j]);
+                let db = link_direction(r, [bx[j], by[j], bz[j]], u, bi[j]);
+                ax[j] += (fa[j] * df[0] * df[0] + fb[j]) + (ba[j] * db[0] * db[0] + bb[j]);
+                ay[j] += (fa[j] * df[1] * df[1] + fb[j]) + (ba[j] * db[1] * db[1] + bb[j]);
+                az[j] += (fa[j] * df[2] * df[2] + fb[j]) + (ba[j] * db[2] * db[2] + bb[j]);
+            }
+        }
+    }
+}
