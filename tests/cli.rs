@@ -677,3 +677,56 @@ fn the_pacing_bench_reports_the_bare_loop_and_the_servo_loop_round_by_round() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--rounds must be at least 1"));
 }
+
+#[test]
+fn the_implicit_bench_reports_each_tolerance_with_its_force_deviation() {
+    let out = bin()
+        .args([
+            "bench",
+            "--implicit",
+            "--backend",
+            "cpu",
+            "--refine",
+            "1",
+            "--tolerance",
+            "1e-2",
+            "--tolerance",
+            "1e-6",
+            "--min-time",
+            "0.05",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    let get = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap();
+    assert_eq!(get(&rows[0], "tolerance"), 1e-2);
+    assert_eq!(get(&rows[1], "tolerance"), 1e-6);
+    // A tighter solve takes more iterations and moves the force less from the reference
+    // solve (1e-10); at 1e-6 the deviation is far under a part in a million of the peak.
+    let (loose, tight) = (&rows[0], &rows[1]);
+    assert!(get(tight, "cg_iterations_per_step") > get(loose, "cg_iterations_per_step"));
+    let (dl, dt) = (get(loose, "force_deviation"), get(tight, "force_deviation"));
+    assert!(dt < dl && dt < 1e-6, "deviations {dl:e} and {dt:e}");
+    for r in &rows {
+        assert_eq!(r["nodes"], 528);
+        assert!(get(r, "wall_s_per_sim_s") > 0.0);
+    }
+    let bad = bin()
+        .args(["bench", "--implicit", "--tolerance=-1"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(e.contains("simulation.tolerance"), "{e}");
+}

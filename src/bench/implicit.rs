@@ -27,13 +27,66 @@ pub struct ImplicitRow {
     /// Conjugate-gradient iterations per step (CPU; `None` where the backend does not
     /// report them).
     pub cg_iterations_per_step: Option<f64>,
+    /// The solve's relative tolerance.
+    pub tolerance: f64,
+    /// Where measured (`--tolerance` given, CPU): the largest difference of the first
+    /// plate's force from that of a solve to [`REFERENCE_TOLERANCE`], over the run up to
+    /// the timed window's end (sampled every 10 steps), as a fraction of the reference's
+    /// peak force: what the tolerance costs in the force a hand feels.
+    pub force_deviation: Option<f64>,
 }
 
-/// The refined default scene with the implicit integrator at 1 ms.
+/// The tolerance of the reference solve [`force_deviation`] compares with (the solve's
+/// own rounding is far below it).
+pub const REFERENCE_TOLERANCE: f64 = 1e-10;
+
+/// The largest difference of the first plate's force between the CPU solve of `scene` as
+/// it is and one to [`REFERENCE_TOLERANCE`], from the start to `end_s` (sampled every 10
+/// steps), as a fraction of the reference's peak force.
+pub fn force_deviation(scene: &crate::Scene, end_s: f64) -> Result<f64> {
+    let forces = |tol: Option<f64>| -> Result<Vec<f64>> {
+        let mut sc = scene.clone();
+        if let Some(t) = tol {
+            sc.simulation.tolerance = Some(t);
+        }
+        let mut st = CpuStepper::new(crate::Model::from_scene(&sc)?);
+        let mut out = Vec::new();
+        while st.time_s() < end_s {
+            st.advance_sampled(10)?;
+            for s in st.poll_samples()? {
+                out.push(
+                    s.tool_force_n
+                        .first()
+                        .map_or(0.0, |f| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()),
+                );
+            }
+        }
+        Ok(out)
+    };
+    let (run, reference) = (forces(None)?, forces(Some(REFERENCE_TOLERANCE))?);
+    let peak = reference.iter().fold(0.0f64, |a, &b| a.max(b));
+    let worst = run
+        .iter()
+        .zip(&reference)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    Ok(if peak > 0.0 { worst / peak } else { worst })
+}
+
+/// The refined default scene with the implicit integrator at 1 ms (and the solve's
+/// tolerance, where given).
 pub fn implicit_scene(refine: f64) -> Result<crate::Scene> {
+    implicit_scene_at(refine, None)
+}
+
+/// [`implicit_scene`] with the solve's relative tolerance `tolerance` (the default where
+/// `None`).
+pub fn implicit_scene_at(refine: f64, tolerance: Option<f64>) -> Result<crate::Scene> {
     let mut scene = crate::sweep::refine(&crate::Scene::default_scene(), refine)?;
     scene.simulation.dt = 1e-3;
     scene.simulation.integrator = crate::scene::IntegratorKind::Implicit;
+    scene.simulation.tolerance = tolerance;
+    scene.validate()?;
     Ok(scene)
 }
 
@@ -88,5 +141,10 @@ pub fn implicit_row(
         steps,
         wall_s_per_sim_s: wall_s / (steps as f64 * scene.step_s()),
         cg_iterations_per_step: iterations,
+        tolerance: scene
+            .simulation
+            .tolerance
+            .unwrap_or(crate::scene::DEFAULT_TOLERANCE),
+        force_deviation: None,
     }
 }

@@ -57,13 +57,18 @@ pub struct BenchArgs {
     /// With --pacing: busy threads to run beside the loops (other load on the machine).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub load: usize,
-    /// With --dispatch: refine the default lattice this many times per axis (repeatable;
-    /// default 1).
+    /// With --dispatch and --implicit: refine the default lattice this many times per axis
+    /// (repeatable; default 1 with --dispatch, 1, 2 and 4 with --implicit).
     #[arg(long, value_name = "F")]
     pub refine: Vec<f64>,
     /// With --contact: how many times the reference refines the default lattice per axis.
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub reference_refine: u64,
+    /// With --implicit: the solve's relative tolerance (repeatable: one row each; default
+    /// the scene's, 1e-6). Given, the CPU rows also report the force's deviation from a
+    /// solve to 1e-10 (two more runs per row, up to the timed window's end).
+    #[arg(long, value_name = "T")]
+    pub tolerance: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -210,57 +215,76 @@ pub fn contact_report(args: &BenchArgs) -> Result<()> {
 }
 
 pub fn implicit_report(args: &BenchArgs) -> Result<()> {
-    use rheotouch::bench::implicit::{implicit_row, implicit_scene, time_implicit};
+    use rheotouch::bench::implicit::{
+        force_deviation, implicit_row, implicit_scene_at, time_implicit,
+    };
     let ctx = match args.backend {
         BenchBackend::Cpu => None,
         b => open_gpu(b == BenchBackend::Both, "timing the CPU backend only")?,
     };
     if !args.json {
         outln!(
-            "{:>10} {:>7}  {:<44} {:>6} {:>14} {:>10}",
+            "{:>10} {:>7}  {:<44} {:>6} {:>14} {:>10} {:>8} {:>12}",
             "divisions",
             "nodes",
             "backend",
             "steps",
             "s per sim s",
-            "CG it/step"
+            "CG it/step",
+            "tol",
+            "force dev"
         );
     }
-    for refine in [1.0, 2.0, 4.0] {
-        let scene = implicit_scene(refine)?;
-        let end = scene.simulation.duration - 0.5;
-        let model = rheotouch::Model::from_scene(&scene)?;
-        let mut steppers: Vec<Box<dyn Stepper>> = Vec::new();
-        if args.backend != BenchBackend::Gpu {
-            steppers.push(Box::new(rheotouch::CpuStepper::new(model.clone())));
-        }
-        if let Some(ctx) = &ctx {
-            match rheotouch::gpu::GpuStepper::new(ctx.clone(), model) {
-                Ok(st) => steppers.push(Box::new(st)),
-                Err(e @ rheotouch::Error::TooLargeForGpu { .. }) => eprintln!("gpu: {e}"),
-                Err(e) => return Err(e.into()),
+    let refines = if args.refine.is_empty() {
+        vec![1.0, 2.0, 4.0]
+    } else {
+        args.refine.clone()
+    };
+    let tolerances: Vec<Option<f64>> = if args.tolerance.is_empty() {
+        vec![None]
+    } else {
+        args.tolerance.iter().map(|&t| Some(t)).collect()
+    };
+    for &refine in &refines {
+        for &tol in &tolerances {
+            let scene = implicit_scene_at(refine, tol)?;
+            let end = scene.simulation.duration - 0.5;
+            let model = rheotouch::Model::from_scene(&scene)?;
+            let mut steppers: Vec<Box<dyn Stepper>> = Vec::new();
+            if args.backend != BenchBackend::Gpu {
+                steppers.push(Box::new(rheotouch::CpuStepper::new(model.clone())));
             }
-        }
-        for mut st in steppers {
-            let r = implicit_row(
-                &scene,
-                st.backend_name(),
-                time_implicit(st.as_mut(), args.min_time, end)?,
-            );
-            if args.json {
-                outln!("{}", serde_json::to_string(&r)?);
-            } else {
-                let d = r.divisions;
-                outln!(
-                    "{:>10} {:>7}  {:<44} {:>6} {:>14.3} {:>10}",
-                    format!("{}x{}x{}", d[0], d[1], d[2]),
-                    r.nodes,
-                    r.backend.chars().take(44).collect::<String>(),
-                    r.steps,
-                    r.wall_s_per_sim_s,
-                    r.cg_iterations_per_step
-                        .map_or("-".to_string(), |i| format!("{i:.1}"))
-                );
+            if let Some(ctx) = &ctx {
+                match rheotouch::gpu::GpuStepper::new(ctx.clone(), model) {
+                    Ok(st) => steppers.push(Box::new(st)),
+                    Err(e @ rheotouch::Error::TooLargeForGpu { .. }) => eprintln!("gpu: {e}"),
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            for mut st in steppers {
+                let timing = time_implicit(st.as_mut(), args.min_time, end)?;
+                let mut r = implicit_row(&scene, st.backend_name(), timing);
+                if tol.is_some() && st.as_any().is::<rheotouch::CpuStepper>() {
+                    r.force_deviation = Some(force_deviation(&scene, st.time_s())?);
+                }
+                if args.json {
+                    outln!("{}", serde_json::to_string(&r)?);
+                } else {
+                    let d = r.divisions;
+                    outln!(
+                        "{:>10} {:>7}  {:<44} {:>6} {:>14.3} {:>10} {:>8.0e} {:>12}",
+                        format!("{}x{}x{}", d[0], d[1], d[2]),
+                        r.nodes,
+                        r.backend.chars().take(44).collect::<String>(),
+                        r.steps,
+                        r.wall_s_per_sim_s,
+                        r.cg_iterations_per_step
+                            .map_or("-".to_string(), |i| format!("{i:.1}")),
+                        r.tolerance,
+                        r.force_deviation
+                            .map_or("-".to_string(), |e| format!("{e:.1e}"))
+                    );
+                }
             }
         }
     }
