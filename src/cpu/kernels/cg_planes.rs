@@ -243,64 +243,30 @@ fn gather_difference(t: &[f64], f0: usize, b0: usize, acc: &mut [f64]) {
     }
 }
 
-/// Adds to `acc` each node's links of `planes`, `i0..i0 + len`: per offset the forward
-/// link plus `backward` (-1: minus, the explicit kernels' gather of forces; 1: plus, for
-/// a term both ends take) times the backward one.
-pub(crate) fn gather_planes(
-    lat: &Lattice,
-    stride: usize,
-    pad: usize,
-    i0: usize,
-    planes: &Planes3,
-    backward: f64,
-    acc: [&mut [f64]; 3],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is present (checked just above).
-            return unsafe { gather_planes_avx2(lat, stride, pad, i0, planes, backward, acc) };
-        }
-    }
-    gather_planes_body(lat, stride, pad, i0, planes, backward, acc)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gather_planes_avx2(
-    lat: &Lattice,
-    stride: usize,
-    pad: usize,
-    i0: usize,
-    planes: &Planes3,
-    backward: f64,
-    acc: [&mut [f64]; 3],
-) {
-    gather_planes_body(lat, stride, pad, i0, planes, backward, acc)
-}
-
-#[inline(always)]
-fn gather_planes_body(
-    lat: &Lattice,
-    stride: usize,
-    pad: usize,
-    i0: usize,
-    planes: &Planes3,
-    backward: f64,
-    acc: [&mut [f64]; 3],
-) {
-    let [ax, ay, az] = acc;
-    let n = ax.len();
-    let (ay, az) = (&mut ay[..n], &mut az[..n]);
-    for o in 0..lat.slots_per_node() {
-        let fw = o * stride + pad + i0;
-        let bw = (fw as i64 - lat.offset_delta[o]) as usize;
-        let [fx, fy, fz] = planes.run(fw, n);
-        let [bx, by, bz] = planes.run(bw, n);
-        for j in 0..n {
-            ax[j] += fx[j] + backward * bx[j];
-            ay[j] += fy[j] + backward * by[j];
-            az[j] += fz[j] + backward * bz[j];
+avx2_dispatch! {
+    /// Adds to `acc` each node's links of `planes`, nodes `i0 .. i0 + len`: per offset
+    /// the forward link minus the backward one (the explicit kernels' gather of forces).
+    pub(crate) fn gather_planes(
+        lat: &Lattice,
+        stride: usize,
+        pad: usize,
+        i0: usize,
+        planes: &Planes3,
+        acc: [&mut [f64]; 3],
+    ) {
+        let [ax, ay, az] = acc;
+        let n = ax.len();
+        let (ay, az) = (&mut ay[..n], &mut az[..n]);
+        for o in 0..lat.slots_per_node() {
+            let fw = o * stride + pad + i0;
+            let bw = (fw as i64 - lat.offset_delta[o]) as usize;
+            let [fx, fy, fz] = planes.run(fw, n);
+            let [bx, by, bz] = planes.run(bw, n);
+            for j in 0..n {
+                ax[j] += fx[j] - bx[j];
+                ay[j] += fy[j] - by[j];
+                az[j] += fz[j] - bz[j];
+            }
         }
     }
 }

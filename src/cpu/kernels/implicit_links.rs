@@ -12,6 +12,7 @@ use rayon::prelude::*;
 use super::cg_planes::PlaneSystem;
 use super::implicit_common::{Implicit, SysCoeffs};
 use super::links::run_range;
+use crate::cpu::simd::avx2_dispatch;
 use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3};
 use crate::model::LinkCoeffs;
 
@@ -144,23 +145,11 @@ fn run_chunks<'a>(
     out
 }
 
-/// One run of [`CpuStepper::implicit_links`] (the AVX2 build where the processor has it:
-/// the same IEEE operations, so the same bits).
-fn link_planes_row(r: &LinkPlanesIn, out: LinkPlanesOut) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is present (checked just above).
-            return unsafe { link_planes_row_avx2(r, out) };
-        }
+avx2_dispatch! {
+    /// One run of [`CpuStepper::implicit_links`] ([`link_planes_row_body`]).
+    fn link_planes_row(r: &LinkPlanesIn, out: LinkPlanesOut) {
+        link_planes_row_body(r, out)
     }
-    link_planes_row_body(r, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn link_planes_row_avx2(r: &LinkPlanesIn, out: LinkPlanesOut) {
-    link_planes_row_body(r, out)
 }
 
 /// Per slot: the direction `d` from `a` to `b`, the predicted tension `T = w (c r + t_ext

@@ -165,7 +165,6 @@ impl CpuStepper {
                     ps.pad,
                     i0,
                     &ps.rhs,
-                    -1.0,
                     [&mut fx[..len], &mut fy[..len], &mut fz[..len]],
                 );
                 let [dx, dy, dz] = &mut ld;
