@@ -23,11 +23,11 @@ impl Model {
         let counts = lattice::counts(o.divisions, o.neighbours);
         let mut needed = lattice::memory_estimate_bytes(counts.0, counts.2);
         if scene.simulation.integrator == IntegratorKind::Implicit {
-            // The implicit work space: per link slot 9 planes of f64 (weight, direction,
-            // the system's a and b, predicted force: src/cpu/kernels/cg_planes.rs
-            // PlaneSystem), per node eight solver vectors, the free mask and the product's
-            // input planes (src/cpu/kernels/implicit_common.rs).
-            needed += (counts.2 * 72 + counts.0 * 10 * 24) as f64;
+            // The implicit work space: per link slot 7 planes of f64 (weight, 1 / len, the
+            // system's a and b, predicted force: src/cpu/kernels/cg_planes.rs
+            // PlaneSystem), per node eight solver vectors, the free mask and the padded
+            // displacement and input planes (src/cpu/kernels/implicit_common.rs).
+            needed += (counts.2 * 56 + counts.0 * 11 * 24) as f64;
         }
         let budget = scene.memory_budget_bytes();
         if needed > budget || counts.0 >= u32::MAX as u64 || counts.2 >= u32::MAX as u64 {

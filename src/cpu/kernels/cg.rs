@@ -75,8 +75,8 @@ impl CpuStepper {
 
     /// Preconditioned conjugate gradients on the free nodes, kernel by kernel as the GPU
     /// runs them: [`Self::cg_start`], [`Self::cg_begin`], then per iteration
-    /// [`Self::cg_matvec`], [`Self::cg_alpha`], [`Self::cg_update`], [`Self::cg_beta`] and
-    /// [`Self::cg_direction`].
+    /// [`Self::cg_matvec`], [`cg_alpha`], [`cg_update`], [`cg_beta`] and
+    /// [`cg_direction`].
     pub(crate) fn cg_solve(&self, im: &mut Implicit) {
         let n = self.model.lattice.node_count();
         // The dot products in parallel only where they are long: one costs about a
@@ -108,7 +108,7 @@ impl CpuStepper {
             let Some(alpha) = cg_alpha(im, &ap, sc.rz, par) else {
                 break;
             };
-            let rz_new = self.cg_update(im, &ap, alpha, &mut sc);
+            let rz_new = cg_update(im, &ap, alpha, &mut sc, par);
             iterations += 1;
             let Some(beta) = cg_beta(&mut sc, rz_new) else {
                 break;
@@ -162,27 +162,6 @@ impl CpuStepper {
             goal: tol * tol * ref2,
         }
     }
-
-    /// `cg_update.wgsl`: `x += alpha p`, `r -= alpha A p` on the free nodes, and with
-    /// them `cg_beta.wgsl`'s first half: the new `r.r` into `sc`, `z = M^-1 r` and the new
-    /// `r.z` (returned), in one pass ([`cg_vectors::update_precondition`]). `z` and `r.z`
-    /// are computed also where the solve then ends (unused there).
-    fn cg_update(&self, im: &mut Implicit, ap: &[Vec3], alpha: f64, sc: &mut CgScalars) -> f64 {
-        let par = im.x.len() >= PAR_SUM_MIN;
-        let (rr, rz) = cg_vectors::update_precondition(
-            &mut im.x,
-            &mut im.r,
-            &mut im.z,
-            &im.p,
-            ap,
-            &im.inv_diag,
-            &im.free,
-            alpha,
-            par,
-        );
-        sc.rr = rr;
-        rz
-    }
 }
 
 /// Nodes from which the solve's dot products run in parallel.
@@ -211,6 +190,26 @@ fn precondition(inv_diag: Vec3, r: Vec3) -> Vec3 {
 fn cg_alpha(im: &Implicit, ap: &[Vec3], rz: f64, par: bool) -> Option<f64> {
     let pap = fixed_dot(&im.p, ap, par);
     (pap > 0.0 && pap.is_finite()).then(|| rz / pap)
+}
+
+/// `cg_update.wgsl`: `x += alpha p`, `r -= alpha A p` on the free nodes, and with them
+/// `cg_beta.wgsl`'s first half: the new `r.r` into `sc`, `z = M^-1 r` and the new `r.z`
+/// (returned), in one pass ([`cg_vectors::update_precondition`]). `z` and `r.z` are
+/// computed also where the solve then ends (unused there).
+fn cg_update(im: &mut Implicit, ap: &[Vec3], alpha: f64, sc: &mut CgScalars, par: bool) -> f64 {
+    let (rr, rz) = cg_vectors::update_precondition(
+        &mut im.x,
+        &mut im.r,
+        &mut im.z,
+        &im.p,
+        ap,
+        &im.inv_diag,
+        &im.free,
+        alpha,
+        par,
+    );
+    sc.rr = rr;
+    rz
 }
 
 /// `cg_beta.wgsl`'s second half: `None` when the new `r.r` (in `sc`) meets the goal (the

@@ -1,7 +1,7 @@
 //! The CPU's implicit system on the slot planes: the link coefficients `implicit_links`
 //! writes ([`PlaneSystem`]), the product's link part per piece of nodes
 //! ([`product_piece`], which `cg_matvec` in `cg.rs` runs in parallel) and the gathers
-//! `implicit_rhs` uses ([`gather_planes`], [`gather_diagonal`]).
+//! `implicit_rhs` uses ([`gather_forces`], [`gather_diagonal`]).
 
 use std::cell::RefCell;
 
@@ -244,24 +244,18 @@ fn gather_difference(t: &[f64], f0: usize, b0: usize, acc: &mut [f64]) {
 }
 
 avx2_dispatch! {
-    /// Adds to `acc` each node's links of `planes`, nodes `i0 .. i0 + len`: per offset
-    /// the forward link minus the backward one (the explicit kernels' gather of forces).
-    pub(crate) fn gather_planes(
-        lat: &Lattice,
-        stride: usize,
-        pad: usize,
-        i0: usize,
-        planes: &Planes3,
-        acc: [&mut [f64]; 3],
-    ) {
+    /// Adds to `acc` each node's links' predicted forces (`ps.rhs`), nodes `i0 .. i0 +
+    /// len`: per offset the forward link's minus the backward one's (the explicit
+    /// kernels' gather of forces).
+    pub(crate) fn gather_forces(lat: &Lattice, ps: &PlaneSystem, i0: usize, acc: [&mut [f64]; 3]) {
         let [ax, ay, az] = acc;
         let n = ax.len();
         let (ay, az) = (&mut ay[..n], &mut az[..n]);
         for o in 0..lat.slots_per_node() {
-            let fw = o * stride + pad + i0;
+            let fw = o * ps.stride + ps.pad + i0;
             let bw = (fw as i64 - lat.offset_delta[o]) as usize;
-            let [fx, fy, fz] = planes.run(fw, n);
-            let [bx, by, bz] = planes.run(bw, n);
+            let [fx, fy, fz] = ps.rhs.run(fw, n);
+            let [bx, by, bz] = ps.rhs.run(bw, n);
             for j in 0..n {
                 ax[j] += fx[j] - bx[j];
                 ay[j] += fy[j] - by[j];

@@ -9,7 +9,7 @@
 
 use rayon::prelude::*;
 
-use super::cg_planes::PlaneSystem;
+use super::cg_planes::{PlaneSystem, link_direction};
 use super::implicit_common::{Implicit, SysCoeffs};
 use super::links::run_range;
 use crate::cpu::simd::avx2_dispatch;
@@ -155,9 +155,9 @@ avx2_dispatch! {
 /// Per slot: the direction `d` from `a` to `b`, the predicted tension `T = w (c r + t_ext
 /// x_keep x)` (`r` the length rate, `x` the Voigt extension, `w` the cell weight), the
 /// geometric stiffness `k_g = max(T, 0) / len`; the force on `a`, `T d + h k_g (the
-/// relative velocity across d)`; the system's `a = h c w - h^2 k_g`, `b = h^2 k_g`, and
-/// the diagonal `a d_e^2 + b`. A slot without a link (weight 0) or of zero length gets
-/// zeros.
+/// relative velocity across d)`; the system's `a = h c w - h^2 k_g`, `b = h^2 k_g` and
+/// `1 / len` (the diagonal and the directions are recomputed from these where needed). A
+/// slot without a link (weight 0) or of zero length gets zeros.
 #[inline(always)]
 fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
     let LinkPlanesOut { inv, a, b, rhs } = out;
@@ -221,9 +221,9 @@ fn directions(
         // 1 for a live link, 0 else: selects, not branches, so that the loop vectorises.
         let live = ((w[j] != 0.0) & (len > eps)) as u8 as f64;
         let i = live / len.max(eps);
-        dx[j] = ex * i;
-        dy[j] = ey * i;
-        dz[j] = ez * i;
+        // The product's and the diagonal's expression for the direction (the same bits).
+        let d = link_direction(r, [uax[j], uay[j], uaz[j]], [ubx[j], uby[j], ubz[j]], i);
+        (dx[j], dy[j], dz[j]) = (d[0], d[1], d[2]);
         inv[j] = i;
     }
 }

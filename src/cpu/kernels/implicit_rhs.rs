@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::cg_planes::{gather_diagonal, gather_planes};
+use super::cg_planes::{gather_diagonal, gather_forces};
 use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
@@ -159,12 +159,10 @@ impl CpuStepper {
             let mut ld = [[0.0; CHUNK]; 3];
             {
                 let [fx, fy, fz] = &mut lf;
-                gather_planes(
+                gather_forces(
                     lat,
-                    ps.stride,
-                    ps.pad,
+                    ps,
                     i0,
-                    &ps.rhs,
                     [&mut fx[..len], &mut fy[..len], &mut fz[..len]],
                 );
                 let [dx, dy, dz] = &mut ld;
