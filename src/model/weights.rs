@@ -36,13 +36,15 @@ pub const fn boundary_bit(a: usize) -> u32 {
 }
 
 /// The share of a node whose mask is `mask`, for the boundary bits `bits` that halve it:
-/// `1/2` per bit set in both. Written as a product of three factors so that it vectorises
-/// (and reads as `share` in `common.wgsl`).
+/// `1/2` per bit set in both, `2^-k` for `k` such bits (`share` in `common.wgsl` writes it
+/// as the product of three factors `1 - b/2`: the same power of two). Built from its
+/// exponent bits, integer operations only, so that it vectorises cheaply (the link
+/// kernels evaluate it once per link).
 #[inline(always)]
 pub fn share(mask: u32, bits: u32) -> f64 {
-    let m = mask & bits;
-    let f = |a: u32| 1.0 - 0.5 * ((m >> (BOUNDARY_SHIFT + a)) & 1) as f64;
-    f(0) * f(1) * f(2)
+    let m = (mask & bits) >> BOUNDARY_SHIFT;
+    let k = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1);
+    f64::from_bits(((1023 - k) as u64) << 52)
 }
 
 /// The boundary bits that halve links along `offset`: one per axis the offset does not
@@ -155,5 +157,27 @@ mod tests {
         assert_eq!(face, 35.0);
         assert_eq!(plane_share_bits([1.0, 0.0, 0.0], LinkWeights::Uniform), 0);
         assert_eq!(share(u32::MAX, 0), 1.0);
+    }
+
+    /// The exponent-bit form is the product of `common.wgsl`'s three factors `1 - b/2`,
+    /// bit for bit, for every boundary bit combination, selection and other mask bits.
+    #[test]
+    fn share_is_the_product_of_halves() {
+        for b in 0..8u32 {
+            for sel in 0..8u32 {
+                for other in [0u32, 0x0FFF_FFFF, 0x8000_0000, 0x8ABC_DEF1 & !BOUNDARY_BITS] {
+                    let mask = (b << BOUNDARY_SHIFT) | other;
+                    let bits = sel << BOUNDARY_SHIFT;
+                    let m = mask & bits;
+                    let f = |a: u32| 1.0 - 0.5 * ((m >> (BOUNDARY_SHIFT + a)) & 1) as f64;
+                    let product: f64 = f(0) * f(1) * f(2);
+                    assert_eq!(share(mask, bits).to_bits(), product.to_bits(), "{b} {sel}");
+                    assert_eq!(
+                        share(mask, bits),
+                        0.5f64.powi((b & sel).count_ones() as i32)
+                    );
+                }
+            }
+        }
     }
 }
