@@ -19,12 +19,15 @@ use crate::model::lattice::{CPU_BYTES_PER_NODE, CPU_BYTES_PER_SLOT};
 use crate::scene::{Neighbourhood, Scene};
 use crate::stepper::Stepper;
 
-/// Bytes the CPU step must move per link slot: Voigt extension read and write (16), force
-/// written (24) and read by both ends (48).
-pub const CPU_TRAFFIC_PER_SLOT: f64 = 88.0;
-/// Bytes the CPU step must move per node: displacement and velocity read by the link
-/// kernel (48), read and written by the node kernel (96), mass and mask (12).
-pub const CPU_TRAFFIC_PER_NODE: f64 = 156.0;
+/// Bytes the CPU's one-pass explicit step (`cpu/kernels/links_nodes.rs`, every unsampled
+/// step) must move per link slot: Voigt extension read and the next one written (16).
+/// The link forces stay in a per-thread buffer in cache; the two-pass step (sampled
+/// steps, and the GPU's layout) also writes them (24) and reads them from both ends (48).
+pub const CPU_TRAFFIC_PER_SLOT: f64 = 16.0;
+/// Bytes the CPU's one-pass step must move per node: displacement and velocity read (48;
+/// the neighbouring pieces' second reads hit the cache) and the next ones written (48),
+/// mass and mask (12).
+pub const CPU_TRAFFIC_PER_NODE: f64 = 108.0;
 /// Bytes the GPU step must move per link slot: Voigt extension read and write (8), force
 /// written (16) and read by both ends (32).
 pub const GPU_TRAFFIC_PER_SLOT: f64 = 56.0;

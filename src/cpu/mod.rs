@@ -138,6 +138,14 @@ pub struct CpuStepper {
     anchors: Vec<kernels::common::Anchor>,
     /// Per cell corner `(dV/dx_k m^2, p Pa)` of the volume term (empty without one).
     cells: Vec<kernels::cells::CellCorner>,
+    /// The next state a one-pass explicit step writes ([`kernels::links_nodes`]).
+    next: kernels::links_nodes::NextState,
+    /// Unsampled explicit steps run as one pass (the default; see
+    /// [`CpuStepper::set_one_pass`]).
+    one_pass: bool,
+    /// Nodes per piece of the one-pass step (`None`: [`kernels::links_nodes::piece_len`]'s
+    /// choice; tests set others).
+    one_pass_piece: Option<usize>,
 }
 
 /// The deformed lattice as the contact code sees it.

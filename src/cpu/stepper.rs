@@ -76,6 +76,9 @@ impl CpuStepper {
                 (Some(_), Some(g)) => vec![[0.0; 4]; 8 * g.cells.iter().product::<u32>() as usize],
                 _ => Vec::new(),
             },
+            next: Default::default(),
+            one_pass: true,
+            one_pass_piece: None,
             model,
         };
         s.constraint_kinematics();
@@ -93,6 +96,14 @@ impl CpuStepper {
         (0..self.model.lattice.node_count())
             .map(|i| self.disp.get(i))
             .collect()
+    }
+
+    /// Whether unsampled explicit steps run the link and node kernels in one pass
+    /// (`links_nodes.rs`, the default) or in two, as the GPU does. The results are the
+    /// same to the last bit; one pass moves about a third of the bytes. For benchmarks
+    /// and tests.
+    pub fn set_one_pass(&mut self, on: bool) {
+        self.one_pass = on;
     }
 
     /// Voigt extensions `l_v - L` in slot order `a * F + o` (see
@@ -273,17 +284,25 @@ impl CpuStepper {
     /// One full step; with `sample`, the forces at the step's start are queued.
     pub(crate) fn step_once(&mut self, sample: bool) -> Result<()> {
         self.tool_kinematics();
-        self.links(!self.ext_current);
-        self.ext_current = false;
-        self.cells();
-        self.contact_force();
-        if sample {
-            self.reduce()?;
-        }
-        if self.implicit.is_some() {
-            self.implicit_nodes();
+        if !sample && self.implicit.is_none() && !self.ext_current && self.one_pass {
+            // Nothing reads this step's link forces but its nodes: one pass, the same
+            // results (`links_nodes.rs`). The volume term and the tools read only nodes.
+            self.cells();
+            self.contact_force();
+            self.links_nodes();
         } else {
-            self.nodes();
+            self.links(!self.ext_current);
+            self.ext_current = false;
+            self.cells();
+            self.contact_force();
+            if sample {
+                self.reduce()?;
+            }
+            if self.implicit.is_some() {
+                self.implicit_nodes();
+            } else {
+                self.nodes();
+            }
         }
         self.step += 1;
         self.forces_current = false;

@@ -63,11 +63,12 @@ pub fn counts(divisions: [u64; 3], n: Neighbourhood) -> (u64, u64, u64) {
 }
 
 /// Bytes of simulation state per node in the CPU reference stepper (f64): rest position,
-/// displacement, velocity (3 x 24), mass and inverse mass (16), constraint slot and
+/// displacement and velocity, the last two current and next (the one-pass explicit step,
+/// `cpu/kernels/links_nodes.rs`; 5 x 24), mass and inverse mass (16), constraint slot and
 /// neighbour mask (8).
-pub const CPU_BYTES_PER_NODE: f64 = 3.0 * 24.0 + 16.0 + 8.0;
+pub const CPU_BYTES_PER_NODE: f64 = 5.0 * 24.0 + 16.0 + 8.0;
 /// Bytes per link slot in the CPU reference stepper: Voigt extension current and next
-/// (16), force on end a (24).
+/// (16; the next one for the one-pass explicit step), force on end a (24).
 pub const CPU_BYTES_PER_SLOT: f64 = 16.0 + 24.0;
 
 /// Estimated memory of a lattice's CPU simulation state, bytes.

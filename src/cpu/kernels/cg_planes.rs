@@ -235,7 +235,7 @@ fn link_products(q: &ProductRow, px: &mut [f64], py: &mut [f64], pz: &mut [f64])
 /// Adds to `acc` the forward links' products (from `f0` in `t`) minus the backward
 /// links' (from `b0`).
 #[inline(always)]
-fn gather_difference(t: &[f64], f0: usize, b0: usize, acc: &mut [f64]) {
+pub(crate) fn gather_difference(t: &[f64], f0: usize, b0: usize, acc: &mut [f64]) {
     let n = acc.len();
     let (f, b) = (&t[f0..f0 + n], &t[b0..b0 + n]);
     for j in 0..n {

@@ -111,21 +111,35 @@ impl LinkCtx<'_> {
     /// Kernel 1 on the slots `(a0 .. a0 + out.len(), o)`; `[advance, forces]`: whether
     /// the extensions are advanced and the forces stored.
     fn run(&self, o: usize, a0: usize, flags: [bool; 2], out: LinkOut) {
-        let lat = &self.model.lattice;
-        let len = out.ext.len();
-        let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
-        let args = RowArgs {
-            c: self.model.coeffs,
-            r: lat.offset_rest_vec_m[o],
-            eps: 1e-12 * lat.offset_rest_len_m[o],
-            bits: self.model.offset_share_bits[o],
-            mask: &lat.node_mask[a0..a0 + len],
-            ua: self.disp.run(a0, len),
-            ub: self.disp.run(b0, len),
-            va: self.vel.run(a0, len),
-            vb: self.vel.run(b0, len),
-        };
+        let args = row_args(self.model, self.disp, self.vel, o, a0, out.ext.len());
         link_row_dispatch(&args, out, flags);
+    }
+}
+
+/// The inputs of the links `(a0 .. a0 + len, o)`: the coefficients, offset `o`'s rest
+/// vector and cell-weight bits, the ends' masks, displacements `disp` (m) and velocities
+/// `vel` (m/s).
+#[inline(always)]
+pub(crate) fn row_args<'a>(
+    model: &'a Model,
+    disp: &'a Planes3,
+    vel: &'a Planes3,
+    o: usize,
+    a0: usize,
+    len: usize,
+) -> RowArgs<'a> {
+    let lat = &model.lattice;
+    let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
+    RowArgs {
+        c: model.coeffs,
+        r: lat.offset_rest_vec_m[o],
+        eps: 1e-12 * lat.offset_rest_len_m[o],
+        bits: model.offset_share_bits[o],
+        mask: &lat.node_mask[a0..a0 + len],
+        ua: disp.run(a0, len),
+        ub: disp.run(b0, len),
+        va: vel.run(a0, len),
+        vb: vel.run(b0, len),
     }
 }
 
@@ -137,18 +151,18 @@ pub(crate) fn run_range(n: usize, delta: i64) -> (usize, usize) {
 }
 
 /// Inputs of one contiguous run of links along one offset.
-struct RowArgs<'a> {
-    c: LinkCoeffs,
-    r: Vec3,
-    eps: f64,
+pub(crate) struct RowArgs<'a> {
+    pub(crate) c: LinkCoeffs,
+    pub(crate) r: Vec3,
+    pub(crate) eps: f64,
     /// The boundary bits that halve this offset's links.
-    bits: u32,
+    pub(crate) bits: u32,
     /// Node masks of the ends `a`.
-    mask: &'a [u32],
-    ua: [&'a [f64]; 3],
-    ub: [&'a [f64]; 3],
-    va: [&'a [f64]; 3],
-    vb: [&'a [f64]; 3],
+    pub(crate) mask: &'a [u32],
+    pub(crate) ua: [&'a [f64]; 3],
+    pub(crate) ub: [&'a [f64]; 3],
+    pub(crate) va: [&'a [f64]; 3],
+    pub(crate) vb: [&'a [f64]; 3],
 }
 
 /// Runs [`link_row`] with AVX2 where the processor has it (the arithmetic is the same
@@ -207,29 +221,67 @@ fn link_row<const ADVANCE: bool, const FORCES: bool>(a: &RowArgs, out: LinkOut) 
         &mut out.fz[..n],
     );
     for j in 0..n {
-        let dx = r[0] + (ubx[j] - uax[j]);
-        let dy = r[1] + (uby[j] - uay[j]);
-        let dz = r[2] + (ubz[j] - uaz[j]);
-        let len = (dx * dx + dy * dy + dz * dz).sqrt();
-        // Branch-free (so that it vectorises): 1 / len, or 0 for a collapsed link.
-        let inv = ((len > eps) as u8 as f64) / len.max(eps);
-        let ldot = ((vbx[j] - vax[j]) * dx + (vby[j] - vay[j]) * dy + (vbz[j] - vaz[j]) * dz) * inv;
-        // The stored extension is the one at the previous step; advance it over that step
-        // with the rate that actually happened (the velocities that moved the nodes to
-        // their current positions), so that it tracks the geometry.
-        let x = if ADVANCE {
-            let x = ext[j] - c.x_loss * ext[j] + c.x_rate * ldot;
+        let (x, ldot, inv, d) = link_state::<ADVANCE>(
+            &c,
+            r,
+            eps,
+            [[uax[j], uay[j], uaz[j]], [ubx[j], uby[j], ubz[j]]],
+            [[vax[j], vay[j], vaz[j]], [vbx[j], vby[j], vbz[j]]],
+            ext[j],
+        );
+        if ADVANCE {
             ext[j] = x;
-            x
-        } else {
-            ext[j]
-        };
+        }
         if FORCES {
-            let tension = (c.t_rate * ldot + c.t_ext * x) * share(mask[j], bits);
-            let t = tension * inv;
-            fx[j] = t * dx;
-            fy[j] = t * dy;
-            fz[j] = t * dz;
+            let [gx, gy, gz] = link_force(&c, ldot, x, share(mask[j], bits), inv, d);
+            fx[j] = gx;
+            fy[j] = gy;
+            fz[j] = gz;
         }
     }
+}
+
+/// One link's kinematics and Voigt extension: from its rest vector `r` (m), its ends'
+/// displacements `u = [u_a, u_b]` (m) and velocities `v = [v_a, v_b]` (m/s) and its
+/// stored extension `ext` (m), the vector `d = r + u_b - u_a` (m), `1 / |d|` (1/m; 0 for
+/// a link shorter than `eps`, m: collapsed, no direction), the length rate `ldot` (m/s)
+/// along it and the extension `x` (m): with `ADVANCE` brought over the last step by the
+/// exact update (equation 3) with the rate that actually happened (the velocities that
+/// moved the nodes to their current positions), so that it tracks the geometry; else
+/// `ext`. Returns `(x, ldot, inv, d)`. [`link_row`] and the one-pass step
+/// (`links_nodes.rs`) both evaluate links through it: the same bits.
+#[inline(always)]
+pub(crate) fn link_state<const ADVANCE: bool>(
+    c: &LinkCoeffs,
+    r: Vec3,
+    eps: f64,
+    u: [Vec3; 2],
+    v: [Vec3; 2],
+    ext: f64,
+) -> (f64, f64, f64, Vec3) {
+    let [ua, ub] = u;
+    let [va, vb] = v;
+    let dx = r[0] + (ub[0] - ua[0]);
+    let dy = r[1] + (ub[1] - ua[1]);
+    let dz = r[2] + (ub[2] - ua[2]);
+    let len = (dx * dx + dy * dy + dz * dz).sqrt();
+    // 1 / len, or 0 for a collapsed link (a select: it vectorises).
+    let inv = if len > eps { 1.0 / len } else { 0.0 };
+    let ldot = ((vb[0] - va[0]) * dx + (vb[1] - va[1]) * dy + (vb[2] - va[2]) * dz) * inv;
+    let x = if ADVANCE {
+        ext - c.x_loss * ext + c.x_rate * ldot
+    } else {
+        ext
+    };
+    (x, ldot, inv, [dx, dy, dz])
+}
+
+/// A link's force on its end `a` (N): the tension (equation 2 with equation 3
+/// eliminated) from the length rate `ldot` (m/s) and extension `x` (m), times its cell
+/// weight `w`, along `d` (m) scaled by `inv = 1 / |d|` (1/m).
+#[inline(always)]
+pub(crate) fn link_force(c: &LinkCoeffs, ldot: f64, x: f64, w: f64, inv: f64, d: Vec3) -> Vec3 {
+    let tension = (c.t_rate * ldot + c.t_ext * x) * w;
+    let t = tension * inv;
+    [t * d[0], t * d[1], t * d[2]]
 }

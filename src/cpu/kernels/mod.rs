@@ -24,6 +24,7 @@ pub mod implicit_finish;
 pub mod implicit_links;
 pub mod implicit_rhs;
 pub mod links;
+pub(crate) mod links_nodes;
 pub mod nodes;
 pub mod reduce;
 pub mod sample_nodes;

@@ -293,9 +293,8 @@ unsafe fn nodes_chunk_avx2(
 }
 
 /// Kernel 3 on nodes `i0..i0 + len`: gather (vectorised over the chunk, plane by plane),
-/// contact, gravity, symplectic Euler. Constrained nodes are integrated too and then
-/// overwritten by their prescribed state. Returns the box of the new positions, m (with
-/// volume tools; else empty).
+/// then [`node_update`]. Returns the box of the new positions, m (with volume tools; else
+/// empty).
 #[inline(always)]
 fn nodes_chunk_body(
     ctx: &NodeCtx,
@@ -303,8 +302,7 @@ fn nodes_chunk_body(
     s: [&mut [f64]; 6],
     anchors: &mut [Anchor],
 ) -> Bounds {
-    let [ux, uy, uz, vx, vy, vz] = s;
-    let n = ux.len();
+    let n = s[0].len();
     let lat = &ctx.model.lattice;
     let f = lat.slots_per_node();
     let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
@@ -320,6 +318,28 @@ fn nodes_chunk_body(
             az[j] += fz[j] - bz[j];
         }
     }
+    node_update(ctx, i0, s, anchors, [ax, ay, az])
+}
+
+/// The rest of kernel 3 on nodes `i0..i0 + len` (at most `CHUNK`) whose links' forces
+/// are gathered in `acc` (N): contact, the tools' reactions, the volume term, gravity,
+/// symplectic Euler on `s` (displacements m, velocities m/s; in place). Constrained nodes
+/// are integrated too and then overwritten by their prescribed state. Returns the box of
+/// the new positions, m (with volume tools; else empty). Inline in every caller's AVX2
+/// build ([`nodes_chunk`] and the one-pass step, `links_nodes.rs`).
+#[inline(always)]
+pub(crate) fn node_update(
+    ctx: &NodeCtx,
+    i0: usize,
+    s: [&mut [f64]; 6],
+    anchors: &mut [Anchor],
+    acc: [&mut [f64]; 3],
+) -> Bounds {
+    let [ux, uy, uz, vx, vy, vz] = s;
+    let n = ux.len();
+    let lat = &ctx.model.lattice;
+    let [ax, ay, az] = acc;
+    let (ax, ay, az) = (&mut ax[..n], &mut ay[..n], &mut az[..n]);
     if ctx.model.has_contact() {
         let np = ctx.model.plane_count();
         for j in 0..n {
