@@ -11,6 +11,7 @@ row is `rheotouch bench --backend cpu --json` (f64). Peers are not installed by 
 project: run this with a Python that has numba and taichi (`pip install numba taichi`).
 
     python3 scripts/peers.py [--points 32] [--rounds 3] [--seconds 1] [--bin target/release/rheotouch]
+                             [--baseline OTHER_BUILD]
 
 Prints one JSON object per row (round, peer, steps per second) and a summary: the median
 of the rounds per peer and rheotouch's ratio to the best peer.
@@ -198,13 +199,18 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=1.0, help="least wall time per row, s")
     ap.add_argument("--bin", default="target/release/rheotouch")
+    ap.add_argument("--baseline", help="another rheotouch binary timed in the same rounds (to compare builds)")
     a = ap.parse_args()
     if a.points < 2 or a.rounds < 1 or not a.seconds > 0:
         sys.exit("--points must be at least 2, --rounds at least 1, --seconds positive")
     peers = {"numba parallel (f32)": numba_peer(a.points), "taichi cpu (f32)": taichi_peer(a.points)}
-    rates = {name: [] for name in ["rheotouch cpu (f64)", *peers]}
+    ours = {"rheotouch cpu (f64)": a.bin}
+    if a.baseline:
+        ours["rheotouch baseline (f64)"] = a.baseline
+    rates = {name: [] for name in [*ours, *peers]}
     for r in range(1, a.rounds + 1):
-        rates["rheotouch cpu (f64)"].append(rheotouch_row(a.bin, a.points, a.seconds))
+        for name, binary in ours.items():
+            rates[name].append(rheotouch_row(binary, a.points, a.seconds))
         for name, step in peers.items():
             rates[name].append(time_peer(step, a.seconds))
         for name, rs in rates.items():
