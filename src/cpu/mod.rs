@@ -146,6 +146,10 @@ pub struct CpuStepper {
     /// Nodes per piece of the one-pass step (`None`: [`kernels::links_nodes::piece_len`]'s
     /// choice; tests set others).
     one_pass_piece: Option<usize>,
+    /// The implicit link pass brings the Voigt extensions up to date this step (instead of
+    /// the link kernel: implicit scenes without constraints, whose link forces nothing
+    /// reads).
+    implicit_advance: bool,
 }
 
 /// The deformed lattice as the contact code sees it.

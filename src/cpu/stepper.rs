@@ -79,6 +79,7 @@ impl CpuStepper {
             next: Default::default(),
             one_pass: true,
             one_pass_piece: None,
+            implicit_advance: false,
             model,
         };
         s.constraint_kinematics();
@@ -98,10 +99,12 @@ impl CpuStepper {
             .collect()
     }
 
-    /// Whether unsampled explicit steps run the link and node kernels in one pass
-    /// (`links_nodes.rs`, the default) or in two, as the GPU does. The results are the
-    /// same to the last bit; one pass moves about a third of the bytes. For benchmarks
-    /// and tests.
+    /// Whether steps fold passes together (the default) or run the GPU's passes one by
+    /// one: unsampled explicit steps run the link and node kernels in one pass
+    /// (`links_nodes.rs`; the same results to the last bit, about a third of the bytes),
+    /// and implicit steps without constraints advance the Voigt extensions inside the
+    /// implicit link pass (`implicit_links.rs`; the same to rounding). For benchmarks and
+    /// tests.
     pub fn set_one_pass(&mut self, on: bool) {
         self.one_pass = on;
     }
@@ -290,6 +293,17 @@ impl CpuStepper {
             self.cells();
             self.contact_force();
             self.links_nodes();
+        } else if self.implicit.is_some() && self.model.constraints.is_empty() && self.one_pass {
+            // Nothing reads the link forces at the step's start (no reactions to
+            // report): `implicit_links` advances the extensions in its own pass.
+            self.implicit_advance = !self.ext_current;
+            self.ext_current = false;
+            self.cells();
+            self.contact_force();
+            if sample {
+                self.reduce()?;
+            }
+            self.implicit_nodes();
         } else {
             self.links(!self.ext_current);
             self.ext_current = false;

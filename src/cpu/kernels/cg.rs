@@ -245,7 +245,8 @@ mod tests {
         let mut st = CpuStepper::new(crate::Model::from_scene(&scene).unwrap());
         st.advance(400).unwrap();
         let mut im = st.implicit.take().unwrap();
-        st.implicit_links(&mut im);
+        let mut ext = st.ext.clone();
+        st.implicit_links(&mut im, &mut ext, false);
         let m = &st.model;
         let lat = &m.lattice;
         let (n, f) = (lat.node_count(), lat.slots_per_node());

@@ -216,7 +216,10 @@ impl CpuStepper {
     /// kernel of the symplectic step.
     pub(crate) fn implicit_nodes(&mut self) {
         let mut im = self.implicit.take().expect("implicit work space");
-        self.implicit_links(&mut im);
+        let mut ext = std::mem::take(&mut self.ext);
+        self.implicit_links(&mut im, &mut ext, self.implicit_advance);
+        self.ext = ext;
+        self.implicit_advance = false;
         self.implicit_rhs(&mut im);
         self.cg_solve(&mut im);
         self.implicit_finish(&im);

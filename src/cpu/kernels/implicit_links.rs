@@ -18,6 +18,8 @@ use crate::model::LinkCoeffs;
 
 /// One run's slices of the planes `implicit_links` writes.
 struct LinkPlanesOut<'a> {
+    /// The Voigt extensions, m: read, and with `advance` brought up to date first.
+    ext: &'a mut [f64],
     inv: &'a mut [f64],
     a: &'a mut [f64],
     b: &'a mut [f64],
@@ -33,7 +35,8 @@ struct LinkPlanesIn<'a> {
     eps: f64,
     /// The links' cell weights (0: no link).
     w: &'a [f64],
-    ext: &'a [f64],
+    /// Whether the Voigt extensions are advanced over the last step here.
+    advance: bool,
     ua: [&'a [f64]; 3],
     ub: [&'a [f64]; 3],
     va: [&'a [f64]; 3],
@@ -41,8 +44,12 @@ struct LinkPlanesIn<'a> {
 }
 
 impl CpuStepper {
-    /// `implicit_links.wgsl`, on the slot planes (module docs).
-    pub(crate) fn implicit_links(&self, im: &mut Implicit) {
+    /// `implicit_links.wgsl`, on the slot planes (module docs). With `advance`, it first
+    /// brings the Voigt extensions `ext` (the stepper's, taken out) from the previous step
+    /// to the current one, the explicit link pass's exact update (`links(true)`; the GPU
+    /// runs `links.wgsl` for it): from the same direction and velocities, so one square
+    /// root and one read of the extensions per link instead of two passes' worth.
+    pub(crate) fn implicit_links(&self, im: &mut Implicit, ext: &mut [f64], advance: bool) {
         let lat = &self.model.lattice;
         let f = lat.slots_per_node();
         let n = lat.node_count();
@@ -82,11 +89,13 @@ impl CpuStepper {
         let mut rx = chunks(&mut rhs.x[..]).into_iter();
         let mut ry = chunks(&mut rhs.y[..]).into_iter();
         let mut rz = chunks(&mut rhs.z[..]).into_iter();
+        let mut pe = chunks(ext).into_iter();
         for (o, a0) in heads {
             items.push((
                 o,
                 a0,
                 LinkPlanesOut {
+                    ext: pe.next().expect("run"),
                     inv: pi.next().expect("run"),
                     a: pa.next().expect("run"),
                     b: pb.next().expect("run"),
@@ -98,7 +107,7 @@ impl CpuStepper {
                 },
             ));
         }
-        let (disp, vel, ext) = (&self.disp, &self.vel, &self.ext);
+        let (disp, vel) = (&self.disp, &self.vel);
         let c = self.model.coeffs;
         let h = self.model.h_s;
         let run = |(o, a0, out): (usize, usize, LinkPlanesOut)| {
@@ -112,7 +121,7 @@ impl CpuStepper {
                 r: lat.offset_rest_vec_m[o],
                 eps: 1e-12 * lat.offset_rest_len_m[o],
                 w: &weight[s..s + len],
-                ext: &ext[s..s + len],
+                advance,
                 ua: disp.run(a0, len),
                 ub: disp.run(b0, len),
                 va: vel.run(a0, len),
@@ -160,7 +169,13 @@ avx2_dispatch! {
 /// slot without a link (weight 0) or of zero length gets zeros.
 #[inline(always)]
 fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
-    let LinkPlanesOut { inv, a, b, rhs } = out;
+    let LinkPlanesOut {
+        ext,
+        inv,
+        a,
+        b,
+        rhs,
+    } = out;
     let [rx, ry, rz] = rhs;
     let n = a.len();
     // The directions, for the tensions (the product recomputes them from the
@@ -180,18 +195,21 @@ fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
     );
     let damping = r.c.implicit_damping_n_s_per_m();
     let keep = r.c.t_ext * (1.0 - r.c.x_loss);
-    tensions(
-        [damping, keep, r.sc.hc, r.sc.h2, r.h],
-        &r.w[..n],
-        &r.ext[..n],
-        [r.va, r.vb],
-        [&dx[..n], &dy[..n], &dz[..n], &inv[..n]],
+    let k = [damping, keep, r.sc.hc, r.sc.h2, r.h];
+    let v = [r.va, r.vb];
+    let d = [&dx[..n], &dy[..n], &dz[..n], &inv[..n]];
+    let out = [
         &mut a[..n],
         &mut b[..n],
         &mut rx[..n],
         &mut ry[..n],
         &mut rz[..n],
-    );
+    ];
+    if r.advance {
+        tensions::<true>(k, r.c, &r.w[..n], &mut ext[..n], v, d, out);
+    } else {
+        tensions::<false>(k, r.c, &r.w[..n], &mut ext[..n], v, d, out);
+    }
 }
 
 /// The unit directions `d` from `a` to `b` (rest vector `r` plus the displacements'
@@ -228,29 +246,29 @@ fn directions(
     }
 }
 
-/// From the directions and `1 / len` (`inv`): the predicted tension `T = w (c r + t_ext
-/// x_keep x)`, the geometric stiffness `k_g = max(T, 0) / len`, the force on `a` (`T d +
-/// h k_g` times the relative velocity across `d`), and the system's `a = h c w - h^2 k_g`,
-/// `b = h^2 k_g`. `k = [c, t_ext x_keep, h c, h^2, h]`.
+/// From the directions and `1 / len` (`inv`): with `ADVANCE` first the Voigt extension's
+/// exact update over the last step (`x - x_loss x + x_rate r`, `r` the length rate; the
+/// explicit link kernel's, the rate here from the unit direction), then the predicted
+/// tension `T = w (c r + t_ext x_keep x)`, the geometric stiffness `k_g = max(T, 0) /
+/// len`, the force on `a` (`T d + h k_g` times the relative velocity across `d`), and the
+/// system's `a = h c w - h^2 k_g`, `b = h^2 k_g`. `k = [c, t_ext x_keep, h c, h^2, h]`;
+/// `out = [a, b, force x, y, z]`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn tensions(
+fn tensions<const ADVANCE: bool>(
     k: [f64; 5],
+    c: LinkCoeffs,
     w: &[f64],
-    ext: &[f64],
+    ext: &mut [f64],
     [va, vb]: [[&[f64]; 3]; 2],
     [dx, dy, dz, inv]: [&[f64]; 4],
-    a: &mut [f64],
-    b: &mut [f64],
-    rx: &mut [f64],
-    ry: &mut [f64],
-    rz: &mut [f64],
+    out: [&mut [f64]; 5],
 ) {
     let [damping, keep, hc, h2, h] = k;
     let n = w.len();
     let (vax, vay, vaz) = (&va[0][..n], &va[1][..n], &va[2][..n]);
     let (vbx, vby, vbz) = (&vb[0][..n], &vb[1][..n], &vb[2][..n]);
-    let (dx, dy, dz, ext, inv) = (&dx[..n], &dy[..n], &dz[..n], &ext[..n], &inv[..n]);
+    let (dx, dy, dz, ext, inv) = (&dx[..n], &dy[..n], &dz[..n], &mut ext[..n], &inv[..n]);
+    let [a, b, rx, ry, rz] = out;
     let (a, b, rx, ry, rz) = (
         &mut a[..n],
         &mut b[..n],
@@ -263,7 +281,16 @@ fn tensions(
         let live = (inv[j] != 0.0) as u8 as f64;
         let (wx, wy, wz) = (vbx[j] - vax[j], vby[j] - vay[j], vbz[j] - vaz[j]);
         let ldot = wx * ux + wy * uy + wz * uz;
-        let tension = (damping * ldot + keep * ext[j]) * w[j] * live;
+        let x = if ADVANCE {
+            // A slot without a link keeps its zero.
+            let x = ext[j] - c.x_loss * ext[j] + c.x_rate * ldot;
+            let x = if w[j] != 0.0 { x } else { 0.0 };
+            ext[j] = x;
+            x
+        } else {
+            ext[j]
+        };
+        let tension = (damping * ldot + keep * x) * w[j] * live;
         let kg = ((tension > 0.0) as u8 as f64) * tension * inv[j];
         let (cx, cy, cz) = (wx - ux * ldot, wy - uy * ldot, wz - uz * ldot);
         rx[j] = ux * tension + cx * (h * kg);
@@ -271,5 +298,56 @@ fn tensions(
         rz[j] = uz * tension + cz * (h * kg);
         a[j] = hc * w[j] * live - h2 * kg;
         b[j] = h2 * kg;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::Stepper;
+    use crate::cpu::CpuStepper;
+
+    /// The extensions advanced inside the implicit link pass are the explicit link
+    /// kernel's (`links(true)`), and the system built from them the same, to rounding
+    /// (the length rate comes from the unit direction there, from the link vector in the
+    /// link kernel), on the default scene pressed and moving (implicit, 1 ms).
+    #[test]
+    fn advancing_in_the_implicit_pass_is_the_link_kernels_update() {
+        let mut scene = crate::Scene::default_scene();
+        scene.simulation.integrator = crate::model::IntegratorKind::Implicit;
+        scene.simulation.dt = 1e-3;
+        let mut st = CpuStepper::new(crate::Model::from_scene(&scene).unwrap());
+        st.advance(500).unwrap();
+        let mut im = st.implicit.take().unwrap();
+        // Fused: from the stored (previous step's) extensions.
+        let mut fused = st.ext.clone();
+        st.implicit_links(&mut im, &mut fused, true);
+        let planes = |im: &super::Implicit| {
+            let p = &im.planes;
+            [
+                p.a.clone(),
+                p.b.clone(),
+                p.rhs.x.clone(),
+                p.rhs.y.clone(),
+                p.rhs.z.clone(),
+            ]
+        };
+        let fused_planes = planes(&im);
+        // Separate: the link kernel's update, then the pass on current extensions.
+        st.links(true);
+        let mut separate = st.ext.clone();
+        st.implicit_links(&mut im, &mut separate, false);
+        let separate_planes = planes(&im);
+        let scale = separate.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(scale > 1e-6, "the links must be stretched: {scale}");
+        for (a, b) in fused.iter().zip(&separate) {
+            assert!((a - b).abs() <= 1e-13 * scale, "extension {a} against {b}");
+        }
+        for (p, q) in fused_planes.iter().zip(&separate_planes) {
+            let s = q.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            assert!(s > 0.0);
+            for (a, b) in p.iter().zip(q) {
+                assert!((a - b).abs() <= 1e-12 * s, "{a} against {b}");
+            }
+        }
     }
 }
