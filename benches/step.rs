@@ -24,6 +24,16 @@ fn cpu_step(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::from_parameter(format!("{p}^3")), &p, |b, _| {
             b.iter(|| st.advance(1).expect("bench lattice stays bounded"))
         });
+        if p == 32 {
+            // The GPU's two passes (links, then nodes) beside the default one-pass step
+            // (`links_nodes.rs`): the same results, three times the bytes.
+            st.set_one_pass(false);
+            g.bench_with_input(
+                BenchmarkId::new("two-pass", format!("{p}^3")),
+                &p,
+                |b, _| b.iter(|| st.advance(1).expect("bench lattice stays bounded")),
+            );
+        }
     }
     g.finish();
 }
@@ -82,6 +92,16 @@ fn cpu_implicit_step(c: &mut Criterion) {
             &refine,
             |b, _| b.iter(|| st.advance(1).expect("implicit press stays bounded")),
         );
+        if refine == 2.0 {
+            // The Voigt update as its own link pass (the GPU's) instead of inside the
+            // implicit link pass.
+            st.set_one_pass(false);
+            g.bench_with_input(
+                BenchmarkId::new("separate Voigt pass", format!("{nodes} nodes")),
+                &refine,
+                |b, _| b.iter(|| st.advance(1).expect("implicit press stays bounded")),
+            );
+        }
     }
     g.finish();
 }
