@@ -18,6 +18,12 @@
 //! `kernels::implicit_*` and `kernels::cg` (predicted link forces, conjugate gradients, update), the same kernels as
 //! the GPU's `implicit_*` and `cg_*`.
 //!
+//! Where nothing else reads a pass's output the CPU folds passes the GPU keeps apart
+//! ([`CpuStepper::set_one_pass`]): an unsampled explicit step runs kernels 1 and 3 in one
+//! pass per piece of nodes (`kernels/links_nodes.rs`: the same bits, a third of the
+//! bytes), and an implicit step without constraints advances the Voigt extensions inside
+//! `implicit_links` instead of kernel 1 (the same to rounding).
+//!
 //! Layout (structure of arrays, for SIMD): displacements and velocities are one plane per
 //! component; link state is one plane per forward offset `o` (node-major within it), with
 //! `pad` zeros in front so that backward reads never leave the plane. Slots without a link

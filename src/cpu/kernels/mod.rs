@@ -7,7 +7,8 @@
 //! Each file adds its kernel to [`crate::cpu::CpuStepper`] as a method (or holds its free
 //! functions), so a step reads as the GPU's dispatch order: `links`, `cells` (scenes with a volume
 //! term), `voxel_overlap` and `contact_force`, on a sampled step `sample_nodes`, `health` and `reduce`, then `nodes`
-//! (or `implicit_links`, `implicit_rhs`, `cg`, `implicit_finish`).
+//! (or `implicit_links`, `implicit_rhs`, `cg`, `implicit_finish`). `links_nodes.rs` is no
+//! shader's twin: it runs `links` and `nodes` in one pass on unsampled explicit steps.
 
 pub mod cells;
 pub mod cg;
