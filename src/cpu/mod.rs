@@ -240,6 +240,23 @@ impl Bounds {
     }
 }
 
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with this thread's work buffer of `len` elements (kept and grown between calls:
+/// no allocation per step), for a kernel's per-thread scratch (the implicit product's, the
+/// one-pass step's). Not reentrant: `f` must not call it again.
+pub(crate) fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
+    SCRATCH.with(|s| {
+        let mut s = s.borrow_mut();
+        if s.len() < len {
+            s.resize(len, 0.0);
+        }
+        f(&mut s[..len])
+    })
+}
+
 /// `a + b`.
 #[inline]
 pub(crate) fn add(a: Vec3, b: Vec3) -> Vec3 {

@@ -51,7 +51,9 @@ impl CpuStepper {
             .map(|g| (g, &self.cells[..]));
         let sc = SysCoeffs::of(m);
         for_pieces(out, piece, par, |i0, ys| {
-            cg_planes::with_scratch(|t| cg_planes::product_piece(&input, i0, ys, t));
+            crate::cpu::with_scratch(cg_planes::SCRATCH, |t| {
+                cg_planes::product_piece(&input, i0, ys, t)
+            });
             if let Some((grid, cells)) = cells {
                 for (k, y) in ys.iter_mut().enumerate() {
                     let g = lat.grid_index((i0 + k) as u32);

@@ -3,8 +3,6 @@
 //! ([`product_piece`], which `cg_matvec` in `cg.rs` runs in parallel) and the gathers
 //! `implicit_rhs` uses ([`gather_forces`], [`gather_diagonal`]).
 
-use std::cell::RefCell;
-
 use crate::cpu::simd::avx2_dispatch;
 use crate::cpu::{CHUNK, Planes3, Vec3};
 use crate::model::Lattice;
@@ -102,22 +100,28 @@ avx2_dispatch! {
 }
 
 /// Elements of the product's per-thread buffer: per component two runs of a piece.
-const SCRATCH: usize = 6 * CHUNK;
+pub(crate) const SCRATCH: usize = 6 * CHUNK;
 
-thread_local! {
-    static PRODUCT_SCRATCH: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
-}
-
-/// Runs `f` with this thread's product buffer ([`SCRATCH`] elements, kept between
-/// calls: no allocation per product).
-pub(crate) fn with_scratch<R>(f: impl FnOnce(&mut [f64]) -> R) -> R {
-    PRODUCT_SCRATCH.with(|s| {
-        let mut s = s.borrow_mut();
-        if s.len() < SCRATCH {
-            s.resize(SCRATCH, 0.0);
-        }
-        f(&mut s[..SCRATCH])
-    })
+/// The run(s) of links a piece of nodes `i0 .. i0 + len` needs along an offset of index
+/// difference `delta`, as `(first link, length)` (the second of length 0 where one run
+/// covers both), and where the piece's forward and backward links start in the buffer the
+/// runs are evaluated into, one after the other: `(runs, f0, b0)`. One run from the lower
+/// of `i0` and `i0 - delta` over `len + |delta|` links where `|delta| < len` (a halo the
+/// neighbouring piece evaluates too), else the forward and the backward run apart.
+#[inline(always)]
+pub(crate) fn halo_runs(i0: usize, len: usize, delta: i64) -> ([(i64, usize); 2], usize, usize) {
+    let (fw, bw) = (i0 as i64, i0 as i64 - delta);
+    let reach = delta.unsigned_abs() as usize;
+    if reach >= len {
+        ([(fw, len), (bw, len)], 0, len)
+    } else {
+        let lo = fw.min(bw);
+        (
+            [(lo, len + reach), (lo, 0)],
+            (fw - lo) as usize,
+            (bw - lo) as usize,
+        )
+    }
 }
 
 avx2_dispatch! {
@@ -138,16 +142,7 @@ avx2_dispatch! {
         let (tx, rest) = t.split_at_mut(2 * CHUNK);
         let (ty, tz) = rest.split_at_mut(2 * CHUNK);
         for (o, &delta) in inp.deltas.iter().enumerate() {
-            let (fw, bw) = (i0 as i64, i0 as i64 - delta);
-            let reach = delta.unsigned_abs() as usize;
-            // The run(s) of links to compute, and where the forward and backward links
-            // start in the buffer.
-            let (runs, f0, b0) = if reach >= len {
-                ([(fw, len), (bw, len)], 0, len)
-            } else {
-                let lo = fw.min(bw);
-                ([(lo, len + reach), (lo, 0)], (fw - lo) as usize, (bw - lo) as usize)
-            };
+            let (runs, f0, b0) = halo_runs(i0, len, delta);
             let mut at = 0;
             for (s0, m) in runs {
                 if m == 0 {

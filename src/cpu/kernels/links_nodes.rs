@@ -19,16 +19,14 @@
 //! Sampled steps (whose link forces the reductions read), the implicit integrator and a
 //! step whose extensions are already current run the two passes.
 
-use std::cell::RefCell;
-
 use rayon::prelude::*;
 
-use super::cg_planes::gather_difference;
+use super::cg_planes::{gather_difference, halo_runs};
 use super::common::Anchor;
 use super::links::{RowArgs, link_force, link_state, row_args, run_range};
 use super::nodes::{NodeCtx, node_update};
 use crate::cpu::simd::avx2_dispatch;
-use crate::cpu::{Bounds, CHUNK, CpuStepper, PAR_MIN, Planes3};
+use crate::cpu::{Bounds, CHUNK, CpuStepper, PAR_MIN, Planes3, with_scratch};
 use crate::model::weights::share;
 
 /// What a one-pass step writes: the next Voigt extensions (m, the link planes' layout),
@@ -159,21 +157,6 @@ struct PieceOut<'a> {
     anchors: &'a mut [Anchor],
 }
 
-thread_local! {
-    static PASS_SCRATCH: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
-}
-
-/// Runs `f` with this thread's buffer of `len` elements (kept between calls).
-fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
-    PASS_SCRATCH.with(|s| {
-        let mut s = s.borrow_mut();
-        if s.len() < len {
-            s.resize(len, 0.0);
-        }
-        f(&mut s[..len])
-    })
-}
-
 avx2_dispatch! {
     /// The pass on the nodes `i0 .. i0 + len`; `t` holds `9 len` elements (the gathered
     /// forces and the link buffer). Returns the box of the new positions, m (with volume
@@ -189,17 +172,7 @@ avx2_dispatch! {
         let (tx, rest) = t.split_at_mut(2 * len);
         let (ty, tz) = rest.split_at_mut(2 * len);
         for (o, ext_o) in ext.iter_mut().enumerate() {
-            let delta = lat.offset_delta[o];
-            let reach = delta.unsigned_abs() as usize;
-            let (fw, bw) = (i0 as i64, i0 as i64 - delta);
-            // The run(s) of links to evaluate, and where the forward and backward links
-            // start in the buffer (as in `product_piece`).
-            let (runs, f0, b0) = if reach >= len {
-                ([(fw, len), (bw, len)], 0, len)
-            } else {
-                let lo = fw.min(bw);
-                ([(lo, len + reach), (lo, 0)], (fw - lo) as usize, (bw - lo) as usize)
-            };
+            let (runs, f0, b0) = halo_runs(i0, len, lat.offset_delta[o]);
             let mut at = 0;
             for (s0, m) in runs {
                 if m == 0 {
