@@ -7,6 +7,23 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rheotouch"))
 }
 
+/// Runs the binary with `args`, which must succeed, and parses each line of its output as
+/// JSON; returns the rows and the output (for messages).
+fn json_rows(args: &[&str]) -> (Vec<serde_json::Value>, String) {
+    let out = bin().args(args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (rows, stdout)
+}
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("rheotouch-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -281,27 +298,14 @@ fn check_and_bench_run_on_both_backends() {
     );
     assert_eq!(std::fs::read_dir(d.join("vtk")).unwrap().count(), 4);
 
-    let out = bin()
-        .args([
-            "bench",
-            "--divisions",
-            "3,4,5",
-            "--min-time",
-            "0.05",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let rows: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (rows, stdout) = json_rows(&[
+        "bench",
+        "--divisions",
+        "3,4,5",
+        "--min-time",
+        "0.05",
+        "--json",
+    ]);
     assert_eq!(rows.len(), 2, "{stdout}");
     for r in &rows {
         assert_eq!(r["nodes"], 120);
@@ -313,30 +317,17 @@ fn check_and_bench_run_on_both_backends() {
 
 #[test]
 fn contact_report_gives_both_penalties_and_the_growth_table() {
-    let out = bin()
-        .args([
-            "bench",
-            "--contact",
-            "--backend",
-            "cpu",
-            "--min-time",
-            "0.01",
-            "--reference-refine",
-            "1",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let rows: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (rows, stdout) = json_rows(&[
+        "bench",
+        "--contact",
+        "--backend",
+        "cpu",
+        "--min-time",
+        "0.01",
+        "--reference-refine",
+        "1",
+        "--json",
+    ]);
     let table: Vec<&serde_json::Value> =
         rows.iter().filter(|r| r.get("penalty").is_some()).collect();
     assert_eq!(table.len(), 5, "{stdout}");
@@ -625,30 +616,17 @@ fn frames_with_the_overlay() {
 
 #[test]
 fn the_pacing_bench_reports_the_bare_loop_and_the_servo_loop_round_by_round() {
-    let out = bin()
-        .args([
-            "bench",
-            "--pacing",
-            "--seconds",
-            "0.3",
-            "--rounds",
-            "2",
-            "--load",
-            "1",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let rows: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (rows, _) = json_rows(&[
+        "bench",
+        "--pacing",
+        "--seconds",
+        "0.3",
+        "--rounds",
+        "2",
+        "--load",
+        "1",
+        "--json",
+    ]);
     let kinds: Vec<(u64, &str)> = rows
         .iter()
         .map(|r| (r["round"].as_u64().unwrap(), r["kind"].as_str().unwrap()))
@@ -680,34 +658,21 @@ fn the_pacing_bench_reports_the_bare_loop_and_the_servo_loop_round_by_round() {
 
 #[test]
 fn the_implicit_bench_reports_each_tolerance_with_its_force_deviation() {
-    let out = bin()
-        .args([
-            "bench",
-            "--implicit",
-            "--backend",
-            "cpu",
-            "--refine",
-            "1",
-            "--tolerance",
-            "1e-2",
-            "--tolerance",
-            "1e-6",
-            "--min-time",
-            "0.05",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let rows: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (rows, stdout) = json_rows(&[
+        "bench",
+        "--implicit",
+        "--backend",
+        "cpu",
+        "--refine",
+        "1",
+        "--tolerance",
+        "1e-2",
+        "--tolerance",
+        "1e-6",
+        "--min-time",
+        "0.05",
+        "--json",
+    ]);
     assert_eq!(rows.len(), 2, "{stdout}");
     let get = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap();
     assert_eq!(get(&rows[0], "tolerance"), 1e-2);

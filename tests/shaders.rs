@@ -81,11 +81,11 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ),
     (
         "link_update",
-        "inlined in links.rs's link_row, so that it vectorises",
+        "links.rs's link_state and link_force (inlined in link_row and links_nodes.rs), so that it vectorises",
     ),
     (
         "gather_links",
-        "inlined in nodes.rs's nodes_chunk_body and NodeCtx::node_force",
+        "nodes.rs's gather_links over slot planes (and NodeCtx::node_force per node)",
     ),
     ("cells", "Grid::cells"),
     ("node_of", "Grid::node"),

@@ -287,36 +287,31 @@ impl CpuStepper {
     /// One full step; with `sample`, the forces at the step's start are queued.
     pub(crate) fn step_once(&mut self, sample: bool) -> Result<()> {
         self.tool_kinematics();
-        if !sample && self.implicit.is_none() && !self.ext_current && self.one_pass {
-            // Nothing reads this step's link forces but its nodes: one pass, the same
-            // results (`links_nodes.rs`). The volume term and the tools read only nodes.
-            self.cells();
-            self.contact_force();
-            self.links_nodes();
-        } else if self.implicit.is_some() && self.model.constraints.is_empty() && self.one_pass {
-            // Nothing reads the link forces at the step's start (no reactions to
-            // report): `implicit_links` advances the extensions in its own pass.
+        let implicit = self.implicit.is_some();
+        // Where nothing reads the link forces at the step's start but the step's own next
+        // pass, the link kernel is folded into that pass (`set_one_pass`): an unsampled
+        // explicit step runs links and nodes in one (`links_nodes.rs`, the same results);
+        // an implicit step without constraints (no reactions to report) advances the
+        // extensions in `implicit_links`. The volume term and the tools read only nodes.
+        let one_pass = self.one_pass && !implicit && !sample && !self.ext_current;
+        let fold_voigt = self.one_pass && implicit && self.model.constraints.is_empty();
+        if fold_voigt {
             self.implicit_advance = !self.ext_current;
-            self.ext_current = false;
-            self.cells();
-            self.contact_force();
-            if sample {
-                self.reduce()?;
-            }
+        } else if !one_pass {
+            self.links(!self.ext_current);
+        }
+        self.ext_current = false;
+        self.cells();
+        self.contact_force();
+        if sample {
+            self.reduce()?;
+        }
+        if one_pass {
+            self.links_nodes();
+        } else if implicit {
             self.implicit_nodes();
         } else {
-            self.links(!self.ext_current);
-            self.ext_current = false;
-            self.cells();
-            self.contact_force();
-            if sample {
-                self.reduce()?;
-            }
-            if self.implicit.is_some() {
-                self.implicit_nodes();
-            } else {
-                self.nodes();
-            }
+            self.nodes();
         }
         self.step += 1;
         self.forces_current = false;

@@ -243,20 +243,7 @@ avx2_dispatch! {
     /// len`: per offset the forward link's minus the backward one's (the explicit
     /// kernels' gather of forces).
     pub(crate) fn gather_forces(lat: &Lattice, ps: &PlaneSystem, i0: usize, acc: [&mut [f64]; 3]) {
-        let [ax, ay, az] = acc;
-        let n = ax.len();
-        let (ay, az) = (&mut ay[..n], &mut az[..n]);
-        for o in 0..lat.slots_per_node() {
-            let fw = o * ps.stride + ps.pad + i0;
-            let bw = (fw as i64 - lat.offset_delta[o]) as usize;
-            let [fx, fy, fz] = ps.rhs.run(fw, n);
-            let [bx, by, bz] = ps.rhs.run(bw, n);
-            for j in 0..n {
-                ax[j] += fx[j] - bx[j];
-                ay[j] += fy[j] - by[j];
-                az[j] += fz[j] - bz[j];
-            }
-        }
+        super::nodes::gather_links(lat, &ps.rhs, ps.stride, ps.pad, i0, acc)
     }
 }
 

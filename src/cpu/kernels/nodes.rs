@@ -11,7 +11,7 @@ use super::common::{Anchor, cell_gather, plane_friction, plane_penalty};
 use crate::cpu::{Bounds, CHUNK, CpuStepper, PAR_MIN, Planes3, Vec3, add};
 use crate::model::lattice::SURFACE_BIT;
 use crate::model::weights::share;
-use crate::model::{Grid, Model};
+use crate::model::{Grid, Lattice, Model};
 
 impl CpuStepper {
     /// Kernel 3 over every node, then the constrained nodes' kinematics for the new time.
@@ -303,22 +303,40 @@ fn nodes_chunk_body(
     anchors: &mut [Anchor],
 ) -> Bounds {
     let n = s[0].len();
-    let lat = &ctx.model.lattice;
-    let f = lat.slots_per_node();
     let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
     let (ax, ay, az) = (&mut ax[..n], &mut ay[..n], &mut az[..n]);
-    for o in 0..f {
-        let fw = o * ctx.stride + ctx.pad + i0;
+    let lat = &ctx.model.lattice;
+    gather_links(lat, ctx.force, ctx.stride, ctx.pad, i0, [ax, ay, az]);
+    node_update(ctx, i0, s, anchors, [ax, ay, az])
+}
+
+/// Adds to `acc` (N) the link forces `force` (slot planes of `stride` elements, `pad`
+/// leading zeros) on the nodes `i0 .. i0 + acc.len()`: per offset the forward link minus
+/// the backward one, in offset order (`gather_links` in `common.wgsl`). Inline in every
+/// caller's AVX2 build (the node kernel, the implicit right-hand side's gather).
+#[inline(always)]
+pub(crate) fn gather_links(
+    lat: &Lattice,
+    force: &Planes3,
+    stride: usize,
+    pad: usize,
+    i0: usize,
+    acc: [&mut [f64]; 3],
+) {
+    let [ax, ay, az] = acc;
+    let n = ax.len();
+    let (ay, az) = (&mut ay[..n], &mut az[..n]);
+    for o in 0..lat.slots_per_node() {
+        let fw = o * stride + pad + i0;
         let bw = (fw as i64 - lat.offset_delta[o]) as usize;
-        let [fx, fy, fz] = ctx.force.run(fw, n);
-        let [bx, by, bz] = ctx.force.run(bw, n);
+        let [fx, fy, fz] = force.run(fw, n);
+        let [bx, by, bz] = force.run(bw, n);
         for j in 0..n {
             ax[j] += fx[j] - bx[j];
             ay[j] += fy[j] - by[j];
             az[j] += fz[j] - bz[j];
         }
     }
-    node_update(ctx, i0, s, anchors, [ax, ay, az])
 }
 
 /// The rest of kernel 3 on nodes `i0..i0 + len` (at most `CHUNK`) whose links' forces
