@@ -127,7 +127,7 @@ impl CpuStepper {
                 va: vel.run(a0, len),
                 vb: vel.run(b0, len),
             };
-            link_planes_row(&args, out);
+            crate::cpu::with_scratch(3 * CHUNK, |t| link_planes_row(&args, out, t));
         };
         if n * f >= PAR_MIN {
             items.into_par_iter().for_each(run);
@@ -155,9 +155,10 @@ fn run_chunks<'a>(
 }
 
 avx2_dispatch! {
-    /// One run of [`CpuStepper::implicit_links`] ([`link_planes_row_body`]).
-    fn link_planes_row(r: &LinkPlanesIn, out: LinkPlanesOut) {
-        link_planes_row_body(r, out)
+    /// One run of [`CpuStepper::implicit_links`] ([`link_planes_row_body`]), `t` the
+    /// thread's scratch (`3 * CHUNK` elements).
+    fn link_planes_row(r: &LinkPlanesIn, out: LinkPlanesOut, t: &mut [f64]) {
+        link_planes_row_body(r, out, t)
     }
 }
 
@@ -168,7 +169,7 @@ avx2_dispatch! {
 /// `1 / len` (the diagonal and the directions are recomputed from these where needed). A
 /// slot without a link (weight 0) or of zero length gets zeros.
 #[inline(always)]
-fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
+fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut, t: &mut [f64]) {
     let LinkPlanesOut {
         ext,
         inv,
@@ -179,8 +180,10 @@ fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut) {
     let [rx, ry, rz] = rhs;
     let n = a.len();
     // The directions, for the tensions (the product recomputes them from the
-    // displacements and `inv`, the same expression: the same bits).
-    let (mut dx, mut dy, mut dz) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+    // displacements and `inv`, the same expression: the same bits), in the scratch (not
+    // zeroed arrays on the stack: `directions` writes every element it reads back).
+    let (dx, rest) = t.split_at_mut(CHUNK);
+    let (dy, dz) = rest.split_at_mut(CHUNK);
     // Two loops of few streams each, on slices passed as arguments (so the compiler
     // knows they do not overlap): each vectorises.
     directions(

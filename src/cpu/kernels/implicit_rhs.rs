@@ -8,9 +8,8 @@ use super::cg_planes::{gather_diagonal, gather_forces};
 use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
 use super::implicit_common::plane_penalty_predicted;
-use super::implicit_common::{Implicit, SysCoeffs, scale, sub};
-use crate::cpu::{CHUNK, CpuStepper, PAR_MIN, Vec3, add};
-use crate::model::Friction;
+use super::implicit_common::{Implicit, SysCoeffs, piece_len, scale, sub};
+use crate::cpu::{CpuStepper, PAR_MIN, Vec3, add};
 use crate::model::weights::share;
 use crate::stepper::Stepper;
 
@@ -26,92 +25,7 @@ impl CpuStepper {
         let h = m.h_s;
         let sc = SysCoeffs::of(m);
         let par = n * f.max(1) >= PAR_MIN;
-        // Plate and floor contacts (surface nodes only: few).
-        im.blocks.clear();
-        let im_anchors = &mut im.anchor_updates;
-        im_anchors.clear();
-        let mut contact_f: Vec<(u32, Vec3)> = Vec::new();
-        let next_plate = self.plate_positions_at(self.time_s() + h);
-        let ctx = self.node_ctx();
-        if m.has_contact() {
-            for &s in &lat.surface {
-                let i = s as usize;
-                let pos = add(lat.rest_m[i], self.disp.get(i));
-                let v = self.vel.get(i);
-                let mut fsum = [0.0; 3];
-                let mut blk = [0.0; 6];
-                let mut any = false;
-                let mask = lat.node_mask[i];
-                let mut plane = |t: usize,
-                                 normal: Vec3,
-                                 point: Vec3,
-                                 next: Vec3,
-                                 bits: u32,
-                                 lambda: f64,
-                                 mu: f64,
-                                 friction: Option<Friction>| {
-                    let w = share(mask, bits);
-                    let (lambda, mu) = (lambda * w, mu * w);
-                    if friction.is_some() {
-                        // Friction is explicit: the node kernel's, at the step's start
-                        // (`NodeCtx::plane_contact`, as the GPU's implicit_rhs calls it),
-                        // with the anchor moved on for the next step.
-                        let k = i * m.plane_count() + t;
-                        let (_, ft, _, next_anchor) =
-                            ctx.plane_contact(t, mask, pos, v, self.anchors[k]);
-                        fsum = add(fsum, ft);
-                        any |= ft != [0.0; 3];
-                        im_anchors.push((k, next_anchor));
-                    }
-                    if let Some(fp) =
-                        plane_penalty_predicted(normal, point, next, pos, v, lambda, mu, h)
-                    {
-                        fsum = add(fsum, fp);
-                        let w = h * (lambda * h + mu);
-                        let nn = [
-                            normal[0] * normal[0],
-                            normal[1] * normal[1],
-                            normal[2] * normal[2],
-                            normal[0] * normal[1],
-                            normal[0] * normal[2],
-                            normal[1] * normal[2],
-                        ];
-                        for (b, x) in blk.iter_mut().zip(nn) {
-                            *b += w * x;
-                        }
-                        any = true;
-                    }
-                };
-                for (t, p) in m.plates.iter().enumerate() {
-                    plane(
-                        t,
-                        p.normal,
-                        self.tool_pos_m[t],
-                        next_plate[t],
-                        p.share_bits,
-                        p.lambda,
-                        p.mu,
-                        p.friction,
-                    );
-                }
-                if let Some(fl) = &m.floor {
-                    plane(
-                        m.plates.len(),
-                        fl.normal,
-                        fl.point,
-                        fl.point,
-                        fl.share_bits,
-                        fl.lambda,
-                        fl.mu,
-                        fl.friction,
-                    );
-                }
-                if any {
-                    im.blocks.push((s, blk));
-                    contact_f.push((s, fsum));
-                }
-            }
-        }
+        let contact_f = self.plane_contacts(im);
         let t_next = self.time_s() + h;
         let extra = (!m.contact_tools.is_empty()).then_some(&self.contact.extra);
         let ps = &im.planes;
@@ -155,44 +69,40 @@ impl CpuStepper {
         let inv = &mut im.inv_diag;
         let fill = |i0: usize, bs: &mut [Vec3], xs: &mut [Vec3], ds: &mut [Vec3]| {
             let len = bs.len();
-            let mut lf = [[0.0; CHUNK]; 3];
-            let mut ld = [[0.0; CHUNK]; 3];
-            {
-                let [fx, fy, fz] = &mut lf;
-                gather_forces(
-                    lat,
-                    ps,
-                    i0,
-                    [&mut fx[..len], &mut fy[..len], &mut fz[..len]],
-                );
-                let [dx, dy, dz] = &mut ld;
-                gather_diagonal(lat, ps, i0, &mut dx[..len], &mut dy[..len], &mut dz[..len]);
-            }
-            for k in 0..len {
-                let (bb, xx, dd) = node(
-                    i0 + k,
-                    [lf[0][k], lf[1][k], lf[2][k]],
-                    [ld[0][k], ld[1][k], ld[2][k]],
-                );
-                bs[k] = bb;
-                if let Some(x) = xx {
-                    xs[k] = x;
+            crate::cpu::with_scratch(6 * len, |t| {
+                t.fill(0.0);
+                let (lf, ld) = t.split_at_mut(3 * len);
+                let (fx, rest) = lf.split_at_mut(len);
+                let (fy, fz) = rest.split_at_mut(len);
+                gather_forces(lat, ps, i0, [&mut *fx, &mut *fy, &mut *fz]);
+                let (dx, rest) = ld.split_at_mut(len);
+                let (dy, dz) = rest.split_at_mut(len);
+                gather_diagonal(lat, ps, i0, dx, dy, dz);
+                for k in 0..len {
+                    let (bb, xx, dd) = node(i0 + k, [fx[k], fy[k], fz[k]], [dx[k], dy[k], dz[k]]);
+                    bs[k] = bb;
+                    if let Some(x) = xx {
+                        xs[k] = x;
+                    }
+                    ds[k] = dd;
                 }
-                ds[k] = dd;
-            }
+            })
         };
+        // Pieces of equal length, as many as a multiple of the threads (`piece_len`:
+        // the threads finish together); each node's values do not depend on them.
+        let piece = piece_len(n, par);
         if par {
-            b.par_chunks_mut(CHUNK)
-                .zip(x.par_chunks_mut(CHUNK))
-                .zip(inv.par_chunks_mut(CHUNK))
+            b.par_chunks_mut(piece)
+                .zip(x.par_chunks_mut(piece))
+                .zip(inv.par_chunks_mut(piece))
                 .enumerate()
-                .for_each(|(k, ((bs, xs), ds))| fill(k * CHUNK, bs, xs, ds));
+                .for_each(|(k, ((bs, xs), ds))| fill(k * piece, bs, xs, ds));
         } else {
-            b.chunks_mut(CHUNK)
-                .zip(x.chunks_mut(CHUNK))
-                .zip(inv.chunks_mut(CHUNK))
+            b.chunks_mut(piece)
+                .zip(x.chunks_mut(piece))
+                .zip(inv.chunks_mut(piece))
                 .enumerate()
-                .for_each(|(k, ((bs, xs), ds))| fill(k * CHUNK, bs, xs, ds));
+                .for_each(|(k, ((bs, xs), ds))| fill(k * piece, bs, xs, ds));
         }
         for (&(s, fc), &(_, blk)) in contact_f.iter().zip(&im.blocks) {
             let i = s as usize;
@@ -208,5 +118,116 @@ impl CpuStepper {
                 *a = if *a > 0.0 { 1.0 / *a } else { 0.0 };
             }
         }
+    }
+}
+
+/// A plate's or the floor's terms for one step (`plane_contacts`).
+struct PlaneTerm {
+    /// The plane's index among the plates, then the floor (the anchors' index).
+    t: usize,
+    normal: Vec3,
+    /// A point of the plane now and at the step's end, m.
+    point: Vec3,
+    next: Vec3,
+    bits: u32,
+    /// Per node, N/m and N*s/m (before the node's share).
+    lambda: f64,
+    mu: f64,
+    friction: bool,
+}
+
+impl CpuStepper {
+    /// Plate and floor contacts on the surface nodes: per node in contact now or by the
+    /// prediction its force (returned) and its block of the system (`im.blocks`), in
+    /// surface order; the friction anchors' updates into `im.anchor_updates`. The planes'
+    /// terms are gathered once per step, so a node out of reach costs a few dot products.
+    fn plane_contacts(&self, im: &mut Implicit) -> Vec<(u32, Vec3)> {
+        let m = &self.model;
+        let lat = &m.lattice;
+        let h = m.h_s;
+        im.blocks.clear();
+        im.anchor_updates.clear();
+        let mut contact_f = Vec::new();
+        if !m.has_contact() {
+            return contact_f;
+        }
+        let next_plate = self.plate_positions_at(self.time_s() + h);
+        let mut planes: Vec<PlaneTerm> = m
+            .plates
+            .iter()
+            .enumerate()
+            .map(|(t, p)| PlaneTerm {
+                t,
+                normal: p.normal,
+                point: self.tool_pos_m[t],
+                next: next_plate[t],
+                bits: p.share_bits,
+                lambda: p.lambda,
+                mu: p.mu,
+                friction: p.friction.is_some(),
+            })
+            .collect();
+        if let Some(fl) = &m.floor {
+            planes.push(PlaneTerm {
+                t: m.plates.len(),
+                normal: fl.normal,
+                point: fl.point,
+                next: fl.point,
+                bits: fl.share_bits,
+                lambda: fl.lambda,
+                mu: fl.mu,
+                friction: fl.friction.is_some(),
+            });
+        }
+        let ctx = self.node_ctx();
+        for &s in &lat.surface {
+            let i = s as usize;
+            let pos = add(lat.rest_m[i], self.disp.get(i));
+            let v = self.vel.get(i);
+            let mask = lat.node_mask[i];
+            let mut fsum = [0.0; 3];
+            let mut blk = [0.0; 6];
+            let mut any = false;
+            for p in &planes {
+                let w = share(mask, p.bits);
+                let (lambda, mu) = (p.lambda * w, p.mu * w);
+                if p.friction {
+                    // Friction is explicit: the node kernel's, at the step's start
+                    // (`NodeCtx::plane_contact`, as the GPU's implicit_rhs calls it), with
+                    // the anchor moved on for the next step.
+                    let k = i * m.plane_count() + p.t;
+                    let (_, ft, _, next_anchor) =
+                        ctx.plane_contact(p.t, mask, pos, v, self.anchors[k]);
+                    fsum = add(fsum, ft);
+                    any |= ft != [0.0; 3];
+                    im.anchor_updates.push((k, next_anchor));
+                }
+                let Some(fp) =
+                    plane_penalty_predicted(p.normal, p.point, p.next, pos, v, lambda, mu, h)
+                else {
+                    continue;
+                };
+                fsum = add(fsum, fp);
+                let w = h * (lambda * h + mu);
+                let nrm = p.normal;
+                let nn = [
+                    nrm[0] * nrm[0],
+                    nrm[1] * nrm[1],
+                    nrm[2] * nrm[2],
+                    nrm[0] * nrm[1],
+                    nrm[0] * nrm[2],
+                    nrm[1] * nrm[2],
+                ];
+                for (b, x) in blk.iter_mut().zip(nn) {
+                    *b += w * x;
+                }
+                any = true;
+            }
+            if any {
+                im.blocks.push((s, blk));
+                contact_f.push((s, fsum));
+            }
+        }
+        contact_f
     }
 }
