@@ -86,21 +86,8 @@ impl CpuStepper {
         let par = n >= PAR_SUM_MIN;
         let cap = self.model.integrator.max_iterations;
         let mut ap = std::mem::take(&mut im.ap);
-        // The start: the last two solutions extrapolated (the velocity change varies
-        // smoothly from step to step; the previous one alone leaves a residual about 100
-        // times larger once the motion is steady), on the free nodes.
-        let free = &self.model.node_constraint;
-        for ((x, p), &c) in im.x.iter_mut().zip(im.x_prev.iter_mut()).zip(free) {
-            let (xi, pi) = (*x, *p);
-            *p = xi;
-            if c == 0 {
-                *x = [
-                    2.0 * xi[0] - pi[0],
-                    2.0 * xi[1] - pi[1],
-                    2.0 * xi[2] - pi[2],
-                ];
-            }
-        }
+        // The start (the last two solutions extrapolated on the free nodes) is
+        // `implicit_rhs`'s, as on the GPU.
         let mut ps = std::mem::take(&mut im.planes);
         self.cg_start(im, &mut ps, &mut ap);
         let mut sc = self.cg_begin(im, par);

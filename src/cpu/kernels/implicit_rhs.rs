@@ -14,10 +14,12 @@ use crate::model::weights::share;
 use crate::stepper::Stepper;
 
 impl CpuStepper {
-    /// `implicit_rhs.wgsl`: per node the right-hand side `h F*`, the diagonal's inverse,
-    /// plate and floor blocks, and the starting guess: the prescribed velocity change on
-    /// constrained nodes, the previous step's solution elsewhere (a warm start: the
-    /// velocity change varies slowly from step to step).
+    /// `implicit_rhs.wgsl`: per node the right-hand side `h F*`, the diagonal's inverse
+    /// (plate and floor blocks included), and the start: the prescribed velocity change on
+    /// constrained nodes, the last two solutions extrapolated elsewhere (the velocity
+    /// change varies smoothly from step to step; the previous one alone leaves a residual
+    /// about 100 times larger once the motion is steady). Like the shader, every node's
+    /// values are computed in one place, in pieces of nodes that run in parallel.
     pub(crate) fn implicit_rhs(&self, im: &mut Implicit) {
         let m = &self.model;
         let lat = &m.lattice;
@@ -25,7 +27,7 @@ impl CpuStepper {
         let h = m.h_s;
         let sc = SysCoeffs::of(m);
         let par = n * f.max(1) >= PAR_MIN;
-        let contact_f = self.plane_contacts(im);
+        let contact_f = self.plane_contacts(im, par);
         let t_next = self.time_s() + h;
         let extra = (!m.contact_tools.is_empty()).then_some(&self.contact.extra);
         let ps = &im.planes;
@@ -64,10 +66,16 @@ impl CpuStepper {
             }
             (scale(acc, h), None, diag)
         };
-        let b = &mut im.b;
-        let x = &mut im.x;
-        let inv = &mut im.inv_diag;
-        let fill = |i0: usize, bs: &mut [Vec3], xs: &mut [Vec3], ds: &mut [Vec3]| {
+        // The plate and floor contacts (in node order: the surface's) and their blocks.
+        let (contact_f, blocks) = (&contact_f[..], &im.blocks[..]);
+        let constraint = &m.node_constraint;
+        let fill = |i0: usize, out: RhsPiece| {
+            let RhsPiece {
+                b: bs,
+                x: xs,
+                x_prev: xp,
+                inv: ds,
+            } = out;
             let len = bs.len();
             crate::cpu::with_scratch(6 * len, |t| {
                 t.fill(0.0);
@@ -86,39 +94,61 @@ impl CpuStepper {
                     }
                     ds[k] = dd;
                 }
-            })
+            });
+            let lo = contact_f.partition_point(|&(s, _)| (s as usize) < i0);
+            let hi = contact_f.partition_point(|&(s, _)| (s as usize) < i0 + len);
+            for (&(s, fc), &(_, blk)) in contact_f[lo..hi].iter().zip(&blocks[lo..hi]) {
+                let (i, k) = (s as usize, s as usize - i0);
+                if constraint[i] == 0 {
+                    bs[k] = add(bs[k], scale(fc, h));
+                    for (d, b) in ds[k].iter_mut().zip(blk) {
+                        *d += b;
+                    }
+                }
+            }
+            for k in 0..len {
+                let (xi, pi) = (xs[k], xp[k]);
+                xp[k] = xi;
+                if constraint[i0 + k] == 0 {
+                    xs[k] = [
+                        2.0 * xi[0] - pi[0],
+                        2.0 * xi[1] - pi[1],
+                        2.0 * xi[2] - pi[2],
+                    ];
+                }
+                for a in ds[k].iter_mut() {
+                    *a = if *a > 0.0 { 1.0 / *a } else { 0.0 };
+                }
+            }
         };
         // Pieces of equal length, as many as a multiple of the threads (`piece_len`:
         // the threads finish together); each node's values do not depend on them.
         let piece = piece_len(n, par);
+        let pieces =
+            im.b.chunks_mut(piece)
+                .zip(im.x.chunks_mut(piece))
+                .zip(im.x_prev.chunks_mut(piece))
+                .zip(im.inv_diag.chunks_mut(piece))
+                .map(|(((b, x), x_prev), inv)| RhsPiece { b, x, x_prev, inv })
+                .enumerate();
         if par {
-            b.par_chunks_mut(piece)
-                .zip(x.par_chunks_mut(piece))
-                .zip(inv.par_chunks_mut(piece))
-                .enumerate()
-                .for_each(|(k, ((bs, xs), ds))| fill(k * piece, bs, xs, ds));
+            pieces
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .for_each(|(k, out)| fill(k * piece, out));
         } else {
-            b.chunks_mut(piece)
-                .zip(x.chunks_mut(piece))
-                .zip(inv.chunks_mut(piece))
-                .enumerate()
-                .for_each(|(k, ((bs, xs), ds))| fill(k * piece, bs, xs, ds));
-        }
-        for (&(s, fc), &(_, blk)) in contact_f.iter().zip(&im.blocks) {
-            let i = s as usize;
-            if m.node_constraint[i] == 0 {
-                im.b[i] = add(im.b[i], scale(fc, h));
-                for (d, b) in im.inv_diag[i].iter_mut().zip(blk) {
-                    *d += b;
-                }
-            }
-        }
-        for d in im.inv_diag.iter_mut() {
-            for a in d.iter_mut() {
-                *a = if *a > 0.0 { 1.0 / *a } else { 0.0 };
-            }
+            pieces.for_each(|(k, out)| fill(k * piece, out));
         }
     }
+}
+
+/// One piece of nodes' slices of the vectors `implicit_rhs` writes: the right-hand side,
+/// the start (and the last solution, kept for the next step's), the diagonal's inverse.
+struct RhsPiece<'a> {
+    b: &'a mut [Vec3],
+    x: &'a mut [Vec3],
+    x_prev: &'a mut [Vec3],
+    inv: &'a mut [Vec3],
 }
 
 /// A plate's or the floor's terms for one step (`plane_contacts`).
@@ -140,8 +170,9 @@ impl CpuStepper {
     /// Plate and floor contacts on the surface nodes: per node in contact now or by the
     /// prediction its force (returned) and its block of the system (`im.blocks`), in
     /// surface order; the friction anchors' updates into `im.anchor_updates`. The planes'
-    /// terms are gathered once per step, so a node out of reach costs a few dot products.
-    fn plane_contacts(&self, im: &mut Implicit) -> Vec<(u32, Vec3)> {
+    /// terms are gathered once per step, so a node out of reach costs a few dot products;
+    /// in pieces of the surface in parallel when `par`.
+    fn plane_contacts(&self, im: &mut Implicit, par: bool) -> Vec<(u32, Vec3)> {
         let m = &self.model;
         let lat = &m.lattice;
         let h = m.h_s;
@@ -180,54 +211,86 @@ impl CpuStepper {
             });
         }
         let ctx = self.node_ctx();
-        for &s in &lat.surface {
-            let i = s as usize;
-            let pos = add(lat.rest_m[i], self.disp.get(i));
-            let v = self.vel.get(i);
-            let mask = lat.node_mask[i];
-            let mut fsum = [0.0; 3];
-            let mut blk = [0.0; 6];
-            let mut any = false;
-            for p in &planes {
-                let w = share(mask, p.bits);
-                let (lambda, mu) = (p.lambda * w, p.mu * w);
-                if p.friction {
-                    // Friction is explicit: the node kernel's, at the step's start
-                    // (`NodeCtx::plane_contact`, as the GPU's implicit_rhs calls it), with
-                    // the anchor moved on for the next step.
-                    let k = i * m.plane_count() + p.t;
-                    let (_, ft, _, next_anchor) =
-                        ctx.plane_contact(p.t, mask, pos, v, self.anchors[k]);
-                    fsum = add(fsum, ft);
-                    any |= ft != [0.0; 3];
-                    im.anchor_updates.push((k, next_anchor));
+        let planes = &planes[..];
+        let piece = |surface: &[u32]| {
+            let mut out = PlaneOut::default();
+            for &s in surface {
+                let i = s as usize;
+                let pos = add(lat.rest_m[i], self.disp.get(i));
+                let v = self.vel.get(i);
+                let mask = lat.node_mask[i];
+                let mut fsum = [0.0; 3];
+                let mut blk = [0.0; 6];
+                let mut any = false;
+                for p in planes {
+                    let w = share(mask, p.bits);
+                    let (lambda, mu) = (p.lambda * w, p.mu * w);
+                    if p.friction {
+                        // Friction is explicit: the node kernel's, at the step's start
+                        // (`NodeCtx::plane_contact`, as the GPU's implicit_rhs calls it),
+                        // with the anchor moved on for the next step.
+                        let k = i * m.plane_count() + p.t;
+                        let (_, ft, _, next_anchor) =
+                            ctx.plane_contact(p.t, mask, pos, v, self.anchors[k]);
+                        fsum = add(fsum, ft);
+                        any |= ft != [0.0; 3];
+                        out.anchors.push((k, next_anchor));
+                    }
+                    let Some(fp) =
+                        plane_penalty_predicted(p.normal, p.point, p.next, pos, v, lambda, mu, h)
+                    else {
+                        continue;
+                    };
+                    fsum = add(fsum, fp);
+                    let w = h * (lambda * h + mu);
+                    let nrm = p.normal;
+                    let nn = [
+                        nrm[0] * nrm[0],
+                        nrm[1] * nrm[1],
+                        nrm[2] * nrm[2],
+                        nrm[0] * nrm[1],
+                        nrm[0] * nrm[2],
+                        nrm[1] * nrm[2],
+                    ];
+                    for (b, x) in blk.iter_mut().zip(nn) {
+                        *b += w * x;
+                    }
+                    any = true;
                 }
-                let Some(fp) =
-                    plane_penalty_predicted(p.normal, p.point, p.next, pos, v, lambda, mu, h)
-                else {
-                    continue;
-                };
-                fsum = add(fsum, fp);
-                let w = h * (lambda * h + mu);
-                let nrm = p.normal;
-                let nn = [
-                    nrm[0] * nrm[0],
-                    nrm[1] * nrm[1],
-                    nrm[2] * nrm[2],
-                    nrm[0] * nrm[1],
-                    nrm[0] * nrm[2],
-                    nrm[1] * nrm[2],
-                ];
-                for (b, x) in blk.iter_mut().zip(nn) {
-                    *b += w * x;
+                if any {
+                    out.blocks.push((s, blk));
+                    out.forces.push((s, fsum));
                 }
-                any = true;
             }
-            if any {
-                im.blocks.push((s, blk));
-                contact_f.push((s, fsum));
-            }
+            out
+        };
+        // In pieces of the surface, in parallel where the lattice is large enough, the
+        // pieces' lists joined in surface order (the same lists as one serial pass).
+        let pieces: Vec<PlaneOut> = if par {
+            let len = lat
+                .surface
+                .len()
+                .div_ceil(4 * rayon::current_num_threads())
+                .max(64);
+            lat.surface.par_chunks(len).map(piece).collect()
+        } else {
+            vec![piece(&lat.surface)]
+        };
+        for p in pieces {
+            im.blocks.extend(p.blocks);
+            im.anchor_updates.extend(p.anchors);
+            contact_f.extend(p.forces);
         }
         contact_f
     }
+}
+
+/// One piece of the surface's plate and floor contacts (`plane_contacts`), in node order:
+/// per node in contact its block of the system and its force, and the friction anchors'
+/// updates.
+#[derive(Default)]
+struct PlaneOut {
+    blocks: Vec<(u32, [f64; 6])>,
+    forces: Vec<(u32, Vec3)>,
+    anchors: Vec<(usize, crate::cpu::kernels::common::Anchor)>,
 }
