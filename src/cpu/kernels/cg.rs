@@ -4,7 +4,7 @@
 use super::cg_planes::{self, PlaneSystem};
 use super::cg_vectors::{self, fixed_dot};
 use super::implicit_common::cell_apply;
-use super::implicit_common::{Implicit, SysCoeffs, for_pieces, piece_len, sub};
+use super::implicit_common::{Implicit, SysCoeffs, for_pieces, piece_len_at_most, sub};
 use crate::cpu::{CpuStepper, PAR_MIN, Vec3, add};
 
 impl CpuStepper {
@@ -21,10 +21,11 @@ impl CpuStepper {
         let lat = &self.model.lattice;
         let n = lat.node_count();
         let par = n * lat.slots_per_node().max(1) >= PAR_MIN;
-        self.cg_matvec_in(ps, blocks, v, out, piece_len(n, par), par);
+        let piece = piece_len_at_most(n, par, cg_planes::PRODUCT_CHUNK);
+        self.cg_matvec_in(ps, blocks, v, out, piece, par);
     }
 
-    /// [`Self::cg_matvec`] in pieces of `piece` nodes (at most `CHUNK`), in parallel
+    /// [`Self::cg_matvec`] in pieces of `piece` nodes (at most `PRODUCT_CHUNK`), in parallel
     /// when `par`: the result does not depend on either.
     fn cg_matvec_in(
         &self,

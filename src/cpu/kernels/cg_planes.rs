@@ -99,8 +99,13 @@ avx2_dispatch! {
     }
 }
 
+/// The most nodes in one piece of the product: twice the other passes' `CHUNK`, since
+/// its halo (the links the neighbouring piece computes too) is about the largest offset's
+/// reach per offset (253 nodes at 20 x 10 x 14).
+pub(crate) const PRODUCT_CHUNK: usize = 2 * CHUNK;
+
 /// Elements of the product's per-thread buffer: per component two runs of a piece.
-pub(crate) const SCRATCH: usize = 6 * CHUNK;
+pub(crate) const SCRATCH: usize = 6 * PRODUCT_CHUNK;
 
 /// The run(s) of links a piece of nodes `i0 .. i0 + len` needs along an offset of index
 /// difference `delta`, as `(first link, length)` (the second of length 0 where one run
@@ -126,7 +131,7 @@ pub(crate) fn halo_runs(i0: usize, len: usize, delta: i64) -> ([(i64, usize); 2]
 
 avx2_dispatch! {
     /// The product's mass and link part on the nodes `i0 .. i0 + ys.len()` (at most
-    /// `CHUNK`): `ys = m v + sum over the node's links` of, per offset, the forward link's
+    /// `PRODUCT_CHUNK`): `ys = m v + sum over the node's links` of, per offset, the forward link's
     /// `K_s (v_i - v_{i+delta})` minus the backward link's `K_s (v_{i-delta} - v_i)`.
     /// Each link's product is the same expression wherever it is computed (the same bits
     /// as computing it from both ends): per offset it is computed once over the run that
@@ -137,10 +142,14 @@ avx2_dispatch! {
         let ps = inp.system;
         let (stride, pad) = (ps.stride, ps.pad);
         let len = ys.len();
-        let (mut ax, mut ay, mut az) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+        let (mut ax, mut ay, mut az) = (
+            [0.0; PRODUCT_CHUNK],
+            [0.0; PRODUCT_CHUNK],
+            [0.0; PRODUCT_CHUNK],
+        );
         let (ax, ay, az) = (&mut ax[..len], &mut ay[..len], &mut az[..len]);
-        let (tx, rest) = t.split_at_mut(2 * CHUNK);
-        let (ty, tz) = rest.split_at_mut(2 * CHUNK);
+        let (tx, rest) = t.split_at_mut(2 * PRODUCT_CHUNK);
+        let (ty, tz) = rest.split_at_mut(2 * PRODUCT_CHUNK);
         for (o, &delta) in inp.deltas.iter().enumerate() {
             let (runs, f0, b0) = halo_runs(i0, len, delta);
             let mut at = 0;

@@ -154,11 +154,16 @@ pub(crate) fn for_pieces<T: Send>(
 /// that the threads finish together). Where a result sums over pieces it must not use
 /// these (they depend on the thread count); per-node results do not depend on them.
 pub(crate) fn piece_len(n: usize, par: bool) -> usize {
+    piece_len_at_most(n, par, CHUNK)
+}
+
+/// [`piece_len`] with pieces of at most `max` nodes.
+pub(crate) fn piece_len_at_most(n: usize, par: bool, max: usize) -> usize {
     if !par {
-        return CHUNK;
+        return max;
     }
     let threads = rayon::current_num_threads().max(1);
-    let pieces = n.div_ceil(CHUNK).div_ceil(threads).max(1) * threads;
+    let pieces = n.div_ceil(max).div_ceil(threads).max(1) * threads;
     n.div_ceil(pieces).max(1)
 }
 
