@@ -267,7 +267,9 @@ mod tests {
                     let ub = (pad as i64 + a as i64 + delta) as usize;
                     let (ua, ub) = (ps.u.get(pad + a), ps.u.get(ub));
                     let r = lat.offset_rest_vec_m[o];
-                    let d = cg_planes::link_direction(r, ua, ub, ps.inv[s]);
+                    let g = cg_planes::link_vector(r, ua, ub);
+                    let inv = 1.0 / dot(g, g).sqrt();
+                    let d = scale(g, inv);
                     let kg = ps.b[s] / sc.h2;
                     let jac = [d[0], d[1], d[2], kg];
                     acc = add(acc, link_apply(jac, sub(v[i], v[other]), sc, ps.weight[s]));
@@ -297,6 +299,7 @@ mod tests {
             (100, false),
             (300, true),
             (CHUNK, true),
+            (cg_planes::PRODUCT_CHUNK, true),
         ] {
             let mut ap = vec![[0.0; 3]; n];
             st.cg_matvec_in(&mut ps, &[], &v, &mut ap, piece, par);

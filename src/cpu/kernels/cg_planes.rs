@@ -8,24 +8,24 @@ use crate::cpu::{CHUNK, Planes3, Vec3};
 use crate::model::Lattice;
 
 /// The implicit system's link part on the slot planes (plane `o`, node `a` at
-/// `o * stride + pad + a`, the stepper's layout): per link `K_s = a d d^T + b I`, `d` its
-/// unit direction, `a = h c w - h^2 k_g` and `b = h^2 k_g` (kg, `w` its cell weight,
-/// `k_g` its geometric stiffness); zero where a slot has no link. With it the product
-/// computes each link's `K_s (v_a - v_b)` once per piece of nodes and gathers it per node,
-/// forward minus backward in offset order (deterministic), over contiguous runs of the
-/// planes that vectorise, as the explicit kernels gather ([`product_piece`]); the GPU's
-/// `cg_matvec.wgsl` computes each link from both ends, one thread per node.
+/// `o * stride + pad + a`, the stepper's layout): per link `K_s = a g g^T + b I`, `g` its
+/// link vector (from `a` to `b`), `a = (h c w - h^2 k_g) / len^2` (kg/m^2, `w` its cell
+/// weight, `k_g` its geometric stiffness) and `b = h^2 k_g` (kg); zero where a slot has no
+/// link. With it the product computes each link's `K_s (v_a - v_b)` once per piece of
+/// nodes and gathers it per node, forward minus backward in offset order (deterministic),
+/// over contiguous runs of the planes that vectorise, as the explicit kernels gather
+/// ([`product_piece`]); the GPU's `cg_matvec.wgsl` computes each link from both ends, one
+/// thread per node, with the unit direction.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PlaneSystem {
     pub(crate) stride: usize,
     pub(crate) pad: usize,
     /// Per slot: the link's cell weight, 0 where the slot has no link (fixed).
     pub(crate) weight: Vec<f64>,
-    /// Per slot: `1 / len` of the link (1/m; 0 where there is none or it collapsed) and
-    /// `a`, `b` of `K_s`, kg. Its unit direction `d` is not stored: it is `(r_o + u_b -
-    /// u_a) / len` from the displacements `u` ([`link_direction`]), the expression
-    /// `implicit_links` evaluates (so the same bits), cheaper to recompute than to read.
-    pub(crate) inv: Vec<f64>,
+    /// Per slot: `a` (kg/m^2; 0 where there is no link or it collapsed) and `b` (kg) of
+    /// `K_s`. The link vector `g` is not stored: it is `r_o + u_b - u_a` from the
+    /// displacements `u` ([`link_vector`]), cheaper to recompute than to read; with `1 /
+    /// len^2` folded into `a`, no length either.
     pub(crate) a: Vec<f64>,
     pub(crate) b: Vec<f64>,
     /// Per slot: the link's predicted force on end `a`, N.
@@ -54,7 +54,6 @@ impl PlaneSystem {
             stride,
             pad,
             weight,
-            inv: vec![0.0; f * stride],
             a: vec![0.0; f * stride],
             b: vec![0.0; f * stride],
             rhs: planes(),
@@ -162,7 +161,6 @@ avx2_dispatch! {
                 let vb = (va as i64 + delta) as usize;
                 let row = ProductRow {
                     r: inp.rest[o],
-                    inv: &ps.inv[slot..slot + m],
                     a: &ps.a[slot..slot + m],
                     b: &ps.b[slot..slot + m],
                     ua: ps.u.run(va, m),
@@ -192,7 +190,6 @@ avx2_dispatch! {
 /// both ends' displacements and velocities.
 struct ProductRow<'a> {
     r: Vec3,
-    inv: &'a [f64],
     a: &'a [f64],
     b: &'a [f64],
     ua: [&'a [f64]; 3],
@@ -201,14 +198,14 @@ struct ProductRow<'a> {
     vb: [&'a [f64]; 3],
 }
 
-/// A link's unit direction from its rest vector `r`, its ends' displacements and `inv =
-/// 1 / len` (0: none): `implicit_links`' expression, so the same bits it computed.
+/// A link's vector from end `a` to end `b`, m: its rest vector `r` plus its ends'
+/// displacements' difference (`implicit_links`' expression).
 #[inline(always)]
-pub(crate) fn link_direction(r: Vec3, ua: Vec3, ub: Vec3, inv: f64) -> Vec3 {
+pub(crate) fn link_vector(r: Vec3, ua: Vec3, ub: Vec3) -> Vec3 {
     [
-        (r[0] + ub[0] - ua[0]) * inv,
-        (r[1] + ub[1] - ua[1]) * inv,
-        (r[2] + ub[2] - ua[2]) * inv,
+        r[0] + ub[0] - ua[0],
+        r[1] + ub[1] - ua[1],
+        r[2] + ub[2] - ua[2],
     ]
 }
 
@@ -218,16 +215,11 @@ pub(crate) fn link_direction(r: Vec3, ua: Vec3, ub: Vec3, inv: f64) -> Vec3 {
 fn link_products(q: &ProductRow, px: &mut [f64], py: &mut [f64], pz: &mut [f64]) {
     let n = px.len();
     let (py, pz) = (&mut py[..n], &mut pz[..n]);
-    let (inv, a, b) = (&q.inv[..n], &q.a[..n], &q.b[..n]);
+    let (a, b) = (&q.a[..n], &q.b[..n]);
     let ([uax, uay, uaz], [ubx, uby, ubz]) = (q.ua.map(|p| &p[..n]), q.ub.map(|p| &p[..n]));
     let ([vax, vay, vaz], [vbx, vby, vbz]) = (q.va.map(|p| &p[..n]), q.vb.map(|p| &p[..n]));
     for j in 0..n {
-        let [dx, dy, dz] = link_direction(
-            q.r,
-            [uax[j], uay[j], uaz[j]],
-            [ubx[j], uby[j], ubz[j]],
-            inv[j],
-        );
+        let [dx, dy, dz] = link_vector(q.r, [uax[j], uay[j], uaz[j]], [ubx[j], uby[j], ubz[j]]);
         let (ex, ey, ez) = (vax[j] - vbx[j], vay[j] - vby[j], vaz[j] - vbz[j]);
         let s = a[j] * (dx * ex + dy * ey + dz * ez);
         px[j] = dx * s + b[j] * ex;
@@ -257,7 +249,7 @@ avx2_dispatch! {
 }
 
 avx2_dispatch! {
-    /// Adds to `acc` the diagonal of each node's links' `K_s` (`a d_e^2 + b` per
+    /// Adds to `acc` the diagonal of each node's links' `K_s` (`a g_e^2 + b` per
     /// component; both ends take it), from the coefficients of `ps`, nodes `i0 .. i0 +
     /// len`: per offset the forward link plus the backward one.
     pub(crate) fn gather_diagonal(
@@ -281,12 +273,12 @@ avx2_dispatch! {
             let (f, b) = ((i as i64 + delta) as usize, (i as i64 - delta) as usize);
             let ([ux, uy, uz], [fx, fy, fz], [bx, by, bz]) =
                 (ps.u.run(i, n), ps.u.run(f, n), ps.u.run(b, n));
-            let (fi, fa, fb) = (&ps.inv[fw..fw + n], &ps.a[fw..fw + n], &ps.b[fw..fw + n]);
-            let (bi, ba, bb) = (&ps.inv[bw..bw + n], &ps.a[bw..bw + n], &ps.b[bw..bw + n]);
+            let (fa, fb) = (&ps.a[fw..fw + n], &ps.b[fw..fw + n]);
+            let (ba, bb) = (&ps.a[bw..bw + n], &ps.b[bw..bw + n]);
             for j in 0..n {
                 let u = [ux[j], uy[j], uz[j]];
-                let df = link_direction(r, u, [fx[j], fy[j], fz[j]], fi[j]);
-                let db = link_direction(r, [bx[j], by[j], bz[j]], u, bi[j]);
+                let df = link_vector(r, u, [fx[j], fy[j], fz[j]]);
+                let db = link_vector(r, [bx[j], by[j], bz[j]], u);
                 ax[j] += (fa[j] * df[0] * df[0] + fb[j]) + (ba[j] * db[0] * db[0] + bb[j]);
                 ay[j] += (fa[j] * df[1] * df[1] + fb[j]) + (ba[j] * db[1] * db[1] + bb[j]);
                 az[j] += (fa[j] * df[2] * df[2] + fb[j]) + (ba[j] * db[2] * db[2] + bb[j]);

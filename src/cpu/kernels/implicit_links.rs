@@ -2,14 +2,15 @@
 //! stiffness and the tension predicted for the step's end, here on the slot planes (plane
 //! `o`, node `a` at `o * stride + pad + a`) in contiguous runs, as the explicit link
 //! kernel runs, so that it vectorises. It writes the system's link coefficients
-//! ([`PlaneSystem`]: the product's `K_s = a d d^T + b I`) and each link's predicted force
-//! on its end `a`; `implicit_rhs` gathers the force and the diagonal of `K_s` (its share
-//! of both ends' diagonals, computed there from the coefficients: one set of planes fewer
-//! to write and read) per node, the product gathers `K_s (v_a - v_b)`.
+//! ([`PlaneSystem`]: the product's `K_s = a g g^T + b I`, `g` the link vector) and each
+//! link's predicted force on its end `a`; `implicit_rhs` gathers the force and the
+//! diagonal of `K_s` (its share of both ends' diagonals, computed there from the
+//! coefficients: one set of planes fewer to write and read) per node, the product gathers
+//! `K_s (v_a - v_b)`.
 
 use rayon::prelude::*;
 
-use super::cg_planes::{PlaneSystem, link_direction};
+use super::cg_planes::PlaneSystem;
 use super::implicit_common::{Implicit, SysCoeffs};
 use super::links::run_range;
 use crate::cpu::simd::avx2_dispatch;
@@ -20,7 +21,6 @@ use crate::model::LinkCoeffs;
 struct LinkPlanesOut<'a> {
     /// The Voigt extensions, m: read, and with `advance` brought up to date first.
     ext: &'a mut [f64],
-    inv: &'a mut [f64],
     a: &'a mut [f64],
     b: &'a mut [f64],
     rhs: [&'a mut [f64]; 3],
@@ -66,12 +66,7 @@ impl CpuStepper {
         ps.u.y[pad..pad + nd].copy_from_slice(&self.disp.y);
         ps.u.z[pad..pad + nd].copy_from_slice(&self.disp.z);
         let PlaneSystem {
-            inv,
-            a,
-            b,
-            rhs,
-            weight,
-            ..
+            a, b, rhs, weight, ..
         } = ps;
         let weight = &*weight;
         let mut items: Vec<(usize, usize, LinkPlanesOut)> = Vec::new();
@@ -83,7 +78,6 @@ impl CpuStepper {
                 heads.push((o, a0));
             }
         }
-        let mut pi = chunks(&mut inv[..]).into_iter();
         let mut pa = chunks(&mut a[..]).into_iter();
         let mut pb = chunks(&mut b[..]).into_iter();
         let mut rx = chunks(&mut rhs.x[..]).into_iter();
@@ -96,7 +90,6 @@ impl CpuStepper {
                 a0,
                 LinkPlanesOut {
                     ext: pe.next().expect("run"),
-                    inv: pi.next().expect("run"),
                     a: pa.next().expect("run"),
                     b: pb.next().expect("run"),
                     rhs: [
@@ -127,7 +120,7 @@ impl CpuStepper {
                 va: vel.run(a0, len),
                 vb: vel.run(b0, len),
             };
-            crate::cpu::with_scratch(3 * CHUNK, |t| link_planes_row(&args, out, t));
+            crate::cpu::with_scratch(4 * CHUNK, |t| link_planes_row(&args, out, t));
         };
         if n * f >= PAR_MIN {
             items.into_par_iter().for_each(run);
@@ -156,7 +149,7 @@ fn run_chunks<'a>(
 
 avx2_dispatch! {
     /// One run of [`CpuStepper::implicit_links`] ([`link_planes_row_body`]), `t` the
-    /// thread's scratch (`3 * CHUNK` elements).
+    /// thread's scratch (`4 * CHUNK` elements).
     fn link_planes_row(r: &LinkPlanesIn, out: LinkPlanesOut, t: &mut [f64]) {
         link_planes_row_body(r, out, t)
     }
@@ -165,25 +158,19 @@ avx2_dispatch! {
 /// Per slot: the direction `d` from `a` to `b`, the predicted tension `T = w (c r + t_ext
 /// x_keep x)` (`r` the length rate, `x` the Voigt extension, `w` the cell weight), the
 /// geometric stiffness `k_g = max(T, 0) / len`; the force on `a`, `T d + h k_g (the
-/// relative velocity across d)`; the system's `a = h c w - h^2 k_g`, `b = h^2 k_g` and
-/// `1 / len` (the diagonal and the directions are recomputed from these where needed). A
+/// relative velocity across d)`; the system's `a = (h c w - h^2 k_g) / len^2` and `b = h^2
+/// k_g` (the diagonal and the product use them with the link vector, recomputed). A
 /// slot without a link (weight 0) or of zero length gets zeros.
 #[inline(always)]
 fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut, t: &mut [f64]) {
-    let LinkPlanesOut {
-        ext,
-        inv,
-        a,
-        b,
-        rhs,
-    } = out;
+    let LinkPlanesOut { ext, a, b, rhs } = out;
     let [rx, ry, rz] = rhs;
     let n = a.len();
-    // The directions, for the tensions (the product recomputes them from the
-    // displacements and `inv`, the same expression: the same bits), in the scratch (not
-    // zeroed arrays on the stack: `directions` writes every element it reads back).
+    // The directions and `1 / len`, for the tensions, in the scratch (not zeroed arrays
+    // on the stack: `directions` writes every element it reads back).
     let (dx, rest) = t.split_at_mut(CHUNK);
-    let (dy, dz) = rest.split_at_mut(CHUNK);
+    let (dy, rest) = rest.split_at_mut(CHUNK);
+    let (dz, inv) = rest.split_at_mut(CHUNK);
     // Two loops of few streams each, on slices passed as arguments (so the compiler
     // knows they do not overlap): each vectorises.
     directions(
@@ -242,9 +229,7 @@ fn directions(
         // 1 for a live link, 0 else: selects, not branches, so that the loop vectorises.
         let live = ((w[j] != 0.0) & (len > eps)) as u8 as f64;
         let i = live / len.max(eps);
-        // The product's and the diagonal's expression for the direction (the same bits).
-        let d = link_direction(r, [uax[j], uay[j], uaz[j]], [ubx[j], uby[j], ubz[j]], i);
-        (dx[j], dy[j], dz[j]) = (d[0], d[1], d[2]);
+        (dx[j], dy[j], dz[j]) = (ex * i, ey * i, ez * i);
         inv[j] = i;
     }
 }
@@ -254,7 +239,8 @@ fn directions(
 /// explicit link kernel's, the rate here from the unit direction), then the predicted
 /// tension `T = w (c r + t_ext x_keep x)`, the geometric stiffness `k_g = max(T, 0) /
 /// len`, the force on `a` (`T d + h k_g` times the relative velocity across `d`), and the
-/// system's `a = h c w - h^2 k_g`, `b = h^2 k_g`. `k = [c, t_ext x_keep, h c, h^2, h]`;
+/// system's `a = (h c w - h^2 k_g) / len^2`, `b = h^2 k_g`. `k = [c, t_ext x_keep, h c,
+/// h^2, h]`;
 /// `out = [a, b, force x, y, z]`.
 #[inline(always)]
 fn tensions<const ADVANCE: bool>(
@@ -299,7 +285,7 @@ fn tensions<const ADVANCE: bool>(
         rx[j] = ux * tension + cx * (h * kg);
         ry[j] = uy * tension + cy * (h * kg);
         rz[j] = uz * tension + cz * (h * kg);
-        a[j] = hc * w[j] * live - h2 * kg;
+        a[j] = (hc * w[j] * live - h2 * kg) * (inv[j] * inv[j]);
         b[j] = h2 * kg;
     }
 }
