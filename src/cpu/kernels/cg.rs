@@ -21,12 +21,10 @@ impl CpuStepper {
         let lat = &self.model.lattice;
         let n = lat.node_count();
         let par = n * lat.slots_per_node().max(1) >= PAR_MIN;
-        // Pieces of up to `PRODUCT_CHUNK` nodes (a smaller halo), but at least two per
-        // thread: where one thread is held up (another process, the servo loop), the
-        // other takes a piece of its work instead of waiting for it.
-        let threads = rayon::current_num_threads().max(1);
-        let piece =
-            piece_len_at_most(n, par, cg_planes::PRODUCT_CHUNK).min(n.div_ceil(2 * threads).max(1));
+        // Pieces of up to `PRODUCT_CHUNK` nodes (a smaller halo), but in parallel at
+        // least two per thread: where one thread is held up (another process, the servo
+        // loop), the other takes a piece of its work instead of waiting for it.
+        let piece = piece_len_at_most(n, par, cg_planes::PRODUCT_CHUNK, 2);
         self.cg_matvec_in(ps, blocks, v, out, piece, par);
     }
 

@@ -154,16 +154,18 @@ pub(crate) fn for_pieces<T: Send>(
 /// that the threads finish together). Where a result sums over pieces it must not use
 /// these (they depend on the thread count); per-node results do not depend on them.
 pub(crate) fn piece_len(n: usize, par: bool) -> usize {
-    piece_len_at_most(n, par, CHUNK)
+    piece_len_at_most(n, par, CHUNK, 1)
 }
 
-/// [`piece_len`] with pieces of at most `max` nodes.
-pub(crate) fn piece_len_at_most(n: usize, par: bool, max: usize) -> usize {
+/// [`piece_len`] with pieces of at most `max` nodes and, in parallel, at least
+/// `per_thread` pieces per thread (more than one lets a thread take over work from one
+/// that is held up; on one thread, one piece of `max`).
+pub(crate) fn piece_len_at_most(n: usize, par: bool, max: usize, per_thread: usize) -> usize {
     if !par {
         return max;
     }
     let threads = rayon::current_num_threads().max(1);
-    let pieces = n.div_ceil(max).div_ceil(threads).max(1) * threads;
+    let pieces = n.div_ceil(max).div_ceil(threads).max(per_thread.max(1)) * threads;
     n.div_ceil(pieces).max(1)
 }
 
