@@ -47,7 +47,9 @@ pub fn force_deviation(scene: &crate::Scene, end_s: f64) -> Result<f64> {
     let forces = |tol: Option<f64>| -> Result<Vec<f64>> {
         let mut sc = scene.clone();
         if let Some(t) = tol {
+            // The reference: an f64 solve to `t`.
             sc.simulation.tolerance = Some(t);
+            sc.simulation.solve_precision = crate::scene::SolvePrecision::F64;
         }
         let mut st = CpuStepper::new(crate::Model::from_scene(&sc)?);
         let mut out = Vec::new();

@@ -69,6 +69,17 @@ pub struct BenchArgs {
     /// solve to 1e-10 (two more runs per row, up to the timed window's end).
     #[arg(long, value_name = "T")]
     pub tolerance: Vec<f64>,
+    /// With --implicit: the CPU solve's product arithmetic (repeatable: rows for each;
+    /// default f64). f32 rows are CPU rows (the GPU's solve is f32 already) and need a
+    /// tolerance of at least 1e-5 (rows below it are left out, with a notice).
+    #[arg(long, value_name = "P")]
+    pub solve_precision: Vec<PrecisionArg>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PrecisionArg {
+    F64,
+    F32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -245,46 +256,70 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
     } else {
         args.tolerance.iter().map(|&t| Some(t)).collect()
     };
-    for &refine in &refines {
-        for &tol in &tolerances {
-            let scene = implicit_scene_at(refine, tol)?;
-            let end = scene.simulation.duration - 0.5;
-            let model = rheotouch::Model::from_scene(&scene)?;
-            let mut steppers: Vec<Box<dyn Stepper>> = Vec::new();
-            if args.backend != BenchBackend::Gpu {
-                steppers.push(Box::new(rheotouch::CpuStepper::new(model.clone())));
+    let precisions = if args.solve_precision.is_empty() {
+        vec![PrecisionArg::F64]
+    } else {
+        args.solve_precision.clone()
+    };
+    for (&refine, &tol, &precision) in refines
+        .iter()
+        .flat_map(|r| tolerances.iter().map(move |t| (r, t)))
+        .flat_map(|(r, t)| precisions.iter().map(move |p| (r, t, p)))
+    {
+        let f32_solve = precision == PrecisionArg::F32;
+        let t = tol.unwrap_or(rheotouch::scene::DEFAULT_TOLERANCE);
+        if f32_solve && t < rheotouch::model::F32_SOLVE_MIN_TOLERANCE {
+            eprintln!(
+                "bench: the f32 solve needs a tolerance of at least {:e}; its row at {t:e} is left out",
+                rheotouch::model::F32_SOLVE_MIN_TOLERANCE
+            );
+            continue;
+        }
+        let mut scene = implicit_scene_at(refine, tol)?;
+        if f32_solve {
+            scene.simulation.solve_precision = rheotouch::scene::SolvePrecision::F32;
+            scene.validate()?;
+        }
+        let end = scene.simulation.duration - 0.5;
+        let model = rheotouch::Model::from_scene(&scene)?;
+        let mut steppers: Vec<Box<dyn Stepper>> = Vec::new();
+        if args.backend != BenchBackend::Gpu {
+            steppers.push(Box::new(rheotouch::CpuStepper::new(model.clone())));
+        }
+        // The GPU's solve is f32 whatever the scene says: one row of it per tolerance.
+        if let Some(ctx) = ctx
+            .as_ref()
+            .filter(|_| !f32_solve || !precisions.contains(&PrecisionArg::F64))
+        {
+            match rheotouch::gpu::GpuStepper::new(ctx.clone(), model) {
+                Ok(st) => steppers.push(Box::new(st)),
+                Err(e @ rheotouch::Error::TooLargeForGpu { .. }) => eprintln!("gpu: {e}"),
+                Err(e) => return Err(e.into()),
             }
-            if let Some(ctx) = &ctx {
-                match rheotouch::gpu::GpuStepper::new(ctx.clone(), model) {
-                    Ok(st) => steppers.push(Box::new(st)),
-                    Err(e @ rheotouch::Error::TooLargeForGpu { .. }) => eprintln!("gpu: {e}"),
-                    Err(e) => return Err(e.into()),
-                }
+        }
+        for mut st in steppers {
+            let timing = time_implicit(st.as_mut(), args.min_time, end)?;
+            let mut r = implicit_row(&scene, st.backend_name(), timing);
+            if tol.is_some() && st.as_any().is::<rheotouch::CpuStepper>() {
+                r.force_deviation = Some(force_deviation(&scene, st.time_s())?);
             }
-            for mut st in steppers {
-                let timing = time_implicit(st.as_mut(), args.min_time, end)?;
-                let mut r = implicit_row(&scene, st.backend_name(), timing);
-                if tol.is_some() && st.as_any().is::<rheotouch::CpuStepper>() {
-                    r.force_deviation = Some(force_deviation(&scene, st.time_s())?);
-                }
-                if args.json {
-                    outln!("{}", serde_json::to_string(&r)?);
-                } else {
-                    let d = r.divisions;
-                    outln!(
-                        "{:>10} {:>7}  {:<44} {:>6} {:>14.3} {:>10} {:>8.0e} {:>12}",
-                        format!("{}x{}x{}", d[0], d[1], d[2]),
-                        r.nodes,
-                        r.backend.chars().take(44).collect::<String>(),
-                        r.steps,
-                        r.wall_s_per_sim_s,
-                        r.cg_iterations_per_step
-                            .map_or("-".to_string(), |i| format!("{i:.1}")),
-                        r.tolerance,
-                        r.force_deviation
-                            .map_or("-".to_string(), |e| format!("{e:.1e}"))
-                    );
-                }
+            if args.json {
+                outln!("{}", serde_json::to_string(&r)?);
+            } else {
+                let d = r.divisions;
+                outln!(
+                    "{:>10} {:>7}  {:<44} {:>6} {:>14.3} {:>10} {:>8.0e} {:>12}",
+                    format!("{}x{}x{}", d[0], d[1], d[2]),
+                    r.nodes,
+                    r.backend.chars().take(44).collect::<String>(),
+                    r.steps,
+                    r.wall_s_per_sim_s,
+                    r.cg_iterations_per_step
+                        .map_or("-".to_string(), |i| format!("{i:.1}")),
+                    r.tolerance,
+                    r.force_deviation
+                        .map_or("-".to_string(), |e| format!("{e:.1e}"))
+                );
             }
         }
     }

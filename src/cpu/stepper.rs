@@ -385,7 +385,13 @@ impl CpuContact {
 
 impl Stepper for CpuStepper {
     fn backend_name(&self) -> String {
-        format!("cpu (f64, {} threads)", rayon::current_num_threads())
+        let it = &self.model.integrator;
+        let solve = if it.is_implicit() && it.solve_precision == crate::model::SolvePrecision::F32 {
+            "f32 solve, "
+        } else {
+            ""
+        };
+        format!("cpu (f64, {solve}{} threads)", rayon::current_num_threads())
     }
 
     fn model(&self) -> &Model {

@@ -57,6 +57,37 @@ impl LinkWeights {
     }
 }
 
+/// `simulation.solve_precision`: the arithmetic of the implicit solve's matrix products on
+/// the CPU (the GPU's solve is f32 throughout, whatever this says).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolvePrecision {
+    /// Every product in f64: the CPU reference (default).
+    #[default]
+    F64,
+    /// The conjugate-gradient products (`A v`: the links' `K_s (v_a - v_b)`) in f32 on f32
+    /// copies of the link coefficients, displacements and the product's input, eight lanes
+    /// per AVX2 operation instead of four; the right-hand side, the system's assembly, the
+    /// solve's vectors and the state stay f64. An f32 product is exact to about 1e-7 of its
+    /// terms, so it needs a tolerance of at least [`F32_SOLVE_MIN_TOLERANCE`].
+    F32,
+}
+
+/// The smallest `simulation.tolerance` an f32 solve accepts: a hundred times the f32
+/// products' rounding (about 1e-7 of the system's terms), under which the residual the
+/// solve tracks would no longer be the residual of the f64 system.
+pub const F32_SOLVE_MIN_TOLERANCE: f64 = 1e-5;
+
+impl SolvePrecision {
+    /// The scene-file word.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SolvePrecision::F64 => "f64",
+            SolvePrecision::F32 => "f32",
+        }
+    }
+}
+
 /// `simulation.integrator`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

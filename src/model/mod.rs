@@ -10,7 +10,10 @@ pub mod volume;
 pub mod weights;
 
 pub use grid::Grid;
-pub use kinds::{IntegratorKind, LinkWeights, MassDistribution, Neighbourhood};
+pub use kinds::{
+    F32_SOLVE_MIN_TOLERANCE, IntegratorKind, LinkWeights, MassDistribution, Neighbourhood,
+    SolvePrecision,
+};
 pub use lattice::Lattice;
 pub use link::{LinkCoeffs, LinkParams, three_element_step};
 pub use volume::VolumeTerm;
@@ -213,6 +216,8 @@ pub struct Integrator {
     pub tolerance: f64,
     /// Implicit: conjugate-gradient iterations per step at most.
     pub max_iterations: u32,
+    /// Implicit, CPU: the arithmetic of the solve's matrix products.
+    pub solve_precision: SolvePrecision,
 }
 
 impl Integrator {

@@ -163,6 +163,7 @@ impl Model {
                     .simulation
                     .max_iterations
                     .unwrap_or(crate::scene::DEFAULT_MAX_ITERATIONS),
+                solve_precision: scene.simulation.solve_precision,
             },
         })
     }

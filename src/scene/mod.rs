@@ -11,7 +11,9 @@ mod validate;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-pub use crate::model::{IntegratorKind, LinkWeights, MassDistribution, Neighbourhood};
+pub use crate::model::{
+    IntegratorKind, LinkWeights, MassDistribution, Neighbourhood, SolvePrecision,
+};
 
 /// The embedded default scene (the paper's compression experiment), with comments.
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../scenes/default.toml");
@@ -368,6 +370,15 @@ pub struct SimulationSpec {
     /// Implicit integrator: conjugate-gradient iterations per step at most. Default 100.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_iterations: Option<u32>,
+    /// Implicit integrator on the CPU: `"f64"` (default, the reference) or `"f32"` (the
+    /// solve's matrix products in f32, about 1.8 times as fast; needs `tolerance` of at
+    /// least 1e-5). The GPU's solve is f32 either way.
+    #[serde(default, skip_serializing_if = "is_default_precision")]
+    pub solve_precision: SolvePrecision,
+}
+
+fn is_default_precision(p: &SolvePrecision) -> bool {
+    *p == SolvePrecision::F64
 }
 
 /// Default relative tolerance of the implicit integrator's linear solve.

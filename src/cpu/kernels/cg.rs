@@ -41,7 +41,7 @@ impl CpuStepper {
     ) {
         let m = &self.model;
         let lat = &m.lattice;
-        cg_planes::load_planes(v, &mut ps.v, ps.pad);
+        cg_planes::load_input(v, ps);
         let input = cg_planes::PieceInput {
             deltas: &lat.offset_delta,
             rest: &lat.offset_rest_vec_m,
@@ -319,5 +319,108 @@ mod tests {
             (vaw - wav).abs() <= 1e-12 * vaw.abs().max(wav.abs()),
             "{vaw} vs {wav}"
         );
+    }
+
+    /// The f32 solve's product (`SolvePrecision::F32`: the links' part in f32 on f32
+    /// planes) agrees with the f64 product to f32 rounding, node by node against the sum
+    /// of the magnitudes of the node's terms, on a deformed, moving lattice; and its
+    /// diagonal (the preconditioner's) likewise.
+    #[test]
+    fn f32_product_agrees_with_the_f64_product_to_f32_rounding() {
+        let mut scene = crate::Scene::default_scene();
+        scene.simulation.integrator = crate::model::IntegratorKind::Implicit;
+        scene.simulation.dt = 1e-3;
+        let mut st = CpuStepper::new(crate::Model::from_scene(&scene).unwrap());
+        st.advance(400).unwrap();
+        let mut m32 = st.model.clone();
+        m32.integrator.solve_precision = crate::model::SolvePrecision::F32;
+        m32.integrator.tolerance = 1e-3;
+        let mut im = st.implicit.take().unwrap();
+        let mut im32 = Implicit::new(&m32, st.stride, st.pad);
+        assert!(im32.planes.low.is_some() && im32.planes.a.is_empty());
+        let (mut e64, mut e32) = (st.ext.clone(), st.ext.clone());
+        st.implicit_links(&mut im, &mut e64, false);
+        st.implicit_links(&mut im32, &mut e32, false);
+        st.implicit_rhs(&mut im);
+        st.implicit_rhs(&mut im32);
+        let unit = f32::EPSILON as f64 / 2.0;
+        // The diagonal: per component the mass plus a sum of non-negative link terms
+        // (`a g_e^2 + b >= h c w g_e^2 / len^2`), so it rounds relatively.
+        for (d32, d64) in im32.inv_diag.iter().zip(&im.inv_diag) {
+            for c in 0..3 {
+                let rel = (d32[c] - d64[c]).abs() / d64[c].abs().max(f64::MIN_POSITIVE);
+                assert!(
+                    rel <= 32.0 * unit,
+                    "diagonal's inverse {} against {}",
+                    d32[c],
+                    d64[c]
+                );
+            }
+        }
+        let lat = &st.model.lattice;
+        let n = lat.node_count();
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let v: Vec<Vec3> = (0..n).map(|_| [next(), next(), next()]).collect();
+        let (mut ps, mut ps32) = (
+            std::mem::take(&mut im.planes),
+            std::mem::take(&mut im32.planes),
+        );
+        let (mut a64, mut a32) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n]);
+        st.cg_matvec(&mut ps, &[], &v, &mut a64);
+        st.cg_matvec(&mut ps32, &[], &v, &mut a32);
+        // Per node the magnitudes of its terms: the mass term and each link's
+        // `|K_s (v_a - v_b)|` from the f64 planes, by the per-end form (one f32 rounding
+        // of each operand and of each operation: a few units of 2^-24 of them).
+        let (stride, pad) = (ps.stride, ps.pad);
+        let mut worst = 0.0f64;
+        for i in 0..n {
+            let mut mag = scale(v[i], st.mass_kg[i]).map(f64::abs);
+            for o in 0..lat.slots_per_node() {
+                let delta = lat.offset_delta[o];
+                let mut link = |a: usize, other: usize| {
+                    let s = o * stride + pad + a;
+                    let ub = (pad as i64 + a as i64 + delta) as usize;
+                    let g = cg_planes::link_vector(
+                        lat.offset_rest_vec_m[o],
+                        ps.u.get(pad + a),
+                        ps.u.get(ub),
+                    );
+                    let e = sub(v[i], v[other]);
+                    for c in 0..3 {
+                        mag[c] += (ps.a[s] * g[c] * dot(g, e)).abs() + (ps.b[s] * e[c]).abs();
+                    }
+                };
+                let mask = lat.node_mask[i];
+                if mask & (1 << o) != 0 {
+                    link(i, (i as i64 + delta) as usize);
+                }
+                if mask & (1 << (lat.slots_per_node() + o)) != 0 {
+                    let b = (i as i64 - delta) as usize;
+                    link(b, b);
+                }
+            }
+            for c in 0..3 {
+                let err = (a32[i][c] - a64[i][c]).abs();
+                assert!(
+                    err <= 64.0 * unit * mag[c],
+                    "node {i}: {} against {} (terms {:e})",
+                    a32[i][c],
+                    a64[i][c],
+                    mag[c]
+                );
+                worst = worst.max(err / (unit * mag[c]));
+            }
+        }
+        assert!(
+            worst > 0.0,
+            "the f32 product must round (it is not the f64 one)"
+        );
+        eprintln!("f32 product: worst error {worst:.2} units of 2^-24 of its terms");
     }
 }

@@ -23,7 +23,7 @@ pub(crate) struct PlaneSystem {
     /// Per slot: the link's cell weight, 0 where the slot has no link (fixed).
     pub(crate) weight: Vec<f64>,
     /// Per slot: `a` (kg/m^2; 0 where there is no link or it collapsed) and `b` (kg) of
-    /// `K_s`. The link vector `g` is not stored: it is `r_o + u_b - u_a` from the
+    /// `K_s` (empty with an f32 solve, whose `low` planes hold them). The link vector `g` is not stored: it is `r_o + u_b - u_a` from the
     /// displacements `u` ([`link_vector`]), cheaper to recompute than to read; with `1 /
     /// len^2` folded into `a`, no length either.
     pub(crate) a: Vec<f64>,
@@ -34,6 +34,32 @@ pub(crate) struct PlaneSystem {
     pub(crate) u: Planes3,
     /// The product's input on padded planes, m/s.
     pub(crate) v: Planes3,
+    /// With an f32 solve ([`crate::model::SolvePrecision::F32`]): the f32 copies its
+    /// product reads instead of `a`, `b`, `u` and `v`.
+    pub(crate) low: Option<LowPlanes>,
+}
+
+/// The f32 solve's product planes (the layout of [`PlaneSystem`]'s): `a` (kg/m^2) and `b`
+/// (kg) per slot, rounded from the f64 planes `implicit_links` writes; the displacements
+/// (m) and the product's input (m/s) per node.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct LowPlanes {
+    pub(crate) a: Vec<f32>,
+    pub(crate) b: Vec<f32>,
+    pub(crate) u: [Vec<f32>; 3],
+    pub(crate) v: [Vec<f32>; 3],
+}
+
+impl LowPlanes {
+    fn new(slots: usize, stride: usize) -> LowPlanes {
+        let node = || [vec![0.0; stride], vec![0.0; stride], vec![0.0; stride]];
+        LowPlanes {
+            a: vec![0.0; slots],
+            b: vec![0.0; slots],
+            u: node(),
+            v: node(),
+        }
+    }
 }
 
 impl PlaneSystem {
@@ -50,15 +76,20 @@ impl PlaneSystem {
             }
         }
         let planes = || Planes3::zeros(f * stride);
+        let low = (model.integrator.solve_precision == crate::model::SolvePrecision::F32)
+            .then(|| LowPlanes::new(f * stride, stride));
+        // With an f32 solve only its f32 coefficient planes are written and read.
+        let f64_slots = if low.is_some() { 0 } else { f * stride };
         PlaneSystem {
             stride,
             pad,
             weight,
-            a: vec![0.0; f * stride],
-            b: vec![0.0; f * stride],
+            a: vec![0.0; f64_slots],
+            b: vec![0.0; f64_slots],
             rhs: planes(),
             u: Planes3::zeros(stride),
             v: Planes3::zeros(stride),
+            low,
         }
     }
 }
@@ -76,26 +107,109 @@ pub(crate) struct PieceInput<'a> {
     pub(crate) v: &'a [Vec3],
 }
 
-/// Copies `v` (m/s) onto the padded planes `vp`, from element `pad` on.
-pub(crate) fn load_planes(v: &[Vec3], vp: &mut Planes3, pad: usize) {
-    load_planes_run(
-        v,
-        &mut vp.x[pad..pad + v.len()],
-        &mut vp.y[pad..pad + v.len()],
-        &mut vp.z[pad..pad + v.len()],
-    )
+/// Copies `v` (m/s) onto the product's padded input planes, from element `pad` on: the
+/// f32 ones with an f32 solve, else the f64 ones.
+pub(crate) fn load_input(v: &[Vec3], ps: &mut PlaneSystem) {
+    let (pad, n) = (ps.pad, v.len());
+    match &mut ps.low {
+        Some(lo) => {
+            let [x, y, z] = &mut lo.v;
+            load_planes_f32(
+                v,
+                &mut x[pad..pad + n],
+                &mut y[pad..pad + n],
+                &mut z[pad..pad + n],
+            )
+        }
+        None => load_planes_run(
+            v,
+            &mut ps.v.x[pad..pad + n],
+            &mut ps.v.y[pad..pad + n],
+            &mut ps.v.z[pad..pad + n],
+        ),
+    }
 }
 
 avx2_dispatch! {
     fn load_planes_run(v: &[Vec3], x: &mut [f64], y: &mut [f64], z: &mut [f64]) {
-        let n = v.len();
-        let (x, y, z) = (&mut x[..n], &mut y[..n], &mut z[..n]);
+        load_body(v, x, y, z)
+    }
+}
+
+avx2_dispatch! {
+    fn load_planes_f32(v: &[Vec3], x: &mut [f32], y: &mut [f32], z: &mut [f32]) {
+        load_body(v, x, y, z)
+    }
+}
+
+#[inline(always)]
+fn load_body<T: Lane>(v: &[Vec3], x: &mut [T], y: &mut [T], z: &mut [T]) {
+    let n = v.len();
+    let (x, y, z) = (&mut x[..n], &mut y[..n], &mut z[..n]);
+    for j in 0..n {
+        x[j] = T::narrow(v[j][0]);
+        y[j] = T::narrow(v[j][1]);
+        z[j] = T::narrow(v[j][2]);
+    }
+}
+
+avx2_dispatch! {
+    /// `out[j] = x[j]` rounded to f32 (the f32 solve's copies of f64 planes).
+    pub(crate) fn narrow_run(x: &[f64], out: &mut [f32]) {
+        let n = out.len();
+        let x = &x[..n];
         for j in 0..n {
-            x[j] = v[j][0];
-            y[j] = v[j][1];
-            z[j] = v[j][2];
+            out[j] = x[j] as f32;
         }
     }
+}
+
+/// The arithmetic of a product: f64 (the reference) or f32 (the f32 solve's). Rust does
+/// not contract a multiply and an add, so each is the same IEEE operations on every
+/// processor.
+pub(crate) trait Lane:
+    bytemuck::Pod
+    + Default
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::AddAssign
+{
+    /// `x` rounded to this type.
+    fn narrow(x: f64) -> Self;
+    /// This value as f64 (exact).
+    fn wide(self) -> f64;
+}
+
+impl Lane for f64 {
+    #[inline(always)]
+    fn narrow(x: f64) -> f64 {
+        x
+    }
+    #[inline(always)]
+    fn wide(self) -> f64 {
+        self
+    }
+}
+
+impl Lane for f32 {
+    #[inline(always)]
+    fn narrow(x: f64) -> f32 {
+        x as f32
+    }
+    #[inline(always)]
+    fn wide(self) -> f64 {
+        self as f64
+    }
+}
+
+/// The planes one product reads, in its arithmetic: per slot `a` and `b`, per node the
+/// displacements `u` and the input `v` (the layout of [`PlaneSystem`]).
+struct ProductPlanes<'a, T> {
+    a: &'a [T],
+    b: &'a [T],
+    u: [&'a [T]; 3],
+    v: [&'a [T]; 3],
 }
 
 /// The most nodes in one piece of the product: twice the other passes' `CHUNK`, since
@@ -103,8 +217,10 @@ avx2_dispatch! {
 /// reach per offset (253 nodes at 20 x 10 x 14).
 pub(crate) const PRODUCT_CHUNK: usize = 2 * CHUNK;
 
-/// Elements of the product's per-thread buffer: per component two runs of a piece.
-pub(crate) const SCRATCH: usize = 6 * PRODUCT_CHUNK;
+/// Elements of the product's per-thread buffer: per component two runs of a piece and
+/// the piece's sums (only the piece's length of them zeroed, not a stack array of
+/// `PRODUCT_CHUNK`).
+pub(crate) const SCRATCH: usize = 9 * PRODUCT_CHUNK;
 
 /// The run(s) of links a piece of nodes `i0 .. i0 + len` needs along an offset of index
 /// difference `delta`, as `(first link, length)` (the second of length 0 where one run
@@ -136,72 +252,114 @@ avx2_dispatch! {
     /// as computing it from both ends): per offset it is computed once over the run that
     /// covers both the piece's forward and backward links (a halo of `|delta|` links that
     /// the neighbouring piece computes too), into `t` (`SCRATCH` elements), then gathered
-    /// forward minus backward in offset order (deterministic).
+    /// forward minus backward in offset order (deterministic). In f64 on the f64 planes,
+    /// or with an f32 solve ([`PlaneSystem::low`]) the links' part in f32 on its planes
+    /// (the mass part and the sum with it in f64).
     pub(crate) fn product_piece(inp: &PieceInput, i0: usize, ys: &mut [Vec3], t: &mut [f64]) {
         let ps = inp.system;
-        let (stride, pad) = (ps.stride, ps.pad);
-        let len = ys.len();
-        let (mut ax, mut ay, mut az) = (
-            [0.0; PRODUCT_CHUNK],
-            [0.0; PRODUCT_CHUNK],
-            [0.0; PRODUCT_CHUNK],
-        );
-        let (ax, ay, az) = (&mut ax[..len], &mut ay[..len], &mut az[..len]);
-        let (tx, rest) = t.split_at_mut(2 * PRODUCT_CHUNK);
-        let (ty, tz) = rest.split_at_mut(2 * PRODUCT_CHUNK);
-        for (o, &delta) in inp.deltas.iter().enumerate() {
-            let (runs, f0, b0) = halo_runs(i0, len, delta);
-            let mut at = 0;
-            for (s0, m) in runs {
-                if m == 0 {
-                    continue;
-                }
-                let slot = ((o * stride + pad) as i64 + s0) as usize;
-                let va = (pad as i64 + s0) as usize;
-                let vb = (va as i64 + delta) as usize;
-                let row = ProductRow {
-                    r: inp.rest[o],
-                    a: &ps.a[slot..slot + m],
-                    b: &ps.b[slot..slot + m],
-                    ua: ps.u.run(va, m),
-                    ub: ps.u.run(vb, m),
-                    va: ps.v.run(va, m),
-                    vb: ps.v.run(vb, m),
+        match &ps.low {
+            Some(lo) => {
+                let [ux, uy, uz] = &lo.u;
+                let [vx, vy, vz] = &lo.v;
+                let planes = ProductPlanes {
+                    a: &lo.a[..],
+                    b: &lo.b[..],
+                    u: [&ux[..], &uy[..], &uz[..]],
+                    v: [&vx[..], &vy[..], &vz[..]],
                 };
-                link_products(&row, &mut tx[at..at + m], &mut ty[at..at + m], &mut tz[at..at + m]);
-                at += m;
+                product_piece_body::<f32>(inp, &planes, i0, ys, bytemuck::cast_slice_mut(t))
             }
-            gather_difference(&tx[..at], f0, b0, ax);
-            gather_difference(&ty[..at], f0, b0, ay);
-            gather_difference(&tz[..at], f0, b0, az);
+            None => {
+                let planes = ProductPlanes {
+                    a: &ps.a[..],
+                    b: &ps.b[..],
+                    u: [&ps.u.x[..], &ps.u.y[..], &ps.u.z[..]],
+                    v: [&ps.v.x[..], &ps.v.y[..], &ps.v.z[..]],
+                };
+                product_piece_body::<f64>(inp, &planes, i0, ys, t)
+            }
         }
-        let (mass, v) = (&inp.mass[i0..i0 + len], &inp.v[i0..i0 + len]);
-        for k in 0..len {
-            ys[k] = [
-                v[k][0] * mass[k] + ax[k],
-                v[k][1] * mass[k] + ay[k],
-                v[k][2] * mass[k] + az[k],
-            ];
+    }
+}
+
+/// [`product_piece`] in the arithmetic `T` on `planes`, `t` at least `SCRATCH` elements.
+#[inline(always)]
+fn product_piece_body<T: Lane>(
+    inp: &PieceInput,
+    planes: &ProductPlanes<T>,
+    i0: usize,
+    ys: &mut [Vec3],
+    t: &mut [T],
+) {
+    let ps = inp.system;
+    let (stride, pad) = (ps.stride, ps.pad);
+    let len = ys.len();
+    let (tx, rest) = t.split_at_mut(2 * PRODUCT_CHUNK);
+    let (ty, rest) = rest.split_at_mut(2 * PRODUCT_CHUNK);
+    let (tz, rest) = rest.split_at_mut(2 * PRODUCT_CHUNK);
+    let (ax, rest) = rest.split_at_mut(PRODUCT_CHUNK);
+    let (ay, az) = rest.split_at_mut(PRODUCT_CHUNK);
+    let (ax, ay, az) = (&mut ax[..len], &mut ay[..len], &mut az[..len]);
+    for acc in [&mut *ax, &mut *ay, &mut *az] {
+        acc.fill(T::default());
+    }
+    for (o, &delta) in inp.deltas.iter().enumerate() {
+        let (runs, f0, b0) = halo_runs(i0, len, delta);
+        let mut at = 0;
+        for (s0, m) in runs {
+            if m == 0 {
+                continue;
+            }
+            let slot = ((o * stride + pad) as i64 + s0) as usize;
+            let va = (pad as i64 + s0) as usize;
+            let vb = (va as i64 + delta) as usize;
+            let row = ProductRow {
+                r: inp.rest[o].map(T::narrow),
+                a: &planes.a[slot..slot + m],
+                b: &planes.b[slot..slot + m],
+                ua: planes.u.map(|p| &p[va..va + m]),
+                ub: planes.u.map(|p| &p[vb..vb + m]),
+                va: planes.v.map(|p| &p[va..va + m]),
+                vb: planes.v.map(|p| &p[vb..vb + m]),
+            };
+            link_products(
+                &row,
+                &mut tx[at..at + m],
+                &mut ty[at..at + m],
+                &mut tz[at..at + m],
+            );
+            at += m;
         }
+        gather_difference(&tx[..at], f0, b0, ax);
+        gather_difference(&ty[..at], f0, b0, ay);
+        gather_difference(&tz[..at], f0, b0, az);
+    }
+    let (mass, v) = (&inp.mass[i0..i0 + len], &inp.v[i0..i0 + len]);
+    for k in 0..len {
+        ys[k] = [
+            v[k][0] * mass[k] + ax[k].wide(),
+            v[k][1] * mass[k] + ay[k].wide(),
+            v[k][2] * mass[k] + az[k].wide(),
+        ];
     }
 }
 
 /// One run of one plane of the product: the offset's rest vector (m), the coefficients,
 /// both ends' displacements and velocities.
-struct ProductRow<'a> {
-    r: Vec3,
-    a: &'a [f64],
-    b: &'a [f64],
-    ua: [&'a [f64]; 3],
-    ub: [&'a [f64]; 3],
-    va: [&'a [f64]; 3],
-    vb: [&'a [f64]; 3],
+struct ProductRow<'a, T> {
+    r: [T; 3],
+    a: &'a [T],
+    b: &'a [T],
+    ua: [&'a [T]; 3],
+    ub: [&'a [T]; 3],
+    va: [&'a [T]; 3],
+    vb: [&'a [T]; 3],
 }
 
 /// A link's vector from end `a` to end `b`, m: its rest vector `r` plus its ends'
 /// displacements' difference (`implicit_links`' expression).
 #[inline(always)]
-pub(crate) fn link_vector(r: Vec3, ua: Vec3, ub: Vec3) -> Vec3 {
+pub(crate) fn link_vector<T: Lane>(r: [T; 3], ua: [T; 3], ub: [T; 3]) -> [T; 3] {
     [
         r[0] + ub[0] - ua[0],
         r[1] + ub[1] - ua[1],
@@ -212,7 +370,7 @@ pub(crate) fn link_vector(r: Vec3, ua: Vec3, ub: Vec3) -> Vec3 {
 /// Writes each link's `K_s (v_a - v_b)` of the run `q` to `px, py, pz` (separate
 /// arguments, so that the compiler knows they do not overlap the row, and vectorises).
 #[inline(always)]
-fn link_products(q: &ProductRow, px: &mut [f64], py: &mut [f64], pz: &mut [f64]) {
+fn link_products<T: Lane>(q: &ProductRow<T>, px: &mut [T], py: &mut [T], pz: &mut [T]) {
     let n = px.len();
     let (py, pz) = (&mut py[..n], &mut pz[..n]);
     let (a, b) = (&q.a[..n], &q.b[..n]);
@@ -231,7 +389,7 @@ fn link_products(q: &ProductRow, px: &mut [f64], py: &mut [f64], pz: &mut [f64])
 /// Adds to `acc` the forward links' products (from `f0` in `t`) minus the backward
 /// links' (from `b0`).
 #[inline(always)]
-pub(crate) fn gather_difference(t: &[f64], f0: usize, b0: usize, acc: &mut [f64]) {
+pub(crate) fn gather_difference<T: Lane>(t: &[T], f0: usize, b0: usize, acc: &mut [T]) {
     let n = acc.len();
     let (f, b) = (&t[f0..f0 + n], &t[b0..b0 + n]);
     for j in 0..n {
@@ -251,7 +409,8 @@ avx2_dispatch! {
 avx2_dispatch! {
     /// Adds to `acc` the diagonal of each node's links' `K_s` (`a g_e^2 + b` per
     /// component; both ends take it), from the coefficients of `ps`, nodes `i0 .. i0 +
-    /// len`: per offset the forward link plus the backward one.
+    /// len`: per offset the forward link plus the backward one. With an f32 solve from its
+    /// f32 planes, in f32 (the diagonal is only the preconditioner's).
     pub(crate) fn gather_diagonal(
         lat: &Lattice,
         ps: &PlaneSystem,
@@ -260,29 +419,62 @@ avx2_dispatch! {
         ay: &mut [f64],
         az: &mut [f64],
     ) {
-        let n = ax.len();
-        let (ay, az) = (&mut ay[..n], &mut az[..n]);
-        for o in 0..lat.slots_per_node() {
-            let delta = lat.offset_delta[o];
-            let r = lat.offset_rest_vec_m[o];
-            let fw = o * ps.stride + ps.pad + i0;
-            let bw = (fw as i64 - delta) as usize;
-            // Node indices on the padded node planes: this node, its forward and its
-            // backward neighbour.
-            let i = ps.pad + i0;
-            let (f, b) = ((i as i64 + delta) as usize, (i as i64 - delta) as usize);
-            let ([ux, uy, uz], [fx, fy, fz], [bx, by, bz]) =
-                (ps.u.run(i, n), ps.u.run(f, n), ps.u.run(b, n));
-            let (fa, fb) = (&ps.a[fw..fw + n], &ps.b[fw..fw + n]);
-            let (ba, bb) = (&ps.a[bw..bw + n], &ps.b[bw..bw + n]);
-            for j in 0..n {
-                let u = [ux[j], uy[j], uz[j]];
-                let df = link_vector(r, u, [fx[j], fy[j], fz[j]]);
-                let db = link_vector(r, [bx[j], by[j], bz[j]], u);
-                ax[j] += (fa[j] * df[0] * df[0] + fb[j]) + (ba[j] * db[0] * db[0] + bb[j]);
-                ay[j] += (fa[j] * df[1] * df[1] + fb[j]) + (ba[j] * db[1] * db[1] + bb[j]);
-                az[j] += (fa[j] * df[2] * df[2] + fb[j]) + (ba[j] * db[2] * db[2] + bb[j]);
+        match &ps.low {
+            Some(lo) => {
+                let [ux, uy, uz] = &lo.u;
+                let planes = ProductPlanes {
+                    a: &lo.a[..],
+                    b: &lo.b[..],
+                    u: [&ux[..], &uy[..], &uz[..]],
+                    v: [&[][..]; 3],
+                };
+                diagonal_body::<f32>(lat, ps, &planes, i0, [ax, ay, az])
             }
+            None => {
+                let planes = ProductPlanes {
+                    a: &ps.a[..],
+                    b: &ps.b[..],
+                    u: [&ps.u.x[..], &ps.u.y[..], &ps.u.z[..]],
+                    v: [&[][..]; 3],
+                };
+                diagonal_body::<f64>(lat, ps, &planes, i0, [ax, ay, az])
+            }
+        }
+    }
+}
+
+/// [`gather_diagonal`] in the arithmetic `T` on `planes` (their `v` unused).
+#[inline(always)]
+fn diagonal_body<T: Lane>(
+    lat: &Lattice,
+    ps: &PlaneSystem,
+    planes: &ProductPlanes<T>,
+    i0: usize,
+    [ax, ay, az]: [&mut [f64]; 3],
+) {
+    let n = ax.len();
+    let (ay, az) = (&mut ay[..n], &mut az[..n]);
+    for o in 0..lat.slots_per_node() {
+        let delta = lat.offset_delta[o];
+        let r = lat.offset_rest_vec_m[o].map(T::narrow);
+        let fw = o * ps.stride + ps.pad + i0;
+        let bw = (fw as i64 - delta) as usize;
+        // Node indices on the padded node planes: this node, its forward and its
+        // backward neighbour.
+        let i = ps.pad + i0;
+        let (f, b) = ((i as i64 + delta) as usize, (i as i64 - delta) as usize);
+        let u = |k: usize| planes.u.map(|p| &p[k..k + n]);
+        let ([ux, uy, uz], [fx, fy, fz], [bx, by, bz]) = (u(i), u(f), u(b));
+        let (fa, fb) = (&planes.a[fw..fw + n], &planes.b[fw..fw + n]);
+        let (ba, bb) = (&planes.a[bw..bw + n], &planes.b[bw..bw + n]);
+        for j in 0..n {
+            let u = [ux[j], uy[j], uz[j]];
+            let df = link_vector(r, u, [fx[j], fy[j], fz[j]]);
+            let db = link_vector(r, [bx[j], by[j], bz[j]], u);
+            let d = |e: usize| (fa[j] * df[e] * df[e] + fb[j]) + (ba[j] * db[e] * db[e] + bb[j]);
+            ax[j] += d(0).wide();
+            ay[j] += d(1).wide();
+            az[j] += d(2).wide();
         }
     }
 }

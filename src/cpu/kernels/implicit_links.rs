@@ -10,7 +10,7 @@
 
 use rayon::prelude::*;
 
-use super::cg_planes::PlaneSystem;
+use super::cg_planes::{Lane, PlaneSystem};
 use super::implicit_common::{Implicit, SysCoeffs};
 use super::links::run_range;
 use crate::cpu::simd::avx2_dispatch;
@@ -21,9 +21,25 @@ use crate::model::LinkCoeffs;
 struct LinkPlanesOut<'a> {
     /// The Voigt extensions, m: read, and with `advance` brought up to date first.
     ext: &'a mut [f64],
-    a: &'a mut [f64],
-    b: &'a mut [f64],
+    /// The system's `a` and `b`: f64, or with an f32 solve f32 (what its product and
+    /// diagonal read).
+    ab: Coefficients<'a>,
     rhs: [&'a mut [f64]; 3],
+}
+
+/// One run's slices of `a` and `b` in the solve's precision.
+enum Coefficients<'a> {
+    F64([&'a mut [f64]; 2]),
+    F32([&'a mut [f32]; 2]),
+}
+
+impl Coefficients<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Coefficients::F64([a, _]) => a.len(),
+            Coefficients::F32([a, _]) => a.len(),
+        }
+    }
 }
 
 /// What one run reads.
@@ -66,11 +82,25 @@ impl CpuStepper {
         ps.u.y[pad..pad + nd].copy_from_slice(&self.disp.y);
         ps.u.z[pad..pad + nd].copy_from_slice(&self.disp.z);
         let PlaneSystem {
-            a, b, rhs, weight, ..
+            a,
+            b,
+            rhs,
+            weight,
+            low,
+            ..
         } = ps;
         let weight = &*weight;
+        if let Some(lo) = low.as_mut() {
+            for (c, d) in [&self.disp.x, &self.disp.y, &self.disp.z]
+                .into_iter()
+                .enumerate()
+            {
+                super::cg_planes::narrow_run(d, &mut lo.u[c][pad..pad + nd]);
+            }
+        }
         let mut items: Vec<(usize, usize, LinkPlanesOut)> = Vec::new();
         let chunks = |p| run_chunks(p, n, stride, pad, &lat.offset_delta);
+        let deltas = &lat.offset_delta;
         let mut heads = Vec::new();
         for o in 0..f {
             let (lo, hi) = run_range(n, lat.offset_delta[o]);
@@ -78,8 +108,18 @@ impl CpuStepper {
                 heads.push((o, a0));
             }
         }
-        let mut pa = chunks(&mut a[..]).into_iter();
-        let mut pb = chunks(&mut b[..]).into_iter();
+        let mut ab: Box<dyn Iterator<Item = Coefficients>> = match low {
+            Some(lo) => {
+                let la = run_chunks(&mut lo.a[..], n, stride, pad, deltas).into_iter();
+                let lb = run_chunks(&mut lo.b[..], n, stride, pad, deltas).into_iter();
+                Box::new(la.zip(lb).map(|(a, b)| Coefficients::F32([a, b])))
+            }
+            None => {
+                let pa = run_chunks(&mut a[..], n, stride, pad, deltas).into_iter();
+                let pb = run_chunks(&mut b[..], n, stride, pad, deltas).into_iter();
+                Box::new(pa.zip(pb).map(|(a, b)| Coefficients::F64([a, b])))
+            }
+        };
         let mut rx = chunks(&mut rhs.x[..]).into_iter();
         let mut ry = chunks(&mut rhs.y[..]).into_iter();
         let mut rz = chunks(&mut rhs.z[..]).into_iter();
@@ -90,8 +130,7 @@ impl CpuStepper {
                 a0,
                 LinkPlanesOut {
                     ext: pe.next().expect("run"),
-                    a: pa.next().expect("run"),
-                    b: pb.next().expect("run"),
+                    ab: ab.next().expect("run"),
                     rhs: [
                         rx.next().expect("run"),
                         ry.next().expect("run"),
@@ -104,7 +143,7 @@ impl CpuStepper {
         let c = self.model.coeffs;
         let h = self.model.h_s;
         let run = |(o, a0, out): (usize, usize, LinkPlanesOut)| {
-            let len = out.a.len();
+            let len = out.ab.len();
             let s = o * stride + pad + a0;
             let b0 = (a0 as i64 + lat.offset_delta[o]) as usize;
             let args = LinkPlanesIn {
@@ -132,13 +171,13 @@ impl CpuStepper {
 
 /// Plane by plane, the `CHUNK`-long pieces of each plane's run of links (plane `o`'s
 /// nodes `a` with `a + delta_o` a node), in order.
-fn run_chunks<'a>(
-    p: &'a mut [f64],
+fn run_chunks<'a, T>(
+    p: &'a mut [T],
     n: usize,
     stride: usize,
     pad: usize,
     deltas: &[i64],
-) -> Vec<&'a mut [f64]> {
+) -> Vec<&'a mut [T]> {
     let mut out = Vec::new();
     for (o, plane) in p.chunks_mut(stride).enumerate() {
         let (lo, hi) = run_range(n, deltas[o]);
@@ -163,9 +202,9 @@ avx2_dispatch! {
 /// slot without a link (weight 0) or of zero length gets zeros.
 #[inline(always)]
 fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut, t: &mut [f64]) {
-    let LinkPlanesOut { ext, a, b, rhs } = out;
+    let LinkPlanesOut { ext, ab, rhs } = out;
     let [rx, ry, rz] = rhs;
-    let n = a.len();
+    let n = ab.len();
     // The directions and `1 / len`, for the tensions, in the scratch (not zeroed arrays
     // on the stack: `directions` writes every element it reads back).
     let (dx, rest) = t.split_at_mut(CHUNK);
@@ -188,17 +227,13 @@ fn link_planes_row_body(r: &LinkPlanesIn, out: LinkPlanesOut, t: &mut [f64]) {
     let k = [damping, keep, r.sc.hc, r.sc.h2, r.h];
     let v = [r.va, r.vb];
     let d = [&dx[..n], &dy[..n], &dz[..n], &inv[..n]];
-    let out = [
-        &mut a[..n],
-        &mut b[..n],
-        &mut rx[..n],
-        &mut ry[..n],
-        &mut rz[..n],
-    ];
-    if r.advance {
-        tensions::<true>(k, r.c, &r.w[..n], &mut ext[..n], v, d, out);
-    } else {
-        tensions::<false>(k, r.c, &r.w[..n], &mut ext[..n], v, d, out);
+    let (w, ext) = (&r.w[..n], &mut ext[..n]);
+    let f = [&mut rx[..n], &mut ry[..n], &mut rz[..n]];
+    match (ab, r.advance) {
+        (Coefficients::F64(ab), true) => tensions::<true, f64>(k, r.c, w, ext, v, d, ab, f),
+        (Coefficients::F64(ab), false) => tensions::<false, f64>(k, r.c, w, ext, v, d, ab, f),
+        (Coefficients::F32(ab), true) => tensions::<true, f32>(k, r.c, w, ext, v, d, ab, f),
+        (Coefficients::F32(ab), false) => tensions::<false, f32>(k, r.c, w, ext, v, d, ab, f),
     }
 }
 
@@ -241,23 +276,24 @@ fn directions(
 /// len`, the force on `a` (`T d + h k_g` times the relative velocity across `d`), and the
 /// system's `a = (h c w - h^2 k_g) / len^2`, `b = h^2 k_g`. `k = [c, t_ext x_keep, h c,
 /// h^2, h]`;
-/// `out = [a, b, force x, y, z]`.
+/// `ab = [a, b]` (rounded to `A`), `f` the force's components.
 #[inline(always)]
-fn tensions<const ADVANCE: bool>(
+#[allow(clippy::too_many_arguments)]
+fn tensions<const ADVANCE: bool, A: Lane>(
     k: [f64; 5],
     c: LinkCoeffs,
     w: &[f64],
     ext: &mut [f64],
     [va, vb]: [[&[f64]; 3]; 2],
     [dx, dy, dz, inv]: [&[f64]; 4],
-    out: [&mut [f64]; 5],
+    [a, b]: [&mut [A]; 2],
+    [rx, ry, rz]: [&mut [f64]; 3],
 ) {
     let [damping, keep, hc, h2, h] = k;
     let n = w.len();
     let (vax, vay, vaz) = (&va[0][..n], &va[1][..n], &va[2][..n]);
     let (vbx, vby, vbz) = (&vb[0][..n], &vb[1][..n], &vb[2][..n]);
     let (dx, dy, dz, ext, inv) = (&dx[..n], &dy[..n], &dz[..n], &mut ext[..n], &inv[..n]);
-    let [a, b, rx, ry, rz] = out;
     let (a, b, rx, ry, rz) = (
         &mut a[..n],
         &mut b[..n],
@@ -285,8 +321,8 @@ fn tensions<const ADVANCE: bool>(
         rx[j] = ux * tension + cx * (h * kg);
         ry[j] = uy * tension + cy * (h * kg);
         rz[j] = uz * tension + cz * (h * kg);
-        a[j] = (hc * w[j] * live - h2 * kg) * (inv[j] * inv[j]);
-        b[j] = h2 * kg;
+        a[j] = A::narrow((hc * w[j] * live - h2 * kg) * (inv[j] * inv[j]));
+        b[j] = A::narrow(h2 * kg);
     }
 }
 
