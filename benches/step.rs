@@ -93,6 +93,26 @@ fn cpu_implicit_step(c: &mut Criterion) {
             |b, _| b.iter(|| st.advance(1).expect("implicit press stays bounded")),
         );
         if refine == 2.0 {
+            // At the haptic tolerance, f64 and the f32 solve (`solve_precision`).
+            for precision in [
+                rheotouch::scene::SolvePrecision::F64,
+                rheotouch::scene::SolvePrecision::F32,
+            ] {
+                let mut s = scene.clone();
+                s.simulation.tolerance = Some(1e-3);
+                s.simulation.solve_precision = precision;
+                let mut st =
+                    rheotouch::CpuStepper::new(rheotouch::Model::from_scene(&s).expect("model"));
+                st.advance(300).expect("implicit press stays bounded");
+                g.bench_with_input(
+                    BenchmarkId::new(
+                        format!("tolerance 1e-3, {} solve", precision.name()),
+                        format!("{nodes} nodes"),
+                    ),
+                    &refine,
+                    |b, _| b.iter(|| st.advance(1).expect("implicit press stays bounded")),
+                );
+            }
             // The Voigt update as its own link pass (the GPU's) instead of inside the
             // implicit link pass.
             st.set_one_pass(false);
