@@ -695,3 +695,66 @@ fn the_implicit_bench_reports_each_tolerance_with_its_force_deviation() {
     let e = String::from_utf8_lossy(&bad.stderr);
     assert!(e.contains("simulation.tolerance"), "{e}");
 }
+
+#[test]
+fn the_implicit_bench_times_a_fixed_window_in_each_solve_precision() {
+    // 0.2 simulated seconds from 0.3 s, f64 and the f32 solve at 1e-3, f32 also at 1e-6
+    // (left out: under its least tolerance, with a notice).
+    let out = bin()
+        .args([
+            "bench",
+            "--implicit",
+            "--backend",
+            "cpu",
+            "--refine",
+            "1",
+            "--tolerance",
+            "1e-3",
+            "--tolerance",
+            "1e-6",
+            "--solve-precision",
+            "f64",
+            "--solve-precision",
+            "f32",
+            "--window",
+            "0.2",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let backends: Vec<&str> = rows
+        .iter()
+        .map(|r| r["backend"].as_str().unwrap())
+        .collect();
+    assert_eq!(rows.len(), 3, "{stdout}");
+    assert!(
+        backends[1].contains("f32 solve") && !backends[0].contains("f32"),
+        "{backends:?}"
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("left out"));
+    for r in &rows {
+        // A fixed window: 200 steps of 1 ms whatever the machine's speed.
+        assert_eq!(r["steps"], 200, "{r}");
+    }
+    // The f32 solve's products change the force by rounding, not by the tolerance: its
+    // deviation from the converged solve is the f64 solve's at the same tolerance.
+    let dev = |r: &serde_json::Value| r["force_deviation"].as_f64().unwrap();
+    let (d64, d32) = (dev(&rows[0]), dev(&rows[1]));
+    assert!(d32 <= 1.5 * d64 + 1e-6, "f32 {d32:e} against f64 {d64:e}");
+    let bad = bin()
+        .args(["bench", "--implicit", "--window", "0"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--window must be"));
+}

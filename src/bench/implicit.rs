@@ -92,13 +92,16 @@ pub fn implicit_scene_at(refine: f64, tolerance: Option<f64>) -> Result<crate::S
     Ok(scene)
 }
 
-/// Times `st` (already built on [`implicit_scene`]) from 0.3 s simulated for at least
-/// `min_s` seconds of wall time (and 20 steps), or until `end_s` simulated. Returns the
-/// steps, the wall time (s) and the CG iterations per step (CPU).
+/// Times `st` (already built on [`implicit_scene`]) from 0.3 s simulated: with `window`,
+/// exactly that many simulated seconds (the same steps however fast the machine is, so
+/// rows and runs compare: the loading phase and the hold cost differently); else for at
+/// least `min_s` seconds of wall time (and 20 steps). Either way not past `end_s`
+/// simulated. Returns the steps, the wall time (s) and the CG iterations per step (CPU).
 pub fn time_implicit(
     st: &mut dyn Stepper,
     min_s: f64,
     end_s: f64,
+    window: Option<f64>,
 ) -> Result<(u64, f64, Option<f64>)> {
     let warm = (0.3 / st.step_s()).round() as u64;
     st.advance(warm)?;
@@ -109,16 +112,25 @@ pub fn time_implicit(
             .and_then(|c| c.solve_stats())
             .map(|s| s.total_iterations)
     };
+    let last = ((end_s / st.step_s()).floor() as u64).max(warm + 1);
+    let target = window.map(|w| (warm + ((w / st.step_s()).round() as u64).max(1)).min(last));
     let it0 = iters(st);
     let start = Instant::now();
     let mut steps = 0u64;
     let mut block = 10u64;
     loop {
+        if let Some(t) = target {
+            block = block.min(t - warm - steps);
+        }
         st.advance(block)?;
         st.finish()?;
         steps += block;
         let t = start.elapsed().as_secs_f64();
-        if (t >= min_s && steps >= 20) || st.time_s() + block as f64 * st.step_s() > end_s {
+        let done = match target {
+            Some(t) => warm + steps >= t,
+            None => (t >= min_s && steps >= 20) || st.time_s() + block as f64 * st.step_s() > end_s,
+        };
+        if done {
             let per = it0
                 .zip(iters(st))
                 .map(|(a, b)| (b - a) as f64 / steps as f64);

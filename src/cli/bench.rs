@@ -74,6 +74,11 @@ pub struct BenchArgs {
     /// tolerance of at least 1e-5 (rows below it are left out, with a notice).
     #[arg(long, value_name = "P")]
     pub solve_precision: Vec<PrecisionArg>,
+    /// With --implicit: time exactly this many simulated seconds from 0.3 s (the same
+    /// steps on every row and run, so that they compare) instead of at least --min-time of
+    /// wall time.
+    #[arg(long, value_name = "S")]
+    pub window: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -229,6 +234,14 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
     use rheotouch::bench::implicit::{
         force_deviation, implicit_row, implicit_scene_at, time_implicit,
     };
+    if let Some(w) = args.window
+        && !(w > 0.0 && w <= 4.0)
+    {
+        anyhow::bail!(
+            "--window must be a positive number of simulated seconds, at most 4 (the \
+             experiment's 5 s less the 0.3 s lead-in and the last 0.5 s); got {w}"
+        );
+    }
     let ctx = match args.backend {
         BenchBackend::Cpu => None,
         b => open_gpu(b == BenchBackend::Both, "timing the CPU backend only")?,
@@ -298,7 +311,7 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
             }
         }
         for mut st in steppers {
-            let timing = time_implicit(st.as_mut(), args.min_time, end)?;
+            let timing = time_implicit(st.as_mut(), args.min_time, end, args.window)?;
             let mut r = implicit_row(&scene, st.backend_name(), timing);
             if tol.is_some() && st.as_any().is::<rheotouch::CpuStepper>() {
                 r.force_deviation = Some(force_deviation(&scene, st.time_s())?);
