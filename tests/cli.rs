@@ -10,18 +10,21 @@ fn bin() -> Command {
 /// Runs the binary with `args`, which must succeed, and parses each line of its output as
 /// JSON; returns the rows and the output (for messages).
 fn json_rows(args: &[&str]) -> (Vec<serde_json::Value>, String) {
+    let (rows, stdout, _) = json_rows_and_stderr(args);
+    (rows, stdout)
+}
+
+/// [`json_rows`] and what the command wrote to stderr.
+fn json_rows_and_stderr(args: &[&str]) -> (Vec<serde_json::Value>, String, String) {
     let out = bin().args(args).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{stdout}{stderr}");
     let rows = stdout
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    (rows, stdout)
+    (rows, stdout, stderr)
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -700,38 +703,25 @@ fn the_implicit_bench_reports_each_tolerance_with_its_force_deviation() {
 fn the_implicit_bench_times_a_fixed_window_in_each_solve_precision() {
     // 0.2 simulated seconds from 0.3 s, f64 and the f32 solve at 1e-3, f32 also at 1e-6
     // (left out: under its least tolerance, with a notice).
-    let out = bin()
-        .args([
-            "bench",
-            "--implicit",
-            "--backend",
-            "cpu",
-            "--refine",
-            "1",
-            "--tolerance",
-            "1e-3",
-            "--tolerance",
-            "1e-6",
-            "--solve-precision",
-            "f64",
-            "--solve-precision",
-            "f32",
-            "--window",
-            "0.2",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let rows: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (rows, stdout, stderr) = json_rows_and_stderr(&[
+        "bench",
+        "--implicit",
+        "--backend",
+        "cpu",
+        "--refine",
+        "1",
+        "--tolerance",
+        "1e-3",
+        "--tolerance",
+        "1e-6",
+        "--solve-precision",
+        "f64",
+        "--solve-precision",
+        "f32",
+        "--window",
+        "0.2",
+        "--json",
+    ]);
     let backends: Vec<&str> = rows
         .iter()
         .map(|r| r["backend"].as_str().unwrap())
@@ -741,7 +731,7 @@ fn the_implicit_bench_times_a_fixed_window_in_each_solve_precision() {
         backends[1].contains("f32 solve") && !backends[0].contains("f32"),
         "{backends:?}"
     );
-    assert!(String::from_utf8_lossy(&out.stderr).contains("left out"));
+    assert!(stderr.contains("left out"), "{stderr}");
     for r in &rows {
         // A fixed window: 200 steps of 1 ms whatever the machine's speed.
         assert_eq!(r["steps"], 200, "{r}");

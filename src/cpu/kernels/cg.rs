@@ -228,6 +228,18 @@ mod tests {
     use crate::cpu::CHUNK;
     use crate::stepper::Stepper;
 
+    /// `n` vectors with components in [-0.5, 0.5) (m/s), xorshift from `seed`.
+    fn random_vectors(n: usize, seed: u64) -> Vec<Vec3> {
+        let mut rng = seed;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        (0..n).map(|_| [next(), next(), next()]).collect()
+    }
+
     /// The plane product equals the GPU's per-end form (`link_apply` from both ends of
     /// every link, per node) on a deformed, moving lattice, and is symmetric.
     #[test]
@@ -244,15 +256,10 @@ mod tests {
         let lat = &m.lattice;
         let (n, f) = (lat.node_count(), lat.slots_per_node());
         let sc = SysCoeffs::of(m);
-        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let v: Vec<Vec3> = (0..n).map(|_| [next(), next(), next()]).collect();
-        let w: Vec<Vec3> = (0..n).map(|_| [next(), next(), next()]).collect();
+        let (v, w) = (
+            random_vectors(n, 0x9e37_79b9_7f4a_7c15),
+            random_vectors(n, 0x2545_f491_4f6c_dd1d),
+        );
         let mut ps = std::mem::take(&mut im.planes);
         let (mut av, mut aw) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n]);
         st.cg_matvec(&mut ps, &[], &v, &mut av);
@@ -359,14 +366,7 @@ mod tests {
         }
         let lat = &st.model.lattice;
         let n = lat.node_count();
-        let mut rng = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let v: Vec<Vec3> = (0..n).map(|_| [next(), next(), next()]).collect();
+        let v = random_vectors(n, 0x2545_f491_4f6c_dd1d);
         let (mut ps, mut ps32) = (
             std::mem::take(&mut im.planes),
             std::mem::take(&mut im32.planes),
