@@ -161,7 +161,10 @@ fn f32_solve_refuses_a_tolerance_it_cannot_honour() {
         "{}",
         st.backend_name()
     );
-    // The f64 default is not written back to a saved scene.
+    // A saved scene keeps the f32 solve; the f64 default is not written out.
+    let again = Scene::from_toml_str(&s.to_toml(), "t").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(again.simulation.solve_precision, SolvePrecision::F32);
     let d = Scene::from_toml_str(base, "t").unwrap();
     assert_eq!(d.simulation.solve_precision, SolvePrecision::F64);
+    assert!(!d.to_toml().contains("solve_precision"), "{}", d.to_toml());
 }
