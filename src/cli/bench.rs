@@ -280,8 +280,13 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
         .flat_map(|(r, t)| precisions.iter().map(move |p| (r, t, p)))
     {
         let f32_solve = precision == PrecisionArg::F32;
+        let solve = if f32_solve {
+            rheotouch::scene::SolvePrecision::F32
+        } else {
+            rheotouch::scene::SolvePrecision::F64
+        };
         let t = tol.unwrap_or(rheotouch::scene::DEFAULT_TOLERANCE);
-        if f32_solve && t < rheotouch::model::F32_SOLVE_MIN_TOLERANCE {
+        if !solve.accepts(t) {
             eprintln!(
                 "bench: the f32 solve needs a tolerance of at least {:e}; its row at {t:e} is left out",
                 rheotouch::model::F32_SOLVE_MIN_TOLERANCE
@@ -289,10 +294,7 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
             continue;
         }
         let mut scene = implicit_scene_at(refine, tol)?;
-        if f32_solve {
-            scene.simulation.solve_precision = rheotouch::scene::SolvePrecision::F32;
-            scene.validate()?;
-        }
+        scene.simulation.solve_precision = solve;
         let end = scene.simulation.duration - 0.5;
         let model = rheotouch::Model::from_scene(&scene)?;
         let mut steppers: Vec<Box<dyn Stepper>> = Vec::new();

@@ -79,6 +79,15 @@ pub enum SolvePrecision {
 pub const F32_SOLVE_MIN_TOLERANCE: f64 = 1e-5;
 
 impl SolvePrecision {
+    /// Whether a solve in this precision can honour `tolerance` (relative): any for f64,
+    /// at least [`F32_SOLVE_MIN_TOLERANCE`] for f32.
+    pub fn accepts(&self, tolerance: f64) -> bool {
+        match self {
+            SolvePrecision::F64 => true,
+            SolvePrecision::F32 => tolerance >= F32_SOLVE_MIN_TOLERANCE,
+        }
+    }
+
     /// The scene-file word.
     pub fn name(&self) -> &'static str {
         match self {

@@ -108,26 +108,24 @@ impl Scene {
                 ));
             }
         }
-        if s.solve_precision == crate::model::SolvePrecision::F32 {
-            let t = s.tolerance.unwrap_or(super::DEFAULT_TOLERANCE);
-            let least = crate::model::F32_SOLVE_MIN_TOLERANCE;
-            if t < least {
-                return Err(Error::invalid(
-                    "simulation.solve_precision",
-                    format!(
-                        "\"f32\" needs simulation.tolerance of at least {} (f32 products round at \
-                         about 1e-7 of the system's terms), and the tolerance is {}{}: set \
-                         tolerance = 1e-3 for a haptic scene, or use \"f64\"",
-                        num(least),
-                        num(t),
-                        if s.tolerance.is_none() {
-                            " (the default)"
-                        } else {
-                            ""
-                        }
-                    ),
-                ));
-            }
+        let t = s.tolerance.unwrap_or(super::DEFAULT_TOLERANCE);
+        if !s.solve_precision.accepts(t) {
+            return Err(Error::invalid(
+                "simulation.solve_precision",
+                format!(
+                    "\"{}\" needs simulation.tolerance of at least {} (f32 products round at \
+                     about 1e-7 of the system's terms), and the tolerance is {}{}: set \
+                     tolerance = 1e-3 for a haptic scene, or use \"f64\"",
+                    s.solve_precision.name(),
+                    num(crate::model::F32_SOLVE_MIN_TOLERANCE),
+                    num(t),
+                    if s.tolerance.is_none() {
+                        " (the default)"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
         }
         if s.max_iterations == Some(0) {
             return Err(Error::invalid(

@@ -23,9 +23,10 @@ pub(crate) struct PlaneSystem {
     /// Per slot: the link's cell weight, 0 where the slot has no link (fixed).
     pub(crate) weight: Vec<f64>,
     /// Per slot: `a` (kg/m^2; 0 where there is no link or it collapsed) and `b` (kg) of
-    /// `K_s` (empty with an f32 solve, whose `low` planes hold them). The link vector `g` is not stored: it is `r_o + u_b - u_a` from the
-    /// displacements `u` ([`link_vector`]), cheaper to recompute than to read; with `1 /
-    /// len^2` folded into `a`, no length either.
+    /// `K_s` (empty with an f32 solve, whose `low` planes hold them). The link vector `g`
+    /// is not stored: it is `r_o + u_b - u_a` from the displacements `u`
+    /// ([`link_vector`]), cheaper to recompute than to read; with `1 / len^2` folded into
+    /// `a`, no length either.
     pub(crate) a: Vec<f64>,
     pub(crate) b: Vec<f64>,
     /// Per slot: the link's predicted force on end `a`, N.
@@ -40,8 +41,8 @@ pub(crate) struct PlaneSystem {
 }
 
 /// The f32 solve's product planes (the layout of [`PlaneSystem`]'s): `a` (kg/m^2) and `b`
-/// (kg) per slot, rounded from the f64 planes `implicit_links` writes; the displacements
-/// (m) and the product's input (m/s) per node.
+/// (kg) per slot, which `implicit_links` computes in f64 and writes rounded; the
+/// displacements (m) and the product's input (m/s) per node, rounded copies.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct LowPlanes {
     pub(crate) a: Vec<f32>,
@@ -60,9 +61,30 @@ impl LowPlanes {
             v: node(),
         }
     }
+
+    /// The planes the f32 product and diagonal read.
+    fn planes(&self) -> ProductPlanes<'_, f32> {
+        let ([ux, uy, uz], [vx, vy, vz]) = (&self.u, &self.v);
+        ProductPlanes {
+            a: &self.a,
+            b: &self.b,
+            u: [ux, uy, uz],
+            v: [vx, vy, vz],
+        }
+    }
 }
 
 impl PlaneSystem {
+    /// The planes the f64 product and diagonal read (without an f32 solve).
+    fn planes(&self) -> ProductPlanes<'_, f64> {
+        ProductPlanes {
+            a: &self.a,
+            b: &self.b,
+            u: [&self.u.x, &self.u.y, &self.u.z],
+            v: [&self.v.x, &self.v.y, &self.v.z],
+        }
+    }
+
     /// For `model`'s lattice on planes of `stride` elements with `pad` leading ones.
     pub(crate) fn new(model: &crate::model::Model, stride: usize, pad: usize) -> PlaneSystem {
         let lat = &model.lattice;
@@ -259,25 +281,9 @@ avx2_dispatch! {
         let ps = inp.system;
         match &ps.low {
             Some(lo) => {
-                let [ux, uy, uz] = &lo.u;
-                let [vx, vy, vz] = &lo.v;
-                let planes = ProductPlanes {
-                    a: &lo.a[..],
-                    b: &lo.b[..],
-                    u: [&ux[..], &uy[..], &uz[..]],
-                    v: [&vx[..], &vy[..], &vz[..]],
-                };
-                product_piece_body::<f32>(inp, &planes, i0, ys, bytemuck::cast_slice_mut(t))
+                product_piece_body(inp, &lo.planes(), i0, ys, bytemuck::cast_slice_mut(t))
             }
-            None => {
-                let planes = ProductPlanes {
-                    a: &ps.a[..],
-                    b: &ps.b[..],
-                    u: [&ps.u.x[..], &ps.u.y[..], &ps.u.z[..]],
-                    v: [&ps.v.x[..], &ps.v.y[..], &ps.v.z[..]],
-                };
-                product_piece_body::<f64>(inp, &planes, i0, ys, t)
-            }
+            None => product_piece_body(inp, &ps.planes(), i0, ys, t),
         }
     }
 }
@@ -420,30 +426,13 @@ avx2_dispatch! {
         az: &mut [f64],
     ) {
         match &ps.low {
-            Some(lo) => {
-                let [ux, uy, uz] = &lo.u;
-                let planes = ProductPlanes {
-                    a: &lo.a[..],
-                    b: &lo.b[..],
-                    u: [&ux[..], &uy[..], &uz[..]],
-                    v: [&[][..]; 3],
-                };
-                diagonal_body::<f32>(lat, ps, &planes, i0, [ax, ay, az])
-            }
-            None => {
-                let planes = ProductPlanes {
-                    a: &ps.a[..],
-                    b: &ps.b[..],
-                    u: [&ps.u.x[..], &ps.u.y[..], &ps.u.z[..]],
-                    v: [&[][..]; 3],
-                };
-                diagonal_body::<f64>(lat, ps, &planes, i0, [ax, ay, az])
-            }
+            Some(lo) => diagonal_body(lat, ps, &lo.planes(), i0, [ax, ay, az]),
+            None => diagonal_body(lat, ps, &ps.planes(), i0, [ax, ay, az]),
         }
     }
 }
 
-/// [`gather_diagonal`] in the arithmetic `T` on `planes` (their `v` unused).
+/// [`gather_diagonal`] in the arithmetic `T` on `planes` (their `v` is not read).
 #[inline(always)]
 fn diagonal_body<T: Lane>(
     lat: &Lattice,

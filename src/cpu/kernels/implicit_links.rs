@@ -99,8 +99,10 @@ impl CpuStepper {
             }
         }
         let mut items: Vec<(usize, usize, LinkPlanesOut)> = Vec::new();
-        let chunks = |p| run_chunks(p, n, stride, pad, &lat.offset_delta);
         let deltas = &lat.offset_delta;
+        // The f64 planes' pieces (the f32 ones through `run_chunks` itself: a closure is not
+        // generic).
+        let chunks = |p| run_chunks(p, n, stride, pad, deltas);
         let mut heads = Vec::new();
         for o in 0..f {
             let (lo, hi) = run_range(n, lat.offset_delta[o]);
@@ -108,18 +110,19 @@ impl CpuStepper {
                 heads.push((o, a0));
             }
         }
-        let mut ab: Box<dyn Iterator<Item = Coefficients>> = match low {
-            Some(lo) => {
-                let la = run_chunks(&mut lo.a[..], n, stride, pad, deltas).into_iter();
-                let lb = run_chunks(&mut lo.b[..], n, stride, pad, deltas).into_iter();
-                Box::new(la.zip(lb).map(|(a, b)| Coefficients::F32([a, b])))
-            }
-            None => {
-                let pa = run_chunks(&mut a[..], n, stride, pad, deltas).into_iter();
-                let pb = run_chunks(&mut b[..], n, stride, pad, deltas).into_iter();
-                Box::new(pa.zip(pb).map(|(a, b)| Coefficients::F64([a, b])))
-            }
+        let ab: Vec<Coefficients> = match low {
+            Some(lo) => run_chunks(&mut lo.a[..], n, stride, pad, deltas)
+                .into_iter()
+                .zip(run_chunks(&mut lo.b[..], n, stride, pad, deltas))
+                .map(|(a, b)| Coefficients::F32([a, b]))
+                .collect(),
+            None => chunks(&mut a[..])
+                .into_iter()
+                .zip(chunks(&mut b[..]))
+                .map(|(a, b)| Coefficients::F64([a, b]))
+                .collect(),
         };
+        let mut ab = ab.into_iter();
         let mut rx = chunks(&mut rhs.x[..]).into_iter();
         let mut ry = chunks(&mut rhs.y[..]).into_iter();
         let mut rz = chunks(&mut rhs.z[..]).into_iter();
