@@ -10,8 +10,8 @@ const GAUSS_HI: f32 = 0.78867513459481287;
 
 // The pressure (Pa) of a cell of volume v (m^3) changing at rate (m^3/s).
 fn pressure(v: f32, rate: f32) -> f32 {
-    let inv = 1.0 / params.volume.z;
-    return params.volume.x * (1.0 - v * inv) - params.volume.y * (rate * inv);
+    let inv = 1.0 / params.cell_rest_volume_m3;
+    return params.bulk_pa * (1.0 - v * inv) - params.bulk_viscosity_pa_s * (rate * inv);
 }
 
 // Cell c (index ci): its corners relative to corner 0 (so that f32 keeps the small
@@ -21,7 +21,7 @@ fn cell_geometry(ci: u32, c: vec3<u32>) {
     let u0 = disp[corner_of(c, 0u)].xyz;
     for (var k = 0u; k < 8u; k++) {
         let b = vec3<f32>(f32(k & 1u), f32((k >> 1u) & 1u), f32((k >> 2u) & 1u));
-        x[k] = b * params.spacing_h.xyz + (disp[corner_of(c, k)].xyz - u0);
+        x[k] = b * params.spacing_m + (disp[corner_of(c, k)].xyz - u0);
     }
     var vol = 0.0;
     var g: array<vec3<f32>, 8>;
@@ -68,7 +68,7 @@ fn cell_geometry(ci: u32, c: vec3<u32>) {
 fn cells_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let ci = linear_id(wid, nwg, lid);
     let nc = cells();
-    if (params.cells_on.x == 0u || ci >= nc.x * nc.y * nc.z) {
+    if (params.volume_on == 0u || ci >= nc.x * nc.y * nc.z) {
         return;
     }
     cell_geometry(ci, vec3<u32>(ci % nc.x, (ci / nc.x) % nc.y, ci / (nc.x * nc.y)));

@@ -26,51 +26,107 @@ struct Plate {
     pad: u32,
 }
 
+// The link law's coefficients over one step (LinkCoeffs in src/model/link.rs).
+struct LinkCoeffs {
+    // Tension per unit of length rate, N*s/m.
+    t_rate: f32,
+    // Tension per unit of Voigt extension, N/m.
+    t_ext: f32,
+    // Voigt extension gained per unit of length rate over the step, s.
+    x_rate: f32,
+    // Fraction of the Voigt extension relaxed over the step, 1 - exp(-a h) (kept apart
+    // from 1 so that f32 holds its digits), dimensionless.
+    x_loss: f32,
+}
+
+// The scene's constants, one uniform buffer; mirrored field by field (the same names) by
+// GpuParams in src/gpu/layout.rs, checked by the shader tests.
 struct Params {
-    // px, py, pz points per axis; w: node count.
-    points: vec4<u32>,
-    // x: slots per node F; y: plates; z: constraints; w: kinematics stride (vec4 per step).
-    counts: vec4<u32>,
-    // x: gravity on; y: floor on; z: sample entry count; w: health partials base.
-    flags: vec4<u32>,
-    // xyz: lattice spacing (m); w: step h (s).
-    spacing_h: vec4<f32>,
-    // Link-law coefficients (LinkCoeffs): t_rate N*s/m, t_ext N/m, x_rate s, x_loss 1
-    // (1 - exp(-a h), kept apart from 1 so that f32 holds its digits).
-    coeffs: vec4<f32>,
-    // xyz: gravity (m/s^2).
-    gravity: vec4<f32>,
-    // xyz: a point on the floor (m); w: lambda (N/m).
-    floor_point: vec4<f32>,
-    // xyz: floor normal; w: mu (N*s/m).
-    floor_normal: vec4<f32>,
-    // x: distance and volume tools; y: 1 when one is a volume tool; z: their first
-    // kinematics vec4 in a step (3 per tool: position, velocity, quaternion); w: tool
-    // voxels in all.
-    contact: vec4<u32>,
-    // Implicit integrator: x 1 when on; y iteration cap; z node workgroups (one partial sum
-    // each); w the first kinematics vec4 of the plates' end-of-step positions in a step.
-    implicit: vec4<u32>,
-    // Implicit integrator: x tolerance^2 (relative residual squared); y h times the links'
-    // backward-Euler damping (kg); z h^2 (s^2).
-    implicit_f: vec4<f32>,
-    // x 1 with the volume term (the cells kernel runs and nodes gather it); y 1 with
-    // friction (the anchors are bound); z planes (plates, then the floor) per node in
-    // `anchor`; w unused.
-    cells_on: vec4<u32>,
-    // x the floor's friction coefficient (as Plate.friction); yzw unused.
-    friction_f: vec4<f32>,
-    // Volume term: x bulk (Pa), y bulk_viscosity (Pa*s), z a cell's rest volume V0 (m^3),
-    // w h (bulk_viscosity + h bulk) / V0 (kg/m^4), the implicit system's coefficient.
-    volume: vec4<f32>,
+    // Points per axis.
+    points: vec3<u32>,
+    // Node count.
+    node_count: u32,
+    // Lattice spacing per axis, m.
+    spacing_m: vec3<f32>,
+    // The integrator's step h, s.
+    h_s: f32,
+    // Gravity, m/s^2 (zero when off).
+    gravity_m_s2: vec3<f32>,
+    // The floor's friction coefficient (as Plate.friction).
+    floor_friction: f32,
+    // A point on the floor, m.
+    floor_point_m: vec3<f32>,
+    // The floor's lambda, N/m.
+    floor_lambda_n_m: f32,
+    // The floor's unit normal (into the object).
+    floor_normal: vec3<f32>,
+    // The floor's mu, N*s/m.
+    floor_mu_n_s_m: f32,
+    // The link law over one step.
+    link: LinkCoeffs,
+    // Link slots per node F.
+    slots_per_node: u32,
+    // Plate tools.
+    plate_count: u32,
+    // Constraints.
+    constraint_count: u32,
+    // vec4s of the kinematics buffer per step.
+    kin_stride: u32,
+    // 1 with gravity.
+    gravity_on: u32,
+    // 1 with a floor.
+    floor_on: u32,
+    // Sample entries.
+    sample_entries: u32,
+    // The first health partial in the sample buffer.
+    health_base: u32,
+    // Distance and volume tools.
+    contact_tools: u32,
+    // 1 when one of them is a volume tool.
+    any_volume_tool: u32,
+    // Their first kinematics vec4 in a step (3 per tool: position, velocity, quaternion).
+    contact_kin_base: u32,
+    // Tool voxels in all.
+    tool_voxels: u32,
+    // Implicit integrator: 1 when on.
+    implicit_on: u32,
+    // Implicit integrator: conjugate-gradient iterations per step at most.
+    max_iterations: u32,
+    // Implicit integrator: node workgroups (one partial sum each).
+    node_groups: u32,
+    // Implicit integrator: the first kinematics vec4 of the plates' end-of-step
+    // positions in a step.
+    plates_end_kin_base: u32,
+    // Implicit integrator: the tolerance squared (relative residual), dimensionless.
+    tolerance_sq: f32,
+    // Implicit integrator: h times the links' backward-Euler damping, kg.
+    h_damping_kg: f32,
+    // Implicit integrator: h^2, s^2.
+    h_sq_s2: f32,
+    // The boundary bits that halve the floor's penalty on a node.
+    floor_share_bits: u32,
+    // 1 with the volume term (the cells kernel runs and nodes gather it).
+    volume_on: u32,
+    // 1 with friction (the anchors are bound).
+    friction_on: u32,
+    // Planes (plates, then the floor) per node in `anchor`.
+    anchor_planes: u32,
+    pad0: u32,
+    // Volume term: bulk modulus, Pa.
+    bulk_pa: f32,
+    // Volume term: bulk viscosity, Pa*s.
+    bulk_viscosity_pa_s: f32,
+    // Volume term: a cell's rest volume V0, m^3.
+    cell_rest_volume_m3: f32,
+    // Volume term: h (bulk_viscosity + h bulk) / V0, the implicit system's coefficient,
+    // kg/m^4.
+    volume_coeff_kg_m4: f32,
     // Per forward offset: xyz grid offset, w: node-index difference.
     offsets: array<vec4<i32>, 13>,
     // Per forward offset: xyz rest vector (m), w: rest length L (m).
     offset_rest: array<vec4<f32>, 13>,
     // Per forward offset: x the boundary bits that halve its links (cell weights); yzw 0.
     offset_bits: array<vec4<u32>, 13>,
-    // x: the boundary bits that halve the floor's penalty on a node; yzw 0.
-    shares: vec4<u32>,
     plates: array<Plate, 16>,
 }
 
@@ -138,14 +194,14 @@ fn linear_id(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
 // First kinematics vec4 of constraint `c` (1-based, as node_info.y) in this step: its
 // displacement (m) at the step's end, then its velocity (m/s).
 fn constraint_kin(c: u32) -> u32 {
-    return si.kin_base + 2u * params.counts.y + 2u * (c - 1u);
+    return si.kin_base + 2u * params.plate_count + 2u * (c - 1u);
 }
 
 fn rest_position(i: u32) -> vec3<f32> {
     let px = params.points.x;
     let py = params.points.y;
     let g = vec3<u32>(i % px, (i / px) % py, i / (px * py));
-    return vec3<f32>(g) * params.spacing_h.xyz;
+    return vec3<f32>(g) * params.spacing_m;
 }
 
 // Penalty of a plane on a node (PlanePenalty in src/contact): xyz force on the node (N),
@@ -184,19 +240,19 @@ fn link_update(o: u32, ua: vec3<f32>, ub: vec3<f32>, va: vec3<f32>, vb: vec3<f32
         inv_len = 1.0 / len;
     }
     let ldot = dot(vb - va, d) * inv_len;
-    let c = params.coeffs;
+    let c = params.link;
     var x = x_prev;
     if (advance) {
-        x = x_prev - c.w * x_prev + c.z * ldot;
+        x = x_prev - c.x_loss * x_prev + c.x_rate * ldot;
     }
-    let tension = (c.x * ldot + c.y * x) * w;
+    let tension = (c.t_rate * ldot + c.t_ext * x) * w;
     return vec4<f32>(d * (tension * inv_len), x);
 }
 
 // Sum of the link forces on node i (N): per offset, the forward link's force minus the
 // backward one's (node_force in src/cpu, same order).
 fn gather_links(i: u32, mask: u32) -> vec3<f32> {
-    let nf = params.counts.x;
+    let nf = params.slots_per_node;
     var f = vec3<f32>(0.0);
     for (var o = 0u; o < nf; o++) {
         var fw = vec3<f32>(0.0);
@@ -306,7 +362,7 @@ fn plane_contact(t: u32, i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>, store:
     var mu: f32;
     var coef: f32;
     var bits: u32;
-    if (t < params.counts.y) {
+    if (t < params.plate_count) {
         let p = params.plates[t];
         let base = si.kin_base;
         normal = p.normal_lambda.xyz;
@@ -317,19 +373,19 @@ fn plane_contact(t: u32, i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>, store:
         coef = p.friction;
         bits = p.share_bits;
     } else {
-        normal = params.floor_normal.xyz;
-        point = params.floor_point.xyz;
-        lambda = params.floor_point.w;
-        mu = params.floor_normal.w;
-        coef = params.friction_f.x;
-        bits = params.shares.x;
+        normal = params.floor_normal;
+        point = params.floor_point_m;
+        lambda = params.floor_lambda_n_m;
+        mu = params.floor_mu_n_s_m;
+        coef = params.floor_friction;
+        bits = params.floor_share_bits;
     }
     let w = share(mask, bits);
     let pen = plane_penalty(normal, point, pvel, pos, v, lambda * w, mu * w);
     if (coef < 0.0) {
         return Contact(pen, vec3<f32>(0.0));
     }
-    let k = i * params.cells_on.z + t;
+    let k = i * params.anchor_planes + t;
     let fr = plane_friction(normal, point, pvel, pos, v, pen.w, dot(pen.xyz, normal), lambda * w,
                             mu * w, coef, anchor[k]);
     if (store) {
@@ -339,11 +395,11 @@ fn plane_contact(t: u32, i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>, store:
 }
 
 // The fused kernels (fused.wgsl, fused_implicit.wgsl): step j of the batch, from the first
-// step's slot (the slots lie `params.counts.w` kinematics vec4 apart; only the first step
+// step's slot (the slots lie `params.kin_stride` kinematics vec4 apart; only the first step
 // may find the link state already current).
 fn fused_step(j: u32) -> StepInfo {
     var s = step_info;
-    s.kin_base = step_info.kin_base + j * params.counts.w;
+    s.kin_base = step_info.kin_base + j * params.kin_stride;
     s.step = step_info.step + j;
     s.commit = 1u;
     if (j > 0u) {
@@ -355,9 +411,9 @@ fn fused_step(j: u32) -> StepInfo {
 // Workgroups of WG threads the per-phase kernels over the link slots, the nodes and (with
 // the volume term) the cells have: what a fused kernel stands in for.
 fn fused_groups() -> vec3<u32> {
-    let nodes = params.points.w;
+    let nodes = params.node_count;
     let nc = cells();
-    let cells_on = params.cells_on.x != 0u;
+    let cells_on = params.volume_on != 0u;
     let c = select(0u, nc.x * nc.y * nc.z, cells_on);
-    return (vec3<u32>(nodes * params.counts.x, nodes, c) + vec3<u32>(WG - 1u)) / WG;
+    return (vec3<u32>(nodes * params.slots_per_node, nodes, c) + vec3<u32>(WG - 1u)) / WG;
 }

@@ -61,7 +61,7 @@ struct ContactTool {
 @group(1) @binding(7) var<storage, read_write> cout: array<vec4<f32>>;
 
 fn cells() -> vec3<u32> {
-    return params.points.xyz - vec3<u32>(1u);
+    return params.points - vec3<u32>(1u);
 }
 
 fn node_of(g: vec3<u32>) -> u32 {
@@ -83,7 +83,7 @@ fn tool_header(j: u32) -> u32 {
 
 // Pose of contact tool j at this step: position (m), velocity (m/s), quaternion (xyzw).
 fn tool_kin(j: u32, part: u32) -> vec4<f32> {
-    return kin[si.kin_base + params.contact.z + 3u * j + part];
+    return kin[si.kin_base + params.contact_kin_base + 3u * j + part];
 }
 
 fn corner_of(c: vec3<u32>, k: u32) -> u32 {
@@ -152,7 +152,7 @@ struct Located {
 // The deformed cell holding p: a walk from its rest cell (locate in src/cpu/kernels/contact_common.rs).
 fn locate(p: vec3<f32>) -> Located {
     let n = cells();
-    let rest = p / params.spacing_h.xyz;
+    let rest = p / params.spacing_m;
     let g = clamp(floor(rest), vec3<f32>(0.0), vec3<f32>(n - vec3<u32>(1u)));
     var c = vec3<u32>(g);
     var xi = vec3<f32>(0.5);
@@ -387,7 +387,7 @@ fn read_u64_f32(at: u32) -> f32 {
 // weight sums are cleared when `clear` is set (the node kernel, after use).
 fn contact_tools_force(i: u32, clear: bool) -> vec3<f32> {
     var f = vec3<f32>(0.0);
-    for (var j = 0u; j < params.contact.x; j++) {
+    for (var j = 0u; j < params.contact_tools; j++) {
         let t = ctools[j];
         if (t.info.x == CONTACT_VOLUME) {
             let at = t.dims.w + 2u * i;
@@ -428,7 +428,7 @@ fn from_ordered(o: u32) -> f32 {
 // With volume tools: node position p (m) grows the box of node positions that the next
 // step's voxel pass skips voxels by (an atomic only where it grows the box).
 fn note_bounds(p: vec3<f32>) {
-    if (params.contact.y != 0u) {
+    if (params.any_volume_tool != 0u) {
         for (var a = 0u; a < 3u; a++) {
             let hi = ordered_bits(p[a]);
             if (hi > atomicLoad(&cacc[a])) {

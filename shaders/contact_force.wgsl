@@ -31,7 +31,7 @@ struct MaterialPoint {
 // cell (material_point in src/cpu/kernels/contact_force.rs).
 fn material_point(r: vec3<f32>) -> MaterialPoint {
     let n = cells();
-    let g = clamp(r / params.spacing_h.xyz, vec3<f32>(0.0), vec3<f32>(n));
+    let g = clamp(r / params.spacing_m, vec3<f32>(0.0), vec3<f32>(n));
     let c = min(vec3<u32>(floor(g)), n - vec3<u32>(1u));
     let xi = g - vec3<f32>(c);
     let w = trilinear_weights(xi);
@@ -49,7 +49,7 @@ fn material_point(r: vec3<f32>) -> MaterialPoint {
         m.j1 += (f.x * s.y * f.z) * x;
         m.j2 += (f.x * f.y * s.z) * x;
     }
-    let h = params.spacing_h.xyz;
+    let h = params.spacing_m;
     m.j0 /= h.x;
     m.j1 /= h.y;
     m.j2 /= h.z;
@@ -105,7 +105,7 @@ fn tool_friction(j: u32, coef: f32, at_tool: vec3<f32>, follow: bool, at_rest: v
             dr = vec3<f32>(dot(a0, shift), dot(cross(m.j2, m.j0), shift),
                            dot(cross(m.j0, m.j1), shift)) / det;
         }
-        let size = vec3<f32>(cells()) * params.spacing_h.xyz;
+        let size = vec3<f32>(cells()) * params.spacing_m;
         held = vec4<f32>(clamp(held.xyz + dr, vec3<f32>(0.0), size), 1.0);
     }
     cout[o + 6u] = held;
@@ -119,7 +119,7 @@ fn friction_coef(j: u32) -> f32 {
 }
 
 fn nearest_side_inward(p: vec3<f32>) -> vec3<f32> {
-    let size = vec3<f32>(cells()) * params.spacing_h.xyz;
+    let size = vec3<f32>(cells()) * params.spacing_m;
     var best = 3.0e38;
     var n = vec3<f32>(1.0, 0.0, 0.0);
     for (var s = 0u; s < 6u; s++) {
@@ -179,7 +179,7 @@ fn finalize_volume(j: u32) {
             k_t = t.coeffs.x * length(b) * t.coeffs.z * t.coeffs.z;
         }
         let rest = (vec3<f32>(at.cell) + clamp(at.xi, vec3<f32>(0.0), vec3<f32>(1.0)))
-            * params.spacing_h.xyz;
+            * params.spacing_m;
         force += tool_friction(j, coef, centroid, false, rest, dir, mag, k_t, t.coeffs.y);
     }
     cout[o] = vec4<f32>(force, volume);
@@ -368,7 +368,7 @@ fn distance_update(j: u32) {
 
 fn contact_force_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let j = lid;
-    if (j < params.contact.x) {
+    if (j < params.contact_tools) {
         if (ctools[j].info.x == CONTACT_VOLUME) {
             finalize_volume(j);
         } else {

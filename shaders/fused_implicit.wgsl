@@ -48,7 +48,7 @@ fn main(@builtin(local_invocation_index) lid: u32) {
         storageBarrier();
         cg_begin_kernel(vec3<u32>(0u), one, lid);
         storageBarrier();
-        for (var it = 0u; it < params.implicit.y; it++) {
+        for (var it = 0u; it < params.max_iterations; it++) {
             if (cg_finished(lid)) {
                 break;
             }

@@ -17,7 +17,7 @@ fn finite_or_big(x: f32) -> f32 {
 fn health_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     var m = vec2<f32>(0.0);
-    if (i < params.points.w) {
+    if (i < params.node_count) {
         let u = disp[i].xyz;
         let v = vel[i].xyz;
         m = vec2<f32>(finite_or_big(dot(u, u)), finite_or_big(dot(v, v)));
@@ -32,6 +32,6 @@ fn health_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     }
     if (lid == 0u) {
         let g = wid.y * nwg.x + wid.x;
-        contrib[params.flags.w + g] = vec4<f32>(partial[0], 0.0, 0.0);
+        contrib[params.health_base + g] = vec4<f32>(partial[0], 0.0, 0.0);
     }
 }

@@ -1,5 +1,5 @@
 // The implicit integrator's bindings and helpers, appended to common.wgsl and
-// contact_common.wgsl for the implicit kernels (src/cpu/implicit.rs is the CPU twin).
+// contact_common.wgsl for the implicit kernels (src/cpu/kernels/implicit_common.rs is the CPU twin).
 //
 // The unknown is every node's velocity change dv over the step. The system
 // (M + h C + h^2 K_g + h B) dv = h F* is solved by Jacobi-preconditioned conjugate
@@ -19,22 +19,22 @@
 @group(2) @binding(1) var<storage, read_write> cg_scal: array<vec4<f32>>;
 
 fn sec_x() -> u32 {
-    return params.points.w * params.counts.x;
+    return params.node_count * params.slots_per_node;
 }
 fn sec_r() -> u32 {
-    return sec_x() + params.points.w;
+    return sec_x() + params.node_count;
 }
 fn sec_p() -> u32 {
-    return sec_x() + 2u * params.points.w;
+    return sec_x() + 2u * params.node_count;
 }
 fn sec_ap() -> u32 {
-    return sec_x() + 3u * params.points.w;
+    return sec_x() + 3u * params.node_count;
 }
 fn sec_di() -> u32 {
-    return sec_x() + 4u * params.points.w;
+    return sec_x() + 4u * params.node_count;
 }
 fn sec_xp() -> u32 {
-    return sec_x() + 5u * params.points.w;
+    return sec_x() + 5u * params.node_count;
 }
 
 var<workgroup> cg_red: array<vec4<f32>, 64>;
@@ -70,7 +70,7 @@ fn wg_sum(lid: u32, v: vec4<f32>) -> vec4<f32> {
 // thread 0.
 fn partials_sum(lid: u32) -> vec4<f32> {
     var acc = vec4<f32>(0.0);
-    for (var e = lid; e < params.implicit.z; e += WG) {
+    for (var e = lid; e < params.node_groups; e += WG) {
         acc += cg_scal[2u + e];
     }
     return wg_sum(lid, acc);
@@ -88,8 +88,8 @@ fn write_partial(lid: u32, wid: vec3<u32>, nwg: vec3<u32>, v: vec4<f32>) {
 // h c w (d.delta) d + h^2 kg (delta - (d.delta) d), w the link's cell weight (kg is
 // already weighted).
 fn link_apply(jac: vec4<f32>, delta: vec3<f32>, w: f32) -> vec3<f32> {
-    let hc = params.implicit_f.y * w;
-    let iso = params.implicit_f.z * jac.w;
+    let hc = params.h_damping_kg * w;
+    let iso = params.h_sq_s2 * jac.w;
     return jac.xyz * ((hc - iso) * dot(jac.xyz, delta)) + delta * iso;
 }
 
@@ -106,9 +106,9 @@ struct PlateLinear {
 // the step's end.
 fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
     var out = PlateLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
-    let h = params.spacing_h.w;
+    let h = params.h_s;
     let base = si.kin_base;
-    let np = params.counts.y;
+    let np = params.plate_count;
     for (var t = 0u; t <= np; t++) {
         var n: vec3<f32>;
         var point: vec3<f32>;
@@ -122,16 +122,16 @@ fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
             lambda = p.normal_lambda.w * w;
             mu = p.mu * w;
             point = kin[base + 2u * t].xyz;
-            next = kin[base + params.implicit.w + t].xyz;
+            next = kin[base + params.plates_end_kin_base + t].xyz;
         } else {
-            if (params.flags.y == 0u) {
+            if (params.floor_on == 0u) {
                 break;
             }
-            n = params.floor_normal.xyz;
-            let w = share(mask, params.shares.x);
-            lambda = params.floor_point.w * w;
-            mu = params.floor_normal.w * w;
-            point = params.floor_point.xyz;
+            n = params.floor_normal;
+            let w = share(mask, params.floor_share_bits);
+            lambda = params.floor_lambda_n_m * w;
+            mu = params.floor_mu_n_s_m * w;
+            point = params.floor_point_m;
             next = point;
         }
         let now = dot(point - pos, n);
@@ -169,7 +169,7 @@ fn cell_apply(g: vec3<u32>, base: u32) -> vec3<f32> {
     for (var k = 0u; k < 8u; k++) {
         let c = cell_of_corner(g, k);
         if (c.w != 0xffffffffu) {
-            out += cell_corner[c.w * 8u + k].xyz * (params.volume.w * cell_rate(c.w, c.xyz, base));
+            out += cell_corner[c.w * 8u + k].xyz * (params.volume_coeff_kg_m4 * cell_rate(c.w, c.xyz, base));
         }
     }
     return out;

@@ -1,10 +1,10 @@
 // Kernel (implicit integrator), one thread per node: v += dv, u += h v; constrained nodes
 // take their prescribed displacement and velocity for the step's end. Mirrors
-// implicit_finish in src/cpu/implicit.rs.
+// implicit_finish in src/cpu/kernels/implicit_finish.rs.
 
 fn implicit_finish_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
-    if (i >= params.points.w) {
+    if (i >= params.node_count) {
         return;
     }
     let info = node_info[i];
@@ -17,7 +17,7 @@ fn implicit_finish_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
         return;
     }
     let v = vel[i].xyz + cg_vec[sec_x() + i].xyz;
-    let u_new = u.xyz + params.spacing_h.w * v;
+    let u_new = u.xyz + params.h_s * v;
     disp[i] = vec4<f32>(u_new, u.w);
     vel[i] = vec4<f32>(v, 0.0);
     note_bounds(rest_position(i) + u_new);

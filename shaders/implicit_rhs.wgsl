@@ -2,21 +2,21 @@
 // link forces, plates and floor linearised, the distance and volume tools' reactions, the
 // volume term's predicted pressure and gravity), the inverse of the system's diagonal, and the starting guess: the prescribed
 // velocity change on constrained nodes, the previous step's solution elsewhere. Mirrors
-// implicit_rhs in src/cpu/implicit.rs.
+// implicit_rhs in src/cpu/kernels/implicit_rhs.rs.
 
 fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
-    if (i >= params.points.w) {
+    if (i >= params.node_count) {
         return;
     }
     var tools_f = vec3<f32>(0.0);
-    if (params.contact.x != 0u) {
+    if (params.contact_tools != 0u) {
         tools_f = contact_tools_force(i, true);
     }
     let info = node_info[i];
     let u = disp[i];
     let v = vel[i].xyz;
-    let h = params.spacing_h.w;
+    let h = params.h_s;
     if (info.y != 0u) {
         let k = constraint_kin(info.y);
         let dv = (kin[k].xyz - u.xyz) / h - v;
@@ -30,9 +30,9 @@ fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let mass = 1.0 / u.w;
     var f = gather_links(i, info.x);
     var diag = vec3<f32>(mass);
-    let nf = params.counts.x;
-    let hc = params.implicit_f.y;
-    let h2 = params.implicit_f.z;
+    let nf = params.slots_per_node;
+    let hc = params.h_damping_kg;
+    let h2 = params.h_sq_s2;
     for (var o = 0u; o < nf; o++) {
         let hcw = hc * share(info.x, params.offset_bits[o].x);
         if ((info.x & (1u << o)) != 0u) {
@@ -45,22 +45,22 @@ fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
             diag += (hcw - h2 * j.w) * j.xyz * j.xyz + vec3<f32>(h2 * j.w);
         }
     }
-    if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
+    if ((info.x & SURFACE_BIT) != 0u && (params.plate_count != 0u || params.floor_on != 0u)) {
         let pl = plate_linear(info.x, rest_position(i) + u.xyz, v);
         f += pl.f;
         diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
-        if (params.cells_on.y != 0u) {
+        if (params.friction_on != 0u) {
             // Friction is explicit: at the step's start, the anchors moved on.
-            for (var t = 0u; t < params.counts.y + params.flags.y; t++) {
+            for (var t = 0u; t < params.plate_count + params.floor_on; t++) {
                 f += plane_contact(t, i, info.x, rest_position(i) + u.xyz, v, true).fric;
             }
         }
     }
     f += tools_f;
-    if (params.cells_on.x != 0u) {
+    if (params.volume_on != 0u) {
         // The pressure at the step's end, linearised: p - h bulk (dV/dt) / V0.
         let g = grid_of(i);
-        let kr = h * params.volume.x / params.volume.z;
+        let kr = h * params.bulk_pa / params.cell_rest_volume_m3;
         for (var k = 0u; k < 8u; k++) {
             let c = cell_of_corner(g, k);
             if (c.w == 0xffffffffu) {
@@ -68,11 +68,11 @@ fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
             }
             let e = cell_corner[c.w * 8u + k];
             f += e.xyz * (e.w - kr * cell_rate(c.w, c.xyz, 0xffffffffu));
-            diag += params.volume.w * e.xyz * e.xyz;
+            diag += params.volume_coeff_kg_m4 * e.xyz * e.xyz;
         }
     }
-    if (params.flags.x != 0u) {
-        f += params.gravity.xyz * mass;
+    if (params.gravity_on != 0u) {
+        f += params.gravity_m_s2 * mass;
     }
     cg_vec[sec_r() + i] = vec4<f32>(h * f, 0.0);
     // The start: the last two solutions extrapolated (cg_solve in src/cpu/kernels/cg.rs).

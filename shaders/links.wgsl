@@ -6,8 +6,8 @@
 
 fn links_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let s = linear_id(wid, nwg, lid);
-    let nf = params.counts.x;
-    if (s >= params.points.w * nf) {
+    let nf = params.slots_per_node;
+    if (s >= params.node_count * nf) {
         return;
     }
     let a = s / nf;

@@ -2,13 +2,13 @@
 // nodes, then the distance and volume tools' spread reactions), the cells' volume term
 // and gravity, and
 // integrate by symplectic Euler; constrained nodes take their prescribed displacement and
-// velocity for the next step instead. Mirrors node_kernel in src/cpu.
+// velocity for the next step instead. Mirrors nodes in src/cpu/kernels/nodes.rs.
 
 // Plates and the floor on surface node i with mask `mask`, each times the node's share of
 // its face, with their friction (the node's anchors move on).
 fn contact_force(i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     var f = vec3<f32>(0.0);
-    let planes = params.counts.y + params.flags.y;
+    let planes = params.plate_count + params.floor_on;
     for (var t = 0u; t < planes; t++) {
         let c = plane_contact(t, i, mask, pos, v, true);
         f += c.pen.xyz + c.fric;
@@ -18,11 +18,11 @@ fn contact_force(i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
 
 fn nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
-    if (i >= params.points.w) {
+    if (i >= params.node_count) {
         return;
     }
     var tools_f = vec3<f32>(0.0);
-    if (params.contact.x != 0u) {
+    if (params.contact_tools != 0u) {
         tools_f = contact_tools_force(i, true);
     }
     if (si.commit == 0u) {
@@ -44,14 +44,14 @@ fn nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
         f += contact_force(i, info.x, rest_position(i) + u.xyz, v);
     }
     f += tools_f;
-    if (params.cells_on.x != 0u) {
+    if (params.volume_on != 0u) {
         f += cell_gather(grid_of(i));
     }
     let inv_m = u.w;
-    if (params.flags.x != 0u) {
-        f += params.gravity.xyz / inv_m;
+    if (params.gravity_on != 0u) {
+        f += params.gravity_m_s2 / inv_m;
     }
-    let h = params.spacing_h.w;
+    let h = params.h_s;
     v += (h * inv_m) * f;
     let u_new = u.xyz + h * v;
     disp[i] = vec4<f32>(u_new, inv_m);

@@ -7,7 +7,7 @@ struct Range {
     start: u32,
     end: u32,
     mode: u32,
-    _pad: u32,
+    pad: u32,
 }
 
 @group(0) @binding(0) var<storage, read> ranges: array<Range>;

@@ -2,7 +2,7 @@
 // penalty of plate `code` on a surface node (code < plates), a distance or volume tool's
 // result (code >= CONTACT_CODE), or the total force on a constrained node (links, contact,
 // the volume term, gravity: its reaction). Runs between the contact and nodes kernels of a sample's first
-// step, so it sees the state at the sample time. Mirrors sample_now in src/cpu.
+// step, so it sees the state at the sample time. Mirrors sample_nodes in src/cpu/kernels/sample_nodes.rs.
 
 const CONTACT_CODE: u32 = 0x40000000u;
 
@@ -15,7 +15,7 @@ fn plate_on(t: u32, i: u32, pos: vec3<f32>, v: vec3<f32>) -> vec4<f32> {
 
 fn sample_nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let e = linear_id(wid, nwg, lid);
-    if (e >= params.flags.z) {
+    if (e >= params.sample_entries) {
         return;
     }
     let entry = entries[e];
@@ -31,7 +31,7 @@ fn sample_nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let u = disp[i];
     let v = vel[i].xyz;
     let pos = rest_position(i) + u.xyz;
-    let plates = params.counts.y;
+    let plates = params.plate_count;
     let info = node_info[i];
     if (entry.y < plates) {
         contrib[e] = plate_on(entry.y, i, pos, v);
@@ -39,19 +39,19 @@ fn sample_nodes_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     }
     var f = gather_links(i, info.x);
     if ((info.x & SURFACE_BIT) != 0u) {
-        for (var t = 0u; t < plates + params.flags.y; t++) {
+        for (var t = 0u; t < plates + params.floor_on; t++) {
             let c = plane_contact(t, i, info.x, pos, v, false);
             f += c.pen.xyz + c.fric;
         }
     }
-    if (params.contact.x != 0u) {
+    if (params.contact_tools != 0u) {
         f += contact_tools_force(i, false);
     }
-    if (params.cells_on.x != 0u) {
+    if (params.volume_on != 0u) {
         f += cell_gather(grid_of(i));
     }
-    if (params.flags.x != 0u) {
-        f += params.gravity.xyz / u.w;
+    if (params.gravity_on != 0u) {
+        f += params.gravity_m_s2 / u.w;
     }
     contrib[e] = vec4<f32>(f, 0.0);
 }

@@ -27,7 +27,7 @@ fn may_touch(j: u32, lo_obj: vec3<f32>, hi_obj: vec3<f32>) -> bool {
 
 fn voxel_overlap_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let e = linear_id(wid, nwg, lid);
-    if (e >= params.contact.w) {
+    if (e >= params.tool_voxels) {
         return;
     }
     let rec = tool_voxels[e];

@@ -2,8 +2,8 @@
 //! have the layout naga computes. Needs no GPU.
 
 use rheotouch::gpu::layout::{
-    CACC_HEADER, CONTACT_PARTS, COUT_STRIDE, COUT_TORQUE, GpuContactTool, GpuParams, GpuPlate,
-    GpuRange, GpuStepInfo, WORKGROUP,
+    CACC_HEADER, CONTACT_PARTS, COUT_STRIDE, COUT_TORQUE, GpuContactTool, GpuLinkCoeffs, GpuParams,
+    GpuPlate, GpuRange, GpuStepInfo, WORKGROUP, WgslMirror,
 };
 use rheotouch::gpu::shaders::{self, ALL};
 
@@ -245,29 +245,49 @@ fn every_kernel_has_its_cpu_twin_with_its_functions() {
     }
 }
 
+/// The WGSL struct `name`'s members as (name, byte offset), and its size, by naga.
+fn struct_members(module: &naga::Module, name: &str) -> Option<(Vec<(String, usize)>, u32)> {
+    module
+        .types
+        .iter()
+        .find_map(|(_, ty)| match (&ty.name, &ty.inner) {
+            (Some(n), naga::TypeInner::Struct { members, span }) if n == name => Some((
+                members
+                    .iter()
+                    .map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize))
+                    .collect(),
+                *span,
+            )),
+            _ => None,
+        })
+}
+
+/// The host mirror `T` of WGSL struct `name` has its size and, field by field, the same
+/// names at the same byte offsets.
+fn assert_mirror<T: WgslMirror>(module: &naga::Module, name: &str) {
+    let (members, span) =
+        struct_members(module, name).unwrap_or_else(|| panic!("no WGSL struct {name}"));
+    assert_eq!(span as usize, std::mem::size_of::<T>(), "size of {name}");
+    let host: Vec<(String, usize)> = T::FIELDS.iter().map(|&(n, o)| (n.to_string(), o)).collect();
+    assert_eq!(
+        members, host,
+        "{name}: WGSL members (left) against the host mirror's fields"
+    );
+}
+
 #[test]
 fn host_structs_match_wgsl_layout() {
     let module = shaders::validate(&shaders::LINKS).unwrap();
+    assert_mirror::<GpuParams>(&module, "Params");
+    assert_mirror::<GpuLinkCoeffs>(&module, "LinkCoeffs");
+    assert_mirror::<GpuPlate>(&module, "Plate");
+    assert_mirror::<GpuStepInfo>(&module, "StepInfo");
+    assert_mirror::<GpuContactTool>(&module, "ContactTool");
+    let reduce = shaders::validate(&shaders::REDUCE).unwrap();
+    assert_mirror::<GpuRange>(&reduce, "Range");
     assert_eq!(
         struct_span(&module, "Params"),
         Some(std::mem::size_of::<GpuParams>() as u32)
-    );
-    assert_eq!(
-        struct_span(&module, "Plate"),
-        Some(std::mem::size_of::<GpuPlate>() as u32)
-    );
-    assert_eq!(
-        struct_span(&module, "StepInfo"),
-        Some(std::mem::size_of::<GpuStepInfo>() as u32)
-    );
-    let reduce = shaders::validate(&shaders::REDUCE).unwrap();
-    assert_eq!(
-        struct_span(&reduce, "Range"),
-        Some(std::mem::size_of::<GpuRange>() as u32)
-    );
-    assert_eq!(
-        struct_span(&module, "ContactTool"),
-        Some(std::mem::size_of::<GpuContactTool>() as u32)
     );
 }
 

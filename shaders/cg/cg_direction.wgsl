@@ -3,7 +3,7 @@
 
 fn cg_direction_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
-    if (i >= params.points.w || cg_scal[1].y != 0.0 || node_info[i].y != 0u) {
+    if (i >= params.node_count || cg_scal[1].y != 0.0 || node_info[i].y != 0u) {
         return;
     }
     let z = cg_vec[sec_di() + i].xyz * cg_vec[sec_r() + i].xyz;

@@ -1,7 +1,7 @@
 // Kernel (implicit integrator), one thread per node: AP = A P (mass, every incident link's
 // block seen from this end, the plates' and floor's block on surface nodes, the volume term's cells), and the
-// workgroup's partial sum of P . AP over the free nodes. Mirrors matvec in
-// src/cpu/implicit.rs.
+// workgroup's partial sum of P . AP over the free nodes. Mirrors cg_matvec in
+// src/cpu/kernels/cg.rs.
 
 fn cg_matvec_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (cg_finished(lid)) {
@@ -9,9 +9,9 @@ fn cg_matvec_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     }
     let i = linear_id(wid, nwg, lid);
     var part = 0.0;
-    if (i < params.points.w) {
+    if (i < params.node_count) {
         let info = node_info[i];
-        let nf = params.counts.x;
+        let nf = params.slots_per_node;
         let pp = sec_p();
         let pi = cg_vec[pp + i].xyz;
         let u = disp[i];
@@ -28,10 +28,10 @@ fn cg_matvec_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
                 y += link_apply(cg_vec[j * nf + o], pi - cg_vec[pp + j].xyz, w);
             }
         }
-        if ((info.x & SURFACE_BIT) != 0u && (params.counts.y != 0u || params.flags.y != 0u)) {
+        if ((info.x & SURFACE_BIT) != 0u && (params.plate_count != 0u || params.floor_on != 0u)) {
             y += plate_linear(info.x, rest_position(i) + u.xyz, vel[i].xyz).m * pi;
         }
-        if (params.cells_on.x != 0u) {
+        if (params.volume_on != 0u) {
             y += cell_apply(grid_of(i), pp);
         }
         cg_vec[sec_ap() + i] = vec4<f32>(y, 0.0);

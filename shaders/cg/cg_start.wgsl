@@ -5,7 +5,7 @@
 fn cg_start_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let i = linear_id(wid, nwg, lid);
     var part = vec4<f32>(0.0);
-    if (i < params.points.w) {
+    if (i < params.node_count) {
         let b = cg_vec[sec_r() + i].xyz;
         var r = vec3<f32>(0.0);
         if (node_info[i].y == 0u) {

@@ -7,7 +7,7 @@ fn cg_update_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     }
     let i = linear_id(wid, nwg, lid);
     var part = vec4<f32>(0.0);
-    if (i < params.points.w && node_info[i].y == 0u) {
+    if (i < params.node_count && node_info[i].y == 0u) {
         let alpha = cg_scal[0].y;
         let x = cg_vec[sec_x() + i].xyz + alpha * cg_vec[sec_p() + i].xyz;
         let r = cg_vec[sec_r() + i].xyz - alpha * cg_vec[sec_ap() + i].xyz;

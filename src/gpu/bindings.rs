@@ -162,3 +162,16 @@ impl BindGroupSpec {
             .collect())
     }
 }
+
+/// The bind-group layouts of the kernels, with the shaders' specs they were made from.
+#[derive(Debug)]
+pub struct Layouts {
+    /// Group 0 of the lattice kernels: constants and lattice state.
+    pub lattice: (BindGroupSpec, wgpu::BindGroupLayout),
+    /// Group 1: per-step kinematics, sample entries and contact.
+    pub step: (BindGroupSpec, wgpu::BindGroupLayout),
+    /// Group 0 of `reduce`.
+    pub reduce: (BindGroupSpec, wgpu::BindGroupLayout),
+    /// Group 2 of the implicit kernels: the solver's vectors (when the adapter has them).
+    pub implicit: Option<(BindGroupSpec, wgpu::BindGroupLayout)>,
+}

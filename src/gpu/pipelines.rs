@@ -6,7 +6,7 @@
 use std::sync::OnceLock;
 
 use super::GpuContext;
-use super::bindings::{self, BindGroupSpec};
+use super::bindings::{self, BindGroupSpec, Layouts};
 use super::shaders::{self, Kernel};
 use super::state::{Dispatch, GpuState};
 use crate::error::{Error, Result};
@@ -60,19 +60,6 @@ impl ComputeKernel {
 
 /// The uniform bound at a dynamic offset (one [`super::layout::GpuStepInfo`] per step).
 const DYNAMIC: &[&str] = &["step_info"];
-
-/// The bind-group layouts of the kernels, with the shaders' specs they were made from.
-#[derive(Debug)]
-pub struct Layouts {
-    /// Group 0 of the lattice kernels: constants and lattice state.
-    pub lattice: (BindGroupSpec, wgpu::BindGroupLayout),
-    /// Group 1: per-step kinematics, sample entries and contact.
-    pub step: (BindGroupSpec, wgpu::BindGroupLayout),
-    /// Group 0 of `reduce`.
-    pub reduce: (BindGroupSpec, wgpu::BindGroupLayout),
-    /// Group 2 of the implicit kernels: the solver's vectors (when the adapter has them).
-    pub implicit: Option<(BindGroupSpec, wgpu::BindGroupLayout)>,
-}
 
 /// The compute pipelines and bind group layouts; independent of any scene.
 #[derive(Debug)]

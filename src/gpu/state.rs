@@ -10,14 +10,14 @@ use wgpu::BufferUsages as U;
 
 use super::GpuContext;
 use super::MAX_BATCH;
-use super::bindings::BindGroupSpec;
+use super::bindings::{BindGroupSpec, Layouts};
 use super::buffer::GpuBuffer;
 use super::layout::{
-    CACC_HEADER, COUT_STRIDE, GpuContactTool, GpuParams, GpuPlate, GpuRange, GpuStepInfo,
+    CACC_HEADER, COUT_STRIDE, GpuContactTool, GpuLinkCoeffs, GpuParams, GpuPlate, GpuRange,
+    GpuStepInfo,
 };
 use super::layout::{CONTACT_PARTS, MAX_OFFSETS, MAX_PLATES, friction_coefficient};
 use super::limits::groups_2d;
-use super::pipelines::GpuPipelines;
 use super::readback::ReadbackRing;
 use crate::error::{Error, Result};
 use crate::model::{ContactKind, Model};
@@ -163,7 +163,7 @@ impl GpuState {
     /// per dispatch dimension.
     pub fn new(
         ctx: &GpuContext,
-        pipes: &GpuPipelines,
+        layouts: &Layouts,
         model: &Model,
         max_dim: u32,
     ) -> Result<GpuState> {
@@ -230,7 +230,7 @@ impl GpuState {
         let lattice_bg = bind_group(
             d,
             "lattice state",
-            &pipes.layouts.lattice,
+            &layouts.lattice,
             vec![
                 ("params", params_buf.raw().as_entire_binding()),
                 ("disp", disp.raw().as_entire_binding()),
@@ -284,7 +284,7 @@ impl GpuState {
         let step_bg = bind_group(
             d,
             "per-step kinematics and sample",
-            &pipes.layouts.step,
+            &layouts.step,
             vec![
                 ("kin", kin.raw().as_entire_binding()),
                 (
@@ -316,7 +316,7 @@ impl GpuState {
         let reduce_bg = bind_group(
             d,
             "sample reduction",
-            &pipes.layouts.reduce,
+            &layouts.reduce,
             vec![
                 ("ranges", ranges_buf.raw().as_entire_binding()),
                 ("contrib", contrib.raw().as_entire_binding()),
@@ -324,7 +324,7 @@ impl GpuState {
             ],
         )?;
         let ring = ReadbackRing::new(d, sample_out.size_bytes(), RING);
-        let cg = match &pipes.layouts.implicit {
+        let cg = match &layouts.implicit {
             Some(layout) if model.integrator.is_implicit() => {
                 Some(CgState::new(d, layout, model, plan.health_partials)?)
             }
@@ -559,6 +559,21 @@ impl ContactTables {
 }
 
 /// The scene's constants (`Params` in `common.wgsl`).
+/// The model's link law over one step, as the kernels read it.
+pub(super) fn link_coeffs(model: &Model) -> GpuLinkCoeffs {
+    GpuLinkCoeffs {
+        t_rate: model.coeffs.t_rate as f32,
+        t_ext: model.coeffs.t_ext as f32,
+        x_rate: model.coeffs.x_rate as f32,
+        x_loss: model.coeffs.x_loss as f32,
+    }
+}
+
+/// h times the links' backward-Euler damping, kg.
+pub(super) fn h_damping_kg(model: &Model) -> f32 {
+    (model.h_s * model.coeffs.implicit_damping_n_s_per_m()) as f32
+}
+
 fn scene_params(
     model: &Model,
     plan: &SamplePlan,
@@ -574,89 +589,56 @@ fn scene_params(
     let has_volume = tables.voxels.is_empty() as u32 ^ 1;
     let plates_next = 2 * (nt + nc) + 3 * ncontact;
     let ne = plan.entries.len() as u32;
+    let floor = model.floor.as_ref();
+    let f3 = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+    let (h, volume) = (model.h_s, model.volume);
     let mut params = GpuParams {
-        points: [lat.points[0], lat.points[1], lat.points[2], n as u32],
-        counts: [f as u32, nt as u32, nc as u32, kin_stride as u32],
-        flags: [
-            model.gravity.is_some() as u32,
-            model.floor.is_some() as u32,
-            ne,
-            ne,
-        ],
-        spacing_h: [
-            lat.spacing_m[0] as f32,
-            lat.spacing_m[1] as f32,
-            lat.spacing_m[2] as f32,
-            model.h_s as f32,
-        ],
-        coeffs: [
-            model.coeffs.t_rate as f32,
-            model.coeffs.t_ext as f32,
-            model.coeffs.x_rate as f32,
-            model.coeffs.x_loss as f32,
-        ],
-        gravity: v4(model.gravity.unwrap_or([0.0; 3])),
-        floor_point: [0.0; 4],
-        floor_normal: [0.0; 4],
-        contact: [
-            ncontact as u32,
-            has_volume,
-            (2 * (nt + nc)) as u32,
-            tables.voxels.len() as u32,
-        ],
-        implicit: [
-            model.integrator.is_implicit() as u32,
-            model.integrator.max_iterations,
-            plan.health_partials as u32,
-            plates_next as u32,
-        ],
-        implicit_f: [
-            (model.integrator.tolerance * model.integrator.tolerance) as f32,
-            (model.h_s * model.coeffs.implicit_damping_n_s_per_m()) as f32,
-            (model.h_s * model.h_s) as f32,
-            0.0,
-        ],
-        cells_on: [
-            model.volume.is_some() as u32,
-            model.has_friction() as u32,
-            model.plane_count() as u32,
-            0,
-        ],
-        friction_f: [
-            super::layout::friction_coefficient(model.floor.as_ref().and_then(|f| f.friction)),
-            0.0,
-            0.0,
-            0.0,
-        ],
-        volume: model.volume.map_or([0.0; 4], |v| {
-            let h = model.h_s;
-            [
-                v.bulk_pa as f32,
-                v.bulk_viscosity_pa_s as f32,
-                v.rest_volume_m3 as f32,
-                (h * (v.bulk_viscosity_pa_s + h * v.bulk_pa) / v.rest_volume_m3) as f32,
-            ]
+        points: lat.points,
+        node_count: n as u32,
+        spacing_m: f3(lat.spacing_m),
+        h_s: h as f32,
+        gravity_m_s2: f3(model.gravity.unwrap_or([0.0; 3])),
+        floor_friction: super::layout::friction_coefficient(floor.and_then(|f| f.friction)),
+        floor_point_m: floor.map_or([0.0; 3], |fl| f3(fl.point)),
+        floor_lambda_n_m: floor.map_or(0.0, |fl| fl.lambda as f32),
+        floor_normal: floor.map_or([0.0; 3], |fl| f3(fl.normal)),
+        floor_mu_n_s_m: floor.map_or(0.0, |fl| fl.mu as f32),
+        link: link_coeffs(model),
+        slots_per_node: f as u32,
+        plate_count: nt as u32,
+        constraint_count: nc as u32,
+        kin_stride: kin_stride as u32,
+        gravity_on: model.gravity.is_some() as u32,
+        floor_on: model.floor.is_some() as u32,
+        sample_entries: ne,
+        health_base: ne,
+        contact_tools: ncontact as u32,
+        any_volume_tool: has_volume,
+        contact_kin_base: (2 * (nt + nc)) as u32,
+        tool_voxels: tables.voxels.len() as u32,
+        implicit_on: model.integrator.is_implicit() as u32,
+        max_iterations: model.integrator.max_iterations,
+        node_groups: plan.health_partials as u32,
+        plates_end_kin_base: plates_next as u32,
+        tolerance_sq: (model.integrator.tolerance * model.integrator.tolerance) as f32,
+        h_damping_kg: h_damping_kg(model),
+        h_sq_s2: (h * h) as f32,
+        floor_share_bits: floor.map_or(0, |fl| fl.share_bits),
+        volume_on: volume.is_some() as u32,
+        friction_on: model.has_friction() as u32,
+        anchor_planes: model.plane_count() as u32,
+        pad0: 0,
+        bulk_pa: volume.map_or(0.0, |v| v.bulk_pa as f32),
+        bulk_viscosity_pa_s: volume.map_or(0.0, |v| v.bulk_viscosity_pa_s as f32),
+        cell_rest_volume_m3: volume.map_or(0.0, |v| v.rest_volume_m3 as f32),
+        volume_coeff_kg_m4: volume.map_or(0.0, |v| {
+            (h * (v.bulk_viscosity_pa_s + h * v.bulk_pa) / v.rest_volume_m3) as f32
         }),
         offsets: [[0; 4]; MAX_OFFSETS],
         offset_rest: [[0.0; 4]; MAX_OFFSETS],
         offset_bits: [[0; 4]; MAX_OFFSETS],
-        shares: [model.floor.as_ref().map_or(0, |fl| fl.share_bits), 0, 0, 0],
         plates: [GpuPlate::default(); MAX_PLATES],
     };
-    if let Some(fl) = &model.floor {
-        params.floor_point = [
-            fl.point[0] as f32,
-            fl.point[1] as f32,
-            fl.point[2] as f32,
-            fl.lambda as f32,
-        ];
-        params.floor_normal = [
-            fl.normal[0] as f32,
-            fl.normal[1] as f32,
-            fl.normal[2] as f32,
-            fl.mu as f32,
-        ];
-    }
     for o in 0..f {
         let dd = lat.offsets[o];
         params.offsets[o] = [
