@@ -219,10 +219,17 @@ pub trait Stepper: Send {
     /// `c1 + c2 > 0`.
     fn set_live_parameters(&mut self, p: &LiveParams) -> crate::Result<()>;
 
-    /// The concrete stepper, for a consumer that can use a backend's own data (the
-    /// renderer reads a GPU stepper's displacement buffer in place:
-    /// `as_any().downcast_ref::<GpuStepper>()`).
-    fn as_any(&self) -> &dyn std::any::Any;
+    /// The stepper's state on a GPU, for a consumer on the same device (the renderer reads
+    /// the displacement buffer in place); `None` for a CPU stepper.
+    fn gpu(&self) -> Option<&dyn crate::gpu::GpuResident> {
+        None
+    }
+
+    /// What the implicit solve did, where the backend counts it (the CPU's); `None` for
+    /// the explicit integrator and backends that do not count.
+    fn solve_stats(&self) -> Option<crate::cpu::SolveStats> {
+        None
+    }
 
     /// The forces at the current time, blocking until they are known.
     fn sample(&mut self) -> Result<Sample> {

@@ -305,9 +305,6 @@ impl Stepper for Slow {
     fn set_live_parameters(&mut self, p: &rheotouch::LiveParams) -> rheotouch::Result<()> {
         self.0.set_live_parameters(p)
     }
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
 }
 
 #[test]

@@ -220,36 +220,29 @@ impl PyScene {
     }
 }
 
-/// The stepper for `backend`: `cpu` (f64 reference), `gpu` (wgpu, f32; an error without
-/// an adapter), `auto` (a hardware GPU when there is one, else the CPU).
-fn make_stepper(scene: &rheotouch::Scene, backend: &str) -> rheotouch::Result<Box<dyn Stepper>> {
-    use rheotouch::gpu::{GpuContext, GpuStepper, check_scene};
-    let gpu = match backend {
-        "cpu" => None,
-        "gpu" => Some(GpuContext::new()?),
-        "auto" => GpuContext::new()
-            .ok()
-            .filter(|c| c.info.device_type != wgpu_cpu_type()),
-        other => {
-            return Err(rheotouch::Error::BadOption {
-                option: "backend".into(),
-                message: format!("{other:?}: use \"auto\", \"cpu\" or \"gpu\""),
-            });
-        }
-    };
-    let model = Model::from_scene(scene)?;
-    Ok(match gpu {
-        Some(ctx) => {
-            check_scene(&ctx, scene)?;
-            Box::new(GpuStepper::new(Arc::new(ctx), model)?)
-        }
-        None => Box::new(CpuStepper::new(model)),
-    })
+/// Opens `scene` on `backend` (`auto`, `cpu` or `gpu`) through the library's front door
+/// ([`rheotouch::Simulation::open`], the rule the CLI uses), with its notices (the adapter
+/// chosen or the CPU fallback and why, the stability warning) as the lines the CLI prints.
+fn open(
+    scene: &rheotouch::Scene,
+    backend: &str,
+) -> rheotouch::Result<(Box<dyn Stepper>, Vec<String>)> {
+    let sim = rheotouch::Simulation::open(scene, backend.parse()?)?;
+    let notices = sim.notices.iter().map(|n| n.to_string()).collect();
+    Ok((sim.into_stepper(), notices))
 }
 
-/// The software adapter's device type (lavapipe), which `auto` passes over.
-fn wgpu_cpu_type() -> wgpu::DeviceType {
-    wgpu::DeviceType::Cpu
+/// Writes the front door's notices to Python's `sys.stderr`, one line each, as the CLI
+/// does on its stderr.
+fn say_notices(py: Python<'_>, notices: &[String]) -> PyResult<()> {
+    if notices.is_empty() {
+        return Ok(());
+    }
+    let err = py.import("sys")?.getattr("stderr")?;
+    for n in notices {
+        err.call_method1("write", (format!("{n}\n"),))?;
+    }
+    Ok(())
 }
 
 fn sample_dict<'py>(
@@ -269,6 +262,7 @@ fn sample_dict<'py>(
 struct PySimulation {
     scene: rheotouch::Scene,
     stepper: Mutex<Box<dyn Stepper>>,
+    notices: Vec<String>,
 }
 
 impl PySimulation {
@@ -291,16 +285,20 @@ impl PySimulation {
 #[pymethods]
 impl PySimulation {
     /// `Simulation(scene, backend="auto")`: `auto` uses a hardware GPU when there is one,
-    /// else the CPU; `cpu` the f64 reference; `gpu` the GPU (an error without an adapter).
+    /// else the CPU (a software adapter such as lavapipe is passed over); `cpu` the f64
+    /// reference; `gpu` the GPU (an error without an adapter). What was chosen and why is
+    /// written to `sys.stderr` as the CLI prints it, and kept in `notices`.
     #[new]
     #[pyo3(signature = (scene, backend = "auto"))]
     fn new(py: Python<'_>, scene: &PyScene, backend: &str) -> PyResult<Self> {
         let s = scene.inner.clone();
         let b = backend.to_string();
-        let stepper = py.detach(move || make_stepper(&s, &b)).map_err(py_err)?;
+        let (stepper, notices) = py.detach(move || open(&s, &b)).map_err(py_err)?;
+        say_notices(py, &notices)?;
         Ok(PySimulation {
             scene: scene.inner.clone(),
             stepper: Mutex::new(stepper),
+            notices,
         })
     }
 
@@ -323,6 +321,13 @@ impl PySimulation {
     #[getter]
     fn t(&self) -> PyResult<f64> {
         self.with(|st| Ok(st.time_s()))
+    }
+
+    /// How the backend was chosen: the lines the CLI prints (`GPU adapter: ...`,
+    /// `notice: ...`, `warning: ...`), in order.
+    #[getter]
+    fn notices(&self) -> Vec<String> {
+        self.notices.clone()
     }
 
     /// The backend, e.g. `cpu (f64, 2 threads)`.
@@ -385,9 +390,9 @@ impl PySimulation {
 fn run<'py>(py: Python<'py>, scene: &PyScene, backend: &str) -> PyResult<Bound<'py, PyDict>> {
     let s = scene.inner.clone();
     let b = backend.to_string();
-    let (columns, rows) = py
+    let (columns, rows, notices) = py
         .detach(move || -> rheotouch::Result<_> {
-            let mut st = make_stepper(&s, &b)?;
+            let (mut st, notices) = open(&s, &b)?;
             let mut rows = Vec::new();
             rheotouch::run::run_scene(
                 &s,
@@ -400,9 +405,10 @@ fn run<'py>(py: Python<'py>, scene: &PyScene, backend: &str) -> PyResult<Bound<'
                     Ok(())
                 },
             )?;
-            Ok((csv_out::header(&s), rows))
+            Ok((csv_out::header(&s), rows, notices))
         })
         .map_err(py_err)?;
+    say_notices(py, &notices)?;
     let d = PyDict::new(py);
     for (j, c) in columns.iter().enumerate() {
         let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();

@@ -106,12 +106,7 @@ pub fn time_implicit(
     let warm = (0.3 / st.step_s()).round() as u64;
     st.advance(warm)?;
     st.finish()?;
-    let iters = |st: &dyn Stepper| {
-        st.as_any()
-            .downcast_ref::<CpuStepper>()
-            .and_then(|c| c.solve_stats())
-            .map(|s| s.total_iterations)
-    };
+    let iters = |st: &dyn Stepper| st.solve_stats().map(|s| s.total_iterations);
     let last = ((end_s / st.step_s()).floor() as u64).max(warm + 1);
     let target = window.map(|w| (warm + ((w / st.step_s()).round() as u64).max(1)).min(last));
     let it0 = iters(st);

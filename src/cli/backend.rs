@@ -1,12 +1,12 @@
-//! Opening the backend a command asked for: the adapter (or the CPU, with a one-line notice), the stability warnings, the stepper.
+//! The `--backend` option and the front door's notices on stderr.
 
 use std::sync::Arc;
 
 use anyhow::Result;
 use clap::ValueEnum;
 
-use rheotouch::gpu::{GpuContext, GpuStepper, check_scene};
-use rheotouch::{CpuStepper, Model, Scene, Stepper};
+use rheotouch::gpu::GpuContext;
+use rheotouch::{Notice, Scene, Simulation, Stepper};
 
 /// Stepper backends.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ValueEnum)]
@@ -20,66 +20,35 @@ pub enum Backend {
     Cpu,
 }
 
-/// Builds the stepper for `backend`, printing the adapter chosen or the fallback notice,
-/// and a warning when the step exceeds the explicit integrator's estimated critical step.
-/// A lattice too large for the adapter is refused before its model is built.
-pub fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
-    let gpu = match backend {
-        Backend::Cpu => None,
-        _ => match GpuContext::new() {
-            Ok(ctx)
-                if backend == Backend::Auto && ctx.info.device_type == wgpu::DeviceType::Cpu =>
-            {
-                eprintln!(
-                    "notice: only a software GPU adapter was found ({}); running on the CPU \
-                     backend, which is faster there (--backend gpu uses it anyway)",
-                    ctx.describe()
-                );
-                None
-            }
-            Ok(ctx) => {
-                eprintln!("GPU adapter: {}", ctx.describe());
-                check_scene(&ctx, scene)?;
-                Some(ctx)
-            }
-            Err(e) if backend == Backend::Auto => {
-                eprintln!("notice: {e}; running on the CPU backend instead");
-                None
-            }
-            Err(e) => return Err(e.into()),
-        },
-    };
-    let model = Model::from_scene(scene)?;
-    let critical = rheotouch::model::stability::critical_step_s(&model);
-    if let Some(w) = rheotouch::model::stability::guard(&model, scene.simulation.dt) {
-        eprintln!("warning: {w}");
+impl From<Backend> for rheotouch::Backend {
+    fn from(b: Backend) -> Self {
+        match b {
+            Backend::Auto => rheotouch::Backend::Auto,
+            Backend::Gpu => rheotouch::Backend::Gpu,
+            Backend::Cpu => rheotouch::Backend::Cpu,
+        }
     }
-    if scene.simulation.substeps_auto {
-        eprintln!(
-            "substeps = \"auto\": {} per dt (step {:.3e} s, estimated critical step {critical:.3e} s)",
-            scene.simulation.substeps.count(),
-            scene.step_s()
-        );
-    }
-    Ok(match gpu {
-        Some(ctx) => Box::new(GpuStepper::new(Arc::new(ctx), model)?),
-        None => Box::new(CpuStepper::new(model)),
-    })
 }
 
-/// The GPU adapter for a command that can also run without one: printed when found; when
-/// none is found, `optional` gives `None` with the notice `notice: <why>; <fallback>`,
-/// otherwise the error.
-pub fn open_gpu(optional: bool, fallback: &str) -> Result<Option<Arc<GpuContext>>> {
-    match GpuContext::new() {
-        Ok(c) => {
-            eprintln!("GPU adapter: {}", c.describe());
-            Ok(Some(Arc::new(c)))
-        }
-        Err(e) if optional => {
-            eprintln!("notice: {e}; {fallback}");
-            Ok(None)
-        }
-        Err(e) => Err(e.into()),
+/// Prints the front door's notices, one line each, on stderr.
+pub fn print_notices(notices: &[Notice]) {
+    for n in notices {
+        eprintln!("{n}");
     }
+}
+
+/// Opens `scene` on `backend` through [`Simulation::open`], printing its notices (the
+/// adapter chosen or the fallback, the stability warning, the resolved substeps).
+pub fn make_stepper(backend: Backend, scene: &Scene) -> Result<Box<dyn Stepper>> {
+    let sim = Simulation::open(scene, backend.into())?;
+    print_notices(&sim.notices);
+    Ok(sim.into_stepper())
+}
+
+/// The GPU adapter for a command that can also run without one
+/// ([`rheotouch::simulation::open_gpu`]), its notice printed.
+pub fn open_gpu(optional: bool, fallback: &str) -> Result<Option<Arc<GpuContext>>> {
+    let (ctx, notices) = rheotouch::simulation::open_gpu(optional, fallback)?;
+    print_notices(&notices);
+    Ok(ctx)
 }

@@ -315,7 +315,7 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
         for mut st in steppers {
             let timing = time_implicit(st.as_mut(), args.min_time, end, args.window)?;
             let mut r = implicit_row(&scene, st.backend_name(), timing);
-            if tol.is_some() && st.as_any().is::<rheotouch::CpuStepper>() {
+            if tol.is_some() && st.gpu().is_none() {
                 r.force_deviation = Some(force_deviation(&scene, st.time_s())?);
             }
             if args.json {

@@ -496,7 +496,7 @@ impl Stepper for CpuStepper {
         Ok(CpuStepper::displacements_m(self))
     }
 
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
+    fn solve_stats(&self) -> Option<crate::cpu::SolveStats> {
+        CpuStepper::solve_stats(self)
     }
 }

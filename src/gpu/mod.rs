@@ -28,3 +28,11 @@ pub use limits::{check_fits, check_scene};
 pub use pipelines::GpuPipelines;
 pub use state::GpuState;
 pub use stepper::{GPU_BYTES_PER_NODE, GPU_BYTES_PER_SLOT, GpuStepper, MAX_BATCH};
+
+/// A stepper's state on a GPU device, for a consumer on the same device (the renderer
+/// reads the displacements in place instead of a copy through the host).
+pub trait GpuResident {
+    /// The device, and the node displacement buffer on it (per node xyz m, w inverse
+    /// mass 1/kg, `vec4<f32>`).
+    fn displacement_buffer(&self) -> (std::sync::Arc<GpuContext>, wgpu::Buffer);
+}

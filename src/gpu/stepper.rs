@@ -100,7 +100,7 @@ impl GpuStepper {
         let max_dim = max_groups
             .unwrap_or(u32::MAX)
             .clamp(1, ctx.limits.max_compute_workgroups_per_dimension);
-        let state = GpuState::new(&ctx, &pipelines, &model, max_dim)?;
+        let state = GpuState::new(&ctx, &pipelines.layouts, &model, max_dim)?;
         ctx.take_error()?;
         let extent = model.lattice.extent_m();
         let tools = model.tool_count();
@@ -204,12 +204,6 @@ impl GpuStepper {
             .take(self.model.lattice.slot_count())
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
             .collect())
-    }
-
-    /// The node displacement buffer (xyz m, w inverse mass, 1/kg), for a renderer on the
-    /// same device.
-    pub fn displacement_buffer(&self) -> (Arc<GpuContext>, wgpu::Buffer) {
-        (self.ctx.clone(), self.state.disp.raw().clone())
     }
 
     /// Puts constrained nodes at their prescribed state for the current time.
@@ -560,13 +554,8 @@ impl Stepper for GpuStepper {
         p.apply(&mut self.model)?;
         let m = &self.model;
         let st = &mut self.state;
-        st.params_host.coeffs = [
-            m.coeffs.t_rate as f32,
-            m.coeffs.t_ext as f32,
-            m.coeffs.x_rate as f32,
-            m.coeffs.x_loss as f32,
-        ];
-        st.params_host.implicit_f[1] = (m.h_s * m.coeffs.implicit_damping_n_s_per_m()) as f32;
+        st.params_host.link = super::state::link_coeffs(m);
+        st.params_host.h_damping_kg = super::state::h_damping_kg(m);
         match m.tool_slots[p.tool] {
             ToolSlot::Plate(i) => {
                 st.params_host.plates[i].normal_lambda[3] = p.lambda as f32;
@@ -587,8 +576,8 @@ impl Stepper for GpuStepper {
         self.read_vec4(&self.state.vel)
     }
 
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
+    fn gpu(&self) -> Option<&dyn super::GpuResident> {
+        Some(self)
     }
 }
 
@@ -627,4 +616,10 @@ fn decode(model: &Model, v: &[f32], step: u64) -> Sample {
         s.tool_torque_n_m.push(torque);
     }
     s
+}
+
+impl super::GpuResident for GpuStepper {
+    fn displacement_buffer(&self) -> (Arc<GpuContext>, wgpu::Buffer) {
+        (self.ctx.clone(), self.state.disp.raw().clone())
+    }
 }

@@ -8,6 +8,7 @@ pub mod fit;
 pub mod lm;
 pub mod measured;
 pub mod nelder_mead;
+pub mod options;
 pub mod phases;
 pub mod problem;
 pub mod report;

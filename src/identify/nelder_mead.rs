@@ -12,8 +12,8 @@ use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use indicatif::ProgressBar;
 
-use super::fit::FitOptions;
 use super::measured::Measured;
+use super::options::FitOptions;
 use super::phases::Phases;
 use super::problem::{BOUND_FACTOR, residuals, with_params};
 use crate::error::{Error, Result};

@@ -78,18 +78,6 @@ pub struct Friction {
     pub coefficient: f64,
 }
 
-impl Friction {
-    /// From the scene's setting.
-    pub fn of(spec: &crate::scene::FrictionSpec) -> Friction {
-        Friction {
-            coefficient: match spec {
-                crate::scene::FrictionSpec::Coulomb(c) => *c,
-                crate::scene::FrictionSpec::Named(_) => f64::INFINITY,
-            },
-        }
-    }
-}
-
 /// How a [`ContactTool`] computes its penalty.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ContactKind {

@@ -5,14 +5,14 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
-use super::{ConstraintKind, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec};
+use super::{ConstraintKind, FrictionSpec, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec};
 use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape};
 use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
 use crate::model::{
-    Constraint, ContactKind, ContactTool, Floor, Friction, Grid, Integrator, IntegratorKind,
-    Lattice, LinkCoeffs, LinkParams, Model, Plate, ToolSlot, VolumeTerm, lattice,
-    neighbourhood_factor, weights,
+    Constraint, ContactKind, ContactTool, Floor, Grid, Integrator, IntegratorKind, Lattice,
+    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, VolumeTerm, lattice, neighbourhood_factor,
+    weights,
 };
 
 impl Model {
@@ -107,7 +107,7 @@ impl Model {
                     lambda: t.lambda,
                     mu: t.mu,
                     share_bits: weights::plane_share_bits(normal, weights),
-                    friction: t.friction.as_ref().map(Friction::of),
+                    friction: t.friction.as_ref().map(FrictionSpec::friction),
                 });
             } else {
                 tool_slots.push(ToolSlot::Contact(contact_tools.len()));
@@ -120,7 +120,7 @@ impl Model {
             lambda: f.lambda,
             mu: f.mu,
             share_bits: weights::plane_share_bits(normalise(f.normal), weights),
-            friction: f.friction.as_ref().map(Friction::of),
+            friction: f.friction.as_ref().map(FrictionSpec::friction),
         });
         let grid = Grid::of(&lattice);
         let volume = match (grid, m.bulk, m.bulk_viscosity) {
@@ -245,7 +245,7 @@ fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
             .unwrap_or_else(OrientationTrack::identity),
         lambda: t.lambda,
         mu: t.mu,
-        friction: t.friction.as_ref().map(Friction::of),
+        friction: t.friction.as_ref().map(FrictionSpec::friction),
     })
 }
 

@@ -11,6 +11,7 @@ mod validate;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::model::Friction;
 pub use crate::model::{
     IntegratorKind, LinkWeights, MassDistribution, Neighbourhood, SolvePrecision,
 };
@@ -263,6 +264,19 @@ pub enum FrictionSpec {
     Coulomb(f64),
     /// `"stick"`.
     Named(String),
+}
+
+impl FrictionSpec {
+    /// The model's friction for this setting (`"stick"` is an infinite coefficient:
+    /// bonded while in contact).
+    pub fn friction(&self) -> Friction {
+        Friction {
+            coefficient: match self {
+                FrictionSpec::Coulomb(c) => *c,
+                FrictionSpec::Named(_) => f64::INFINITY,
+            },
+        }
+    }
 }
 
 impl ToolSpec {

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuStepper};
+use crate::gpu::GpuContext;
 use crate::model::Model;
 use crate::stepper::{Sample, Stepper};
 use camera::Camera;
@@ -66,10 +66,7 @@ impl FrameWriter {
     /// will do) and uploads positions per frame.
     pub fn new(stepper: &dyn Stepper, dir: &Path, width: u32, height: u32) -> Result<FrameWriter> {
         let model = stepper.model();
-        let gpu = stepper
-            .as_any()
-            .downcast_ref::<GpuStepper>()
-            .map(GpuStepper::displacement_buffer);
+        let gpu = stepper.gpu().map(|g| g.displacement_buffer());
         let (ctx, disp) = match gpu {
             Some((ctx, buf)) => (ctx, Displacements::Simulation(buf)),
             None => (

@@ -26,14 +26,14 @@ use super::render::{
     DEPTH_FORMAT, Displacements, DrawOptions, Renderer, SceneView, box_size_m, overlay_at,
 };
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuStepper};
+use crate::gpu::GpuContext;
 use crate::haptics::{
     DeviceSpecs, HapticDevice, HapticSetup, MouseDevice, MouseHandle, OpenHapticsDevice,
     ScriptedDevice, SessionControl, SessionReport, run_session_with,
 };
 use crate::model::Model;
 use crate::stepper::{LiveParams, Stepper};
-use crate::{CpuStepper, Scene};
+use crate::{Backend, GpuSource, Scene, Simulation};
 
 mod frame;
 mod overlay;
@@ -220,11 +220,17 @@ impl App {
     }
 
     fn new_stepper(&self) -> Result<Box<dyn Stepper>> {
-        Ok(if self.opts.gpu_physics {
-            Box::new(GpuStepper::new(self.ctx.clone(), self.model.clone())?)
+        let backend = if self.opts.gpu_physics {
+            Backend::Gpu
         } else {
-            Box::new(CpuStepper::new(self.model.clone()))
-        })
+            Backend::Cpu
+        };
+        let sim = Simulation::open_with(
+            &self.opts.scene,
+            backend,
+            GpuSource::Context(self.ctx.clone()),
+        )?;
+        Ok(sim.into_stepper())
     }
 
     fn device(&self, t_s: f64) -> Result<Box<dyn HapticDevice>> {
@@ -250,10 +256,7 @@ impl App {
     /// a new one).
     fn rebuild_view(&mut self, stepper: &dyn Stepper) -> Result<()> {
         let Some(gfx) = &self.gfx else { return Ok(()) };
-        let gpu = stepper
-            .as_any()
-            .downcast_ref::<GpuStepper>()
-            .map(GpuStepper::displacement_buffer);
+        let gpu = stepper.gpu().map(|g| g.displacement_buffer());
         let disp = match gpu {
             Some((_, buf)) => Displacements::Simulation(buf),
             None => Displacements::Upload,

@@ -12,8 +12,7 @@ use crate::cpu::{CpuStepper, PAR_MIN, Vec3};
 use crate::model::volume::{cell_corners_rel, hex_volume_gradient};
 use crate::model::{Grid, VolumeTerm};
 
-/// Per cell corner: `dV/dx_k` (m^2) in 0..3, the cell's pressure (Pa) in 3.
-pub(crate) type CellCorner = [f64; 4];
+pub(crate) use super::common::CellCorner;
 
 impl CpuStepper {
     /// The cell kernel over every cell, at the current displacements and velocities.

@@ -6,6 +6,9 @@
 use crate::model::Grid;
 use crate::model::volume::corner_bits;
 
+/// Per cell corner: `dV/dx_k` (m^2) in 0..3, the cell's pressure (Pa) in 3.
+pub(crate) type CellCorner = [f64; 4];
+
 /// Penalty force on one node from a plane.
 ///
 /// `normal` is the plane's unit normal pointing to the side the node belongs on, `point` a
@@ -135,11 +138,7 @@ pub(crate) fn for_cells_of(grid: &Grid, g: [u32; 3], mut f: impl FnMut(usize, us
 
 /// The volume term's force on node `i` at grid point `g`, N: `p dV/dx_k` over its cells.
 #[inline]
-pub(crate) fn cell_gather(
-    cells: &[super::cells::CellCorner],
-    grid: &Grid,
-    g: [u32; 3],
-) -> [f64; 3] {
+pub(crate) fn cell_gather(cells: &[CellCorner], grid: &Grid, g: [u32; 3]) -> [f64; 3] {
     let mut f = [0.0; 3];
     for_cells_of(grid, g, |c, k, _| {
         let e = cells[c * 8 + k];
