@@ -120,7 +120,6 @@ pub enum Error {
         message: String,
     },
 
-    /// Writing an output (CSV, VTK, plot) failed for a reason other than plain I/O.
     /// A command-line option or library setting (not a scene key) is out of range.
     #[error("{option}: {message}")]
     BadOption {
@@ -136,6 +135,7 @@ pub enum Error {
         /// Simulated time of the last sample delivered, s.
         time_s: f64,
     },
+    /// Writing an output (CSV, VTK, plot) failed for a reason other than plain I/O.
     #[error("output {path}: {message}")]
     Output {
         /// The file concerned.

@@ -26,6 +26,7 @@ pub mod model;
 pub mod output;
 pub mod run;
 pub mod scene;
+pub mod schedule;
 pub mod simulation;
 pub mod stepper;
 pub mod sweep;

@@ -1,10 +1,12 @@
-//! Runs a scene through a stepper sample by sample, handing each sample to a callback.
+//! Runs a scene through a stepper sample by sample, handing each sample to the run's
+//! observers (the outputs are observers: CSV, VTK, frames, progress, records).
 
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::{Error, Result};
+use crate::output::columns;
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
 
@@ -30,14 +32,6 @@ impl RunSummary {
     }
 }
 
-/// Runs `scene` on `stepper` from its current state to the scene's duration.
-///
-/// `on_sample` sees every sample (t = 0, then every `output.every`) in order; samples
-/// arrive as the backend finishes them (a GPU runs ahead of its samples). A diverged state
-/// stops the run with [`Error::Diverged`] after every good sample before it was handed
-/// over. When `snapshot_every_s` is given, `on_state` is called with the stepper at the
-/// first sample time at or after each multiple of it (for VTK snapshots). `progress` shows
-/// a bar on a terminal for runs longer than a moment.
 /// Set when the process is asked to stop (the binary's signal handler sets it); every
 /// [`run_scene`] then stops at the next sample boundary with [`Error::Interrupted`].
 static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
@@ -56,29 +50,106 @@ pub fn stop_requested() -> bool {
     STOP.load(std::sync::atomic::Ordering::Relaxed)
 }
 
+/// What watches a run: the CSV, VTK snapshots, frames, the progress bar, a record in
+/// memory. [`run_scene`] hands every observer each sample (with its row of the record's
+/// [`columns`](crate::output::columns), computed once) and, where it asks, the state at
+/// snapshot times.
+pub trait RunObserver {
+    /// Simulated seconds between the states this observer wants to see (`None`: none).
+    fn state_every_s(&self) -> Option<f64> {
+        None
+    }
+
+    /// The state at simulated time `t_s`: the first sample time at or after each multiple
+    /// of the run's snapshot interval (the smallest any observer asks for; an observer
+    /// with a longer one skips the times it does not want).
+    fn state(&mut self, _t_s: f64, _stepper: &mut dyn Stepper) -> Result<()> {
+        Ok(())
+    }
+
+    /// Each sample in order, with its values in the record's columns.
+    fn sample(&mut self, _sample: &Sample, _row: &[f64]) -> Result<()> {
+        Ok(())
+    }
+
+    /// The run has ended (finished, stopped or failed).
+    fn end(&mut self) {}
+}
+
+/// An observer of each sample alone, from a closure.
+pub struct OnSample<F: FnMut(&Sample) -> Result<()>>(pub F);
+
+impl<F: FnMut(&Sample) -> Result<()>> RunObserver for OnSample<F> {
+    fn sample(&mut self, sample: &Sample, _row: &[f64]) -> Result<()> {
+        (self.0)(sample)
+    }
+}
+
+/// A progress bar on stderr for runs of more than 100 samples (hidden otherwise).
+pub struct Progress(ProgressBar);
+
+impl Progress {
+    /// A bar over `scene`'s samples, shown when `show` is set and the run is long enough.
+    pub fn new(scene: &Scene, show: bool) -> Progress {
+        let n = scene.sample_count();
+        Progress(if show && n > 100 {
+            let b = ProgressBar::new(n);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} samples, {elapsed} elapsed, ETA {eta} {msg}",
+                )
+                .expect("static template"),
+            );
+            b
+        } else {
+            ProgressBar::hidden()
+        })
+    }
+}
+
+impl RunObserver for Progress {
+    fn sample(&mut self, _sample: &Sample, _row: &[f64]) -> Result<()> {
+        self.0.inc(1);
+        Ok(())
+    }
+
+    fn end(&mut self) {
+        self.0.finish_and_clear();
+    }
+}
+
+/// Runs `scene` on `stepper` from its current state to the scene's duration.
+///
+/// Every observer sees every sample (t = 0, then every `output.every`) in order; samples
+/// arrive as the backend finishes them (a GPU runs ahead of its samples). A diverged state
+/// stops the run with [`Error::Diverged`] after every good sample before it was handed
+/// over. Observers that ask for states ([`RunObserver::state_every_s`]) get the stepper
+/// at the snapshot times.
 pub fn run_scene(
     scene: &Scene,
     stepper: &mut dyn Stepper,
-    progress: bool,
-    snapshot_every_s: Option<f64>,
-    mut on_state: impl FnMut(f64, &mut dyn Stepper) -> Result<()>,
-    mut on_sample: impl FnMut(&Sample) -> Result<()>,
+    observers: &mut [&mut dyn RunObserver],
+) -> Result<RunSummary> {
+    let result = drive(scene, stepper, observers);
+    for o in observers.iter_mut() {
+        o.end();
+    }
+    result
+}
+
+fn drive(
+    scene: &Scene,
+    stepper: &mut dyn Stepper,
+    observers: &mut [&mut dyn RunObserver],
 ) -> Result<RunSummary> {
     let start = Instant::now();
     let n = scene.sample_count();
     let per = scene.steps_per_sample();
-    let bar = if progress && n > 100 {
-        let b = ProgressBar::new(n);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} samples, {elapsed} elapsed, ETA {eta} {msg}",
-            )
-            .expect("static template"),
-        );
-        b
-    } else {
-        ProgressBar::hidden()
-    };
+    let cols = columns::columns(stepper.model());
+    let snapshot_every_s = observers
+        .iter()
+        .filter_map(|o| o.state_every_s())
+        .reduce(f64::min);
     let mut summary = RunSummary {
         steps: 0,
         samples: 0,
@@ -86,16 +157,23 @@ pub fn run_scene(
         peak_force_n: 0.0,
         peak_time_s: 0.0,
     };
-    let last_t = std::cell::Cell::new(0.0f64);
-    let mut deliver = |samples: Vec<Sample>, summary: &mut RunSummary| -> Result<()> {
+    let mut last_t = 0.0f64;
+    let mut row = Vec::with_capacity(cols.len());
+    let mut deliver = |samples: Vec<Sample>,
+                       summary: &mut RunSummary,
+                       observers: &mut [&mut dyn RunObserver]|
+     -> Result<()> {
         for s in samples {
-            last_t.set(s.time_s);
+            last_t = s.time_s;
             let peak = s.peak_force_n();
             if peak > summary.peak_force_n {
                 summary.peak_force_n = peak;
                 summary.peak_time_s = s.time_s;
             }
-            on_sample(&s)?;
+            columns::fill_row(&cols, &s, &mut row);
+            for o in observers.iter_mut() {
+                o.sample(&s, &row)?;
+            }
             summary.samples += 1;
         }
         Ok(())
@@ -109,7 +187,11 @@ pub fn run_scene(
         if let Some(every) = snapshot_every_s {
             let t = stepper.time_s();
             if t + 1e-9 * every >= next_snapshot {
-                on_state(t, stepper)?;
+                for o in observers.iter_mut() {
+                    if o.state_every_s().is_some() {
+                        o.state(t, stepper)?;
+                    }
+                }
                 while next_snapshot <= t + 1e-9 * every {
                     next_snapshot += every;
                 }
@@ -120,7 +202,7 @@ pub fn run_scene(
         // answered within one piece, not one sample interval.
         let first = steps.min(STOP_CHECK_STEPS);
         let queued = stepper.advance_sampled(first);
-        deliver(stepper.poll_samples()?, &mut summary)?;
+        deliver(stepper.poll_samples()?, &mut summary, observers)?;
         queued?;
         let mut left = steps - first;
         while left > 0 && !stop_requested() {
@@ -128,18 +210,14 @@ pub fn run_scene(
             stepper.advance(piece)?;
             left -= piece;
         }
-        bar.inc(1);
     }
     // Everything queued is delivered whole (after a stop too: the outputs then hold
     // complete rows).
     let finished = stepper.finish();
-    deliver(stepper.poll_samples()?, &mut summary)?;
+    deliver(stepper.poll_samples()?, &mut summary, observers)?;
     finished?;
-    bar.finish_and_clear();
     if stop_requested() {
-        return Err(Error::Interrupted {
-            time_s: last_t.get(),
-        });
+        return Err(Error::Interrupted { time_s: last_t });
     }
     summary.steps = stepper.step_count() - first_step;
     summary.wall_s = start.elapsed().as_secs_f64();
@@ -156,13 +234,10 @@ pub fn record_samples(
     let summary = run_scene(
         scene,
         stepper,
-        false,
-        None,
-        |_, _| Ok(()),
-        |s| {
+        &mut [&mut OnSample(|s: &Sample| {
             samples.push(s.clone());
             Ok(())
-        },
+        })],
     )?;
     Ok((samples, summary))
 }

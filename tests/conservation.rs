@@ -193,7 +193,7 @@ fn run_big(threads: usize) -> (Vec<Vec<f64>>, Vec<[f64; 3]>) {
         let (samples, _) = rheotouch::run::record_samples(&s, &mut st).unwrap();
         let rows: Vec<Vec<f64>> = samples
             .iter()
-            .map(|x| rheotouch::output::csv_out::row(&s, x))
+            .map(|x| rheotouch::output::csv_out::row(st.model(), x))
             .collect();
         (rows, st.positions_m().unwrap())
     })

@@ -380,14 +380,15 @@ fn a_far_tool_has_no_contact_and_the_csv_has_its_columns() {
     let (_, smp) = sample_at_start(&s);
     assert_eq!(smp.tool_force_n[0], [0.0; 3]);
     assert_eq!(smp.tool_point_m[0], None);
-    let h = rheotouch::output::csv_out::header(&s);
+    let model = Model::from_scene(&s).unwrap();
+    let h = rheotouch::output::csv_out::header(&model);
     assert_eq!(
         &h[1..8],
         [
             "tool_fx", "tool_fy", "tool_fz", "tool_pen", "tool_cx", "tool_cy", "tool_cz"
         ]
     );
-    let row = rheotouch::output::csv_out::row(&s, &smp);
+    let row = rheotouch::output::csv_out::row(&model, &smp);
     assert_eq!(row.len(), h.len());
     assert!(row[5].is_nan());
 }

@@ -184,7 +184,7 @@ fn gpu_is_identical_run_to_run() {
         let (samples, _) = rheotouch::run::record_samples(&s, &mut g).unwrap();
         let rows: Vec<Vec<f64>> = samples
             .iter()
-            .map(|x| rheotouch::output::csv_out::row(&s, x))
+            .map(|x| rheotouch::output::csv_out::row(g.model(), x))
             .collect();
         (rows, g.positions_m().unwrap())
     };
@@ -245,14 +245,11 @@ fn divergence_is_caught_on_the_gpu() {
     let err = rheotouch::run::run_scene(
         &s,
         &mut g,
-        false,
-        None,
-        |_, _| Ok(()),
-        |smp| {
+        &mut [&mut rheotouch::run::OnSample(|smp: &rheotouch::Sample| {
             assert!(smp.is_finite());
             good += 1;
             Ok(())
-        },
+        })],
     )
     .unwrap_err();
     assert!(matches!(err, Error::Diverged { .. }), "{err}");

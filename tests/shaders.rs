@@ -6,6 +6,7 @@ use rheotouch::gpu::layout::{
     GpuPlate, GpuRange, GpuStepInfo, WORKGROUP, WgslMirror,
 };
 use rheotouch::gpu::shaders::{self, ALL};
+use rheotouch::schedule::{self, Folds, Phase, StepShape};
 
 fn struct_span(module: &naga::Module, name: &str) -> Option<u32> {
     module
@@ -410,4 +411,57 @@ fn bind_group_layouts_come_from_the_shaders() {
     kernels.push(clash);
     let e = reflect_kernels(&kernels).unwrap_err().to_string();
     assert!(e.contains("@group(0) @binding(1)"), "{e}");
+}
+
+/// The phases a fused kernel's step loop calls, in order: each `<name>_kernel(` call mapped
+/// to the schedule's phase of that kernel, repeats merged (a phase runs over its
+/// workgroups, the implicit update over its many kernels).
+fn fused_loop_phases(source: &str) -> Vec<Phase> {
+    let body = &source[source
+        .find("for (var j = 0u; j < step_info.fused_steps; j++)")
+        .expect("the fused kernel's step loop")..];
+    let mut phases: Vec<Phase> = Vec::new();
+    let mut rest = body;
+    while let Some(at) = rest.find("_kernel(") {
+        let name_start = rest[..at]
+            .rfind(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+            .map_or(0, |i| i + 1);
+        let name = &rest[name_start..at];
+        let phase = match name {
+            "links" => Phase::Links { advance: true },
+            "cells" => Phase::Cells,
+            "nodes" => Phase::Nodes,
+            n if n.starts_with("implicit_") || n.starts_with("cg_") => Phase::Implicit {
+                advance_voigt: false,
+            },
+            other => panic!("the fused loop calls {other}_kernel, which no phase names"),
+        };
+        if phases.last() != Some(&phase) {
+            phases.push(phase);
+        }
+        rest = &rest[at + 1..];
+    }
+    phases
+}
+
+#[test]
+fn fused_kernels_step_in_the_schedules_order() {
+    // An unsampled step of a scene the fused kernels take (no distance or volume tools:
+    // no contact phase), its tool poses and its end in the kernels' own bookkeeping.
+    for (kernel, implicit) in [(&shaders::FUSED, false), (&shaders::FUSED_IMPLICIT, true)] {
+        let shape = StepShape {
+            implicit,
+            sample: false,
+            commit: true,
+            advance_links: true,
+            constraints: true,
+        };
+        let want: Vec<Phase> = schedule::step(shape, Folds::NONE)
+            .phases()
+            .iter()
+            .copied()
+            .filter(|p| !matches!(p, Phase::ToolPoses | Phase::Contact | Phase::EndOfStep))
+            .collect();
+        assert_eq!(fused_loop_phases(kernel.source), want, "{}", kernel.name);
+    }
 }

@@ -90,9 +90,10 @@ fn a_box_pressed_off_centre_feels_the_closed_form_torque() {
 #[test]
 fn the_torque_is_in_the_csv_record_for_volume_tools_only() {
     let s = scene(2.0 * MM, 0.0);
-    let h = rheotouch::output::csv_out::header(&s);
+    let model = Model::from_scene(&s).unwrap();
+    let h = rheotouch::output::csv_out::header(&model);
     let at = |name: &str| h.iter().position(|c| c == name).unwrap();
-    let row = rheotouch::output::csv_out::row(&s, &cpu_sample(&s));
+    let row = rheotouch::output::csv_out::row(&model, &cpu_sample(&s));
     let (_, torque) = closed_form(2.0 * MM);
     for (a, c) in ["box_tx", "box_ty", "box_tz"].iter().enumerate() {
         assert!((row[at(c)] - torque[a]).abs() <= 1e-9 * torque.length());
@@ -104,7 +105,7 @@ fn the_torque_is_in_the_csv_record_for_volume_tools_only() {
         true,
     );
     assert!(
-        !rheotouch::output::csv_out::header(&p)
+        !rheotouch::output::csv_out::header(&Model::from_scene(&p).unwrap())
             .iter()
             .any(|c| c.ends_with("_tx"))
     );

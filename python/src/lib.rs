@@ -15,6 +15,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use rheotouch::identify::fit::{self, PARAM_NAMES};
 use rheotouch::identify::synth::{SynthOptions, synthesize};
 use rheotouch::identify::{Measured, phases, report};
+use rheotouch::output::columns::{self, Column};
 use rheotouch::output::csv_out;
 use rheotouch::{CpuStepper, Model, Stepper, ToolState};
 
@@ -245,14 +246,25 @@ fn say_notices(py: Python<'_>, notices: &[String]) -> PyResult<()> {
     Ok(())
 }
 
+/// Every row of a run's record (a run observer).
+struct Rows(Vec<Vec<f64>>);
+
+impl rheotouch::run::RunObserver for Rows {
+    fn sample(&mut self, _sample: &rheotouch::Sample, row: &[f64]) -> rheotouch::Result<()> {
+        self.0.push(row.to_vec());
+        Ok(())
+    }
+}
+
+/// A sample as a dict of the record's columns (the CSV header's names).
 fn sample_dict<'py>(
     py: Python<'py>,
-    scene: &rheotouch::Scene,
+    cols: &[Column],
     s: &rheotouch::Sample,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for (c, v) in csv_out::header(scene).iter().zip(csv_out::row(scene, s)) {
-        d.set_item(c, v)?;
+    for c in cols {
+        d.set_item(c.name(), c.value(s))?;
     }
     Ok(d)
 }
@@ -263,6 +275,8 @@ struct PySimulation {
     scene: rheotouch::Scene,
     stepper: Mutex<Box<dyn Stepper>>,
     notices: Vec<String>,
+    /// The record's columns (the keys of `sample()`'s dict).
+    columns: Vec<Column>,
 }
 
 impl PySimulation {
@@ -297,6 +311,7 @@ impl PySimulation {
         say_notices(py, &notices)?;
         Ok(PySimulation {
             scene: scene.inner.clone(),
+            columns: columns::columns(stepper.model()),
             stepper: Mutex::new(stepper),
             notices,
         })
@@ -351,7 +366,7 @@ impl PySimulation {
     /// The forces now: a dict with the CSV record's columns (`t` s, `<tool>_fx` N, ...).
     fn sample<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = py.detach(|| self.with(|st| st.sample()))?;
-        sample_dict(py, &self.scene, &s)
+        sample_dict(py, &self.columns, &s)
     }
 
     /// Drives tool `name` from Python: its reference point at `position` (m) now, moving
@@ -393,19 +408,9 @@ fn run<'py>(py: Python<'py>, scene: &PyScene, backend: &str) -> PyResult<Bound<'
     let (columns, rows, notices) = py
         .detach(move || -> rheotouch::Result<_> {
             let (mut st, notices) = open(&s, &b)?;
-            let mut rows = Vec::new();
-            rheotouch::run::run_scene(
-                &s,
-                st.as_mut(),
-                false,
-                None,
-                |_, _| Ok(()),
-                |smp| {
-                    rows.push(csv_out::row(&s, smp));
-                    Ok(())
-                },
-            )?;
-            Ok((csv_out::header(&s), rows, notices))
+            let mut rows = Rows(Vec::new());
+            rheotouch::run::run_scene(&s, st.as_mut(), &mut [&mut rows])?;
+            Ok((csv_out::header(st.model()), rows.0, notices))
         })
         .map_err(py_err)?;
     say_notices(py, &notices)?;

@@ -3,12 +3,14 @@
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 
 use rheotouch::Scene;
-use rheotouch::output::{ForceCsv, csv_out, plot, vtk};
-use rheotouch::run::run_scene;
+use rheotouch::output::columns::{self, Column, Quantity};
+use rheotouch::output::{ForceCsv, plot, vtk};
+use rheotouch::run::{Progress, RunObserver, run_scene};
+use rheotouch::view::Frames;
 
 use super::*;
 
@@ -82,7 +84,6 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut stepper = stepper_result?;
     let lattice = &stepper.model().lattice;
     let (nodes, links) = (lattice.node_count(), lattice.link_count());
-    let rest = lattice.rest_m.clone();
     outln!(
         "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
         scene.object.neighbours,
@@ -104,26 +105,18 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
     }
 
-    let mut csv = match &args.out {
-        Some(p) => Some(ForceCsv::create(p, &scene)?),
-        None => None,
-    };
-    if let Some(dir) = &args.vtk {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create the VTK folder {}", dir.display()))?;
-    }
-    let columns = csv_out::header(&scene);
-    // A bounded copy for the table and the plot (the CSV streams every row).
-    let mut record = rheotouch::output::Thinned::default();
-    let mut vtk_index = 0u32;
-    let points = scene.points_per_axis();
-    let progress = std::io::stderr().is_terminal() && !args.quiet;
-
-    let vtk_dir = args.vtk.clone();
     if args.overlay && args.frames.is_none() {
         anyhow::bail!("--overlay draws into the frames: give --frames DIR as well");
     }
-    let frames = match &args.frames {
+    let mut csv = match &args.out {
+        Some(p) => Some(ForceCsv::create(p, &columns::columns(stepper.model()))?),
+        None => None,
+    };
+    let mut vtk = match &args.vtk {
+        Some(dir) => Some(vtk::Snapshots::new(dir, args.vtk_every, stepper.as_ref())?),
+        None => None,
+    };
+    let mut frames = match &args.frames {
         Some(dir) => {
             if !(args.frame_rate > 0.0 && args.frame_rate.is_finite()) {
                 anyhow::bail!("--frame-rate must be a positive number of frames per second");
@@ -134,66 +127,26 @@ pub fn run(args: RunArgs) -> Result<()> {
             if args.overlay {
                 fw.enable_overlay(&name, stepper.as_ref());
             }
-            Some(fw)
+            Some(Frames::new(fw, args.frame_rate))
         }
         None => None,
     };
-    // Both callbacks of the run reach the frame writer, one after the other.
-    let frames = std::cell::RefCell::new(frames);
-    let frame_every = 1.0 / args.frame_rate;
-    let snapshot_every = match (&vtk_dir, &args.frames) {
-        (Some(_), Some(_)) => Some(args.vtk_every.min(frame_every)),
-        (Some(_), None) => Some(args.vtk_every),
-        (None, Some(_)) => Some(frame_every),
-        (None, None) => None,
-    };
-    let (mut next_vtk, mut next_frame) = (0.0f64, 0.0f64);
-    let last_sample: std::cell::RefCell<Option<rheotouch::Sample>> = Default::default();
-    let outcome = run_scene(
-        &scene,
-        stepper.as_mut(),
-        progress,
-        snapshot_every,
-        |t, st| {
-            if let Some(fw) = frames.borrow_mut().as_mut()
-                && t + 1e-9 >= next_frame
-            {
-                fw.write(st, last_sample.borrow().as_ref())?;
-                while next_frame <= t + 1e-9 {
-                    next_frame += frame_every;
-                }
-            }
-            if let Some(dir) = &vtk_dir
-                && t + 1e-9 >= next_vtk
-            {
-                while next_vtk <= t + 1e-9 {
-                    next_vtk += args.vtk_every;
-                }
-                let path = dir.join(format!("lattice_{vtk_index:05}.vtk"));
-                vtk::write_snapshot(
-                    &path,
-                    t,
-                    points,
-                    &st.positions_m()?,
-                    &rest,
-                    &st.velocities_m_s()?,
-                )?;
-                vtk_index += 1;
-            }
-            Ok(())
-        },
-        |s| {
-            *last_sample.borrow_mut() = Some(s.clone());
-            if let Some(fw) = frames.borrow_mut().as_mut() {
-                fw.note_sample(s);
-            }
-            if let Some(c) = csv.as_mut() {
-                c.write(s)?;
-            }
-            record.push(csv_out::row(&scene, s));
-            Ok(())
-        },
-    );
+    let cols = columns::columns(stepper.model());
+    // A bounded copy for the table and the plot (the CSV streams every row).
+    let mut record = rheotouch::output::Thinned::default();
+    let mut progress = Progress::new(&scene, std::io::stderr().is_terminal() && !args.quiet);
+    let mut observers: Vec<&mut dyn RunObserver> = vec![&mut record, &mut progress];
+    if let Some(c) = csv.as_mut() {
+        observers.push(c);
+    }
+    if let Some(f) = frames.as_mut() {
+        observers.push(f);
+    }
+    if let Some(v) = vtk.as_mut() {
+        observers.push(v);
+    }
+    let outcome = run_scene(&scene, stepper.as_mut(), &mut observers);
+    drop(observers);
     if let Some(c) = csv.as_mut() {
         c.flush()?;
     }
@@ -222,7 +175,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     );
     if !args.quiet {
         print_table(
-            &columns,
+            &cols,
             record.rows(),
             table_every_s(scene.simulation.duration),
         )?;
@@ -232,10 +185,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     } else if !args.quiet {
         outln!("(use `rheotouch run --out FILE.csv` to save the whole force record)");
     }
-    if let Some(dir) = &args.vtk {
-        outln!("wrote {vtk_index} VTK snapshots to {}", dir.display());
+    if let (Some(v), Some(dir)) = (&vtk, &args.vtk) {
+        outln!("wrote {} VTK snapshots to {}", v.written, dir.display());
     }
-    if let (Some(fw), Some(dir)) = (frames.borrow().as_ref(), &args.frames) {
+    if let (Some(Frames { writer: fw, .. }), Some(dir)) = (&frames, &args.frames) {
         outln!("wrote {} PNG frames to {}", fw.written, dir.display());
         if !fw.missing_glyphs().is_empty() {
             eprintln!(
@@ -245,7 +198,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     }
     if let Some(p) = &args.plot {
-        write_plot(p, &name, &columns, record.rows())?;
+        write_plot(p, &name, &cols, record.rows())?;
         if record.stride() > 1 {
             outln!(
                 "wrote plot {} (every {}th of the {} rows)",
@@ -276,12 +229,8 @@ pub fn table_every_s(duration_s: f64) -> f64 {
 }
 
 /// Prints the magnitude of each tool and constraint force every `every_s` seconds.
-pub fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) -> Result<()> {
-    let groups: Vec<(String, usize)> = columns
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.strip_suffix("_fx").map(|n| (n.to_string(), i)))
-        .collect();
+pub fn print_table(cols: &[Column], record: &[Vec<f64>], every_s: f64) -> Result<()> {
+    let groups = columns::force_groups(cols);
     if groups.is_empty() {
         return Ok(());
     }
@@ -306,11 +255,12 @@ pub fn print_table(columns: &[String], record: &[Vec<f64>], every_s: f64) -> Res
     Ok(())
 }
 
-pub fn write_plot(path: &Path, name: &str, columns: &[String], record: &[Vec<f64>]) -> Result<()> {
-    let force_cols: Vec<usize> = columns
+/// Draws every force component of the record that is not negligibly small.
+pub fn write_plot(path: &Path, name: &str, cols: &[Column], record: &[Vec<f64>]) -> Result<()> {
+    let force_cols: Vec<usize> = cols
         .iter()
         .enumerate()
-        .filter(|(_, c)| c.ends_with("_fx") || c.ends_with("_fy") || c.ends_with("_fz"))
+        .filter(|(_, c)| c.quantity == Quantity::Force)
         .map(|(i, _)| i)
         .collect();
     let peak = |i: usize| record.iter().map(|r| r[i].abs()).fold(0.0, f64::max);
@@ -320,7 +270,7 @@ pub fn write_plot(path: &Path, name: &str, columns: &[String], record: &[Vec<f64
         .filter(|&i| peak(i) > 1e-6 * global && global > 0.0)
         .map(|i| {
             (
-                columns[i].clone(),
+                cols[i].name(),
                 record.iter().map(|r| (r[0], r[i])).collect(),
             )
         })

@@ -13,6 +13,7 @@ use crate::contact::ContactResult;
 use crate::error::{Error, Result};
 use crate::kinematics;
 use crate::model::{Model, ToolSlot};
+use crate::schedule::{self, Folds, Phase, StepShape};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
 /// Steps between divergence checks inside [`Stepper::advance`].
@@ -286,37 +287,56 @@ impl CpuStepper {
 
     /// One full step; with `sample`, the forces at the step's start are queued.
     pub(crate) fn step_once(&mut self, sample: bool) -> Result<()> {
-        self.tool_kinematics();
-        let implicit = self.implicit.is_some();
-        // Where nothing reads the link forces at the step's start but the step's own next
-        // pass, the link kernel is folded into that pass (`set_one_pass`): an unsampled
-        // explicit step runs links and nodes in one (`links_nodes.rs`, the same results);
-        // an implicit step without constraints (no reactions to report) advances the
-        // extensions in `implicit_links`. The volume term and the tools read only nodes.
-        let one_pass = self.one_pass && !implicit && !sample && !self.ext_current;
-        let fold_voigt = self.one_pass && implicit && self.model.constraints.is_empty();
-        if fold_voigt {
-            self.implicit_advance = !self.ext_current;
-        } else if !one_pass {
-            self.links(!self.ext_current);
-        }
-        self.ext_current = false;
-        self.cells();
-        self.contact_force();
-        if sample {
-            self.reduce()?;
-        }
-        if one_pass {
-            self.links_nodes();
-        } else if implicit {
-            self.implicit_nodes();
+        self.run_schedule(sample, true)
+    }
+
+    /// A step of the [`schedule`] (with `commit` off, a sample at the current time alone),
+    /// folding what [`CpuStepper::set_one_pass`] allows.
+    fn run_schedule(&mut self, sample: bool, commit: bool) -> Result<()> {
+        let shape = StepShape {
+            implicit: self.implicit.is_some(),
+            sample,
+            commit,
+            advance_links: !self.ext_current,
+            constraints: !self.model.constraints.is_empty(),
+        };
+        let folds = if self.one_pass {
+            Folds::ALL
         } else {
-            self.nodes();
+            Folds::NONE
+        };
+        // A sample without a step reuses forces already evaluated at this time.
+        let evaluate = commit || !self.forces_current;
+        for &phase in schedule::step(shape, folds).phases() {
+            match phase {
+                Phase::ToolPoses if evaluate => self.tool_kinematics(),
+                Phase::Links { advance } if evaluate => self.links(advance),
+                Phase::Cells if evaluate => self.cells(),
+                Phase::Contact if evaluate => self.contact_force(),
+                Phase::ToolPoses | Phase::Links { .. } | Phase::Cells | Phase::Contact => {}
+                Phase::Sample => self.reduce()?,
+                Phase::LinksNodes => self.links_nodes(),
+                Phase::Nodes => self.nodes(),
+                Phase::Implicit { advance_voigt } => {
+                    self.implicit_advance = advance_voigt;
+                    self.implicit_nodes();
+                }
+                // The CPU's contact keeps nothing to release: the forces evaluated stand
+                // for this time until the state or a tool changes.
+                Phase::ReleaseContact => self.forces_current = true,
+                Phase::EndOfStep => {
+                    self.step += 1;
+                    self.forces_current = false;
+                    self.constraint_kinematics();
+                    self.note_constraint_bounds();
+                }
+            }
         }
-        self.step += 1;
-        self.forces_current = false;
-        self.constraint_kinematics();
-        self.note_constraint_bounds();
+        // A step leaves the extensions of its start stored (they move on at the next);
+        // a sample alone stores them brought up to date.
+        if evaluate {
+            self.ext_current = !commit;
+        }
         Ok(())
     }
 
@@ -436,15 +456,7 @@ impl Stepper for CpuStepper {
 
     fn advance_sampled(&mut self, steps: u64) -> Result<()> {
         if steps == 0 {
-            if !self.forces_current {
-                self.tool_kinematics();
-                self.links(!self.ext_current);
-                self.ext_current = true;
-                self.cells();
-                self.contact_force();
-                self.forces_current = true;
-            }
-            return self.reduce();
+            return self.run_schedule(true, false);
         }
         self.step_once(true)?;
         self.advance(steps - 1)?;

@@ -10,6 +10,7 @@ use super::bindings::{self, BindGroupSpec, Layouts};
 use super::shaders::{self, Kernel};
 use super::state::{Dispatch, GpuState};
 use crate::error::{Error, Result};
+use crate::schedule::{self, Folds, Phase, StepShape};
 
 /// One compute kernel: its pipeline and what it is dispatched over.
 #[derive(Debug)]
@@ -270,31 +271,71 @@ impl GpuPipelines {
             return;
         }
         let runs = steps.max(sample as usize);
+        let implicit = self.implicit.is_some() && state.cg.is_some();
         for j in 0..runs {
             let slot = if steps == 0 { super::MAX_BATCH } else { j };
-            let offset = (slot as u64 * state.step_stride) as u32;
-            pass.set_bind_group(1, &state.step_bg, &[offset]);
-            self.links.dispatch(state, &mut pass);
+            let shape = StepShape {
+                implicit,
+                sample: sample && j == 0,
+                commit: steps > 0,
+                // The link kernel reads whether to move the extensions on from the step's
+                // info (`ext_current`), written by the host.
+                advance_links: true,
+                constraints: state.has_constraints,
+            };
+            for &phase in schedule::step(shape, Folds::NONE).phases() {
+                self.encode_phase(phase, state, &mut pass, slot);
+            }
+        }
+    }
+
+    /// Records one phase of the step in batch-local kinematics slot `slot`.
+    fn encode_phase(
+        &self,
+        phase: Phase,
+        state: &GpuState,
+        pass: &mut wgpu::ComputePass<'_>,
+        slot: usize,
+    ) {
+        match phase {
+            Phase::ToolPoses => {
+                let offset = (slot as u64 * state.step_stride) as u32;
+                pass.set_bind_group(1, &state.step_bg, &[offset]);
+            }
+            Phase::Links { .. } => self.links.dispatch(state, pass),
             // Nothing in a scene without a volume term.
-            self.cells.dispatch(state, &mut pass);
-            self.voxel_overlap.dispatch(state, &mut pass);
-            self.contact_force.dispatch(state, &mut pass);
-            if sample && j == 0 {
-                self.sample_nodes.dispatch(state, &mut pass);
-                self.health.dispatch(state, &mut pass);
+            Phase::Cells => self.cells.dispatch(state, pass),
+            Phase::Contact => {
+                self.voxel_overlap.dispatch(state, pass);
+                self.contact_force.dispatch(state, pass);
+            }
+            Phase::Sample => {
+                self.sample_nodes.dispatch(state, pass);
+                self.health.dispatch(state, pass);
                 pass.set_bind_group(0, &state.reduce_bg, &[]);
-                self.reduce.dispatch(state, &mut pass);
+                self.reduce.dispatch(state, pass);
                 pass.set_bind_group(0, &state.lattice_bg, &[]);
             }
-            if let (Some(ip), Some(cg), true) = (&self.implicit, &state.cg, steps > 0) {
-                pass.set_bind_group(2, &cg.bind_group, &[]);
-                ip.encode_step(state, cg.max_iterations, &mut pass);
-                continue;
+            Phase::LinksNodes => {
+                self.links.dispatch(state, pass);
+                self.nodes.dispatch(state, pass);
             }
-            // Without a step, the node kernel only clears the volume tools' node sums.
-            if steps > 0 || state.groups(Dispatch::Voxels).0 > 0 {
-                self.nodes.dispatch(state, &mut pass);
+            Phase::Nodes => self.nodes.dispatch(state, pass),
+            Phase::Implicit { .. } => {
+                if let (Some(ip), Some(cg)) = (&self.implicit, &state.cg) {
+                    pass.set_bind_group(2, &cg.bind_group, &[]);
+                    ip.encode_step(state, cg.max_iterations, pass);
+                }
             }
+            // In the no-commit slot the node kernel only clears the volume tools' node sums.
+            Phase::ReleaseContact => {
+                if state.groups(Dispatch::Voxels).0 > 0 {
+                    self.nodes.dispatch(state, pass);
+                }
+            }
+            // The kernels of the update put constrained nodes at their state for the
+            // step's end; the host counts the steps.
+            Phase::EndOfStep => {}
         }
     }
 
@@ -310,13 +351,21 @@ impl GpuPipelines {
     ) {
         pass.set_bind_group(1, &state.step_bg, &[0]);
         if sample {
-            self.links.dispatch(state, pass);
-            self.cells.dispatch(state, pass);
-            self.sample_nodes.dispatch(state, pass);
-            self.health.dispatch(state, pass);
-            pass.set_bind_group(0, &state.reduce_bg, &[]);
-            self.reduce.dispatch(state, pass);
-            pass.set_bind_group(0, &state.lattice_bg, &[]);
+            // The first step's phases up to its sample, per phase; the fused kernel runs
+            // the rest of the batch, each step in the order of an unsampled step's schedule.
+            let shape = StepShape {
+                implicit: state.cg.is_some(),
+                sample: true,
+                commit: true,
+                advance_links: true,
+                constraints: state.has_constraints,
+            };
+            for &phase in schedule::step(shape, Folds::NONE).phases() {
+                self.encode_phase(phase, state, pass, 0);
+                if phase == Phase::Sample {
+                    break;
+                }
+            }
         }
         if let Some(cg) = &state.cg {
             pass.set_bind_group(2, &cg.bind_group, &[]);

@@ -100,6 +100,8 @@ pub struct GpuState {
     /// Batches run as one dispatch of a fused kernel ([`super::fused`]; the stepper
     /// decides).
     pub(super) fused: bool,
+    /// Whether the scene has constraints (their reactions read the step's link forces).
+    pub(super) has_constraints: bool,
     /// Dispatches recorded for this state so far.
     pub(super) dispatches: std::cell::Cell<u64>,
     /// Host copies of the constants and the contact tool table (for live edits).
@@ -335,6 +337,7 @@ impl GpuState {
             ctools_host: tables.tools.clone(),
             cg,
             fused: false,
+            has_constraints: !model.constraints.is_empty(),
             dispatches: std::cell::Cell::new(0),
             slot_groups: groups_2d((n * f) as u64, max_dim).ok_or_else(too_small)?,
             node_groups: plan.node_groups,

@@ -11,7 +11,7 @@ use super::phases::Phases;
 use crate::cpu::CpuStepper;
 use crate::error::{Error, Result};
 use crate::model::Model;
-use crate::run::run_scene;
+use crate::run::{OnSample, run_scene};
 use crate::scene::Scene;
 
 /// How many parameters identification knows.
@@ -147,16 +147,13 @@ fn trace(scene: &Scene, tool: usize, until_s: f64) -> Result<(Vec<f64>, Vec<f64>
     run_scene(
         &s,
         &mut st,
-        false,
-        None,
-        |_, _| Ok(()),
-        |smp| {
+        &mut [&mut OnSample(|smp: &crate::Sample| {
             let ft = smp.tool_force_n[tool];
             t.push(smp.time_s);
             f.push(-(ft[0] * normal[0] + ft[1] * normal[1] + ft[2] * normal[2]));
             pen.push(smp.tool_penetration[tool]);
             Ok(())
-        },
+        })],
     )?;
     Ok((t, f, pen))
 }

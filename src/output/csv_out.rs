@@ -1,98 +1,53 @@
-//! The force record as CSV: `t`, then per tool `<name>_fx,<name>_fy,<name>_fz,<name>_pen`
-//! (and, for distance and volume tools, the contact point or overlap centroid
-//! `<name>_cx,<name>_cy,<name>_cz`, empty without contact; for volume tools the torque on
-//! the tool about its centre `<name>_tx,<name>_ty,<name>_tz`), then per constraint
-//! `<name>_fx,<name>_fy,<name>_fz`. Forces in N, torques in N*m, time in s, positions in
-//! m, `_pen` in m (depth) or m^3 (overlap volume of a volume tool).
+//! The force record as CSV: a header of the record's typed [`columns`](super::columns)
+//! (`t`, then per tool `<name>_fx,<name>_fy,<name>_fz,<name>_pen`, the contact point
+//! `_cx,_cy,_cz` of distance and volume tools, the torque `_tx,_ty,_tz` of volume tools,
+//! then per constraint `_fx,_fy,_fz`), then one row per sample. Forces in N, torques in
+//! N*m, time in s, positions in m, `_pen` in m (depth) or m^3 (overlap volume); an empty
+//! field where a contact point is absent.
 
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use super::columns::{self, Column};
 use crate::error::{Error, Result};
-use crate::scene::{PenaltyKind, Scene};
+use crate::model::Model;
 use crate::stepper::Sample;
 
-/// Column names for a scene's CSV record, in order.
-pub fn header(scene: &Scene) -> Vec<String> {
-    let mut h = vec!["t".to_string()];
-    for (t, point) in scene.tools.iter().zip(point_columns(scene)) {
-        for c in ["fx", "fy", "fz", "pen"] {
-            h.push(format!("{}_{c}", t.name));
-        }
-        if point {
-            for c in ["cx", "cy", "cz"] {
-                h.push(format!("{}_{c}", t.name));
-            }
-        }
-        if t.penalty == PenaltyKind::Volume {
-            for c in ["tx", "ty", "tz"] {
-                h.push(format!("{}_{c}", t.name));
-            }
-        }
-    }
-    for c in &scene.constraints {
-        for a in ["fx", "fy", "fz"] {
-            h.push(format!("{}_{a}", c.name));
-        }
-    }
-    h
+/// Column names of `model`'s record, in order.
+pub fn header(model: &Model) -> Vec<String> {
+    columns::names(&columns::columns(model))
 }
 
-/// Per scene tool, whether it has contact-point columns (distance and volume tools).
-pub fn point_columns(scene: &Scene) -> Vec<bool> {
-    scene
-        .tools
-        .iter()
-        .map(|t| t.penalty != PenaltyKind::Nodes)
-        .collect()
-}
-
-/// One CSV row's values, in [`header`] order (NaN where a contact point is absent).
-pub fn row(scene: &Scene, sample: &Sample) -> Vec<f64> {
-    let mut r = vec![sample.time_s];
-    for (i, point) in point_columns(scene).into_iter().enumerate() {
-        r.extend_from_slice(&sample.tool_force_n[i]);
-        r.push(sample.tool_penetration[i]);
-        if point {
-            let c = sample.tool_point_m.get(i).copied().flatten();
-            r.extend_from_slice(&c.unwrap_or([f64::NAN; 3]));
-        }
-        if scene.tools[i].penalty == PenaltyKind::Volume {
-            r.extend_from_slice(&sample.tool_torque_n_m.get(i).copied().unwrap_or([0.0; 3]));
-        }
-    }
-    for f in &sample.constraint_force_n {
-        r.extend_from_slice(f);
-    }
+/// One row of `model`'s record (NaN where a contact point is absent), in [`header`] order.
+pub fn row(model: &Model, sample: &Sample) -> Vec<f64> {
+    let mut r = Vec::new();
+    columns::fill_row(&columns::columns(model), sample, &mut r);
     r
 }
 
 /// A CSV file being written row by row; rows already written survive a later error.
 pub struct ForceCsv {
     path: PathBuf,
-    scene: Scene,
     writer: csv::Writer<BufWriter<File>>,
 }
 
 impl ForceCsv {
-    /// Creates the file and writes the header.
-    pub fn create(path: &Path, scene: &Scene) -> Result<ForceCsv> {
+    /// Creates the file and writes the header of `cols`.
+    pub fn create(path: &Path, cols: &[Column]) -> Result<ForceCsv> {
         let file = File::create(path).map_err(|e| Error::io(path, e))?;
         let mut writer = csv::Writer::from_writer(BufWriter::new(file));
         writer
-            .write_record(header(scene))
+            .write_record(columns::names(cols))
             .map_err(|e| csv_err(path, e))?;
         Ok(ForceCsv {
             path: path.to_path_buf(),
-            scene: scene.clone(),
             writer,
         })
     }
 
-    /// Appends one sample.
-    pub fn write(&mut self, sample: &Sample) -> Result<()> {
-        let r = row(&self.scene, sample);
+    /// Appends one row (a sample's values in the header's columns).
+    pub fn write_row(&mut self, r: &[f64]) -> Result<()> {
         self.writer
             .write_record(r.iter().map(|v| {
                 if v.is_nan() {
@@ -107,6 +62,16 @@ impl ForceCsv {
     /// Flushes everything written so far to disk.
     pub fn flush(&mut self) -> Result<()> {
         self.writer.flush().map_err(|e| Error::io(&self.path, e))
+    }
+}
+
+impl crate::run::RunObserver for ForceCsv {
+    fn sample(&mut self, _sample: &Sample, row: &[f64]) -> Result<()> {
+        self.write_row(row)
+    }
+
+    fn end(&mut self) {
+        let _ = self.writer.flush();
     }
 }
 

@@ -1,5 +1,7 @@
-//! Outputs: the force record as CSV, lattice snapshots as VTK, the waveform as SVG.
+//! Outputs: the force record's typed columns, the record as CSV, lattice snapshots as VTK,
+//! the waveform as SVG.
 
+pub mod columns;
 pub mod csv_out;
 pub mod plot;
 pub mod thinned;

@@ -101,3 +101,10 @@ mod tests {
         assert!(1000 - t.rows().last().unwrap()[0] as u64 <= s);
     }
 }
+
+impl crate::run::RunObserver for Thinned {
+    fn sample(&mut self, _sample: &crate::Sample, row: &[f64]) -> crate::Result<()> {
+        self.push(row.to_vec());
+        Ok(())
+    }
+}

@@ -11,8 +11,8 @@ use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
 use crate::model::{
     Constraint, ContactKind, ContactTool, Floor, Grid, Integrator, IntegratorKind, Lattice,
-    LinkCoeffs, LinkParams, Model, Plate, ToolSlot, VolumeTerm, lattice, neighbourhood_factor,
-    weights,
+    LinkCoeffs, LinkParams, Model, Plate, SolvePrecision, ToolSlot, VolumeTerm, lattice,
+    neighbourhood_factor, weights,
 };
 
 impl Model {
@@ -23,11 +23,16 @@ impl Model {
         let counts = lattice::counts(o.divisions, o.neighbours);
         let mut needed = lattice::memory_estimate_bytes(counts.0, counts.2);
         if scene.simulation.integrator == IntegratorKind::Implicit {
-            // The implicit work space: per link slot 7 planes of f64 (weight, 1 / len, the
-            // system's a and b, predicted force: src/cpu/kernels/cg_planes.rs
-            // PlaneSystem), per node eight solver vectors, the free mask and the padded
-            // displacement and input planes (src/cpu/kernels/implicit_common.rs).
-            needed += (counts.2 * 56 + counts.0 * 11 * 24) as f64;
+            // The implicit work space: per link slot the weight and the predicted force's
+            // three planes in f64, and the system's a and b, in f64 or, with the f32
+            // solve, in f32 (src/cpu/kernels/cg_planes.rs PlaneSystem); per node eight
+            // solver vectors, the free mask and the padded displacement and input planes
+            // (src/cpu/kernels/implicit_common.rs).
+            let per_slot = match scene.simulation.solve_precision {
+                SolvePrecision::F32 => 4 * 8 + 2 * 4,
+                SolvePrecision::F64 => 6 * 8,
+            };
+            needed += (counts.2 * per_slot + counts.0 * 11 * 24) as f64;
         }
         let budget = scene.memory_budget_bytes();
         if needed > budget || counts.0 >= u32::MAX as u64 || counts.2 >= u32::MAX as u64 {

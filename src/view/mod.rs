@@ -1,6 +1,6 @@
 //! Seeing the object: the renderer ([`render`]), the orbit camera ([`camera`]), headless
 //! PNG frames ([`FrameWriter`], `rheotouch run --frames`) and the interactive viewer
-//! (`rheotouch view`, in the binary).
+//! ([`window::run_viewer`], `rheotouch view`).
 
 pub mod camera;
 pub mod offscreen;
@@ -14,6 +14,7 @@ use std::sync::Arc;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::model::Model;
+use crate::run::RunObserver;
 use crate::stepper::{Sample, Stepper};
 use camera::Camera;
 use offscreen::Offscreen;
@@ -219,5 +220,50 @@ impl FrameWriter {
     /// Frame size, pixels.
     pub fn size(&self) -> (u32, u32) {
         (self.offscreen.width, self.offscreen.height)
+    }
+}
+
+/// A [`FrameWriter`] watching a run: a frame every `1 / rate_hz` of simulated time, each
+/// with the latest sample's forces (a [`RunObserver`]).
+pub struct Frames {
+    /// The writer (its `written` counts the frames).
+    pub writer: FrameWriter,
+    every_s: f64,
+    next_s: f64,
+    last: Option<Sample>,
+}
+
+impl Frames {
+    /// Frames from `writer` at `rate_hz` frames per simulated second.
+    pub fn new(writer: FrameWriter, rate_hz: f64) -> Frames {
+        Frames {
+            writer,
+            every_s: 1.0 / rate_hz,
+            next_s: 0.0,
+            last: None,
+        }
+    }
+}
+
+impl RunObserver for Frames {
+    fn state_every_s(&self) -> Option<f64> {
+        Some(self.every_s)
+    }
+
+    fn state(&mut self, t_s: f64, stepper: &mut dyn Stepper) -> Result<()> {
+        if t_s + 1e-9 < self.next_s {
+            return Ok(());
+        }
+        self.writer.write(stepper, self.last.as_ref())?;
+        while self.next_s <= t_s + 1e-9 {
+            self.next_s += self.every_s;
+        }
+        Ok(())
+    }
+
+    fn sample(&mut self, sample: &Sample, _row: &[f64]) -> Result<()> {
+        self.last = Some(sample.clone());
+        self.writer.note_sample(sample);
+        Ok(())
     }
 }
