@@ -144,7 +144,7 @@ fn drive(
 ) -> Result<RunSummary> {
     let start = Instant::now();
     let n = scene.sample_count();
-    let per = scene.steps_per_sample();
+    let per = stepper.model().steps_per_sample;
     let cols = columns::columns(stepper.model());
     let snapshot_every_s = observers
         .iter()

@@ -158,10 +158,10 @@ impl Simulation {
         if let Some(w) = stability::guard(&model, scene.simulation.dt) {
             notices.push(Notice::Stability(w));
         }
-        if scene.simulation.substeps_auto {
+        if model.substeps_auto {
             notices.push(Notice::AutoSubsteps {
-                count: scene.simulation.substeps.count(),
-                step_s: scene.step_s(),
+                count: model.substeps,
+                step_s: model.h_s,
                 critical_s,
             });
         }

@@ -43,7 +43,6 @@ fn scripted_session_reproduces_the_offline_run() {
     let device = scripted_for(&scene, &setup);
     let received = device.received();
     let report = run_session(
-        &scene,
         cpu(&scene),
         Box::new(device),
         &setup,
@@ -320,7 +319,6 @@ fn the_servo_loop_keeps_its_rate_when_physics_is_slow() {
     let device = scripted_for(&scene, &setup);
     let slow = Box::new(Slow(CpuStepper::new(Model::from_scene(&scene).unwrap())));
     let report = run_session(
-        &scene,
         slow,
         Box::new(device),
         &setup,
@@ -353,7 +351,6 @@ fn a_diverging_simulation_sends_zero_never_the_bad_value() {
     let device = scripted_for(&scene, &setup);
     let received = device.received();
     let report = run_session(
-        &scene,
         cpu(&scene),
         Box::new(device),
         &setup,
@@ -413,7 +410,6 @@ fn openhaptics_binding_against_a_fake_libhd() {
     let setup = HapticSetup::new(&scene, &specs).unwrap();
     unsafe { std::env::set_var("FAKE_HD_LOG", &log) };
     let report = run_session(
-        &scene,
         cpu(&scene),
         Box::new(dev),
         &setup,
@@ -487,7 +483,6 @@ fn openhaptics_binding_against_a_fake_libhd() {
     }
     let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
     let r = run_session(
-        &scene,
         cpu(&scene),
         Box::new(dev),
         &setup,
@@ -540,15 +535,8 @@ fn the_mouse_device_drives_the_tool_through_the_servo_loop_like_the_offline_run(
             }
         })))
     };
-    let report = run_session_simulated(
-        &scene,
-        cpu(&scene),
-        Box::new(device),
-        &setup,
-        duration,
-        clock,
-    )
-    .unwrap();
+    let report =
+        run_session_simulated(cpu(&scene), Box::new(device), &setup, duration, clock).unwrap();
     let max_jump = *max_jump.lock().unwrap();
     assert_eq!(report.stats.fault, None);
     // The offline run of the same motion: the stylus positions the servo loop read, as the
@@ -647,7 +635,6 @@ fn a_session_on_a_simulated_clock_gives_the_same_result_on_a_busy_machine() {
     let session = || {
         let device = scripted_for(&scene, &setup);
         run_session_simulated(
-            &scene,
             cpu(&scene),
             Box::new(device),
             &setup,

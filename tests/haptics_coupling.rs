@@ -45,7 +45,6 @@ fn session(scene: &Scene, device: ScriptedDevice, duration_s: f64) -> SessionRep
     let setup = HapticSetup::new(scene, &HapticDevice::specs(&device)).unwrap();
     let stepper = Box::new(CpuStepper::new(Model::from_scene(scene).unwrap()));
     run_session_simulated(
-        scene,
         stepper,
         Box::new(device),
         &setup,
@@ -348,7 +347,6 @@ fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
     assert!((setup.settings.max_torque_n_m - 0.5).abs() < 1e-12);
     let dev = OpenHapticsDevice::new(Some(lib.display().to_string()));
     let report = run_session(
-        &scene,
         Box::new(CpuStepper::new(Model::from_scene(&scene).unwrap())),
         Box::new(dev),
         &setup,

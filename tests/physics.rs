@@ -285,11 +285,12 @@ kind = "fixed"
         )
     };
     let s = common::scene(&text("\"auto\""));
-    assert!(s.simulation.substeps_auto);
     let model = rheotouch::Model::from_scene(&s).unwrap();
+    assert!(model.substeps_auto);
     let crit = rheotouch::model::stability::critical_step_s(&model);
-    let n = s.simulation.substeps.count();
-    assert!(n > 1 && s.step_s() <= 0.9 * crit && s.simulation.dt / (n - 1) as f64 > 0.9 * crit);
+    let n = model.substeps;
+    assert!(n > 1 && model.h_s <= 0.9 * crit && s.simulation.dt / (n - 1) as f64 > 0.9 * crit);
+    assert_eq!(model.h_s, s.simulation.dt / n as f64);
     let mut st = common::stepper(&s);
     rheotouch::run::record_samples(&s, &mut st).unwrap();
     // The same scene with one substep diverges and is caught.

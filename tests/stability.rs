@@ -200,7 +200,7 @@ fn extreme_dampers_stay_bounded_on_both_integrators() {
                 .replace("[simulation]\n", "[simulation]\nsubsteps = \"auto\"\n");
             let s = Scene::from_toml_str(&text, "t").unwrap_or_else(|e| panic!("{e}"));
             if integrator == "implicit" {
-                assert_eq!(s.simulation.substeps.count(), 1);
+                assert_eq!(rheotouch::Model::from_scene(&s).unwrap().substeps, 1);
             }
             for (name, mut st) in backends(&s) {
                 let samples = record(&s, st.as_mut())

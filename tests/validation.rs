@@ -264,14 +264,22 @@ fn a_relative_mesh_path_is_the_scene_files_and_the_mesh_is_read_once() {
     let path = dir.join("scene.toml");
     std::fs::write(&path, &text).unwrap();
     let scene = rheotouch::Scene::from_path(&path).unwrap_or_else(|e| panic!("{e}"));
-    assert!(scene.simulation.substeps_auto);
+    // The loader keeps the scene as written: "auto" is the model's to resolve.
+    assert!(matches!(
+        scene.simulation.substeps,
+        rheotouch::scene::Substeps::Auto(_)
+    ));
     // Resolved before use: against the scene's folder, not the working directory.
     let rheotouch::scene::ShapeSpec::Mesh { path: p, .. } = &scene.tools.last().unwrap().shape
     else {
         panic!("not a mesh")
     };
     assert_eq!(std::path::Path::new(p), mesh.as_path());
-    // Read once, by the loader's "auto" step: the model builds with the file gone.
+    // Read once, when the model is built (its "auto" substeps build it twice): a second
+    // model builds with the file gone.
+    assert!(scene.meshes.is_empty());
+    let model = rheotouch::Model::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));
+    assert!(model.substeps_auto);
     assert_eq!(scene.meshes.len(), 1);
     std::fs::remove_file(&mesh).unwrap();
     rheotouch::Model::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));

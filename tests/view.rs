@@ -104,7 +104,7 @@ fn default_scene_frames_show_the_object_and_the_dent() {
 
     // Hold (t = 2 s): each plate has pushed 2 cm in; the strip the left plate pressed
     // shows background now, and the frames differ there.
-    let steps = (2.0 / scene.step_s()).round() as u64;
+    let steps = (2.0 / st.step_s()).round() as u64;
     st.advance(steps).unwrap();
     st.finish().unwrap();
     let hold = fw.render(&mut st, None).unwrap();

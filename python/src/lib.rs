@@ -4,7 +4,7 @@
 //! bad input raise `ValueError` with the message the CLI prints.
 
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2};
@@ -17,7 +17,7 @@ use rheotouch::identify::synth::{SynthOptions, synthesize};
 use rheotouch::identify::{Measured, phases, report};
 use rheotouch::output::columns::{self, Column};
 use rheotouch::output::csv_out;
-use rheotouch::{CpuStepper, Model, Stepper, ToolState};
+use rheotouch::{Stepper, ToolState};
 
 /// A library error as a Python exception: bad input is a `ValueError` with the CLI's
 /// message, a device or GPU failure a `RuntimeError`.

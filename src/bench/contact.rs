@@ -243,12 +243,12 @@ pub fn table1_report(
     }
     let rr = reference_refine;
     let ref_scene = table1_scene(PenaltyKind::Volume, rr, 5e-4, None)?;
+    let ref_model = Model::from_scene(&ref_scene)?;
     eprintln!(
         "reference: prism, {:?} divisions, 0.5 mm voxels, {} substeps (CPU f64) ...",
-        ref_scene.object.divisions,
-        ref_scene.simulation.substeps.count()
+        ref_scene.object.divisions, ref_model.substeps
     );
-    let mut st = CpuStepper::new(Model::from_scene(&ref_scene)?);
+    let mut st = CpuStepper::new(ref_model);
     let (reference, _) = press_force(&ref_scene, &mut st)?;
     let gpu_stepper = |scene: &Scene| -> Result<Option<GpuStepper>> {
         ctx.as_ref()

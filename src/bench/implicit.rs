@@ -139,6 +139,7 @@ pub fn time_implicit(
 pub fn implicit_row(
     scene: &crate::Scene,
     backend: String,
+    step_s: f64,
     (steps, wall_s, iterations): (u64, f64, Option<f64>),
 ) -> ImplicitRow {
     let o = &scene.object;
@@ -148,7 +149,7 @@ pub fn implicit_row(
         nodes: nodes as usize,
         backend,
         steps,
-        wall_s_per_sim_s: wall_s / (steps as f64 * scene.step_s()),
+        wall_s_per_sim_s: wall_s / (steps as f64 * step_s),
         cg_iterations_per_step: iterations,
         tolerance: scene
             .simulation

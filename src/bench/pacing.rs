@@ -149,7 +149,6 @@ pub fn pacing_bench(
             let device = ScriptedDevice::replaying_tool(&scene, &setup, specs);
             let stepper = Box::new(crate::CpuStepper::new(crate::Model::from_scene(&scene)?));
             let r = run_session(
-                &scene,
                 stepper,
                 Box::new(device),
                 &setup,

@@ -314,7 +314,7 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
         }
         for mut st in steppers {
             let timing = time_implicit(st.as_mut(), args.min_time, end, args.window)?;
-            let mut r = implicit_row(&scene, st.backend_name(), timing);
+            let mut r = implicit_row(&scene, st.backend_name(), st.step_s(), timing);
             if tol.is_some() && st.gpu().is_none() {
                 r.force_deviation = Some(force_deviation(&scene, st.time_s())?);
             }

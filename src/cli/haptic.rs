@@ -130,7 +130,6 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         }
     });
     let report = run_session(
-        &scene,
         stepper,
         device,
         &setup,

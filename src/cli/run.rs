@@ -87,20 +87,20 @@ pub fn run(args: RunArgs) -> Result<()> {
     outln!(
         "rheotouch: scene {name}: {nodes} nodes, {links} links ({:?}), step {:e} s, {} s simulated",
         scene.object.neighbours,
-        scene.step_s(),
+        stepper.step_s(),
         scene.simulation.duration
     );
     outln!("backend: {}", stepper.backend_name());
     // A run of very many steps says so before it starts (a tiny dt or a huge substep
     // count would otherwise run for hours without a word).
-    let total_steps = scene.sample_count() as f64 * scene.steps_per_sample() as f64;
+    let total_steps = scene.sample_count() as f64 * stepper.model().steps_per_sample as f64;
     if total_steps > 1e8 {
         let hours = total_steps * links.max(1) as f64 / 5e7 / 3600.0;
         eprintln!(
             "notice: {total_steps:.2e} integration steps of {:e} s for {} s simulated: at \
              5e7 link updates per second (this CPU's order) about {hours:.1} h; Ctrl-C stops \
              it with the rows so far kept",
-            scene.step_s(),
+            stepper.step_s(),
             scene.simulation.duration
         );
     }

@@ -205,7 +205,6 @@ pub struct SessionReport {
 /// stops it. The force is zero when it ends. With `record`, every servo tick and physics
 /// sample is kept for the report (memory grows with the session's length).
 pub fn run_session(
-    scene: &Scene,
     stepper: Box<dyn Stepper>,
     device: Box<dyn HapticDevice>,
     setup: &HapticSetup,
@@ -213,10 +212,7 @@ pub fn run_session(
     stop: Arc<AtomicBool>,
     record: bool,
 ) -> Result<SessionReport> {
-    run_session_with(
-        scene, stepper, device, setup, duration_s, stop, record, None,
-    )
-    .map(|(r, _)| r)
+    run_session_with(stepper, device, setup, duration_s, stop, record, None).map(|(r, _)| r)
 }
 
 /// [`run_session`] sharing its state with a viewer through `control`, and handing the
@@ -224,7 +220,6 @@ pub fn run_session(
 /// one from the same state: the stepper's time goes on from where it was).
 #[allow(clippy::too_many_arguments)]
 pub fn run_session_with(
-    scene: &Scene,
     stepper: Box<dyn Stepper>,
     device: Box<dyn HapticDevice>,
     setup: &HapticSetup,
@@ -234,7 +229,7 @@ pub fn run_session_with(
     control: Option<Arc<SessionControl>>,
 ) -> Result<(SessionReport, Box<dyn Stepper>)> {
     session(
-        scene, stepper, device, setup, duration_s, stop, record, control, None,
+        stepper, device, setup, duration_s, stop, record, control, None,
     )
 }
 
@@ -242,7 +237,6 @@ pub fn run_session_with(
 /// period per tick and each tick waits for the physics to catch up, so the result does
 /// not depend on the machine's load. The device reads its time from the clock.
 pub fn run_session_simulated(
-    scene: &Scene,
     stepper: Box<dyn Stepper>,
     device: Box<dyn HapticDevice>,
     setup: &HapticSetup,
@@ -250,7 +244,6 @@ pub fn run_session_simulated(
     clock: Arc<SimClock>,
 ) -> Result<SessionReport> {
     session(
-        scene,
         stepper,
         device,
         setup,
@@ -265,7 +258,6 @@ pub fn run_session_simulated(
 
 #[allow(clippy::too_many_arguments)]
 fn session(
-    scene: &Scene,
     mut stepper: Box<dyn Stepper>,
     mut device: Box<dyn HapticDevice>,
     setup: &HapticSetup,
@@ -300,7 +292,7 @@ fn session(
         servo_stop.clone(),
         record,
     );
-    let steps_per_sample = scene.steps_per_sample();
+    let steps_per_sample = stepper.model().steps_per_sample;
     let h = stepper.step_s();
     let pstop = physics_stop.clone();
     let pcontrol = control.clone();

@@ -185,8 +185,14 @@ pub struct Model {
     pub floor: Option<Floor>,
     /// Gravity, m/s^2, when on.
     pub gravity: Option<[f64; 3]>,
-    /// Integrator step, s.
+    /// Integrator step, s: `dt / substeps`.
     pub h_s: f64,
+    /// Substeps per `dt` (resolved when the scene said `"auto"`).
+    pub substeps: u64,
+    /// Whether the scene's `substeps` was `"auto"`.
+    pub substeps_auto: bool,
+    /// Integration steps per output sample (`output.every / dt` times the substeps).
+    pub steps_per_sample: u64,
     /// For each node, `0` when free or `1 + constraint index` when constrained.
     pub node_constraint: Vec<u32>,
     /// The time integrator and its solver settings.

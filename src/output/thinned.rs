@@ -70,6 +70,13 @@ impl Thinned {
     }
 }
 
+impl crate::run::RunObserver for Thinned {
+    fn sample(&mut self, _sample: &crate::Sample, row: &[f64]) -> crate::Result<()> {
+        self.push(row.to_vec());
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,12 +106,5 @@ mod tests {
         }
         // The last kept row is within one stride of the end.
         assert!(1000 - t.rows().last().unwrap()[0] as u64 <= s);
-    }
-}
-
-impl crate::run::RunObserver for Thinned {
-    fn sample(&mut self, _sample: &crate::Sample, row: &[f64]) -> crate::Result<()> {
-        self.push(row.to_vec());
-        Ok(())
     }
 }

@@ -5,7 +5,10 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
-use super::{ConstraintKind, FrictionSpec, NodeSelector, PenaltyKind, Scene, ShapeSpec, ToolSpec};
+use super::{
+    ConstraintKind, FrictionSpec, MAX_AUTO_SUBSTEPS, NodeSelector, PenaltyKind, Scene, ShapeSpec,
+    ToolSpec,
+};
 use crate::contact::shape::{MAX_TOOL_VOXELS, MAX_VOXELS_PER_AXIS, Shape};
 use crate::error::{Error, Result};
 use crate::keyframes::{OrientationTrack, Track};
@@ -17,8 +20,33 @@ use crate::model::{
 
 impl Model {
     /// Builds the model, refusing lattices over the scene's memory budget before
-    /// allocating anything large.
+    /// allocating anything large. `substeps = "auto"` is resolved here: the fewest
+    /// substeps that keep the explicit step under 0.9 of the critical step estimated from
+    /// the model at one substep (`model::stability`).
     pub fn from_scene(scene: &Scene) -> Result<Model> {
+        let Some(n) = scene.simulation.substeps.count() else {
+            let one = Model::with_substeps(scene, 1, true)?;
+            let crit = crate::model::stability::critical_step_s(&one);
+            let n = (scene.simulation.dt / (0.9 * crit)).ceil().max(1.0);
+            if n.is_nan() || n > MAX_AUTO_SUBSTEPS as f64 {
+                return Err(Error::invalid(
+                    "simulation.substeps",
+                    format!(
+                        "\"auto\" would need {n:.0} substeps per dt = {} s (critical step \
+                         {crit:.3e} s), over {MAX_AUTO_SUBSTEPS}: use a smaller dt, fewer \
+                         divisions, heavier points or softer links",
+                        scene.simulation.dt
+                    ),
+                ));
+            }
+            return Model::with_substeps(scene, n as u64, true);
+        };
+        Model::with_substeps(scene, n, false)
+    }
+
+    /// The model with `substeps` substeps per `dt`.
+    fn with_substeps(scene: &Scene, substeps: u64, auto: bool) -> Result<Model> {
+        let h_s = scene.simulation.dt / substeps as f64;
         let o = &scene.object;
         let counts = lattice::counts(o.divisions, o.neighbours);
         let mut needed = lattice::memory_estimate_bytes(counts.0, counts.2);
@@ -146,7 +174,7 @@ impl Model {
             volume,
             grid,
             lattice,
-            coeffs: LinkCoeffs::new(&params, scene.step_s()),
+            coeffs: LinkCoeffs::new(&params, h_s),
             params,
             link_weights: weights,
             offset_share_bits,
@@ -156,7 +184,10 @@ impl Model {
             tool_slots,
             floor,
             gravity: scene.simulation.gravity.acceleration(),
-            h_s: scene.step_s(),
+            h_s,
+            substeps,
+            substeps_auto: auto,
+            steps_per_sample: scene.dts_per_sample() * substeps,
             node_constraint,
             integrator: Integrator {
                 kind: scene.simulation.integrator,

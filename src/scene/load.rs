@@ -83,7 +83,6 @@ pub fn from_text(text: &str, source_name: &str, base_dir: Option<PathBuf>) -> Re
     scene.base_dir = base_dir;
     resolve_paths(&mut scene);
     scene.validate()?;
-    scene.resolve_substeps()?;
     Ok(scene)
 }
 

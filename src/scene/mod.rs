@@ -51,8 +51,8 @@ pub struct Scene {
     /// file's folder, or the working directory for a scene given as text.
     #[serde(skip)]
     pub base_dir: Option<std::path::PathBuf>,
-    /// Tool meshes already read (shared by clones), so that building the model twice
-    /// (once for `substeps = "auto"`, once to run) reads each file once.
+    /// Tool meshes already read (shared by clones), so that every model built from the
+    /// scene (two for `substeps = "auto"`, one per run) reads each file once.
     #[serde(skip)]
     pub meshes: load::MeshCache,
 }
@@ -359,12 +359,9 @@ pub struct SimulationSpec {
     pub dt: f64,
     /// Each `dt` is split into this many equal substeps (the integrator's step is
     /// `dt / substeps`), or `"auto"`: the fewest that keep the explicit step under 0.9 of
-    /// its estimated critical step (resolved when the scene is loaded). Default 1.
+    /// its estimated critical step (resolved when the model is built: [`Model::substeps`](crate::Model::substeps)). Default 1.
     #[serde(default)]
     pub substeps: Substeps,
-    /// Whether `substeps` was `"auto"` in the file (it holds the resolved count now).
-    #[serde(skip)]
-    pub substeps_auto: bool,
     /// Simulated time, s.
     pub duration: f64,
     /// Gravity, off by default.
@@ -409,7 +406,7 @@ pub const DEFAULT_MAX_ITERATIONS: u32 = 100;
 pub enum Substeps {
     /// This many substeps per `dt`.
     Count(u64),
-    /// Chosen from the critical step when the scene is loaded.
+    /// Chosen from the critical step when the model is built.
     Auto(AutoWord),
 }
 
@@ -428,11 +425,11 @@ impl Default for Substeps {
 }
 
 impl Substeps {
-    /// The count (`"auto"` is resolved on load; 1 if it was not).
-    pub fn count(&self) -> u64 {
+    /// The count the scene gives (`None` for `"auto"`, which the model resolves).
+    pub fn count(&self) -> Option<u64> {
         match *self {
-            Substeps::Count(n) => n,
-            Substeps::Auto(_) => 1,
+            Substeps::Count(n) => Some(n),
+            Substeps::Auto(_) => None,
         }
     }
 }
@@ -527,32 +524,6 @@ impl Scene {
         load::from_text(text, source_name, None)
     }
 
-    /// Replaces `substeps = "auto"` by the fewest substeps that keep the explicit step under
-    /// 0.9 of the critical step estimated from the lattice (`model::stability`). The
-    /// loader ([`load`]) calls it once the scene's paths are resolved.
-    pub fn resolve_substeps(&mut self) -> Result<()> {
-        if !matches!(self.simulation.substeps, Substeps::Auto(_)) {
-            return Ok(());
-        }
-        self.simulation.substeps = Substeps::Count(1);
-        let crit = crate::model::stability::critical_step_s(&crate::Model::from_scene(self)?);
-        let n = (self.simulation.dt / (0.9 * crit)).ceil().max(1.0);
-        if n.is_nan() || n > MAX_AUTO_SUBSTEPS as f64 {
-            return Err(Error::invalid(
-                "simulation.substeps",
-                format!(
-                    "\"auto\" would need {n:.0} substeps per dt = {} s (critical step {crit:.3e} s), \
-                     over {MAX_AUTO_SUBSTEPS}: use a smaller dt, fewer divisions, heavier points \
-                     or softer links",
-                    self.simulation.dt
-                ),
-            ));
-        }
-        self.simulation.substeps = Substeps::Count(n as u64);
-        self.simulation.substeps_auto = true;
-        Ok(())
-    }
-
     /// Reads, parses and validates a scene file (see [`load::load`]).
     pub fn from_path(path: &std::path::Path) -> Result<Scene> {
         load::load(path)
@@ -594,15 +565,11 @@ impl Scene {
         self.output.every.unwrap_or(self.simulation.dt)
     }
 
-    /// Integration steps per output sample (validated to be a whole number >= 1).
-    pub fn steps_per_sample(&self) -> u64 {
+    /// `dt`s per output sample (validated to be a whole number >= 1); the model's
+    /// [`steps_per_sample`](crate::Model::steps_per_sample) counts its substeps too.
+    pub fn dts_per_sample(&self) -> u64 {
         let ratio = self.sample_interval_s() / self.simulation.dt;
-        (ratio.round() as u64).max(1) * self.simulation.substeps.count()
-    }
-
-    /// The integrator's step, s: `dt / substeps`.
-    pub fn step_s(&self) -> f64 {
-        self.simulation.dt / self.simulation.substeps.count() as f64
+        (ratio.round() as u64).max(1)
     }
 
     /// Number of output samples after t = 0 (the record has this many rows plus one).
@@ -629,7 +596,7 @@ mod tests {
         assert_eq!(s.tools.len(), 2);
         let again = Scene::from_toml_str(&s.to_toml(), "roundtrip").unwrap();
         assert_eq!(s, again);
-        assert_eq!(s.steps_per_sample(), 10);
+        assert_eq!(s.dts_per_sample(), 10);
         assert_eq!(s.sample_count(), 5000);
     }
 }

@@ -442,15 +442,13 @@ pub fn sweep(
             finest_voxel.is_finite().then_some(finest_voxel),
         );
         reference.validate()?;
-        reference.resolve_substeps()?;
+        let ref_model = Model::from_scene(&reference)?;
         progress(&format!(
             "{name}: reference {:?} divisions, dt {:e} s x {} substeps, CPU f64",
-            reference.object.divisions,
-            reference.simulation.dt,
-            reference.simulation.substeps.count()
+            reference.object.divisions, reference.simulation.dt, ref_model.substeps
         ));
         let tools = !base.tools.is_empty();
-        let mut st = CpuStepper::new(Model::from_scene(&reference)?);
+        let mut st = CpuStepper::new(ref_model);
         let samples = match crate::run::record_samples(&reference, &mut st) {
             Ok((samples, _)) => samples,
             // Stopped by a signal: the runs finished so far are the result.
@@ -474,7 +472,6 @@ pub fn sweep(
                             let mut s = refine(&base, f)?;
                             s.simulation.dt = dt;
                             s.simulation.substeps = Substeps::Count(1);
-                            s.simulation.substeps_auto = false;
                             s.simulation.integrator = integrator;
                             with_voxel(&mut s, voxel);
                             s.validate()?;

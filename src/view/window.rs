@@ -286,25 +286,11 @@ impl App {
             }
         };
         let stop = Arc::new(AtomicBool::new(false));
-        let (scene, setup, control, s2) = (
-            self.opts.scene.clone(),
-            self.setup.clone(),
-            self.control.clone(),
-            stop.clone(),
-        );
+        let (setup, control, s2) = (self.setup.clone(), self.control.clone(), stop.clone());
         let spawned = std::thread::Builder::new()
             .name("rheotouch session".into())
             .spawn(move || {
-                run_session_with(
-                    &scene,
-                    stepper,
-                    device,
-                    &setup,
-                    None,
-                    s2,
-                    false,
-                    Some(control),
-                )
+                run_session_with(stepper, device, &setup, None, s2, false, Some(control))
             });
         match spawned {
             Ok(thread) => {
@@ -353,7 +339,7 @@ impl App {
         let Session::Paused(st) = &mut self.session else {
             return;
         };
-        let steps = self.opts.scene.steps_per_sample();
+        let steps = self.model.steps_per_sample;
         let r = st
             .advance_sampled(steps)
             .and_then(|_| st.finish())
