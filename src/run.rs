@@ -52,7 +52,7 @@ pub fn stop_requested() -> bool {
 
 /// What watches a run: the CSV, VTK snapshots, frames, the progress bar, a record in
 /// memory. [`run_scene`] hands every observer each sample (with its row of the record's
-/// [`columns`](crate::output::columns), computed once) and, where it asks, the state at
+/// [`columns`](crate::output::columns::columns), computed once) and, where it asks, the state at
 /// snapshot times.
 pub trait RunObserver {
     /// Simulated seconds between the states this observer wants to see (`None`: none).

@@ -1,4 +1,4 @@
-//! The CPU's f32 solve (`simulation.solve_precision = "f32"`, issue 19): the implicit
+//! The CPU's f32 solve (`simulation.solve_precision = "f32"`): the implicit
 //! solve's products in f32 on the f64 state. Its rounding (about 1e-7 of the system's
 //! terms) is far under the tolerances it accepts (1e-5 and coarser), so what a hand feels
 //! must be what the f64 solve at the same tolerance gives: the same deviation from a

@@ -1,4 +1,4 @@
-//! `scripts/gpu-report.sh` (issue 18's one-shot device report) runs end to end on the
+//! `scripts/gpu-report.sh` (the one-shot device report) runs end to end on the
 //! adapter at hand in its `--small` mode (lavapipe in CI; the contact report's minute of
 //! reference runs is left out) and writes a report whose numbers hold together.
 

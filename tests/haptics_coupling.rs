@@ -1,4 +1,4 @@
-//! The servo loop's coupling, buttons and orientation on a simulated clock (issue 22):
+//! The servo loop's coupling, buttons and orientation on a simulated clock:
 //! virtual coupling keeps the device passive against a stiff object where direct
 //! rendering does not; the clutch holds the tool and re-indexes the workspace; the pause
 //! button toggles the force; the stylus turns a volume tool as its keyframes would; a

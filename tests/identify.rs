@@ -12,7 +12,7 @@ use rheotouch::identify::{FitOptions, identify, phases};
 /// lattice (uniform link weights, equal masses): these tests are of the optimiser, on a
 /// case where every parameter is known to be determined. With cell weights on 2 x 1 x 1
 /// cells (every link a boundary link) the penalty's share of the compliance falls and
-/// the staged Nelder-Mead of earlier versions no longer found `lambda` and `mu` from these
+/// the staged Nelder-Mead does not find `lambda` and `mu` from these
 /// starts; `tests/identify_lm.rs` fits the default model.
 const SMALL: &str = r#"
 [object]

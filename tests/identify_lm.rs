@@ -1,9 +1,9 @@
-//! Identification as a user meets it (issue 16): a coarse version of the paper's
+//! Identification as a user meets it: a coarse version of the paper's
 //! experiment with the default model (cell link weights, masses by volume), materials that
 //! appear nowhere else in the tests, 0.01 N of noise, the mass held (weighed), a start
 //! 30-50 % off. Levenberg-Marquardt must put every parameter it does not flag within 10 %
-//! of the truth and the error within 1.5 times the noise floor; the staged Nelder-Mead of
-//! earlier versions fails the same check on one of them; flags are confirmed by profiles.
+//! of the truth and the error within 1.5 times the noise floor; the staged Nelder-Mead
+//! (`--method nelder-mead`) fails the same check on one of them; flags are confirmed by profiles.
 
 use rheotouch::Scene;
 use rheotouch::identify::fit::{PARAM_NAMES, with_params};

@@ -1,4 +1,4 @@
-//! Bad input and faults against the binary (issue 21): signals stop at a clean point and
+//! Bad input and faults against the binary: signals stop at a clean point and
 //! keep what was written, a full disk is an error and not a panic, inputs are never
 //! overwritten, outputs are checked before the work, arrays longer than their shape and an
 //! output interval longer than the run are refused. `docs/reliability.md` lists each case.

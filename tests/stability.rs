@@ -1,4 +1,4 @@
-//! Stability and accuracy hard cases (issue 7), on every backend (`common::variants` and
+//! Stability and accuracy hard cases, on every backend (`common::variants` and
 //! `common::gpu`: the GPU half fails in CI without an adapter): stiff links on light
 //! points, steps over the explicit critical step, extreme dampers, and the convergence
 //! order of both integrators.

@@ -1,4 +1,4 @@
-//! The torque of the contact on a volume tool about its centre (issue 22): a box pressed
+//! The torque of the contact on a volume tool about its centre: a box pressed
 //! into a rigid block's top face while it overhangs the block's +x edge, against the closed
 //! form, on the CPU and the GPU, and through the CSV record.
 

@@ -1,5 +1,5 @@
 //! The volume penalty on a block whose surface cells are compressed or stretched along the
-//! face normal (issue 15): as a box and a sphere go deeper at constant speed, the overlap
+//! face normal: as a box and a sphere go deeper at constant speed, the overlap
 //! volume grows at every step, at the closed-form rate (the box's footprint area times
 //! the speed; the sphere's cap), and the force's stiffness never drops to zero. On the
 //! CPU (f64) and the GPU (f32). The occupancy ramp measured distances with the rest

@@ -190,3 +190,25 @@ pub fn row(scene: &Scene, backend: String, gpu: bool, steps: u64, wall_s: f64) -
         bandwidth_gb_s: bytes_step * sps / 1e9,
     }
 }
+
+/// One line naming this machine for a benchmark's output: the processor (its model name,
+/// family and model from `/proc/cpuinfo` where there is one) and the threads it offers,
+/// e.g. `machine: AMD EPYC (family 26, model 2), 2 CPU threads`.
+pub fn machine_line() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |key: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == key))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpu = match (field("model name"), field("cpu family"), field("model")) {
+        (Some(name), Some(family), Some(model)) => {
+            format!("{name} (family {family}, model {model})")
+        }
+        (Some(name), _, _) => name,
+        _ => std::env::consts::ARCH.to_string(),
+    };
+    format!("machine: {cpu}, {threads} CPU threads")
+}

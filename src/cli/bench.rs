@@ -108,6 +108,8 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     if !(args.min_time > 0.0 && args.min_time.is_finite()) {
         anyhow::bail!("--min-time must be a positive number of seconds");
     }
+    // On stderr, so that --json's stdout stays one row per line.
+    eprintln!("{}", rheotouch::bench::machine_line());
     if args.contact {
         return contact_report(&args);
     }

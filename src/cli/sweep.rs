@@ -108,8 +108,8 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         .with_context(|| format!("cannot create the folder {}", args.out.display()))?;
     let rows = rheotouch::sweep::sweep(&scenes, &grid, gpu, |line| eprintln!("{line}"))?;
     let machine = format!(
-        "{} CPU threads{}",
-        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        "{}{}",
+        rheotouch::bench::machine_line().trim_start_matches("machine: "),
         rows.iter()
             .find(|r| r.backend.starts_with("gpu"))
             .map(|r| format!(", {}", r.backend))

@@ -32,7 +32,7 @@
 //! from the rest position, as the f32 GPU path does.
 //!
 //! Rooms: this file holds the stepper's state ([`CpuStepper`] and the contact tools'
-//! state); [`stepper`] its life cycle and the [`Stepper`] implementation; [`kernels`] one
+//! state); `stepper.rs` its life cycle and the [`Stepper`](crate::Stepper) implementation; [`kernels`] one
 //! file per WGSL kernel, named as in `shaders/` (the CPU twins, read side by side).
 
 pub mod kernels;

@@ -1,7 +1,6 @@
 //! Parameter identification (PAPER.md section 5): `[lambda, mu, k, c1, c2, mass]` fitted to
 //! a measured force waveform over the loading and holding phases, by Levenberg-Marquardt
-//! in log space from several starts (default) or by the staged Nelder-Mead of earlier
-//! versions; then the covariance, correlations and flags of what the data cannot
+//! in log space from several starts (default) or by a staged Nelder-Mead; then the covariance, correlations and flags of what the data cannot
 //! determine, and optionally the profile of the error along the flagged parameters. Each
 //! evaluation is a full simulation on the CPU reference path.
 

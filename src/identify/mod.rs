@@ -1,6 +1,6 @@
 //! Parameter identification from measured force waveforms (PAPER.md section 5): CSV
 //! import with units, phase split, a Levenberg-Marquardt fit in log space from several
-//! starts (or the earlier staged Nelder-Mead), the covariance, correlations and flags of
+//! starts (or a staged Nelder-Mead), the covariance, correlations and flags of
 //! what the data cannot determine, profiles, a report, and synthetic measurements to try
 //! it without a lab.
 

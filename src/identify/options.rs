@@ -7,7 +7,7 @@ pub enum Method {
     /// Levenberg-Marquardt on the residual vector (default).
     #[default]
     LevenbergMarquardt,
-    /// The staged Nelder-Mead of earlier versions (for comparison).
+    /// The staged Nelder-Mead (for comparison).
     NelderMead,
 }
 

@@ -1,4 +1,4 @@
-//! The force record as CSV: a header of the record's typed [`columns`](super::columns)
+//! The force record as CSV: a header of the record's typed [`columns`]
 //! (`t`, then per tool `<name>_fx,<name>_fy,<name>_fz,<name>_pen`, the contact point
 //! `_cx,_cy,_cz` of distance and volume tools, the torque `_tx,_ty,_tz` of volume tools,
 //! then per constraint `_fx,_fy,_fz`), then one row per sample. Forces in N, torques in

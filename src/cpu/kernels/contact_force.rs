@@ -160,7 +160,7 @@ pub fn tool_friction(
 /// A local map `dX/dr` with a determinant at or below this is singular (a collapsed cell).
 pub const SINGULAR_MAP: f64 = 1e-9;
 
-/// A contact found by [`DistanceProxy::update`].
+/// A contact found by [`DistanceProxy::distance_update`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DistanceHit {
     /// The face in contact.
@@ -383,7 +383,7 @@ pub struct VolumeState {
     pub anchor: ToolAnchor,
 }
 
-/// The outcome of [`VolumeState::finalize`].
+/// The outcome of [`VolumeState::finalize_volume`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VolumeHit {
     /// Overlap volume, m^3.

@@ -1,5 +1,5 @@
 //! CPU twin of `shaders/health.wgsl`: the largest displacement and speed over the nodes,
-//! a non-finite value counting as infinite ([`finite_or_big`]).
+//! a non-finite value counting as infinite (`finite_or_big`).
 
 use crate::cpu::CpuStepper;
 

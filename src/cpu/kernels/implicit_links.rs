@@ -2,7 +2,7 @@
 //! stiffness and the tension predicted for the step's end, here on the slot planes (plane
 //! `o`, node `a` at `o * stride + pad + a`) in contiguous runs, as the explicit link
 //! kernel runs, so that it vectorises. It writes the system's link coefficients
-//! ([`PlaneSystem`]: the product's `K_s = a g g^T + b I`, `g` the link vector) and each
+//! (`PlaneSystem`: the product's `K_s = a g g^T + b I`, `g` the link vector) and each
 //! link's predicted force on its end `a`; `implicit_rhs` gathers the force and the
 //! diagonal of `K_s` (its share of both ends' diagonals, computed there from the
 //! coefficients: one set of planes fewer to write and read) per node, the product gathers

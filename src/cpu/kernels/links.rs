@@ -1,7 +1,7 @@
 //! CPU twin of `shaders/links.wgsl`: per link slot, the length rate, the exact update
 //! of the Voigt extension (equation 3) and the tension, times the link's cell weight
 //! (`share` of end `a`'s boundary bits, see [`crate::model::weights`]), as the force on
-//! end `a` (`link_update` in `common.wgsl`, inlined in [`link_row`] so that it
+//! end `a` (`link_update` in `common.wgsl`, inlined in `link_row` so that it
 //! vectorises).
 
 use rayon::prelude::*;

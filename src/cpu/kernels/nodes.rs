@@ -1,6 +1,6 @@
 //! CPU twin of `shaders/nodes.wgsl`: per node, gather the incident links
 //! (`gather_links` in `common.wgsl`: per offset the forward link minus the backward one),
-//! add plate and floor contact on surface nodes ([`NodeCtx::contact_force`]), the
+//! add plate and floor contact on surface nodes (`NodeCtx::contact_force`), the
 //! distance and volume tools' reactions, the cells' volume term and gravity, then symplectic Euler
 //! `v += h F / m; u += h v`.
 

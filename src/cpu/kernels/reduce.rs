@@ -2,7 +2,7 @@
 //! [`Sample`] (tool forces and penetrations in scene tool order, constraint reactions,
 //! health), checked against the divergence limits and queued. The GPU reduces per output
 //! slot in a fixed order; the CPU sums in the same fixed order as it goes
-//! ([`CpuStepper::sample_nodes`]), so `combine` is plain addition
+//! (`CpuStepper::sample_nodes`), so `combine` is plain addition
 //! or a maximum, in line.
 
 use crate::cpu::CpuStepper;

@@ -1,5 +1,5 @@
 //! CPU twin of `shaders/sample_nodes.wgsl`: at a sample time, each plate's penalty on
-//! every surface node ([`plate_on`]) and each constraint's reaction on its nodes (the force
+//! every surface node (`plate_on`) and each constraint's reaction on its nodes (the force
 //! the rest of the lattice puts on them), summed in ascending node order as `reduce.wgsl`
 //! sums the GPU's entries.
 
