@@ -72,7 +72,7 @@ fn gpu_step(c: &mut Criterion) {
 
 /// One implicit step of the default scene at dt = 1 ms, and of its lattice refined twice
 /// (the sweep's 4 % lattice) and four times (40 x 20 x 28), on the CPU: the cost behind
-/// the README's sweep table and issue 19's.
+/// docs/performance.md's sweep and implicit tables.
 fn cpu_implicit_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("cpu_implicit_step_1ms");
     g.sample_size(10);

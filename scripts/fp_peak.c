@@ -1,5 +1,5 @@
-/* This machine's f64 AVX2 compute peaks, per thread and on every core (issue 19's
- * roofline): independent chains of vector adds and multiplies (no fused multiply-adds:
+/* This machine's f64 AVX2 compute peaks, per thread and on every core (the
+ * roofline in docs/performance.md): independent chains of vector adds and multiplies (no fused multiply-adds:
  * rheotouch's kernels use none), of square roots and of divisions, so that each figure is
  * the throughput, not the latency.
  *

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One-shot device report (issue 18): on a machine with a GPU, in one go (under 8 minutes
+# One-shot device report: on a machine with a GPU, in one go (under 8 minutes
 # on a real GPU), runs
 #   1. bench --copy           the adapter's memory bandwidth (buffer copy, read + written)
 #   2. bench --backend gpu    32^3, 64^3, 128^3 points, each row's bandwidth as a fraction

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The explicit step against peers (issue 19): rheotouch's CPU path beside Numba (parallel)
+"""The explicit step against peers: rheotouch's CPU path beside Numba (parallel)
 and Taichi's CPU backend on the same 26-neighbour lattice, interleaved round by round.
 
 Each peer runs the explicit step rheotouch runs (PAPER.md's three-element link with the

@@ -33,16 +33,23 @@ log=$(mktemp)
 set +e
 cargo test --lib --bins --tests --no-fail-fast 2>&1 | tee "$log"
 status=${PIPESTATUS[0]}
+# The embedding example (examples/embed.rs): opens the default scene through the front
+# door, steps it, reads a force and sets a tool pose; it fails if the force does not grow.
+cargo run --profile test --example embed 2>&1 | tee -a "$log"
+[ "${PIPESTATUS[0]}" -eq 0 ] || status=1
 set -e
 skipped=0
 [ -f "$skipped_list" ] && skipped=$(sort -u "$skipped_list" | wc -l)
 # The Python bindings: `pip install ./python` (maturin builds the extension in this
-# workspace's target directory, in release, reusing its compiled dependencies) into a
-# virtual environment, then pytest. They compare against the binary cargo just built.
+# workspace's target directory) into a virtual environment, then pytest. They compare
+# against the binary cargo just built. Here the extension is built in the test profile
+# (MATURIN_PEP517_ARGS), reusing the test build's compiled dependencies instead of
+# compiling the tree again in release; a user's `pip install ./python` builds release.
 set +e
 venv=target/python-venv
 { [ -x "$venv/bin/python" ] || python3 -m venv "$venv"; } &&
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check ./python pytest &&
+  MATURIN_PEP517_ARGS="--profile test" \
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check ./python pytest &&
   RHEOTOUCH_BIN="$PWD/target/debug/rheotouch" "$venv/bin/python" -m pytest python/tests -q 2>&1 | tee -a "$log"
 py_status=${PIPESTATUS[0]}
 set -e

@@ -212,7 +212,7 @@ fn synth_and_identify_round_trip_through_the_cli() {
             .unwrap()
             .contains("fitted")
     );
-    // The earlier optimiser on request, and a profile of a named parameter.
+    // The derivative-free optimiser on request, and a profile of a named parameter.
     let out = std::process::Command::new(bin)
         .arg("identify")
         .arg(d.join("m.csv"))

@@ -37,7 +37,7 @@ pub struct IdentifyArgs {
     /// per stage and start for nelder-mead (default 200).
     #[arg(long)]
     pub iters: Option<u64>,
-    /// The optimiser: levenberg-marquardt (default) or nelder-mead (the earlier one).
+    /// The optimiser: levenberg-marquardt (default) or nelder-mead (derivative-free, for comparison).
     #[arg(long, default_value = "levenberg-marquardt", value_parser = ["levenberg-marquardt", "lm", "nelder-mead", "nm"])]
     pub method: String,
     /// Starts of the multi-start (levenberg-marquardt): the scene's values, then others

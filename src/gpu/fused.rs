@@ -26,7 +26,7 @@
 //!   workgroup passes per step; the implicit one, whose per-phase path also dispatches
 //!   every iteration up to the cap (they exit at once after convergence, but each still
 //!   costs a dispatch), while the node count fits [`GPU_IMPLICIT_NODE_GROUPS`] workgroups.
-//!   These are estimates from that reasoning, not measurements (no GPU was lent);
+//!   These are estimates from that reasoning, not measurements on a real GPU;
 //!   `scripts/gpu-report.sh` measures both paths on the default scene. A GPU's watchdog
 //!   (Windows resets a device whose work runs past 2 s) bounds a dispatch too: a fused
 //!   batch on a GPU is cut to [`GPU_LOOP_BUDGET`] loop iterations per invocation at its
