@@ -140,14 +140,17 @@ impl fmt::Debug for Simulation {
 }
 
 impl Simulation {
-    /// Opens `scene` on `backend` (see the module docs for the rule). A lattice too large
-    /// for the adapter is refused before its model is built.
+    /// Opens `scene` on `backend` (see the module docs for the rule). The scene is
+    /// validated first (a scene changed in code gets the checks a loaded one got: a
+    /// negative mass is [`Error::Invalid`], not a stepper that makes NaNs); a lattice
+    /// too large for the adapter is refused before its model is built.
     pub fn open(scene: &Scene, backend: Backend) -> Result<Simulation> {
         Simulation::open_with(scene, backend, GpuSource::Search)
     }
 
     /// As [`Simulation::open`], taking the GPU from `gpu`.
     pub fn open_with(scene: &Scene, backend: Backend, gpu: GpuSource) -> Result<Simulation> {
+        scene.validate()?;
         let mut notices = Vec::new();
         let ctx = choose_gpu(backend, gpu, &mut notices)?;
         if let Some(ctx) = &ctx {
