@@ -55,7 +55,8 @@ fn backend_names_round_trip_and_unknown_ones_are_refused() {
 /// a NaN step and zero substeps are refused with the key that has them, on every backend.
 #[test]
 fn a_scene_changed_in_code_is_validated() {
-    let cases: [(&str, fn(&mut Scene)); 3] = [
+    type Change = fn(&mut Scene);
+    let cases: [(&str, Change); 3] = [
         ("object.mass", |s| s.object.mass = -1.0),
         ("simulation.dt", |s| s.simulation.dt = f64::NAN),
         ("simulation.substeps", |s| {
