@@ -42,20 +42,22 @@ skipped=0
 [ -f "$skipped_list" ] && skipped=$(sort -u "$skipped_list" | wc -l)
 # The Python bindings: `pip install ./python` (maturin builds the extension in this
 # workspace's target directory) into a virtual environment, then pytest. They compare
-# against the binary cargo just built. Here the extension is built in the test profile
-# (MATURIN_PEP517_ARGS), reusing the test build's compiled dependencies instead of
-# compiling the tree again in release; a user's `pip install ./python` builds release.
+# against the binary cargo just built. Here the extension is built in the dev profile
+# (MATURIN_PEP517_ARGS), whose dependencies are the test build's, already compiled,
+# instead of compiling the tree again in release (not `--profile test`: cargo builds a
+# library in that profile as a test executable, which Python cannot load); a user's
+# `pip install ./python` builds release.
 set +e
 venv=target/python-venv
 { [ -x "$venv/bin/python" ] || python3 -m venv "$venv"; } &&
-  MATURIN_PEP517_ARGS="--profile test" \
+  MATURIN_PEP517_ARGS="--profile dev" \
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check ./python pytest &&
   RHEOTOUCH_BIN="$PWD/target/debug/rheotouch" "$venv/bin/python" -m pytest python/tests -q 2>&1 | tee -a "$log"
 py_status=${PIPESTATUS[0]}
 set -e
 [ "$py_status" -eq 0 ] || status=1
 awk -v s="$skipped" '/^test result:/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^failed/) f += $(i-1) } }
-     /^[0-9]+ (passed|failed)/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^failed/) f += $(i-1) } }
+     /^[0-9]+ (passed|failed|errors?)/ { for (i = 1; i <= NF; i++) { if ($i ~ /^passed/) p += $(i-1); if ($i ~ /^(failed|error)/) f += $(i-1) } }
      END { printf "tests: %d passed, %d failed, %d skipped\n", p - s, f, s }' "$log"
 rm -f "$log"
 exit "$status"
