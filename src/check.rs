@@ -6,6 +6,7 @@ use crate::cpu::CpuStepper;
 use crate::error::Result;
 use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
+use crate::output::chatter::Chatter;
 use crate::run::record_samples;
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
@@ -35,6 +36,11 @@ pub struct CheckReport {
     /// sits on the surface on different sides. `v` is bounded by the fastest tool plus the
     /// fastest node.
     pub force_tol_n: f64,
+    /// The CPU run's chatter: the largest over its tools of the largest second difference
+    /// of force between samples, as a fraction of that tool's peak.
+    pub cpu_chatter: f64,
+    /// The GPU run's chatter, as `cpu_chatter`.
+    pub gpu_chatter: f64,
 }
 
 impl CheckReport {
@@ -60,6 +66,11 @@ pub fn max_force_deviation_n(a: &[Sample], b: &[Sample]) -> f64 {
     df
 }
 
+/// The largest relative chatter over a run's tools.
+pub fn worst_chatter(chatter: &[Chatter]) -> f64 {
+    chatter.iter().map(Chatter::relative).fold(0.0, f64::max)
+}
+
 /// The largest difference of any coordinate between two position lists, m.
 pub fn max_position_deviation_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     a.iter()
@@ -78,7 +89,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
     let mut cpu = CpuStepper::new(model.clone());
     let mut gpu = GpuStepper::new(ctx, model)?;
     let (a, sa) = record_samples(scene, &mut cpu)?;
-    let (b, _) = record_samples(scene, &mut gpu)?;
+    let (b, sb) = record_samples(scene, &mut gpu)?;
     let df = max_force_deviation_n(&a, &b);
     let max_mu = scene.tools.iter().map(|t| t.mu).fold(0.0, f64::max);
     let node_speed = a.iter().map(|s| s.max_speed_m_s).fold(0.0, f64::max);
@@ -105,5 +116,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
         max_force_dev_n: df,
         peak_force_n: sa.peak_force_n,
         force_tol_n: 1e-3 * sa.peak_force_n + contact_jump,
+        cpu_chatter: worst_chatter(&sa.chatter),
+        gpu_chatter: worst_chatter(&sb.chatter),
     })
 }

@@ -1,6 +1,11 @@
 //! Piecewise-linear keyframe tracks: `[t, x, y, z]` rows, strictly increasing in `t`.
 //! Before the first key the first value holds; after the last key the last value holds.
 
+/// Seconds after a keyframe corner (a tool or constraint changing speed) in which the force
+/// may change steeply by design: left out of the sweep's error off corners and of the
+/// chatter off corners.
+pub const CORNER_WINDOW_S: f64 = 0.010;
+
 /// A validated piecewise-linear track of 3-vectors over time (s).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Track {

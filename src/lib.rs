@@ -80,6 +80,7 @@ pub use haptics::{
     run_session,
 };
 pub use model::Model;
+pub use output::chatter::Chatter;
 pub use run::{RunObserver, RunSummary, record_samples, run_scene};
 pub use scene::Scene;
 pub use simulation::{Backend, GpuSource, Notice, Simulation};

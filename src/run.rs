@@ -6,6 +6,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::{Error, Result};
+use crate::output::chatter::{Chatter, ChatterMeter};
 use crate::output::columns;
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
@@ -23,6 +24,9 @@ pub struct RunSummary {
     pub peak_force_n: f64,
     /// Time of the peak, s.
     pub peak_time_s: f64,
+    /// Each tool's chatter over the output samples (the largest second difference of its
+    /// force against its peak), in the scene's tool order.
+    pub chatter: Vec<Chatter>,
 }
 
 impl RunSummary {
@@ -156,7 +160,12 @@ fn drive(
         wall_s: 0.0,
         peak_force_n: 0.0,
         peak_time_s: 0.0,
+        chatter: Vec::new(),
     };
+    let mut meter = ChatterMeter::new(
+        stepper.model().tool_slots.len(),
+        &scene.keyframe_corners_s(),
+    );
     let mut last_t = 0.0f64;
     let mut row = Vec::with_capacity(cols.len());
     let mut deliver = |samples: Vec<Sample>,
@@ -170,6 +179,7 @@ fn drive(
                 summary.peak_force_n = peak;
                 summary.peak_time_s = s.time_s;
             }
+            meter.push(&s);
             columns::fill_row(&cols, &s, &mut row);
             for o in observers.iter_mut() {
                 o.sample(&s, &row)?;
@@ -219,6 +229,7 @@ fn drive(
     if stop_requested() {
         return Err(Error::Interrupted { time_s: last_t });
     }
+    summary.chatter = meter.chatter().to_vec();
     summary.steps = stepper.step_count() - first_step;
     summary.wall_s = start.elapsed().as_secs_f64();
     Ok(summary)

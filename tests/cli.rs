@@ -92,6 +92,33 @@ fn run_writes_csv_vtk_and_plot() {
         "plates pushed apart: {:?}",
         rows[200]
     );
+    // The chatter line: each plate's largest second difference of force between rows, of
+    // its peak, as recomputed here from the rows written.
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("chatter ("))
+        .unwrap_or_else(|| panic!("no chatter line: {stdout}"));
+    for (name, col) in [("plate_left", 1), ("plate_right", 5)] {
+        let norm = |r: &Vec<f64>| (r[col].powi(2) + r[col + 1].powi(2) + r[col + 2].powi(2)).sqrt();
+        let peak = rows.iter().map(norm).fold(0.0, f64::max);
+        let (mut worst, mut at) = (0.0f64, 0.0);
+        for w in rows.windows(3) {
+            let d = (0..3)
+                .map(|k| (w[2][col + k] - 2.0 * w[1][col + k] + w[0][col + k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if d > worst {
+                (worst, at) = (d, w[1][0]);
+            }
+        }
+        let expect = format!(
+            "{name} {:.2} % of {:.4} N at t = {:.3} s",
+            100.0 * worst / peak,
+            peak,
+            at
+        );
+        assert!(line.contains(&expect), "{line}\nexpected {expect}");
+    }
     let vtk = std::fs::read_dir(d.join("vtk")).unwrap().count();
     assert_eq!(vtk, 3, "snapshots at 0, 0.1, 0.2 s");
     let first = std::fs::read_to_string(d.join("vtk/lattice_00000.vtk")).unwrap();

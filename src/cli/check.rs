@@ -34,6 +34,11 @@ pub fn check(args: CheckArgs) -> Result<()> {
             r.force_tol_n,
             r.peak_force_n
         );
+        outln!(
+            "  chatter (largest second difference of a tool's force between samples, of its peak): cpu {:.2} %, gpu {:.2} %",
+            100.0 * r.cpu_chatter,
+            100.0 * r.gpu_chatter
+        );
         outln!("  {}", if r.pass() { "PASS" } else { "FAIL" });
     }
     if r.pass() {

@@ -174,6 +174,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         summary.peak_time_s
     );
     if !args.quiet {
+        if let Some(line) = chatter_line(&stepper.model().tool_names(), &summary.chatter) {
+            outln!("{line}");
+        }
         print_table(
             &cols,
             record.rows(),
@@ -277,4 +280,30 @@ pub fn write_plot(path: &Path, name: &str, cols: &[Column], record: &[Vec<f64>])
         .collect();
     plot::force_plot(path, &format!("rheotouch: {name}"), &series)?;
     Ok(())
+}
+
+/// The run's chatter per touching tool: the largest second difference of its force between
+/// consecutive output samples as a percentage of its peak, and when (`None` when no tool
+/// touched).
+fn chatter_line(names: &[&str], chatter: &[rheotouch::Chatter]) -> Option<String> {
+    let parts: Vec<String> = names
+        .iter()
+        .zip(chatter)
+        .filter(|(_, c)| c.peak_n > 0.0)
+        .map(|(n, c)| {
+            format!(
+                "{n} {:.2} % of {:.4} N at t = {:.3} s ({:.2} % off keyframe corners)",
+                100.0 * c.relative(),
+                c.peak_n,
+                c.at_s,
+                100.0 * c.relative_off_corners()
+            )
+        })
+        .collect();
+    (!parts.is_empty()).then(|| {
+        format!(
+            "chatter (largest second difference of force between samples, of the peak): {}",
+            parts.join("; ")
+        )
+    })
 }

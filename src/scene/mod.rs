@@ -577,6 +577,25 @@ impl Scene {
         (self.simulation.duration / self.sample_interval_s() - 1e-9).ceil() as u64
     }
 
+    /// The keyframe times of every tool and constraint, s, sorted, each once (to the
+    /// microsecond): the corners where a scripted motion changes its velocity.
+    pub fn keyframe_corners_s(&self) -> Vec<f64> {
+        let mut t: Vec<i64> = self
+            .tools
+            .iter()
+            .flat_map(|t| t.keyframes.iter().map(|k| k[0]))
+            .chain(
+                self.constraints
+                    .iter()
+                    .flat_map(|c| c.keyframes.iter().flatten().map(|k| k[0])),
+            )
+            .map(|t| (t * 1e6).round() as i64)
+            .collect();
+        t.sort_unstable();
+        t.dedup();
+        t.into_iter().map(|us| us as f64 * 1e-6).collect()
+    }
+
     /// Memory budget, bytes.
     pub fn memory_budget_bytes(&self) -> f64 {
         self.simulation

@@ -61,10 +61,10 @@ pub struct SweepGrid {
     pub weights: Vec<LinkWeights>,
 }
 
-/// Seconds after a keyframe corner (a tool or constraint changing speed) left out of
-/// [`SweepRow::max_error_smooth`]: where the force changes steeply, a sample's error
-/// is mostly its timing.
-pub const CORNER_WINDOW_S: f64 = 0.010;
+/// Seconds after a keyframe corner left out of [`SweepRow::max_error_smooth`] (where the
+/// force changes steeply, a sample's error is mostly its timing) and of the chatter off
+/// corners.
+pub use crate::keyframes::CORNER_WINDOW_S;
 
 /// One run of a sweep.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -104,6 +104,11 @@ pub struct SweepRow {
     pub link_weights: String,
     /// Mean conjugate-gradient iterations per step (CPU implicit runs).
     pub cg_iterations: Option<f64>,
+    /// The run's chatter off corners: the largest over its tools of the largest second
+    /// difference of force between samples outside the [`CORNER_WINDOW_S`] after each
+    /// keyframe corner, relative to that tool's peak
+    /// ([`Chatter`](crate::output::chatter::Chatter)).
+    pub chatter: Option<f64>,
     /// On the Pareto front of (wall time, largest error) over every row.
     pub pareto: bool,
 }
@@ -297,21 +302,11 @@ fn errors(a: &Record, reference: &Record, corners_us: &[i64]) -> Errors {
 
 /// The keyframe times of a scene's tools and moving constraints, us.
 fn corner_times_us(scene: &Scene) -> Vec<i64> {
-    let mut t: Vec<i64> = scene
-        .tools
-        .iter()
-        .flat_map(|t| t.keyframes.iter().map(|k| k[0]))
-        .chain(
-            scene
-                .constraints
-                .iter()
-                .flat_map(|c| c.keyframes.iter().flatten().map(|k| k[0])),
-        )
+    scene
+        .keyframe_corners_s()
+        .into_iter()
         .map(|t| (t * 1e6).round() as i64)
-        .collect();
-    t.sort_unstable();
-    t.dedup();
-    t
+        .collect()
 }
 
 impl SweepGrid {
@@ -497,6 +492,7 @@ pub fn sweep(
                                     max_error_smooth: None,
                                     link_weights: weights.name().into(),
                                     cg_iterations: None,
+                                    chatter: None,
                                     pareto: false,
                                 };
                                 if backend == SweepBackend::Gpu {
@@ -537,8 +533,10 @@ pub fn sweep(
                                         }
                                     };
                                     match outcome {
-                                        Ok((samples, _)) => {
+                                        Ok((samples, summary)) => {
                                             row.wall_per_sim_s = Some(wall / s.simulation.duration);
+                                            row.chatter =
+                                                Some(crate::check::worst_chatter(&summary.chatter));
                                             let e = errors(
                                                 &record_of(&samples, tools),
                                                 &fref,

@@ -14,12 +14,12 @@ fn opt(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
 /// keep 1 kHz real time under `max_error`, and the finest lattice that does.
 pub fn markdown(rows: &[SweepRow], max_error: f64, machine: &str) -> String {
     let mut s = String::new();
-    s.push_str(&format!("Sweep on {machine}. Error: largest force difference from the reference over the run, relative to its peak (RMS in brackets); `off corners`: the largest outside the {:.0} ms after each keyframe corner. `*`: on the Pareto front. `RT`: 1 kHz force updates (dt <= 1 ms) in real time with error under {:.0} %.\n\n", CORNER_WINDOW_S * 1e3, 100.0 * max_error));
-    s.push_str("| scene | penalty | weights | divisions | nodes | integrator | dt (ms) | voxel (mm) | backend | s per sim s | error % (RMS) | off corners % | CG it/step | status | |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str(&format!("Sweep on {machine}. Error: largest force difference from the reference over the run, relative to its peak (RMS in brackets); `off corners`: the largest outside the {:.0} ms after each keyframe corner; `chatter`: the largest second difference of a tool's force between samples, of its peak, off corners. `*`: on the Pareto front. `RT`: 1 kHz force updates (dt <= 1 ms) in real time with error under {:.0} %.\n\n", CORNER_WINDOW_S * 1e3, 100.0 * max_error));
+    s.push_str("| scene | penalty | weights | divisions | nodes | integrator | dt (ms) | voxel (mm) | backend | s per sim s | error % (RMS) | off corners % | chatter % | CG it/step | status | |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            "| {} | {} | {} | {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
             r.scene,
             r.penalty,
             r.link_weights,
@@ -37,6 +37,7 @@ pub fn markdown(rows: &[SweepRow], max_error: f64, machine: &str) -> String {
                 _ => "-".into(),
             },
             opt(r.max_error_smooth, |e| format!("{:.2}", 100.0 * e)),
+            opt(r.chatter, |e| format!("{:.2}", 100.0 * e)),
             opt(r.cg_iterations, |c| format!("{c:.1}")),
             r.status,
             if r.pareto { "*" } else { "" },
@@ -110,6 +111,7 @@ pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
         "max_error_off_corners",
         "link_weights",
         "cg_iterations",
+        "chatter",
         "pareto",
     ])
     .map_err(|e| err(e.to_string()))?;
@@ -134,6 +136,7 @@ pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
             o(r.max_error_smooth),
             r.link_weights.clone(),
             o(r.cg_iterations),
+            o(r.chatter),
             r.pareto.to_string(),
         ])
         .map_err(|e| err(e.to_string()))?;
