@@ -474,6 +474,21 @@ fn sweep_writes_the_table_csv_and_plot_with_a_pareto_front() {
     let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 9);
     assert!(csv.starts_with("scene,penalty,refinement"));
+    // The plates press at a constant speed: off the contact's start the force bends
+    // slowly, so between 1 ms samples its second difference is a small part of its peak.
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (status, chatter) = (col("status"), col("chatter"));
+    let mut smooth = 0;
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[status] == "ok" {
+            let c: f64 = f[chatter].parse().unwrap();
+            assert!((0.0..0.01).contains(&c), "chatter {c} in {line}");
+            smooth += 1;
+        }
+    }
+    assert!(smooth >= 4, "{csv}");
     let svg = std::fs::read_to_string(out_dir.join("sweep.svg")).unwrap();
     assert!(svg.contains("Pareto front") && svg.contains("<circle"));
     // A step that does not divide the output interval is refused by name.

@@ -535,8 +535,11 @@ pub fn sweep(
                                     match outcome {
                                         Ok((samples, summary)) => {
                                             row.wall_per_sim_s = Some(wall / s.simulation.duration);
-                                            row.chatter =
-                                                Some(crate::check::worst_chatter(&summary.chatter));
+                                            row.chatter = summary
+                                                .chatter
+                                                .iter()
+                                                .map(|c| c.relative_off_corners())
+                                                .reduce(f64::max);
                                             let e = errors(
                                                 &record_of(&samples, tools),
                                                 &fref,
