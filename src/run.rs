@@ -27,6 +27,9 @@ pub struct RunSummary {
     /// Each tool's chatter over the output samples (the largest second difference of its
     /// force against its peak), in the scene's tool order.
     pub chatter: Vec<Chatter>,
+    /// Each tool's largest penetration over the samples, in the scene's tool order (m,
+    /// or m^3 for a volume tool: see [`Sample::tool_penetration`]).
+    pub peak_penetration: Vec<f64>,
 }
 
 impl RunSummary {
@@ -161,6 +164,7 @@ fn drive(
         peak_force_n: 0.0,
         peak_time_s: 0.0,
         chatter: Vec::new(),
+        peak_penetration: vec![0.0; stepper.model().tool_slots.len()],
     };
     let mut meter = ChatterMeter::new(
         stepper.model().tool_slots.len(),
@@ -180,6 +184,9 @@ fn drive(
                 summary.peak_time_s = s.time_s;
             }
             meter.push(&s);
+            for (p, &q) in summary.peak_penetration.iter_mut().zip(&s.tool_penetration) {
+                *p = p.max(q);
+            }
             columns::fill_row(&cols, &s, &mut row);
             for o in observers.iter_mut() {
                 o.sample(&s, &row)?;

@@ -173,6 +173,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         summary.peak_force_n,
         summary.peak_time_s
     );
+    for u in
+        rheotouch::contact::resolution::under_resolved(stepper.model(), &summary.peak_penetration)
+    {
+        eprintln!("warning: {}", u.message());
+    }
     if !args.quiet {
         if let Some(line) = chatter_line(&stepper.model().tool_names(), &summary.chatter) {
             outln!("{line}");

@@ -15,6 +15,7 @@
 //! `voxel_overlap`, `contact_force`), each file the twin of the WGSL file of its name.
 
 pub mod mesh;
+pub mod resolution;
 pub mod shape;
 
 use glam::{DQuat, DVec3};
