@@ -680,3 +680,37 @@ fn sweep_flags_are_refused_with_their_value_not_as_a_scene() {
     }
     assert!(!d.join("sw").exists());
 }
+
+/// A bench timed for a long time stops at the first signal (within one timing block) with
+/// the signal's exit code, and a `--min-time` past an hour per row is refused.
+#[test]
+fn a_signal_stops_a_bench_and_an_endless_min_time_is_refused() {
+    let d = tmp("bench-stop");
+    let mut cmd = bin();
+    cmd.args(["bench", "--divisions", "3,3,3", "--backend", "cpu"])
+        .args(["--min-time", "1000"]);
+    let t0 = Instant::now();
+    let (code, log, rest) = signal_when(&mut cmd, libc::SIGTERM, |l| l.starts_with("machine:"));
+    assert_eq!(code, Some(130), "{log}{rest}");
+    assert!(rest.contains("stopped by a signal"), "{rest}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(60),
+        "took {:?} to stop",
+        t0.elapsed()
+    );
+    for bad in ["1e300", "3601", "0", "nan"] {
+        refused(
+            &[
+                "bench",
+                "--divisions",
+                "3,3,3",
+                "--backend",
+                "cpu",
+                "--min-time",
+                bad,
+            ],
+            &d,
+            &["--min-time", "at most 3600"],
+        );
+    }
+}

@@ -137,7 +137,8 @@ pub fn cpu_contact_eval_s(st: &mut CpuStepper, min_s: f64) -> f64 {
         }
         n += block;
         let t = t0.elapsed().as_secs_f64();
-        if t >= min_s {
+        // On a stop request the mean so far; the caller's next timing loop stops.
+        if t >= min_s || crate::run::stop_requested() {
             return t / n as f64;
         }
         block *= 2;

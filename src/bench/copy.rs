@@ -63,6 +63,7 @@ pub fn copy_bandwidth(ctx: &GpuContext, max_bytes: u64, min_s: f64) -> Result<Co
     let start = Instant::now();
     let (mut copies, mut block) = (0u64, 4u64);
     loop {
+        super::check_stop(0.0)?;
         run(block)?;
         copies += block;
         let t = start.elapsed().as_secs_f64();

@@ -67,6 +67,7 @@ pub fn time_sampled(
     let start = Instant::now();
     let mut steps = 0u64;
     loop {
+        super::check_stop(st.time_s())?;
         st.advance_sampled(per)?;
         st.poll_samples()?;
         steps += per;

@@ -54,6 +54,7 @@ pub fn force_deviation(scene: &crate::Scene, end_s: f64) -> Result<f64> {
         let mut st = CpuStepper::new(crate::Model::from_scene(&sc)?);
         let mut out = Vec::new();
         while st.time_s() < end_s {
+            super::check_stop(st.time_s())?;
             st.advance_sampled(10)?;
             for s in st.poll_samples()? {
                 out.push(
@@ -114,6 +115,7 @@ pub fn time_implicit(
     let mut steps = 0u64;
     let mut block = 10u64;
     loop {
+        super::check_stop(st.time_s())?;
         if let Some(t) = target {
             block = block.min(t - warm - steps);
         }

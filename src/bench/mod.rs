@@ -135,6 +135,16 @@ pub struct BenchRow {
 
 /// Times `stepper` for at least `min_s` seconds (and at least `min_steps` steps) after a
 /// warm-up, waiting for the GPU at the end of each timed block.
+/// [`Error::Interrupted`] at simulated time `time_s` when a stop was requested (a signal):
+/// every timing loop looks between its blocks, so a bench stops within one block.
+pub fn check_stop(time_s: f64) -> Result<()> {
+    if crate::run::stop_requested() {
+        Err(crate::error::Error::Interrupted { time_s })
+    } else {
+        Ok(())
+    }
+}
+
 pub fn time_steps(stepper: &mut dyn Stepper, min_steps: u64, min_s: f64) -> Result<(u64, f64)> {
     stepper.advance(min_steps.clamp(1, 20))?;
     stepper.finish()?;
@@ -142,6 +152,7 @@ pub fn time_steps(stepper: &mut dyn Stepper, min_steps: u64, min_s: f64) -> Resu
     let mut steps = 0u64;
     let mut block = min_steps.max(1);
     loop {
+        check_stop(stepper.time_s())?;
         stepper.advance(block)?;
         stepper.finish()?;
         steps += block;

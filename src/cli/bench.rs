@@ -101,12 +101,18 @@ pub enum BenchBackend {
     Gpu,
 }
 
+/// The longest `--min-time`, s: an hour per row.
+const MAX_MIN_TIME_S: f64 = 3600.0;
+
 pub fn bench(args: BenchArgs) -> Result<()> {
     use rheotouch::bench::{
         BenchRow, bench_scene, cpu_bench_stepper, gpu_bench_stepper, row, time_steps,
     };
-    if !(args.min_time > 0.0 && args.min_time.is_finite()) {
-        anyhow::bail!("--min-time must be a positive number of seconds");
+    if !(args.min_time > 0.0 && args.min_time <= MAX_MIN_TIME_S) {
+        anyhow::bail!(
+            "--min-time must be a positive number of seconds, at most {MAX_MIN_TIME_S} (each row is timed for at least this long); got {}",
+            args.min_time
+        );
     }
     // On stderr, so that --json's stdout stays one row per line.
     eprintln!("{}", rheotouch::bench::machine_line());
