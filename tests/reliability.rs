@@ -714,3 +714,28 @@ fn a_signal_stops_a_bench_and_an_endless_min_time_is_refused() {
         );
     }
 }
+
+/// Flags past any meaning are refused before the work, naming the flag and the bound:
+/// thousands of busy threads, a fit of zero iterations (before the measurement is even
+/// read), noise of 1e300 N.
+#[test]
+fn flags_past_their_meaning_are_refused() {
+    let d = tmp("flags");
+    refused(
+        &["bench", "--pacing", "--load", "100000"],
+        &d,
+        &["--load 100000", "at most 256"],
+    );
+    refused(
+        &["synth", "--noise", "1e300", "--out", "m.csv"],
+        &d,
+        &["--noise", "1e300 N", "at most 1000 N"],
+    );
+    assert!(!d.join("m.csv").exists(), "nothing written");
+    refused(
+        &["identify", "m.csv", "--iters", "0", "--out", "fit.toml"],
+        &d,
+        &["--iters 0", "at least one iteration"],
+    );
+    assert!(!d.join("fit.toml").exists(), "nothing written");
+}

@@ -290,6 +290,26 @@ fn a_relative_mesh_path_is_the_scene_files_and_the_mesh_is_read_once() {
 fn bad_haptic_coupling_and_buttons_are_refused_with_the_key() {
     let haptic = |body: &str| format!("{BASE}[haptic]\n{body}\n");
     expect(&haptic("tool_mass = -0.01"), &["haptic.tool_mass", "kg"]);
+    expect(
+        &haptic("tool_mass = 1e300"),
+        &["haptic.tool_mass", "at most 10 kg", "1e300"],
+    );
+    expect(
+        &haptic("max_lag = 1e300"),
+        &["haptic.max_lag", "at most 60 s"],
+    );
+    expect(
+        &haptic("ramp_in = -1"),
+        &["haptic.ramp_in", "0 to 60 s", "-1"],
+    );
+    expect(&haptic("ramp_in = nan"), &["haptic.ramp_in", "0 to 60 s"]);
+    assert!(
+        Scene::from_toml_str(
+            &haptic("ramp_in = 0.0\nmax_lag = 60.0\ntool_mass = 10.0"),
+            "t"
+        )
+        .is_ok()
+    );
     expect(&haptic("max_torque = 0.0"), &["haptic.max_torque", "N*m"]);
     expect(
         &haptic("clutch_button = 40"),
@@ -307,4 +327,41 @@ fn bad_haptic_coupling_and_buttons_are_refused_with_the_key() {
     let ok =
         haptic("coupling = \"virtual\"\ntool_mass = 0.01\nclutch_button = 0\npause_button = 1");
     Scene::from_toml_str(&ok, "ok").unwrap();
+}
+
+/// A voxel that cannot resolve its tool (fewer than two across the smallest extent) is
+/// refused with the rule and the largest voxel that would do; two across is accepted.
+#[test]
+fn a_voxel_too_coarse_for_its_tool_is_refused_with_the_rule() {
+    let with_tool = |shape: &str, voxel: f64| {
+        let mut text = rheotouch::scene::DEFAULT_SCENE_TOML.to_string();
+        text.push_str(&format!(
+            "\n[[tool]]\nname = \"prism\"\nshape = {shape}\npenalty = \"volume\"\n\
+             voxel = {voxel}\nlambda = 2e6\nmu = 1.0\nkeyframes = [[0.0, 0.106, 0.025, 0.035]]\n"
+        ));
+        Scene::from_toml_str(&text, "t")
+    };
+    let prism = "{ kind = \"box\", size = [0.012, 0.01, 0.01] }";
+    let e = with_tool(prism, 0.05).unwrap_err().to_string();
+    for part in [
+        "tool[2] (prism).voxel",
+        "does not resolve the box",
+        "0.01 m across",
+        "voxel <= 0.005 m",
+    ] {
+        assert!(e.contains(part), "no {part:?} in {e}");
+    }
+    assert!(
+        with_tool(prism, 0.005).is_ok(),
+        "two voxels across are enough"
+    );
+    let e = with_tool("{ kind = \"sphere\", radius = 0.004 }", 0.0041)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("sphere") && e.contains("0.008 m across"), "{e}");
+    let capsule = "{ kind = \"capsule\", radius = 0.002, length = 0.02 }";
+    assert!(
+        with_tool(capsule, 0.003).is_err(),
+        "a capsule's smallest extent is its diameter"
+    );
 }

@@ -101,6 +101,9 @@ pub enum BenchBackend {
     Gpu,
 }
 
+/// The most busy threads `--pacing --load` starts.
+const MAX_LOAD_THREADS: usize = 256;
+
 /// The longest `--min-time`, s: an hour per row.
 const MAX_MIN_TIME_S: f64 = 3600.0;
 
@@ -356,6 +359,12 @@ fn pacing_report(args: &BenchArgs) -> Result<()> {
     }
     if args.rounds == 0 {
         anyhow::bail!("--rounds must be at least 1");
+    }
+    if args.load > MAX_LOAD_THREADS {
+        anyhow::bail!(
+            "--load {}: at most {MAX_LOAD_THREADS} busy threads (each spins on a core; more only measure the scheduler)",
+            args.load
+        );
     }
     let scene = rheotouch::Scene::default_scene();
     let rows =

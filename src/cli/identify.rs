@@ -85,6 +85,9 @@ pub struct SynthArgs {
 
 pub fn identify(args: IdentifyArgs) -> Result<()> {
     use rheotouch::identify::{Columns, FitOptions, Measured, fit, phases, report};
+    if args.iters == Some(0) {
+        anyhow::bail!("--iters 0: a fit needs at least one iteration");
+    }
     let mut inputs = vec![args.measured.as_path()];
     inputs.extend(args.scene.as_deref());
     check_output("--out", &args.out, None, &inputs)?;

@@ -57,6 +57,9 @@ impl Noise {
     }
 }
 
+/// The largest noise `synthesize` adds, N.
+pub const MAX_NOISE_N: f64 = 1000.0;
+
 /// Simulates `scene` and samples its force (and the tool's travel along its normal).
 pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
     if !(o.rate_hz > 0.0 && o.rate_hz.is_finite() && o.noise_n >= 0.0 && o.noise_n.is_finite()) {
@@ -64,6 +67,16 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
             "synth",
             "the rate must be positive and the noise zero or positive",
         ));
+    }
+    if o.noise_n > MAX_NOISE_N {
+        return Err(Error::BadOption {
+            option: "synth --noise".into(),
+            message: format!(
+                "{} N: at most {MAX_NOISE_N} N (noise a thousand times a dough sample's \
+                 forces of a few newtons is no measurement)",
+                crate::scene::validate::num(o.noise_n)
+            ),
+        });
     }
     let until = o.until_s.unwrap_or(scene.simulation.duration);
     if !(until > 0.0 && until.is_finite()) {

@@ -6,7 +6,7 @@
 
 mod build;
 pub mod load;
-mod validate;
+pub(crate) mod validate;
 
 use serde::{Deserialize, Serialize};
 

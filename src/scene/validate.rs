@@ -183,13 +183,45 @@ impl Scene {
             ("rate", h.rate, "Hz"),
             ("max_force", h.max_force, "N"),
             ("max_force_rate", h.max_force_rate, "N/s"),
-            ("ramp_in", h.ramp_in.map(|r| r.max(1e-300)), "s"),
             ("max_lag", h.max_lag, "s"),
             ("tool_mass", h.tool_mass, "kg"),
             ("max_torque", h.max_torque, "N*m"),
         ] {
             if let Some(v) = v {
                 positive(&format!("haptic.{key}"), v, unit)?;
+            }
+        }
+        // Bounds a device's safety settings need: the force ramps in over at most a
+        // minute (0: at once), a stalled physics zeroes it within a minute at the latest
+        // (the default is 0.1 s; a scripted device on a loaded machine may want more), and
+        // the virtual coupling's tool weighs what a hand can hold.
+        if let Some(r) = h.ramp_in.filter(|r| !(0.0..=60.0).contains(r)) {
+            return Err(Error::invalid(
+                "haptic.ramp_in",
+                format!("must be 0 to 60 s (0: no ramp); got {}", num(r)),
+            ));
+        }
+        for (key, v, max, unit, why) in [
+            (
+                "max_lag",
+                h.max_lag,
+                60.0,
+                "s",
+                "a stalled physics must zero the force within a minute at the latest",
+            ),
+            (
+                "tool_mass",
+                h.tool_mass,
+                10.0,
+                "kg",
+                "the virtual coupling's tool is held in a hand",
+            ),
+        ] {
+            if let Some(v) = v.filter(|&v| v > max) {
+                return Err(Error::invalid(
+                    format!("haptic.{key}"),
+                    format!("must be at most {max} {unit} ({why}); got {}", num(v)),
+                ));
             }
         }
         if let Some(o) = h.offset {
@@ -300,7 +332,31 @@ impl Scene {
                     "the volume penalty needs a voxel edge in m, e.g. voxel = 0.0005",
                 ));
             }
-            (PenaltyKind::Volume, Some(v)) => positive(&format!("{field}.voxel"), v, "m")?,
+            (PenaltyKind::Volume, Some(v)) => {
+                positive(&format!("{field}.voxel"), v, "m")?;
+                // A voxel must resolve the tool: at least MIN_VOXELS_ACROSS across its
+                // smallest extent (a mesh's extent is known when it is read).
+                let smallest = match &t.shape {
+                    super::ShapeSpec::Box { size } => {
+                        Some(size.iter().copied().fold(f64::INFINITY, f64::min))
+                    }
+                    super::ShapeSpec::Sphere { radius }
+                    | super::ShapeSpec::Capsule { radius, .. } => Some(2.0 * radius),
+                    _ => None,
+                };
+                if let Some(e) = smallest.filter(|&e| e.is_finite() && v > e / MIN_VOXELS_ACROSS) {
+                    return Err(Error::invalid(
+                        format!("{field}.voxel"),
+                        format!(
+                            "{} m does not resolve the {} ({} m across at its smallest):                              at least {MIN_VOXELS_ACROSS} voxels across it, voxel <= {} m",
+                            num(v),
+                            t.shape.kind(),
+                            num(e),
+                            num(e / MIN_VOXELS_ACROSS)
+                        ),
+                    ));
+                }
+            }
             (_, Some(_)) => {
                 return Err(Error::invalid(
                     format!("{field}.voxel"),
@@ -406,6 +462,9 @@ impl Scene {
         Ok(())
     }
 }
+
+/// Voxels a volume tool's voxel edge must fit across the tool's smallest extent.
+pub const MIN_VOXELS_ACROSS: f64 = 2.0;
 
 /// A number for a message: as written for ordinary magnitudes, with an exponent for tiny
 /// or huge ones (never 300 digits).
