@@ -6,7 +6,7 @@ use crate::cpu::CpuStepper;
 use crate::error::Result;
 use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
-use crate::output::chatter::Chatter;
+use crate::output::chatter;
 use crate::run::record_samples;
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
@@ -66,11 +66,6 @@ pub fn max_force_deviation_n(a: &[Sample], b: &[Sample]) -> f64 {
     df
 }
 
-/// The largest relative chatter over a run's tools.
-pub fn worst_chatter(chatter: &[Chatter]) -> f64 {
-    chatter.iter().map(Chatter::relative).fold(0.0, f64::max)
-}
-
 /// The largest difference of any coordinate between two position lists, m.
 pub fn max_position_deviation_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     a.iter()
@@ -116,7 +111,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
         max_force_dev_n: df,
         peak_force_n: sa.peak_force_n,
         force_tol_n: 1e-3 * sa.peak_force_n + contact_jump,
-        cpu_chatter: worst_chatter(&sa.chatter),
-        gpu_chatter: worst_chatter(&sb.chatter),
+        cpu_chatter: chatter::worst(&sa.chatter, false),
+        gpu_chatter: chatter::worst(&sb.chatter, false),
     })
 }

@@ -330,7 +330,8 @@ fn bad_haptic_coupling_and_buttons_are_refused_with_the_key() {
 }
 
 /// A voxel that cannot resolve its tool (fewer than two across the smallest extent) is
-/// refused with the rule and the largest voxel that would do; two across is accepted.
+/// refused when the model is built, with the rule and the largest voxel that would do; two
+/// across is accepted.
 #[test]
 fn a_voxel_too_coarse_for_its_tool_is_refused_with_the_rule() {
     let with_tool = |shape: &str, voxel: f64| {
@@ -339,7 +340,7 @@ fn a_voxel_too_coarse_for_its_tool_is_refused_with_the_rule() {
             "\n[[tool]]\nname = \"prism\"\nshape = {shape}\npenalty = \"volume\"\n\
              voxel = {voxel}\nlambda = 2e6\nmu = 1.0\nkeyframes = [[0.0, 0.106, 0.025, 0.035]]\n"
         ));
-        Scene::from_toml_str(&text, "t")
+        Scene::from_toml_str(&text, "t").and_then(|s| Model::from_scene(&s).map(|_| ()))
     };
     let prism = "{ kind = \"box\", size = [0.012, 0.01, 0.01] }";
     let e = with_tool(prism, 0.05).unwrap_err().to_string();

@@ -6,9 +6,9 @@
 //! small: `V = F / lambda`), a voxel entering a surface cell or leaving one moves `V` by a
 //! visible part of itself, and the force steps with it. On the default block refined to
 //! 20 x 10 x 14, a 5 mm sphere pressed 3 mm at `lambda = 1e9 N/m^3` with 0.5 mm voxels (an
-//! overlap of 1.8 voxels) jumps by 21 % of its peak between two 1 ms samples while loading;
-//! with 0.25 mm voxels (14 voxels) or at `lambda = 1e8` (13.5 voxels) the largest jump is
-//! 0.17 % and 0.14 % (docs/contact.md). [`MIN_OVERLAP_VOXELS`] is the rule drawn from that.
+//! overlap of 2.0 voxels at its peak) jumps by 21 % of its peak between two 1 ms samples
+//! while loading; with 0.25 mm voxels (14.6 voxels) or at `lambda = 1e8` (17.7 voxels) the
+//! largest jump is 0.17 % and 0.14 % (docs/contact.md). [`MIN_OVERLAP_VOXELS`] is the rule drawn from that.
 
 use crate::model::{ContactKind, Model, ToolSlot};
 

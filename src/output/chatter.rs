@@ -31,21 +31,35 @@ pub struct Chatter {
 impl Chatter {
     /// The second difference as a fraction of the peak (0 for a tool that never touched).
     pub fn relative(&self) -> f64 {
-        if self.peak_n > 0.0 {
-            self.second_difference_n / self.peak_n
-        } else {
-            0.0
-        }
+        self.of_peak(self.second_difference_n)
     }
 
     /// The second difference off corners as a fraction of the peak.
     pub fn relative_off_corners(&self) -> f64 {
+        self.of_peak(self.off_corners_n)
+    }
+
+    fn of_peak(&self, n: f64) -> f64 {
         if self.peak_n > 0.0 {
-            self.off_corners_n / self.peak_n
+            n / self.peak_n
         } else {
             0.0
         }
     }
+}
+
+/// The largest relative chatter over a run's tools (off corners, or over the whole run).
+pub fn worst(chatter: &[Chatter], off_corners: bool) -> f64 {
+    chatter
+        .iter()
+        .map(|c| {
+            if off_corners {
+                c.relative_off_corners()
+            } else {
+                c.relative()
+            }
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Measures every tool's [`Chatter`] as samples arrive, in order.

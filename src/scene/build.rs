@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
+use super::validate::num;
 use super::{
     ConstraintKind, FrictionSpec, MAX_AUTO_SUBSTEPS, NodeSelector, PenaltyKind, Scene, ShapeSpec,
     ToolSpec,
@@ -225,6 +226,8 @@ fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
             Shape::Mesh(mesh)
         }
     };
+    /// Voxels a volume tool's voxel edge must fit across the tool's smallest extent.
+    const MIN_VOXELS_ACROSS: f64 = 2.0;
     /// Triangle-column tests a mesh's voxelisation may take (about a second per 1e8).
     const MAX_MESH_COLUMN_TESTS: f64 = 2e10;
     let kind = match t.penalty {
@@ -239,6 +242,22 @@ fn contact_tool(scene: &Scene, i: usize, t: &ToolSpec) -> Result<ContactTool> {
                         "{voxel} m gives a {}x{}x{} voxel grid, over the limit of {MAX_TOOL_VOXELS} \
                          voxels ({MAX_VOXELS_PER_AXIS} per axis): use a larger voxel",
                         dims[0], dims[1], dims[2]
+                    ),
+                ));
+            }
+            // A voxel must resolve the tool: at least MIN_VOXELS_ACROSS across its
+            // smallest extent (box edge, sphere or capsule diameter, a mesh's bounding box).
+            let smallest = 2.0 * shape.half_extents_m().min_element();
+            if voxel > smallest / MIN_VOXELS_ACROSS {
+                return Err(Error::invalid(
+                    format!("{field}.voxel"),
+                    format!(
+                        "{} m does not resolve the {} ({} m across at its smallest): at least \
+                         {MIN_VOXELS_ACROSS} voxels across it, voxel <= {} m",
+                        num(voxel),
+                        t.shape.kind(),
+                        num(smallest),
+                        num(smallest / MIN_VOXELS_ACROSS)
                     ),
                 ));
             }

@@ -332,31 +332,7 @@ impl Scene {
                     "the volume penalty needs a voxel edge in m, e.g. voxel = 0.0005",
                 ));
             }
-            (PenaltyKind::Volume, Some(v)) => {
-                positive(&format!("{field}.voxel"), v, "m")?;
-                // A voxel must resolve the tool: at least MIN_VOXELS_ACROSS across its
-                // smallest extent (a mesh's extent is known when it is read).
-                let smallest = match &t.shape {
-                    super::ShapeSpec::Box { size } => {
-                        Some(size.iter().copied().fold(f64::INFINITY, f64::min))
-                    }
-                    super::ShapeSpec::Sphere { radius }
-                    | super::ShapeSpec::Capsule { radius, .. } => Some(2.0 * radius),
-                    _ => None,
-                };
-                if let Some(e) = smallest.filter(|&e| e.is_finite() && v > e / MIN_VOXELS_ACROSS) {
-                    return Err(Error::invalid(
-                        format!("{field}.voxel"),
-                        format!(
-                            "{} m does not resolve the {} ({} m across at its smallest):                              at least {MIN_VOXELS_ACROSS} voxels across it, voxel <= {} m",
-                            num(v),
-                            t.shape.kind(),
-                            num(e),
-                            num(e / MIN_VOXELS_ACROSS)
-                        ),
-                    ));
-                }
-            }
+            (PenaltyKind::Volume, Some(v)) => positive(&format!("{field}.voxel"), v, "m")?,
             (_, Some(_)) => {
                 return Err(Error::invalid(
                     format!("{field}.voxel"),
@@ -462,9 +438,6 @@ impl Scene {
         Ok(())
     }
 }
-
-/// Voxels a volume tool's voxel edge must fit across the tool's smallest extent.
-pub const MIN_VOXELS_ACROSS: f64 = 2.0;
 
 /// A number for a message: as written for ordinary magnitudes, with an exponent for tiny
 /// or huge ones (never 300 digits).

@@ -27,6 +27,7 @@ use crate::cpu::CpuStepper;
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::{LinkWeights, Model, stability};
+use crate::output::chatter;
 use crate::scene::{IntegratorKind, MaterialSpec, PenaltyKind, Scene, Substeps};
 use crate::stepper::{Sample, Stepper};
 
@@ -535,11 +536,8 @@ pub fn sweep(
                                     match outcome {
                                         Ok((samples, summary)) => {
                                             row.wall_per_sim_s = Some(wall / s.simulation.duration);
-                                            row.chatter = summary
-                                                .chatter
-                                                .iter()
-                                                .map(|c| c.relative_off_corners())
-                                                .reduce(f64::max);
+                                            row.chatter = (!summary.chatter.is_empty())
+                                                .then(|| chatter::worst(&summary.chatter, true));
                                             let e = errors(
                                                 &record_of(&samples, tools),
                                                 &fref,
