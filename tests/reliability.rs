@@ -40,10 +40,30 @@ fn refused(args: &[&str], dir: &Path, want: &[&str]) {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// Waits until `path` holds at least `bytes` bytes (at most 60 s).
+/// The temporary an output `path` is being written to (`.<name>.<pid>.<n>.tmp` beside it),
+/// if there is one.
+fn temporary_of(path: &Path) -> Option<PathBuf> {
+    let name = path.file_name()?.to_string_lossy().into_owned();
+    std::fs::read_dir(path.parent()?).ok()?.find_map(|e| {
+        let n = e.ok()?.file_name().to_string_lossy().into_owned();
+        (n.starts_with(&format!(".{name}.")) && n.ends_with(".tmp")).then(|| path.with_file_name(n))
+    })
+}
+
+/// Waits until the output `path` being written (its temporary) holds at least `bytes`
+/// bytes (at most 60 s); the path itself appears only when the output is whole.
 fn wait_for(path: &Path, bytes: u64) {
     let t0 = Instant::now();
-    while std::fs::metadata(path).map_or(0, |m| m.len()) < bytes {
+    while temporary_of(path)
+        .and_then(|t| std::fs::metadata(t).ok())
+        .map_or(0, |m| m.len())
+        < bytes
+    {
+        assert!(
+            !path.exists(),
+            "{} appeared before it was whole",
+            path.display()
+        );
         assert!(
             t0.elapsed() < Duration::from_secs(60),
             "{} never grew",
@@ -106,8 +126,8 @@ fn a_signal_stops_a_run_at_a_row_boundary_and_keeps_the_rows() {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        // Well past the writer's first 8 KiB block, so a cut row would show.
-        wait_for(&csv, 20_000);
+        // Past the writer's first 64 KiB block, so a cut row would show.
+        wait_for(&csv, 70_000);
         signal(&child, sig);
         let out = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Args, ValueEnum};
 
 use super::*;
@@ -62,9 +62,18 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
             check_output(flag, p, None, &inputs)?;
         }
     }
+    if let (Some(t), Some(s)) = (&args.ticks, &args.stats) {
+        check_distinct(&[("--ticks", t), ("--stats", s)])?;
+    }
     let (mut scene, name) = load_scene(&args.scene)?;
     if let Some(r) = args.rate {
         scene.haptic.get_or_insert_with(Default::default).rate = Some(r);
+        // The flag's error names the flag and the value given, not the scene key.
+        if let Err(rheotouch::Error::Invalid { field, message }) = scene.validate()
+            && field == "haptic.rate"
+        {
+            anyhow::bail!("--rate {r}: {message}");
+        }
         scene.validate()?;
     }
     if let Some(d) = args.duration
@@ -172,12 +181,10 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         st.paused_ticks
     );
     if let Some(p) = &args.stats {
-        std::fs::write(p, serde_json::to_string_pretty(st)? + "\n")
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        rheotouch::output::atomic::write(p, (serde_json::to_string_pretty(st)? + "\n").as_bytes())?;
     }
     if let Some(p) = &args.ticks {
-        let mut w =
-            csv::Writer::from_path(p).with_context(|| format!("cannot write {}", p.display()))?;
+        let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record([
             "t", "dev_x", "dev_y", "dev_z", "x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz",
         ])?;
@@ -189,7 +196,10 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
             r.extend(t.torque_n_m);
             w.write_record(r.iter().map(|v| format!("{v:e}")))?;
         }
-        w.flush()?;
+        let bytes = w
+            .into_inner()
+            .map_err(|e| anyhow::anyhow!("--ticks {}: {e}", p.display()))?;
+        rheotouch::output::atomic::write(p, &bytes)?;
     }
     match &st.fault {
         Some(f) => {

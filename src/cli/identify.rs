@@ -3,7 +3,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 
 use super::*;
@@ -101,6 +101,12 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
                 p.display()
             );
         }
+        let (md, svg) = (d.join("report.md"), d.join("fit.svg"));
+        check_distinct(&[
+            ("--out", &args.out),
+            ("--report (report.md)", &md),
+            ("--report (fit.svg)", &svg),
+        ])?;
     }
     let (scene, _) = load_scene(&args.scene)?;
     let cols = Columns {
@@ -180,8 +186,7 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
             ""
         }
     );
-    std::fs::write(&args.out, header + &fitted.to_toml())
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    rheotouch::output::atomic::write(&args.out, (header + &fitted.to_toml()).as_bytes())?;
     out!("{}", report::markdown(&f, &name, wall));
     for fl in &f.flags {
         eprintln!("warning: {}", fl.reason);

@@ -81,6 +81,13 @@ pub fn check_output(
     {
         anyhow::bail!("{flag} {}: must end in .{ext}", path.display());
     }
+    if let Err(e) = rheotouch::output::atomic::probe(path) {
+        anyhow::bail!(
+            "{flag} {}: cannot write in the folder {}: {e}",
+            path.display(),
+            parent.display()
+        );
+    }
     if let Ok(out) = path.canonicalize() {
         for input in inputs {
             if input.canonicalize().is_ok_and(|i| i == out) {
@@ -88,6 +95,31 @@ pub fn check_output(
                     "{flag} {} is the input {}: it would be overwritten (choose another name)",
                     path.display(),
                     input.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks, before any work, that no two of a command's outputs (flag, file) are the same
+/// file: the second would overwrite the first.
+pub fn check_distinct(outputs: &[(&str, &std::path::Path)]) -> Result<()> {
+    let key = |p: &std::path::Path| {
+        let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+        match (abs.parent().map(|d| d.canonicalize()), abs.file_name()) {
+            (Some(Ok(dir)), Some(name)) => dir.join(name),
+            _ => abs,
+        }
+    };
+    for (i, (flag_a, a)) in outputs.iter().enumerate() {
+        for (flag_b, b) in &outputs[..i] {
+            if key(a) == key(b) {
+                anyhow::bail!(
+                    "{flag_b} {} and {flag_a} {} are the same file: one would overwrite the \
+                     other (give each its own name)",
+                    b.display(),
+                    a.display()
                 );
             }
         }

@@ -75,6 +75,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     if let Some(p) = &args.plot {
         check_output("--plot", p, Some("svg"), &inputs)?;
     }
+    let files: Vec<(&str, &Path)> = [("--out", &args.out), ("--plot", &args.plot)]
+        .into_iter()
+        .filter_map(|(f, p)| Some((f, p.as_deref()?)))
+        .collect();
+    check_distinct(&files)?;
     for (flag, d) in [("--vtk", &args.vtk), ("--frames", &args.frames)] {
         if let Some(d) = d {
             check_output_dir(flag, d)?;
@@ -91,18 +96,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         scene.simulation.duration
     );
     outln!("backend: {}", stepper.backend_name());
-    // A run of very many steps says so before it starts (a tiny dt or a huge substep
-    // count would otherwise run for hours without a word).
-    let total_steps = scene.sample_count() as f64 * stepper.model().steps_per_sample as f64;
-    if total_steps > 1e8 {
-        let hours = total_steps * links.max(1) as f64 / 5e7 / 3600.0;
-        eprintln!(
-            "notice: {total_steps:.2e} integration steps of {:e} s for {} s simulated: at \
-             5e7 link updates per second (this CPU's order) about {hours:.1} h; Ctrl-C stops \
-             it with the rows so far kept",
-            stepper.step_s(),
-            scene.simulation.duration
-        );
+    if let Some(n) = rheotouch::run::long_run_notice(&scene, stepper.model()) {
+        eprintln!("notice: {n}; Ctrl-C stops it with the rows so far kept");
     }
 
     if args.overlay && args.frames.is_none() {
@@ -133,7 +128,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     let cols = columns::columns(stepper.model());
     // A bounded copy for the table and the plot (the CSV streams every row).
-    let mut record = rheotouch::output::Thinned::default();
+    let mut record: rheotouch::output::Thinned = rheotouch::output::Thinned::default();
     let mut progress = Progress::new(&scene, std::io::stderr().is_terminal() && !args.quiet);
     let mut observers: Vec<&mut dyn RunObserver> = vec![&mut record, &mut progress];
     if let Some(c) = csv.as_mut() {
@@ -147,16 +142,15 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let outcome = run_scene(&scene, stepper.as_mut(), &mut observers);
     drop(observers);
-    if let Some(c) = csv.as_mut() {
-        c.flush()?;
-    }
+    // The CSV goes into place whole (every row written), or after a failed write its whole
+    // rows are kept beside the old file and that error is the one reported.
+    let rows_written = csv.as_mut().map(|c| c.finish()).transpose()?;
     let summary = match outcome {
         Ok(s) => s,
         Err(e) => {
-            if let Some(p) = &args.out {
+            if let (Some(p), Some(n)) = (&args.out, rows_written) {
                 eprintln!(
-                    "note: the {} rows computed before the error are kept in {}",
-                    record.len(),
+                    "note: the {n} rows computed before the error are kept in {}",
                     p.display()
                 );
             }
@@ -188,8 +182,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             table_every_s(scene.simulation.duration),
         )?;
     }
-    if let Some(p) = &args.out {
-        outln!("wrote {} rows to {}", record.len(), p.display());
+    if let (Some(p), Some(n)) = (&args.out, rows_written) {
+        outln!("wrote {n} rows to {}", p.display());
     } else if !args.quiet {
         outln!("(use `rheotouch run --out FILE.csv` to save the whole force record)");
     }

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 
 use super::*;
@@ -58,6 +58,7 @@ pub fn view(args: ViewArgs) -> Result<()> {
     check_output("--csv", &args.csv, None, &inputs)?;
     if let Some(p) = &args.stats {
         check_output("--stats", p, None, &inputs)?;
+        check_distinct(&[("--csv", &args.csv), ("--stats", p)])?;
     }
     let (scene, _) = load_scene(&args.scene)?;
     let size = parse_size(&args.size)?;
@@ -90,8 +91,7 @@ pub fn view(args: ViewArgs) -> Result<()> {
             .unwrap_or_default()
     );
     if let Some(p) = &args.stats {
-        std::fs::write(p, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        rheotouch::output::atomic::write(p, serde_json::to_string_pretty(&report)?.as_bytes())?;
     }
     Ok(())
 }

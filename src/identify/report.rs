@@ -223,7 +223,7 @@ pub fn write(
 ) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let md = dir.join("report.md");
-    std::fs::write(&md, markdown(fit, source, wall_s)).map_err(|e| Error::io(&md, e))?;
+    crate::output::atomic::write(&md, markdown(fit, source, wall_s).as_bytes())?;
     if fit.interrupted {
         // The plot takes two simulations, which a stop request ends at once.
         return Ok(());

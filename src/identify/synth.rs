@@ -62,11 +62,23 @@ pub const MAX_NOISE_N: f64 = 1000.0;
 
 /// Simulates `scene` and samples its force (and the tool's travel along its normal).
 pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
-    if !(o.rate_hz > 0.0 && o.rate_hz.is_finite() && o.noise_n >= 0.0 && o.noise_n.is_finite()) {
-        return Err(Error::invalid(
-            "synth",
-            "the rate must be positive and the noise zero or positive",
-        ));
+    if !(o.rate_hz > 0.0 && o.rate_hz.is_finite()) {
+        return Err(Error::BadOption {
+            option: "synth --rate".into(),
+            message: format!(
+                "{} Hz: must be a positive number of samples per second",
+                crate::scene::validate::num(o.rate_hz)
+            ),
+        });
+    }
+    if !(o.noise_n >= 0.0 && o.noise_n.is_finite()) {
+        return Err(Error::BadOption {
+            option: "synth --noise".into(),
+            message: format!(
+                "{} N: must be zero or a positive standard deviation in N",
+                crate::scene::validate::num(o.noise_n)
+            ),
+        });
     }
     if o.noise_n > MAX_NOISE_N {
         return Err(Error::BadOption {
@@ -128,10 +140,7 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
 
 /// Writes a measurement as `Time (s),Force (N),Distance (mm)`.
 pub fn write_csv(m: &Measured, path: &Path) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| Error::Output {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     let out = |e: csv::Error| Error::Output {
         path: path.display().to_string(),
         message: e.to_string(),
@@ -147,5 +156,9 @@ pub fn write_csv(m: &Measured, path: &Path) -> Result<()> {
         ])
         .map_err(out)?;
     }
-    w.flush().map_err(|e| Error::io(path, e))
+    let bytes = w.into_inner().map_err(|e| Error::Output {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    crate::output::atomic::write(path, &bytes)
 }

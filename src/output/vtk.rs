@@ -36,7 +36,7 @@ pub fn write_snapshot(
     for v in velocities_m_s {
         let _ = writeln!(s, "{:e} {:e} {:e}", v[0], v[1], v[2]);
     }
-    std::fs::write(path, s).map_err(|e| Error::io(path, e))
+    super::atomic::write(path, s.as_bytes())
 }
 
 /// Snapshots of a run into a folder, `lattice_00000.vtk` on, every `every_s` of simulated

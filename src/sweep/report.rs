@@ -91,7 +91,7 @@ pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
         path: path.display().to_string(),
         message: m,
     };
-    let mut w = csv::Writer::from_path(path).map_err(|e| err(e.to_string()))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
         "scene",
         "penalty",
@@ -141,7 +141,8 @@ pub fn write_csv(path: &Path, rows: &[SweepRow]) -> Result<()> {
         ])
         .map_err(|e| err(e.to_string()))?;
     }
-    w.flush().map_err(|e| err(e.to_string()))
+    let bytes = w.into_inner().map_err(|e| err(e.to_string()))?;
+    crate::output::atomic::write(path, &bytes)
 }
 
 /// Draws wall time per simulated second against the largest error (log-log), one colour
@@ -169,78 +170,84 @@ pub fn plot(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
     if pts.is_empty() {
         (w0, w1, e0, e1) = (1e-3, 1.0, 1e-2, 100.0);
     }
-    let root = SVGBackend::new(path, (960, 640)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d(
-            (e0 / 2.0..e1 * 2.0).log_scale(),
-            (w0 / 2.0..w1 * 2.0).log_scale(),
-        )
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc("largest force error, % of the reference peak")
-        .y_desc("wall time per simulated second, s")
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
-    // One colour per backend and integrator, and per weighting when the rows compare them.
-    let mut weightings: Vec<&str> = pts
-        .iter()
-        .map(|(r, _, _)| r.link_weights.as_str())
-        .collect();
-    weightings.sort();
-    weightings.dedup();
-    let key = |r: &SweepRow| {
-        if weightings.len() > 1 {
-            format!("{} {}, {} links", r.backend, r.integrator, r.link_weights)
-        } else {
-            format!("{} {}", r.backend, r.integrator)
-        }
-    };
-    let mut groups: Vec<String> = pts.iter().map(|(r, _, _)| key(r)).collect();
-    groups.sort();
-    groups.dedup();
-    for (gi, g) in groups.iter().enumerate() {
-        let colour = Palette99::pick(gi).to_rgba();
-        let series: Vec<(f64, f64)> = pts
+    // Drawn into memory, then written whole (crate::output::atomic).
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (960, 640)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(64)
+            .build_cartesian_2d(
+                (e0 / 2.0..e1 * 2.0).log_scale(),
+                (w0 / 2.0..w1 * 2.0).log_scale(),
+            )
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("largest force error, % of the reference peak")
+            .y_desc("wall time per simulated second, s")
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        // One colour per backend and integrator, and per weighting when the rows compare them.
+        let mut weightings: Vec<&str> = pts
             .iter()
-            .filter(|(r, _, _)| &key(r) == g)
+            .map(|(r, _, _)| r.link_weights.as_str())
+            .collect();
+        weightings.sort();
+        weightings.dedup();
+        let key = |r: &SweepRow| {
+            if weightings.len() > 1 {
+                format!("{} {}, {} links", r.backend, r.integrator, r.link_weights)
+            } else {
+                format!("{} {}", r.backend, r.integrator)
+            }
+        };
+        let mut groups: Vec<String> = pts.iter().map(|(r, _, _)| key(r)).collect();
+        groups.sort();
+        groups.dedup();
+        for (gi, g) in groups.iter().enumerate() {
+            let colour = Palette99::pick(gi).to_rgba();
+            let series: Vec<(f64, f64)> = pts
+                .iter()
+                .filter(|(r, _, _)| &key(r) == g)
+                .map(|&(_, w, e)| (e, w))
+                .collect();
+            chart
+                .draw_series(series.iter().map(|&p| Circle::new(p, 5, colour.filled())))
+                .map_err(|e| err(e.to_string()))?
+                .label(g.clone())
+                .legend(move |(x, y)| Circle::new((x, y), 5, colour.filled()));
+        }
+        let mut front: Vec<(f64, f64)> = pts
+            .iter()
+            .filter(|(r, _, _)| r.pareto)
             .map(|&(_, w, e)| (e, w))
             .collect();
+        front.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
         chart
-            .draw_series(series.iter().map(|&p| Circle::new(p, 5, colour.filled())))
+            .draw_series(LineSeries::new(front.clone(), BLACK.stroke_width(2)))
             .map_err(|e| err(e.to_string()))?
-            .label(g.clone())
-            .legend(move |(x, y)| Circle::new((x, y), 5, colour.filled()));
+            .label("Pareto front")
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x - 10, y), (x + 10, y)], BLACK.stroke_width(2))
+            });
+        chart
+            .draw_series(
+                front
+                    .iter()
+                    .map(|&p| Circle::new(p, 8, BLACK.stroke_width(1))),
+            )
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
     }
-    let mut front: Vec<(f64, f64)> = pts
-        .iter()
-        .filter(|(r, _, _)| r.pareto)
-        .map(|&(_, w, e)| (e, w))
-        .collect();
-    front.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
-    chart
-        .draw_series(LineSeries::new(front.clone(), BLACK.stroke_width(2)))
-        .map_err(|e| err(e.to_string()))?
-        .label("Pareto front")
-        .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], BLACK.stroke_width(2)));
-    chart
-        .draw_series(
-            front
-                .iter()
-                .map(|&p| Circle::new(p, 8, BLACK.stroke_width(1))),
-        )
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    crate::output::atomic::write(path, svg.as_bytes())
 }

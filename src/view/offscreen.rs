@@ -164,12 +164,15 @@ pub fn write_png(path: &std::path::Path, width: u32, height: u32, rgba: &[u8]) -
         path: path.display().to_string(),
         message: m,
     };
-    let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
-    enc.set_color(png::ColorType::Rgba);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
-    let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
-    w.write_image_data(rgba).map_err(|e| err(e.to_string()))?;
-    w.finish().map_err(|e| err(e.to_string()))
+    let mut bytes = Vec::with_capacity(rgba.len() / 4 + 1024);
+    {
+        let mut enc = png::Encoder::new(&mut bytes, width, height);
+        enc.set_color(png::ColorType::Rgba);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
+        w.write_image_data(rgba).map_err(|e| err(e.to_string()))?;
+        w.finish().map_err(|e| err(e.to_string()))?;
+    }
+    crate::output::atomic::write(path, &bytes)
 }

@@ -407,7 +407,7 @@ impl App {
             }
             text.push('\n');
         }
-        self.message = match std::fs::write(&self.opts.csv_path, text) {
+        self.message = match crate::output::atomic::write(&self.opts.csv_path, text.as_bytes()) {
             Ok(()) => format!(
                 "wrote {} rows to {}",
                 rec.len(),
