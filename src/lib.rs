@@ -45,6 +45,7 @@
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod files;
 pub mod haptics;
 pub mod identify;
 pub mod model;

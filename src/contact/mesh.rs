@@ -30,7 +30,7 @@ fn mesh_err(path: &Path, message: impl Into<String>) -> Error {
 /// Reads an STL file (binary or ASCII), scales it by `scale` (STL has no units: 0.001 for
 /// a file in mm), checks that it is watertight and centres it.
 pub fn load_stl(path: &Path, scale: f64) -> Result<TriMesh> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::files::read_capped(path, crate::files::MAX_MESH_BYTES, "a mesh (STL)")?;
     let raw = parse_stl(&bytes).map_err(|m| mesh_err(path, m))?;
     TriMesh::from_triangles(raw, scale).map_err(|m| mesh_err(path, m))
 }

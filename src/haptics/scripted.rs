@@ -32,6 +32,9 @@ pub struct ScriptedDevice {
     start_at_s: f64,
 }
 
+/// Latest first time of a trajectory CSV, s: it holds its first position until then.
+pub const MAX_TRAJECTORY_START_S: f64 = 1.0;
+
 impl ScriptedDevice {
     /// A device that follows `track` with the given specs.
     pub fn new(track: Track, specs: DeviceSpecs) -> ScriptedDevice {
@@ -86,7 +89,7 @@ impl ScriptedDevice {
         ScriptedDevice::new(Track::new(&rows), specs)
     }
 
-    /// Reads a trajectory CSV: a header line, then rows `t, x, y, z` (s, m), increasing in
+    /// Reads a trajectory CSV (at most [`crate::files::MAX_CSV_BYTES`]): a header line, then rows `t, x, y, z` (s, m), increasing in
     /// t; columns named `qw, qx, qy, qz` in the header add the stylus orientation (a
     /// quaternion, device frame, slerped between rows) and a column `buttons` the buttons
     /// held (an integer bit mask, bit 0 for button 1, held until the next row).
@@ -95,8 +98,12 @@ impl ScriptedDevice {
             path: path.display().to_string(),
             message,
         };
-        let mut r = csv::Reader::from_path(path)
-            .map_err(|e| bad(format!("cannot read the trajectory: {e}")))?;
+        let bytes = crate::files::read_capped(path, crate::files::MAX_CSV_BYTES, "a trajectory")
+            .map_err(|e| match e {
+                Error::Io { error, .. } => bad(format!("cannot read the trajectory: {error}")),
+                e => e,
+            })?;
+        let mut r = csv::Reader::from_reader(bytes.as_slice());
         let header: Vec<String> = r
             .headers()
             .map_err(|e| bad(e.to_string()))?
@@ -160,6 +167,25 @@ impl ScriptedDevice {
         }
         if rows.is_empty() {
             return Err(bad("the trajectory has no rows".into()));
+        }
+        // Times count from the session's start; a trajectory on another clock would hold
+        // its first position for the whole session without a word.
+        let t0 = rows[0][0];
+        if t0 < 0.0 {
+            return Err(bad(format!(
+                "row 2: time {} s is negative: a trajectory's times are seconds from the \
+                 session's start (0 s)",
+                crate::scene::validate::num(t0)
+            )));
+        }
+        if t0 > MAX_TRAJECTORY_START_S {
+            return Err(bad(format!(
+                "row 2: the trajectory starts at t = {} s: its times are seconds from the \
+                 session's start, and it may wait at most {MAX_TRAJECTORY_START_S} s (subtract \
+                 {} s from every time)",
+                crate::scene::validate::num(t0),
+                crate::scene::validate::num(t0)
+            )));
         }
         let mut d = ScriptedDevice::new(Track::new(&rows), specs).with_buttons(&buttons);
         if !quats.is_empty() {

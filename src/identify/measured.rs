@@ -100,7 +100,11 @@ fn length_scale(unit: Option<&str>) -> Option<f64> {
 impl Measured {
     /// Reads a CSV file.
     pub fn from_path(path: &Path, cols: &Columns) -> Result<Measured> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::files::read_capped_text(
+            path,
+            crate::files::MAX_CSV_BYTES,
+            "a measured-force CSV",
+        )?;
         Measured::from_csv_str(&text, &path.display().to_string(), cols)
     }
 
@@ -196,6 +200,24 @@ impl Measured {
             "displacement",
             false,
         )?;
+        let label = |i: usize| format!("column {} ({:?})", i + 1, names[i]);
+        for (a, b, ca, cb) in [
+            ("time", "force", Some(ti), Some(fi)),
+            ("time", "displacement", Some(ti), di),
+            ("force", "displacement", Some(fi), di),
+        ] {
+            if let (Some(x), Some(y)) = (ca, cb)
+                && x == y
+            {
+                return Err(err(
+                    source,
+                    format!(
+                        "the {a} and {b} columns are both {}: choose two different columns",
+                        label(x)
+                    ),
+                ));
+            }
+        }
         let unit_of = |i: usize| headers[i].1.as_deref();
         let ts = time_scale(unit_of(ti)).ok_or_else(|| {
             err(
@@ -238,6 +260,23 @@ impl Measured {
             if rec.iter().all(|c| c.is_empty()) {
                 continue;
             }
+            if rec.iter().skip(headers.len()).any(|c| !c.is_empty()) {
+                let hint = if delimiter == b','
+                    && rec.iter().any(|c| c.chars().all(|ch| ch.is_ascii_digit()))
+                {
+                    " (a decimal comma? in a comma-separated file write 0.5, not 0,5)"
+                } else {
+                    ""
+                };
+                return Err(err(
+                    source,
+                    format!(
+                        "line {line}: {} fields where the header has {}{hint}",
+                        rec.len(),
+                        headers.len()
+                    ),
+                ));
+            }
             let cell = |i: usize, what: &str| -> Result<f64> {
                 let c = rec.get(i).ok_or_else(|| {
                     err(
@@ -271,14 +310,42 @@ impl Measured {
                     ),
                 ));
             }
-            m.time_s.push(t);
-            m.force_n.push(cell(fi, "force")? * fs);
+            let f = cell(fi, "force")? * fs;
+            let within = |v: f64, max: f64, what: &str, unit: &str| -> Result<f64> {
+                if v.abs() <= max {
+                    Ok(v)
+                } else {
+                    Err(err(
+                        source,
+                        format!(
+                            "line {line}: {what} {} {unit} is not a physical sample (a \
+                             compression test stays within {} {unit})",
+                            crate::scene::validate::num(v),
+                            crate::scene::validate::num(max)
+                        ),
+                    ))
+                }
+            };
+            m.time_s.push(within(t, MAX_TIME_S, "time", "s")?);
+            m.force_n.push(within(f, MAX_FORCE_N, "force", "N")?);
             if let (Some(i), Some(d), Some(s)) = (di, m.displacement_m.as_mut(), ds) {
-                d.push(cell(i, "displacement")? * s);
+                let x = cell(i, "displacement")? * s;
+                d.push(within(x, MAX_DISPLACEMENT_M, "displacement", "m")?);
             }
         }
         if m.time_s.len() < 2 {
             return Err(err(source, "the file has fewer than two samples".into()));
+        }
+        let last = m.time_s[m.time_s.len() - 1];
+        if last <= 0.0 {
+            return Err(err(
+                source,
+                format!(
+                    "every sample is at or before t = 0 (the last at {} s): a measurement's \
+                     times count from the start of the test, as the scene's keyframes do",
+                    crate::scene::validate::num(last)
+                ),
+            ));
         }
         Ok(m)
     }
@@ -288,6 +355,13 @@ impl Measured {
         interpolate(&self.time_s, &self.force_n, t_s)
     }
 }
+
+/// Largest force magnitude accepted in a measurement, N.
+pub const MAX_FORCE_N: f64 = 1e6;
+/// Largest time magnitude accepted in a measurement, s (about 11 days).
+pub const MAX_TIME_S: f64 = 1e6;
+/// Largest displacement magnitude accepted in a measurement, m.
+pub const MAX_DISPLACEMENT_M: f64 = 10.0;
 
 /// Linear interpolation of `(xs, ys)` at `x`, held constant outside.
 pub fn interpolate(xs: &[f64], ys: &[f64], x: f64) -> f64 {

@@ -32,7 +32,7 @@ pub fn from_scene(scene: &Scene, end_s: f64) -> Option<Phases> {
     }
     let load = (segs[first].0, segs[i.min(segs.len()) - 1].1);
     let hold_end = segs[i..].iter().find(|s| s.2).map_or(end_s, |s| s.0);
-    let clip = |t: f64| t.clamp(0.0, end_s);
+    let clip = |t: f64| t.min(end_s).max(0.0);
     Some(Phases {
         loading: (clip(load.0), clip(load.1)),
         holding: (clip(load.1), clip(hold_end)),

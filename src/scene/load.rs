@@ -27,41 +27,24 @@ pub fn load(path: &Path) -> Result<Scene> {
     from_text(&text, &path.display().to_string(), dir)
 }
 
-/// Largest scene file read, bytes: a scene is a few kilobytes; a mesh is its own file.
-pub const MAX_SCENE_BYTES: u64 = 16 << 20;
+/// Largest scene file read, bytes (see [`crate::files`]).
+pub const MAX_SCENE_BYTES: u64 = crate::files::MAX_SCENE_BYTES;
 
 /// The text of `path`, refusing a file (or a device such as `/dev/zero`) of more than
 /// [`MAX_SCENE_BYTES`] before reading it into memory, and text that is not UTF-8 with the
 /// line and byte where it stops being so.
 fn read_capped(path: &Path) -> Result<String> {
-    use std::io::Read;
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut bytes = Vec::new();
-    file.take(MAX_SCENE_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| Error::io(path, e))?;
-    if bytes.len() as u64 > MAX_SCENE_BYTES {
-        return Err(Error::SceneParse {
-            source_name: path.display().to_string(),
-            message: format!(
-                "more than {} MiB: not a scene file (a scene is a few kilobytes of TOML)",
-                MAX_SCENE_BYTES >> 20
-            ),
-        });
-    }
-    String::from_utf8(bytes).map_err(|e| {
-        let at = e.utf8_error().valid_up_to();
-        let good = &e.as_bytes()[..at];
-        let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
-        let col = at - good.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1) + 1;
-        Error::SceneParse {
-            source_name: path.display().to_string(),
-            message: format!(
-                "not UTF-8 text: invalid byte 0x{:02x} at line {line}, byte {col} of the line \
-                 (byte {at} of the file)",
-                e.as_bytes()[at]
-            ),
-        }
+    crate::files::read_capped_text(
+        path,
+        MAX_SCENE_BYTES,
+        "a scene file (a few kilobytes of TOML)",
+    )
+    .map_err(|e| match e {
+        Error::Data { path, message } => Error::SceneParse {
+            source_name: path,
+            message,
+        },
+        e => e,
     })
 }
 
@@ -70,7 +53,7 @@ fn read_capped(path: &Path) -> Result<String> {
 pub fn from_text(text: &str, source_name: &str, base_dir: Option<PathBuf>) -> Result<Scene> {
     let parse_error = |e: toml::de::Error| Error::SceneParse {
         source_name: source_name.to_string(),
-        message: e.to_string().trim_end().to_string(),
+        message: crate::error::escape_controls(e.to_string().trim_end()),
     };
     let raw: toml::Value = toml::from_str(text).map_err(parse_error)?;
     section_kinds(&raw)?;
