@@ -7,7 +7,7 @@ use crate::error::Result;
 use crate::gpu::{GpuContext, GpuStepper};
 use crate::model::Model;
 use crate::output::chatter;
-use crate::run::record_samples;
+use crate::run::{OnSample, run_scene};
 use crate::scene::Scene;
 use crate::stepper::{Sample, Stepper};
 
@@ -24,7 +24,8 @@ pub struct CheckReport {
     /// Largest node position deviation at the end, m.
     pub max_position_dev_m: f64,
     /// Its tolerance: `sqrt(steps) * 8 * u * D`, the random-walk accumulation of a few f32
-    /// roundings (u = 2^-24) of quantities up to the object's diagonal D per step.
+    /// roundings (u = 2^-24) per step of positions up to D: the object's diagonal, or the
+    /// distance of the farthest node from the origin where that is larger.
     pub position_tol_m: f64,
     /// Largest force deviation over all samples, tools and constraints, N.
     pub max_force_dev_n: f64,
@@ -74,8 +75,20 @@ pub fn max_position_deviation_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Runs `scene` on the CPU reference and on the GPU, comparing every sample and the final
-/// node positions.
+/// Rows the CPU run may run ahead of the GPU run's comparison (the memory a check takes,
+/// whatever its duration).
+const LOOKAHEAD_SAMPLES: usize = 4096;
+
+/// What the comparison needs of one CPU sample: its forces (tools, then constraints, N)
+/// and its fastest node, m/s.
+struct Forces {
+    forces: Vec<[f64; 3]>,
+    max_speed_m_s: f64,
+}
+
+/// Runs `scene` on the CPU reference and on the GPU at once, comparing every sample as it
+/// comes (the CPU run a bounded number of samples ahead, so memory does not grow with the
+/// duration) and the final node positions.
 pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckReport> {
     crate::gpu::check_scene(&ctx, scene)?;
     let model = Model::from_scene(scene)?;
@@ -83,11 +96,55 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
     let adapter = ctx.describe();
     let mut cpu = CpuStepper::new(model.clone());
     let mut gpu = GpuStepper::new(ctx, model)?;
-    let (a, sa) = record_samples(scene, &mut cpu)?;
-    let (b, sb) = record_samples(scene, &mut gpu)?;
-    let df = max_force_deviation_n(&a, &b);
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Forces>(LOOKAHEAD_SAMPLES);
+    let (mut df, mut node_speed) = (0.0f64, 0.0f64);
+    let (cpu_run, gpu_run) = std::thread::scope(|scope| {
+        let cpu_thread = scope.spawn(|| {
+            let tx = tx;
+            run_scene(
+                scene,
+                &mut cpu,
+                &mut [&mut OnSample(|s: &Sample| {
+                    let forces = s.tool_force_n.iter().chain(&s.constraint_force_n).copied();
+                    // The GPU side stopped (its own error): nothing more to compare.
+                    let _ = tx.send(Forces {
+                        forces: forces.collect(),
+                        max_speed_m_s: s.max_speed_m_s,
+                    });
+                    Ok(())
+                })],
+            )
+        });
+        let gpu_run = run_scene(
+            scene,
+            &mut gpu,
+            &mut [&mut OnSample(|s: &Sample| {
+                let Ok(c) = rx.recv() else {
+                    // The CPU run ended first (its error is reported).
+                    return Ok(());
+                };
+                node_speed = node_speed.max(c.max_speed_m_s);
+                let g = s.tool_force_n.iter().chain(&s.constraint_force_n);
+                for (p, q) in c.forces.iter().zip(g) {
+                    for k in 0..3 {
+                        df = df.max((p[k] - q[k]).abs());
+                    }
+                }
+                Ok(())
+            })],
+        );
+        drop(rx);
+        let cpu_run = cpu_thread.join().unwrap_or_else(|_| {
+            Err(crate::error::Error::Output {
+                path: "check".into(),
+                message: "the CPU reference run panicked".into(),
+            })
+        });
+        (cpu_run, gpu_run)
+    });
+    let sa = cpu_run?;
+    let sb = gpu_run?;
     let max_mu = scene.tools.iter().map(|t| t.mu).fold(0.0, f64::max);
-    let node_speed = a.iter().map(|s| s.max_speed_m_s).fold(0.0, f64::max);
     let tool_speed = scene
         .tools
         .iter()
@@ -103,11 +160,17 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
     let contact_jump = 2.0 * max_mu * (node_speed + tool_speed);
     let (pc, pg) = (cpu.positions_m()?, gpu.positions_m()?);
     let dp = max_position_deviation_m(&pc, &pg);
+    // f32 rounds a position to u times its magnitude: the object's diagonal, or the
+    // farthest node where the lattice moved (or was placed) farther from the origin.
+    let reach = pc
+        .iter()
+        .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
+        .fold(diag, f64::max);
     Ok(CheckReport {
         adapter,
         steps: sa.steps,
         max_position_dev_m: dp,
-        position_tol_m: (sa.steps as f64).sqrt() * 8.0 * F32_ROUNDOFF * diag,
+        position_tol_m: (sa.steps as f64).sqrt() * 8.0 * F32_ROUNDOFF * reach,
         max_force_dev_n: df,
         peak_force_n: sa.peak_force_n,
         force_tol_n: 1e-3 * sa.peak_force_n + contact_jump,

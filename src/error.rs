@@ -59,6 +59,20 @@ pub enum Error {
         dt_s: f64,
     },
 
+    /// The object moved off as a whole, hardly deformed (a free fall, a throw): the
+    /// model's physics, not a numerical blow-up; the run stops there, since positions so
+    /// far from the origin lose precision.
+    #[error(
+        "the object left its place at t = {time_s:.3} s: {what}. This is the model's \
+         physics, not a numerical divergence; the run stops here"
+    )]
+    LeftPlace {
+        /// Simulated time at detection, s.
+        time_s: f64,
+        /// What happened and what would hold the object.
+        what: String,
+    },
+
     /// No GPU adapter matched the request (none at all, or none with the name asked for).
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),
@@ -152,8 +166,8 @@ impl Error {
     /// An [`Error::Invalid`] for `field`.
     pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
         Error::Invalid {
-            field: field.into(),
-            message: compact_numbers(&message.into()),
+            field: escape_controls(&field.into()),
+            message: escape_controls(&compact_numbers(&message.into())),
         }
     }
 
@@ -166,16 +180,35 @@ impl Error {
     }
 }
 
-/// A size given in MiB as text: MiB from 0.1 MiB up, KiB or bytes below (never "0.0 MiB").
+/// A size given in MiB as text: TiB from 1 TiB up, GiB from 1 GiB, MiB from 0.1 MiB,
+/// KiB or bytes below (never "0.0 MiB", never a 13-digit MiB count).
 pub fn mib_text(mib: f64) -> String {
     let bytes = mib * 1048576.0;
-    if mib >= 0.1 {
+    if mib >= 1048576.0 {
+        format!("{:.1} TiB", mib / 1048576.0)
+    } else if mib >= 1024.0 {
+        format!("{:.1} GiB", mib / 1024.0)
+    } else if mib >= 0.1 {
         format!("{mib:.1} MiB")
     } else if bytes >= 1024.0 {
         format!("{:.1} KiB", bytes / 1024.0)
     } else {
         format!("{bytes:.0} bytes")
     }
+}
+
+/// `text` with every control character but newline and tab written as an escape
+/// (`\u{1b}`), so that a message never drives the terminal it is printed on.
+pub fn escape_controls(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() && c != '\n' && c != '\t' {
+                c.escape_unicode().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 /// `text` with every decimal number of more than 24 characters (an f64 printed with all

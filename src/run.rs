@@ -79,8 +79,21 @@ pub trait RunObserver {
         Ok(())
     }
 
+    /// Whether this observer asks the run to stop (looked at before each sample and
+    /// every [`STOP_CHECK_STEPS`] steps within one): the run then ends as on
+    /// [`request_stop`], with [`Error::Interrupted`], but only this run (the Python
+    /// bindings stop a run on Ctrl-C this way).
+    fn wants_stop(&mut self) -> bool {
+        false
+    }
+
     /// The run has ended (finished, stopped or failed).
     fn end(&mut self) {}
+}
+
+/// Whether a stop was requested for every run ([`request_stop`]) or by an observer.
+fn asked_to_stop(observers: &mut [&mut dyn RunObserver]) -> bool {
+    stop_requested() || observers.iter_mut().any(|o| o.wants_stop())
 }
 
 /// An observer of each sample alone, from a closure.
@@ -137,11 +150,61 @@ pub fn run_scene(
     stepper: &mut dyn Stepper,
     observers: &mut [&mut dyn RunObserver],
 ) -> Result<RunSummary> {
-    let result = drive(scene, stepper, observers);
+    let result = drive(scene, stepper, observers).map_err(|e| explain_runaway(e, scene, stepper));
     for o in observers.iter_mut() {
         o.end();
     }
     result
+}
+
+/// A divergence whose lattice moved off as a whole (its nodes displaced more than 10
+/// object sizes on average, deformed by less than half of one) is the model's physics,
+/// not a numerical blow-up: [`Error::LeftPlace`], saying whether it fell under gravity or
+/// was thrown. Anything else is returned as it was.
+fn explain_runaway(e: Error, scene: &Scene, stepper: &mut dyn Stepper) -> Error {
+    let Error::Diverged { time_s, .. } = &e else {
+        return e;
+    };
+    let t = *time_s;
+    let Ok(x) = stepper.positions_m() else {
+        return e;
+    };
+    let rest = &stepper.model().lattice.rest_m;
+    if x.is_empty() || x.len() != rest.len() {
+        return e;
+    }
+    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let n = x.len() as f64;
+    let mut mean = [0.0f64; 3];
+    for (p, r) in x.iter().zip(rest) {
+        for a in 0..3 {
+            mean[a] += (p[a] - r[a]) / n;
+        }
+    }
+    let deform = x
+        .iter()
+        .zip(rest)
+        .map(|(p, r)| norm([0, 1, 2].map(|a| p[a] - r[a] - mean[a])))
+        .fold(0.0f64, f64::max);
+    let extent = stepper.model().lattice.extent_m().max(1e-3);
+    let moved = norm(mean);
+    if !(deform.is_finite() && moved.is_finite() && deform < 0.5 * extent && moved > 10.0 * extent)
+    {
+        return e;
+    }
+    let what = match scene.simulation.gravity.acceleration() {
+        Some(g) if (0..3).map(|a| mean[a] * g[a]).sum::<f64>() > 0.9 * norm(g) * moved => format!(
+            "it fell {moved:.3} m as a whole in {t:.3} s (free fall: g t^2 / 2 = {:.3} m), \
+             deformed by only {deform:.2e} m: gravity acts and nothing holds it (put a \
+             [floor] under it or fix a face with a [[constraint]])",
+            0.5 * norm(g) * t * t
+        ),
+        _ => format!(
+            "it moved {moved:.3} m as a whole, deformed by only {deform:.2e} m: something \
+             threw it off (a tool that starts inside it, or a constraint that drags it)"
+        ),
+    };
+    Error::LeftPlace { time_s: t, what }
 }
 
 fn drive(
@@ -197,8 +260,10 @@ fn drive(
     };
     let first_step = stepper.step_count();
     let mut next_snapshot = 0.0f64;
+    let mut stopped = false;
     for k in 0..=n {
-        if stop_requested() {
+        if asked_to_stop(observers) {
+            stopped = true;
             break;
         }
         if let Some(every) = snapshot_every_s {
@@ -222,7 +287,11 @@ fn drive(
         deliver(stepper.poll_samples()?, &mut summary, observers)?;
         queued?;
         let mut left = steps - first;
-        while left > 0 && !stop_requested() {
+        while left > 0 {
+            if asked_to_stop(observers) {
+                stopped = true;
+                break;
+            }
             let piece = left.min(STOP_CHECK_STEPS);
             stepper.advance(piece)?;
             left -= piece;
@@ -233,13 +302,33 @@ fn drive(
     let finished = stepper.finish();
     deliver(stepper.poll_samples()?, &mut summary, observers)?;
     finished?;
-    if stop_requested() {
+    if stopped || stop_requested() {
         return Err(Error::Interrupted { time_s: last_t });
     }
     summary.chatter = meter.chatter().to_vec();
     summary.steps = stepper.step_count() - first_step;
     summary.wall_s = start.elapsed().as_secs_f64();
     Ok(summary)
+}
+
+/// Integration steps past which a run says how long it will take before it starts.
+pub const LONG_RUN_STEPS: f64 = 1e8;
+
+/// For a run of more than [`LONG_RUN_STEPS`] steps, what it will take: the step count and
+/// the time at 5e7 link updates per second (a 2-core CPU's order); `None` for a shorter
+/// one. A tiny `dt` or a huge substep count would otherwise run for hours without a word.
+pub fn long_run_notice(scene: &Scene, model: &crate::model::Model) -> Option<String> {
+    let steps = scene.sample_count() as f64 * model.steps_per_sample as f64;
+    if steps <= LONG_RUN_STEPS {
+        return None;
+    }
+    let hours = steps * model.lattice.link_count().max(1) as f64 / 5e7 / 3600.0;
+    Some(format!(
+        "{steps:.2e} integration steps of {:.3e} s for {} s simulated: at 5e7 link updates \
+         per second (this CPU's order) about {hours:.1} h",
+        model.h_s,
+        crate::scene::validate::num(scene.simulation.duration)
+    ))
 }
 
 /// Runs `scene` on `stepper` to its duration and returns every sample, in order, with the

@@ -75,6 +75,8 @@ pub enum Notice {
     },
     /// The explicit step is over its estimated critical step ([`stability::guard`]).
     Stability(String),
+    /// A value accepted but far outside what it models ([`Scene::notices`]).
+    Unusual(String),
     /// `substeps = "auto"` was resolved to this many substeps per `dt`.
     AutoSubsteps {
         /// Substeps per `dt`.
@@ -99,6 +101,7 @@ impl fmt::Display for Notice {
             ),
             Notice::NoAdapter { why, fallback } => write!(f, "notice: {why}; {fallback}"),
             Notice::Stability(w) => write!(f, "warning: {w}"),
+            Notice::Unusual(w) => write!(f, "notice: {w}"),
             Notice::AutoSubsteps {
                 count,
                 step_s,
@@ -151,7 +154,7 @@ impl Simulation {
     /// As [`Simulation::open`], taking the GPU from `gpu`.
     pub fn open_with(scene: &Scene, backend: Backend, gpu: GpuSource) -> Result<Simulation> {
         scene.validate()?;
-        let mut notices = Vec::new();
+        let mut notices: Vec<Notice> = scene.notices().into_iter().map(Notice::Unusual).collect();
         let ctx = choose_gpu(backend, gpu, &mut notices)?;
         if let Some(ctx) = &ctx {
             check_scene(ctx, scene)?;

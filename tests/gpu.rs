@@ -437,3 +437,26 @@ fn tool_friction_agrees_with_cpu_on_both_integrators() {
         }
     }
 }
+
+/// `check` on a one-node lattice (the default scene's block shrunk to one mass point,
+/// pushed 2 cm by its plate): f32 rounds the node's position at u |x|, with |x| up to
+/// 4 cm, far more than the "diagonal" of a lattice with no cells, so the tolerance follows
+/// the farthest node (sqrt(N) 8 u |x|). The deviation measured on lavapipe is 1.27e-6 m
+/// against 1.82e-6 m; held to the diagonal's 1e-3 m floor it would be 4.8e-8 m.
+#[test]
+fn check_on_a_one_node_lattice_passes_its_own_tolerance() {
+    let Some(ctx) = gpu() else { return };
+    let mut s = Scene::default_scene();
+    s.object.divisions = [0, 0, 0];
+    s.object.neighbours = rheotouch::scene::Neighbourhood::Axis;
+    s.simulation.duration = 1.0;
+    let r = rheotouch::check::compare_backends(&s, ctx).unwrap();
+    eprintln!("one node: {r:?}");
+    assert!(
+        r.max_position_dev_m > 0.0,
+        "f32 and f64 agree exactly: nothing is tested"
+    );
+    let floor = (r.steps as f64).sqrt() * 8.0 * U32 * 1e-3;
+    assert!(r.position_tol_m > 10.0 * floor, "{r:?}");
+    assert!(r.pass(), "{r:?}");
+}

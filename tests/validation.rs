@@ -157,7 +157,7 @@ fn lattice_over_the_memory_budget() {
         &[
             "lattice too large",
             "24260901 nodes",
-            "memory budget of 4096.0 MiB",
+            "memory budget of 4.0 GiB",
             "memory_budget",
         ],
     );

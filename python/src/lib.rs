@@ -181,7 +181,17 @@ impl PyScene {
     /// validated as the CLI does, and a bad value raises ValueError leaving the scene as
     /// it was.
     fn __setitem__(&mut self, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
-        let new = from_py(value)?;
+        // A value TOML cannot hold (an integer past 64 bits, an object) is refused naming
+        // the key, as a scene file's would be.
+        let new = from_py(value).map_err(|e| {
+            let py = value.py();
+            let what = if e.is_instance_of::<pyo3::exceptions::PyOverflowError>(py) {
+                "an integer too large (at most 2^63 - 1)".to_string()
+            } else {
+                e.value(py).to_string()
+            };
+            PyValueError::new_err(format!("invalid scene: {key}: {what}"))
+        })?;
         let mut t = self.table()?;
         let (parent, last) = match key.rsplit_once('.') {
             Some((p, l)) => (lookup(&mut t, p)?, l),
@@ -256,6 +266,42 @@ impl rheotouch::run::RunObserver for Rows {
     }
 }
 
+/// Stops a run when Python has a signal to handle (Ctrl-C): looked at between samples
+/// and every few thousand steps, at most every 20 ms of wall time; the signal's exception
+/// (`KeyboardInterrupt`) is kept to be raised once the run has stopped.
+struct Signals {
+    last: std::time::Instant,
+    raised: Option<PyErr>,
+}
+
+impl Signals {
+    fn new() -> Self {
+        Signals {
+            last: std::time::Instant::now(),
+            raised: None,
+        }
+    }
+
+    /// Whether a signal handler raised (runs Python's handlers, so takes the GIL).
+    fn check(&mut self) -> bool {
+        if self.raised.is_some() {
+            return true;
+        }
+        if self.last.elapsed() < std::time::Duration::from_millis(20) {
+            return false;
+        }
+        self.last = std::time::Instant::now();
+        self.raised = Python::attach(|py| py.check_signals().err());
+        self.raised.is_some()
+    }
+}
+
+impl rheotouch::run::RunObserver for Signals {
+    fn wants_stop(&mut self) -> bool {
+        self.check()
+    }
+}
+
 /// A sample as a dict of the record's columns (the CSV header's names).
 fn sample_dict<'py>(
     py: Python<'py>,
@@ -324,12 +370,26 @@ impl PySimulation {
                 "advance: {seconds} s: must be a non-negative number of seconds"
             )));
         }
-        py.detach(|| {
-            self.with(|st| {
-                let steps = (seconds / st.step_s()).round() as u64;
-                st.advance(steps)
-            })
-        })
+        // In batches of about 50 ms of wall time, Python's signal handlers run between
+        // them: Ctrl-C raises KeyboardInterrupt at a whole step (`t` says how far it got).
+        let mut left = self.with(|st| Ok((seconds / st.step_s()).round() as u64))?;
+        let mut batch = 16u64;
+        while left > 0 {
+            let n = batch.min(left);
+            let t0 = std::time::Instant::now();
+            py.detach(|| self.with(|st| st.advance(n)))?;
+            left -= n;
+            py.check_signals()?;
+            let took = t0.elapsed().as_secs_f64();
+            batch = if took < 0.025 {
+                batch.saturating_mul(2)
+            } else if took > 0.1 {
+                (batch / 2).max(1)
+            } else {
+                batch
+            };
+        }
+        Ok(())
     }
 
     /// Simulated time, s.
@@ -405,14 +465,17 @@ impl PySimulation {
 fn run<'py>(py: Python<'py>, scene: &PyScene, backend: &str) -> PyResult<Bound<'py, PyDict>> {
     let s = scene.inner.clone();
     let b = backend.to_string();
-    let (columns, rows, notices) = py
-        .detach(move || -> rheotouch::Result<_> {
-            let (mut st, notices) = open(&s, &b)?;
-            let mut rows = Rows(Vec::new());
-            rheotouch::run::run_scene(&s, st.as_mut(), &mut [&mut rows])?;
-            Ok((csv_out::header(st.model()), rows.0, notices))
-        })
-        .map_err(py_err)?;
+    let mut signals = Signals::new();
+    let result = py.detach(|| -> rheotouch::Result<_> {
+        let (mut st, notices) = open(&s, &b)?;
+        let mut rows = Rows(Vec::new());
+        rheotouch::run::run_scene(&s, st.as_mut(), &mut [&mut rows, &mut signals])?;
+        Ok((csv_out::header(st.model()), rows.0, notices))
+    });
+    if let Some(e) = signals.raised.take() {
+        return Err(e);
+    }
+    let (columns, rows, notices) = result.map_err(py_err)?;
     say_notices(py, &notices)?;
     let d = PyDict::new(py);
     for (j, c) in columns.iter().enumerate() {

@@ -159,3 +159,57 @@ def test_identify_recovers_a_small_synthetic_case():
         rheotouch.identify(m["time_s"], m["force_n"], scene=guess, fix=["spring"])
     with pytest.raises(ValueError, match="times must increase"):
         rheotouch.identify([0.0, 0.0, 1.0], [0.0, 1.0, 2.0])
+
+
+INTERRUPTED = r"""
+import signal, sys, threading, time
+import rheotouch
+
+s = rheotouch.Scene.default()
+s["simulation.duration"] = 1e6
+sim = rheotouch.Simulation(s, backend="cpu")
+print("ready", flush=True)
+try:
+    if sys.argv[1] == "advance":
+        sim.advance(1e6)
+    else:
+        rheotouch.run(s, backend="cpu")
+except KeyboardInterrupt:
+    # The state is whole: time stands at a whole step, and the simulation goes on.
+    t = sim.t
+    steps = t / 1e-4
+    assert abs(steps - round(steps)) < 1e-6, t
+    sim.advance(0.01)
+    assert abs(sim.t - t - 0.01) < 1e-9, (t, sim.t)
+    print("interrupted", t, flush=True)
+    sys.exit(3)
+print("finished", flush=True)
+"""
+
+
+@pytest.mark.parametrize("call", ["advance", "run"])
+def test_ctrl_c_interrupts_a_long_call_and_keeps_the_state_whole(call):
+    import signal
+    import sys
+
+    p = subprocess.Popen(
+        [sys.executable, "-c", INTERRUPTED, call],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout.readline().strip() == "ready"
+    # Let it get well into the call (1e10 steps: it would run for days) before Ctrl-C.
+    threading.Event().wait(1.5)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 3, (out, err)
+    assert out.startswith("interrupted"), (out, err)
+
+
+def test_a_value_toml_cannot_hold_is_refused_naming_the_key():
+    s = rheotouch.Scene.default()
+    with pytest.raises(ValueError, match=r"object\.divisions: an integer too large"):
+        s["object.divisions"] = [10**20, 2, 3]
+    # The scene is unchanged.
+    assert s["object.divisions"] == [10, 5, 7]

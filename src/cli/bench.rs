@@ -117,6 +117,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             args.min_time
         );
     }
+    if let Some(r) = args.refine.iter().find(|r| !(**r > 0.0 && r.is_finite())) {
+        anyhow::bail!(
+            "bench --refine {r}: a refinement must be a positive number of times per axis"
+        );
+    }
     // On stderr, so that --json's stdout stays one row per line.
     eprintln!("{}", rheotouch::bench::machine_line());
     if args.contact {
@@ -275,6 +280,7 @@ pub fn implicit_report(args: &BenchArgs) -> Result<()> {
     } else {
         args.refine.clone()
     };
+
     let tolerances: Vec<Option<f64>> = if args.tolerance.is_empty() {
         vec![None]
     } else {

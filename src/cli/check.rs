@@ -18,6 +18,10 @@ pub struct CheckArgs {
 pub fn check(args: CheckArgs) -> Result<()> {
     let (scene, name) = load_scene(&args.scene)?;
     let ctx = open_gpu(false, "")?.context("no GPU adapter")?;
+    if let Some(n) = rheotouch::run::long_run_notice(&scene, &rheotouch::Model::from_scene(&scene)?)
+    {
+        eprintln!("notice: {n}, on each backend; Ctrl-C stops it");
+    }
     let r = rheotouch::check::compare_backends(&scene, ctx)?;
     if args.json {
         outln!("{}", serde_json::to_string(&r)?);

@@ -48,6 +48,15 @@ impl GpuContext {
         display: Option<Box<dyn wgpu::wgt::WgpuHasDisplayHandle>>,
     ) -> Result<GpuContext> {
         let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
+        if let Ok(v) = std::env::var("WGPU_BACKEND")
+            && !v.trim().is_empty()
+            && backends.is_empty()
+        {
+            return Err(Error::NoAdapter(format!(
+                "WGPU_BACKEND={v:?} names no backend wgpu knows: use vulkan, metal, dx12 or \
+                 gl (or a comma-separated list of them), or unset it to search them all"
+            )));
+        }
         let mut desc = match display {
             Some(d) => wgpu::InstanceDescriptor::new_with_display_handle(d),
             None => wgpu::InstanceDescriptor::new_without_display_handle(),

@@ -6,22 +6,22 @@
 /// Rows kept at most (below this the copy is the whole record).
 pub const MAX_ROWS: usize = 20_000;
 
-/// See the module documentation.
+/// See the module documentation; `T` is a row (the CSV's values by default).
 #[derive(Debug, Clone)]
-pub struct Thinned {
-    rows: Vec<Vec<f64>>,
+pub struct Thinned<T = Vec<f64>> {
+    rows: Vec<T>,
     stride: u64,
     seen: u64,
     cap: usize,
 }
 
-impl Default for Thinned {
+impl<T> Default for Thinned<T> {
     fn default() -> Self {
         Thinned::with_cap(MAX_ROWS)
     }
 }
 
-impl Thinned {
+impl<T> Thinned<T> {
     /// An empty copy holding at most `cap` rows (at least 2).
     pub fn with_cap(cap: usize) -> Self {
         Thinned {
@@ -33,7 +33,7 @@ impl Thinned {
     }
 
     /// Offers the next row of the record.
-    pub fn push(&mut self, row: Vec<f64>) {
+    pub fn push(&mut self, row: T) {
         if self.seen.is_multiple_of(self.stride) {
             self.rows.push(row);
             if self.rows.len() >= self.cap {
@@ -50,7 +50,7 @@ impl Thinned {
     }
 
     /// The rows kept, in order: rows `0, stride, 2 stride, ...` of the record.
-    pub fn rows(&self) -> &[Vec<f64>] {
+    pub fn rows(&self) -> &[T] {
         &self.rows
     }
 
@@ -68,6 +68,11 @@ impl Thinned {
     pub fn stride(&self) -> u64 {
         self.stride
     }
+
+    /// The rows kept.
+    pub fn into_rows(self) -> Vec<T> {
+        self.rows
+    }
 }
 
 impl crate::run::RunObserver for Thinned {
@@ -83,7 +88,7 @@ mod tests {
 
     #[test]
     fn a_long_record_keeps_evenly_spaced_rows_within_its_cap() {
-        let mut t = Thinned::with_cap(8);
+        let mut t: Thinned = Thinned::with_cap(8);
         for i in 0..5 {
             t.push(vec![i as f64]);
         }

@@ -572,9 +572,18 @@ impl Scene {
         (ratio.round() as u64).max(1)
     }
 
-    /// Number of output samples after t = 0 (the record has this many rows plus one).
+    /// Number of output samples after t = 0 (the record has this many rows plus one): the
+    /// whole sample intervals in the duration.
     pub fn sample_count(&self) -> u64 {
-        (self.simulation.duration / self.sample_interval_s() - 1e-9).ceil() as u64
+        // The last sample is at or before the duration (a ratio within 1e-6 of a whole
+        // number is that number: 5 / 1e-3 in floating point is not quite 5000).
+        let n = self.simulation.duration / self.sample_interval_s();
+        let whole = n.round();
+        if (n - whole).abs() <= 1e-6 * n.max(1.0) {
+            whole as u64
+        } else {
+            n.floor() as u64
+        }
     }
 
     /// The keyframe times of every tool and constraint, s, sorted, each once (to the

@@ -9,6 +9,13 @@ impl Scene {
         for a in 0..3 {
             let axis = ["x", "y", "z"][a];
             finite(&format!("object.size ({axis})"), o.size[a])?;
+            at_most(
+                &format!("object.size ({axis})"),
+                o.size[a],
+                MAX_SIZE_M,
+                "m",
+                "an object on a haptic device's workbench",
+            )?;
             if o.divisions[a] > 0 && o.size[a] <= 0.0 {
                 return Err(Error::invalid(
                     "object.size",
@@ -29,6 +36,17 @@ impl Scene {
             }
         }
         positive("object.mass", o.mass, "kg")?;
+        at_most("object.mass", o.mass, MAX_MASS_KG, "kg", "a tonne")?;
+        if o.mass < MIN_MASS_KG {
+            return Err(Error::invalid(
+                "object.mass",
+                format!(
+                    "{} kg is below {} kg (a microgram): the step such masses need underflows",
+                    num(o.mass),
+                    num(MIN_MASS_KG)
+                ),
+            ));
+        }
 
         self.validate_material()?;
 
@@ -66,7 +84,21 @@ impl Scene {
                 "N/m"
             };
             non_negative(&format!("{field}.lambda"), t.lambda, lambda_unit)?;
+            at_most(
+                &format!("{field}.lambda"),
+                t.lambda,
+                MAX_PENALTY,
+                lambda_unit,
+                "far stiffer than any tool needs",
+            )?;
             non_negative(&format!("{field}.mu"), t.mu, "N*s/m")?;
+            at_most(
+                &format!("{field}.mu"),
+                t.mu,
+                MAX_COEFFICIENT,
+                "N*s/m",
+                "far past any damping",
+            )?;
             friction(&format!("{field}.friction"), t.friction.as_ref())?;
         }
         if let Some(f) = &self.floor {
@@ -75,8 +107,23 @@ impl Scene {
             }
             unit_normal("floor.normal", f.normal)?;
             non_negative("floor.lambda", f.lambda, "N/m")?;
+            at_most(
+                "floor.lambda",
+                f.lambda,
+                MAX_PENALTY,
+                "N/m",
+                "far stiffer than any floor needs",
+            )?;
             non_negative("floor.mu", f.mu, "N*s/m")?;
+            at_most(
+                "floor.mu",
+                f.mu,
+                MAX_COEFFICIENT,
+                "N*s/m",
+                "far past any damping",
+            )?;
             friction("floor.friction", f.friction.as_ref())?;
+            self.floor_below_object(f)?;
         }
 
         if let Some(h) = &self.haptic {
@@ -85,12 +132,30 @@ impl Scene {
         let s = &self.simulation;
         positive("simulation.dt", s.dt, "s")?;
         positive("simulation.duration", s.duration, "s")?;
+        if s.dt > s.duration * (1.0 + 1e-9) {
+            return Err(Error::invalid(
+                "simulation.dt",
+                format!(
+                    "{} s is longer than simulation.duration = {} s: not one step fits (make \
+                     it at most the duration)",
+                    num(s.dt),
+                    num(s.duration)
+                ),
+            ));
+        }
         if s.substeps == Substeps::Count(0) {
             return Err(Error::invalid("simulation.substeps", "must be at least 1"));
         }
         if let Gravity::Vector(g) = s.gravity {
             for (a, v) in g.iter().enumerate() {
                 finite(&format!("simulation.gravity[{a}]"), *v)?;
+                at_most(
+                    &format!("simulation.gravity[{a}]"),
+                    v.abs(),
+                    MAX_GRAVITY_M_S2,
+                    "m/s^2 in magnitude",
+                    "a thousand g",
+                )?;
             }
         }
         if let Some(b) = s.memory_budget {
@@ -158,6 +223,83 @@ impl Scene {
                     ),
                 ));
             }
+        }
+        Ok(())
+    }
+
+    /// Values that are accepted but far outside what they model, one line each naming
+    /// the key (a run prints them as notices).
+    pub fn notices(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let frictions = self
+            .tools
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                (
+                    format!("tool[{i}] ({}).friction", t.name),
+                    t.friction.as_ref(),
+                )
+            })
+            .chain(
+                self.floor
+                    .iter()
+                    .map(|f| ("floor.friction".to_string(), f.friction.as_ref())),
+            );
+        let (every, key) = match self.output.every {
+            Some(e) => (e, "output.every"),
+            None => (self.simulation.dt, "simulation.dt"),
+        };
+        let n = self.simulation.duration / every;
+        if (n - n.round()).abs() > 1e-6 * n.max(1.0) {
+            out.push(format!(
+                "simulation.duration = {} s is not a whole number of {key} = {} s ({} of \
+                 them): the record stops at the last whole one, t = {} s",
+                num(self.simulation.duration),
+                num(every),
+                num(n),
+                num(self.sample_count() as f64 * every)
+            ));
+        }
+        for (key, f) in frictions {
+            if let Some(super::FrictionSpec::Coulomb(c)) = f
+                && *c > MAX_USUAL_FRICTION
+            {
+                out.push(format!(
+                    "{key} = {}: real contacts have Coulomb coefficients of about 0.05 to 1.5; \
+                     above {MAX_USUAL_FRICTION} the contact hardly ever slides (friction = \
+                     \"stick\" says so directly)",
+                    num(*c)
+                ));
+            }
+        }
+        out
+    }
+
+    /// A floor whose plane cuts the object's box (at rest) would throw the object out at
+    /// the first step: refused, saying how deep the box reaches below the plane.
+    fn floor_below_object(&self, f: &super::FloorSpec) -> Result<()> {
+        let n = f.normal;
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let size = self.object.size;
+        let mut depth = 0.0f64;
+        for c in 0..8 {
+            let x = [0, 1, 2].map(|a| if c >> a & 1 == 1 { size[a] } else { 0.0 });
+            let h: f64 = (0..3).map(|a| (x[a] - f.point[a]) * n[a]).sum::<f64>() / len;
+            depth = depth.max(-h);
+        }
+        let extent = size.iter().cloned().fold(0.0, f64::max);
+        if depth > 1e-9 + 1e-6 * extent {
+            return Err(Error::invalid(
+                "floor.point",
+                format!(
+                    "the floor's plane cuts the object: its box (from the origin to \
+                     object.size) reaches {} m below the plane, and the floor would throw \
+                     it out at the first step; put the plane at or below the object (for \
+                     the normal +z, point z <= 0)",
+                    num(depth)
+                ),
+            ));
         }
         Ok(())
     }
@@ -404,6 +546,13 @@ impl Scene {
                 )
             })?;
             non_negative(&field, v, units[i])?;
+            at_most(
+                &field,
+                v,
+                MAX_COEFFICIENT,
+                units[i],
+                "far past any material",
+            )?;
             vals[i] = v;
         }
         if vals[1] + vals[2] <= 0.0 {
@@ -439,14 +588,51 @@ impl Scene {
     }
 }
 
+/// Largest object edge, m.
+pub const MAX_SIZE_M: f64 = 100.0;
+/// Largest object mass, kg.
+pub const MAX_MASS_KG: f64 = 1e3;
+/// Smallest object mass, kg.
+pub const MIN_MASS_KG: f64 = 1e-9;
+/// Largest link or damping coefficient (N/m, N*s/m, Pa, Pa*s).
+pub const MAX_COEFFICIENT: f64 = 1e12;
+/// Largest penalty stiffness (N/m, or N/m^3 for a volume penalty).
+pub const MAX_PENALTY: f64 = 1e15;
+/// Largest gravity component, m/s^2.
+pub const MAX_GRAVITY_M_S2: f64 = 1e4;
+/// Largest keyframe coordinate, m.
+pub const MAX_POSITION_M: f64 = 1e3;
+
+/// Refuses `v` above `max`, naming the key, the bound and what it stands for.
+fn at_most(field: &str, v: f64, max: f64, unit: &str, what: &str) -> Result<()> {
+    if v > max {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "{} {unit} is past any meaning: at most {} ({what})",
+                num(v),
+                num(max)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Coulomb coefficients above this get a notice ([`Scene::notices`]).
+pub const MAX_USUAL_FRICTION: f64 = 2.0;
+
 /// A number for a message: as written for ordinary magnitudes, with an exponent for tiny
 /// or huge ones (never 300 digits).
 pub fn num(v: f64) -> String {
-    let a = v.abs();
-    if v == 0.0 || !v.is_finite() || (1e-4..1e15).contains(&a) {
-        format!("{v}")
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    // Six significant digits: 4.800000000000001 is 4.8, 16.666666666666668 is 16.6667.
+    let r: f64 = format!("{v:.5e}").parse().unwrap_or(v);
+    if (1e-4..1e15).contains(&r.abs()) {
+        format!("{r}")
     } else {
-        format!("{v:e}")
+        format!("{r:e}")
     }
 }
 
@@ -517,7 +703,10 @@ fn unique_name<'a>(names: &mut Vec<&'a str>, name: &'a str, field: &str) -> Resu
     {
         return Err(Error::invalid(
             format!("{field}.name"),
-            format!("{name:?}: names must be non-empty and use only letters, digits, _ and -"),
+            format!(
+                "{name:?}: names must be non-empty and use only ASCII letters and digits, _ \
+                 and -"
+            ),
         ));
     }
     if names.contains(&name) {
@@ -570,6 +759,15 @@ fn keyframes(field: &str, rows: &[[f64; 4]]) -> Result<()> {
     for (i, r) in rows.iter().enumerate() {
         for v in r {
             finite(&format!("{field}[{i}]"), *v)?;
+        }
+        for v in &r[1..] {
+            at_most(
+                &format!("{field}[{i}]"),
+                v.abs(),
+                MAX_POSITION_M,
+                "m in magnitude",
+                "a tool's path on a workbench",
+            )?;
         }
         if r[0] < 0.0 {
             return Err(Error::invalid(

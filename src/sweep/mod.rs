@@ -128,10 +128,13 @@ impl SweepRow {
 /// module documentation). Needs a 3D lattice for per-link parameters.
 pub fn refine(scene: &Scene, f: f64) -> Result<Scene> {
     if !(f > 0.0 && f.is_finite()) {
-        return Err(Error::invalid(
-            "sweep refinement",
-            format!("{f} must be positive"),
-        ));
+        return Err(Error::BadOption {
+            option: "--refine".into(),
+            message: format!(
+                "{}: a refinement must be a positive number of times per axis",
+                crate::scene::validate::num(f)
+            ),
+        });
     }
     let mut s = scene.clone();
     let o = &scene.object;
@@ -236,20 +239,30 @@ fn has_volume(scene: &Scene) -> bool {
 /// A run's force record: per sample time (us) the force vectors compared.
 type Record = Vec<(i64, Vec<[f64; 3]>)>;
 
-fn record_of(samples: &[Sample], tools: bool) -> Record {
-    samples
-        .iter()
-        .map(|s| {
-            (
-                (s.time_s * 1e6).round() as i64,
-                if tools {
-                    s.tool_force_n.clone()
-                } else {
-                    s.constraint_force_n.clone()
-                },
-            )
-        })
-        .collect()
+/// Runs `scene` on `stepper`, keeping its force record bounded (every sample of a short
+/// run; of a long one every `stride`-th, [`Thinned`](crate::output::Thinned)), so a sweep's
+/// memory does not grow with the duration; runs with the same sample times keep the same
+/// ones.
+fn record_forces(
+    scene: &Scene,
+    stepper: &mut dyn Stepper,
+    tools: bool,
+) -> Result<(Record, crate::run::RunSummary)> {
+    let mut kept = crate::output::Thinned::<(i64, Vec<[f64; 3]>)>::default();
+    let summary = crate::run::run_scene(
+        scene,
+        stepper,
+        &mut [&mut crate::run::OnSample(|s: &Sample| {
+            let f = if tools {
+                s.tool_force_n.clone()
+            } else {
+                s.constraint_force_n.clone()
+            };
+            kept.push(((s.time_s * 1e6).round() as i64, f));
+            Ok(())
+        })],
+    )?;
+    Ok((kept.into_rows(), summary))
 }
 
 fn norm(v: [f64; 3]) -> f64 {
@@ -396,16 +409,22 @@ pub fn sweep(
         for &dt in &grid.steps_s {
             let ratio = every / dt;
             if (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0) || ratio < 1.0 - 1e-9 {
-                return Err(Error::invalid(
-                    "sweep --dt",
-                    format!(
+                return Err(Error::BadOption {
+                    option: "sweep --dt".into(),
+                    message: format!(
                         "{dt} s does not divide the output interval {every} s of {name} \
                          (every run is sampled at the same times)"
                     ),
-                ));
+                });
             }
         }
         let vol = has_volume(&base);
+        if !vol && !grid.voxels_m.is_empty() {
+            progress(&format!(
+                "notice: --voxel: {name} has no volume tool, so the voxel sizes change \
+                 nothing there (each of its points runs once)"
+            ));
+        }
         let voxels: Vec<Option<f64>> = if vol && !grid.voxels_m.is_empty() {
             grid.voxels_m.iter().map(|&v| Some(v)).collect()
         } else {
@@ -443,15 +462,19 @@ pub fn sweep(
             "{name}: reference {:?} divisions, dt {:e} s x {} substeps, CPU f64",
             reference.object.divisions, reference.simulation.dt, ref_model.substeps
         ));
+        if let Some(n) = crate::run::long_run_notice(&reference, &ref_model) {
+            progress(&format!(
+                "notice: the reference run: {n}; Ctrl-C stops the sweep"
+            ));
+        }
         let tools = !base.tools.is_empty();
         let mut st = CpuStepper::new(ref_model);
-        let samples = match crate::run::record_samples(&reference, &mut st) {
-            Ok((samples, _)) => samples,
+        let fref = match record_forces(&reference, &mut st, tools) {
+            Ok((record, _)) => record,
             // Stopped by a signal: the runs finished so far are the result.
             Err(Error::Interrupted { .. }) => break,
             Err(e) => return Err(e),
         };
-        let fref = record_of(&samples, tools);
 
         let weightings = if grid.weights.is_empty() {
             vec![base.material.link_weights]
@@ -509,7 +532,7 @@ pub fn sweep(
                                 } else {
                                     let timed = |st: &mut dyn Stepper| {
                                         let t0 = Instant::now();
-                                        let r = crate::run::record_samples(&s, st);
+                                        let r = record_forces(&s, st, tools);
                                         (r, t0.elapsed().as_secs_f64())
                                     };
                                     let (outcome, wall) = match backend {
@@ -534,15 +557,11 @@ pub fn sweep(
                                         }
                                     };
                                     match outcome {
-                                        Ok((samples, summary)) => {
+                                        Ok((record, summary)) => {
                                             row.wall_per_sim_s = Some(wall / s.simulation.duration);
                                             row.chatter = (!summary.chatter.is_empty())
                                                 .then(|| chatter::worst(&summary.chatter, true));
-                                            let e = errors(
-                                                &record_of(&samples, tools),
-                                                &fref,
-                                                &corners,
-                                            );
+                                            let e = errors(&record, &fref, &corners);
                                             let p = e.peak.max(1e-300);
                                             row.max_error = Some(e.max / p);
                                             row.rms_error = Some(e.rms / p);
