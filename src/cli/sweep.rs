@@ -117,7 +117,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
     );
     let md = markdown(&rows, args.max_error, &machine);
     let md_path = args.out.join("sweep.md");
-    std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    rheotouch::output::atomic::write(&md_path, md.as_bytes())?;
     write_csv(&args.out.join("sweep.csv"), &rows)?;
     plot(
         &args.out.join("sweep.svg"),
