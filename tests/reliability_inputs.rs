@@ -443,3 +443,42 @@ fn a_sweep_of_an_endless_duration_says_so_and_keeps_its_memory_bounded() {
         late >> 20
     );
 }
+
+#[test]
+fn magnitudes_past_any_meaning_are_refused_with_the_key_not_run_into_a_divergence() {
+    let d = tmp("magnitudes");
+    let text = default_text(0.1);
+    for (from, to, want) in [
+        (
+            "k = 40.0",
+            "k = 1e300",
+            ["material.k", "1e300 N/m is past any meaning"],
+        ),
+        (
+            "mass = 0.510",
+            "mass = 1e-300",
+            ["object.mass", "below 1e-9 kg"],
+        ),
+        (
+            "gravity = false",
+            "gravity = [0.0, 0.0, -1e300]",
+            ["simulation.gravity[2]", "at most 10000"],
+        ),
+        (
+            "lambda = 2000.0",
+            "lambda = 1e300",
+            ["tool[0] (plate_left).lambda", "at most 1e15"],
+        ),
+        (
+            "size = [0.10, 0.05, 0.07]",
+            "size = [1e300, 0.05, 0.07]",
+            ["object.size (x)", "at most 100"],
+        ),
+    ] {
+        assert!(text.contains(from), "{from}");
+        write(&d, "m.toml", &text.replacen(from, to, 1));
+        let err = refused(&["run", "m.toml"], &d, &want);
+        assert!(!err.contains("diverged"), "{err}");
+        assert!(err.len() < 400, "a short message: {err}");
+    }
+}

@@ -4,6 +4,7 @@
 //! files: keys may be added, never renamed. Unknown keys are an error that names the key
 //! and its line.
 
+pub mod bounds;
 mod build;
 pub mod load;
 pub(crate) mod validate;

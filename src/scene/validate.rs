@@ -1,5 +1,6 @@
 //! Validation of a parsed scene: every field checked, every error naming its key.
 
+use super::bounds::*;
 use super::*;
 
 impl Scene {
@@ -225,55 +226,6 @@ impl Scene {
             }
         }
         Ok(())
-    }
-
-    /// Values that are accepted but far outside what they model, one line each naming
-    /// the key (a run prints them as notices).
-    pub fn notices(&self) -> Vec<String> {
-        let mut out = Vec::new();
-        let frictions = self
-            .tools
-            .iter()
-            .enumerate()
-            .map(|(i, t)| {
-                (
-                    format!("tool[{i}] ({}).friction", t.name),
-                    t.friction.as_ref(),
-                )
-            })
-            .chain(
-                self.floor
-                    .iter()
-                    .map(|f| ("floor.friction".to_string(), f.friction.as_ref())),
-            );
-        let (every, key) = match self.output.every {
-            Some(e) => (e, "output.every"),
-            None => (self.simulation.dt, "simulation.dt"),
-        };
-        let n = self.simulation.duration / every;
-        if (n - n.round()).abs() > 1e-6 * n.max(1.0) {
-            out.push(format!(
-                "simulation.duration = {} s is not a whole number of {key} = {} s ({} of \
-                 them): the record stops at the last whole one, t = {} s",
-                num(self.simulation.duration),
-                num(every),
-                num(n),
-                num(self.sample_count() as f64 * every)
-            ));
-        }
-        for (key, f) in frictions {
-            if let Some(super::FrictionSpec::Coulomb(c)) = f
-                && *c > MAX_USUAL_FRICTION
-            {
-                out.push(format!(
-                    "{key} = {}: real contacts have Coulomb coefficients of about 0.05 to 1.5; \
-                     above {MAX_USUAL_FRICTION} the contact hardly ever slides (friction = \
-                     \"stick\" says so directly)",
-                    num(*c)
-                ));
-            }
-        }
-        out
     }
 
     /// A floor whose plane cuts the object's box (at rest) would throw the object out at
@@ -587,39 +539,6 @@ impl Scene {
         Ok(())
     }
 }
-
-/// Largest object edge, m.
-pub const MAX_SIZE_M: f64 = 100.0;
-/// Largest object mass, kg.
-pub const MAX_MASS_KG: f64 = 1e3;
-/// Smallest object mass, kg.
-pub const MIN_MASS_KG: f64 = 1e-9;
-/// Largest link or damping coefficient (N/m, N*s/m, Pa, Pa*s).
-pub const MAX_COEFFICIENT: f64 = 1e12;
-/// Largest penalty stiffness (N/m, or N/m^3 for a volume penalty).
-pub const MAX_PENALTY: f64 = 1e15;
-/// Largest gravity component, m/s^2.
-pub const MAX_GRAVITY_M_S2: f64 = 1e4;
-/// Largest keyframe coordinate, m.
-pub const MAX_POSITION_M: f64 = 1e3;
-
-/// Refuses `v` above `max`, naming the key, the bound and what it stands for.
-fn at_most(field: &str, v: f64, max: f64, unit: &str, what: &str) -> Result<()> {
-    if v > max {
-        return Err(Error::invalid(
-            field,
-            format!(
-                "{} {unit} is past any meaning: at most {} ({what})",
-                num(v),
-                num(max)
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// Coulomb coefficients above this get a notice ([`Scene::notices`]).
-pub const MAX_USUAL_FRICTION: f64 = 2.0;
 
 /// A number for a message: as written for ordinary magnitudes, with an exponent for tiny
 /// or huge ones (never 300 digits).
