@@ -42,13 +42,14 @@ fn scripted_session_reproduces_the_offline_run() {
     let setup = HapticSetup::new(&scene, &DeviceSpecs::phantom_touch()).unwrap();
     let device = scripted_for(&scene, &setup);
     let received = device.received();
-    let report = run_session(
+    // On a simulated clock: every sample of the 1.3 s is simulated whatever the machine's
+    // load (on the wall clock a loaded machine's physics falls behind and fewer are).
+    let report = run_session_simulated(
         cpu(&scene),
         Box::new(device),
         &setup,
-        Some(1.3),
-        Arc::new(AtomicBool::new(false)),
-        true,
+        1.3,
+        Arc::new(SimClock::new()),
     )
     .unwrap();
     assert_eq!(report.stats.fault, None);
@@ -76,16 +77,20 @@ fn scripted_session_reproduces_the_offline_run() {
         "scripted vs offline: {compared} samples, worst {worst:.2e} N of peak {peak:.3} N; {:?}",
         report.stats
     );
-    // At least half of the session simulated (the physics keeps real time on an idle
-    // machine: about 1290 samples; a loaded one may lag).
-    assert!(compared > 600, "only {compared} samples compared");
+    // Every 1 ms sample of the 1.3 s but the 20 ms left out above (at t < 0.01 s and
+    // within 0.01 s of the corner at 1 s): 1301 - 10 - 20 = 1271, give or take the window
+    // edges.
+    assert!(compared >= 1265, "only {compared} samples compared");
     // Tolerance: the plate's pose reaches the physics once per servo tick and moves on
     // along its velocity, so between keyframe corners it is exact up to the f64 rounding
     // of a few ms of extrapolation; 1e-3 of the peak bounds that with a wide margin.
     assert!(worst < 1e-3 * peak, "worst {worst} N against peak {peak} N");
     // The device received finite forces within its limit, ramped in from zero.
     let got = received.lock().unwrap();
-    assert!(got.len() > 600);
+    // A force per servo tick (1301 from 0 to 1.3 s), and the zero ones of the session's
+    // end.
+    assert_eq!(report.ticks.len(), 1301);
+    assert!(got.len() >= report.ticks.len(), "{}", got.len());
     assert!(
         got.iter().all(|(_, f)| f.iter().all(|c| c.is_finite())
             && DVec3::from_array(*f).length() <= 3.3 + 1e-12)

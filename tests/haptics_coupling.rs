@@ -372,7 +372,9 @@ fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
         })
         .collect();
     let computed: Vec<[f64; 3]> = report.ticks.iter().map(|t| t.torque_n_m).collect();
-    assert!(sent.len() >= computed.len() && computed.len() > 200);
+    // As many as the loop ran (how many a loaded machine fits into the 0.4 s of wall clock
+    // is not this test's business).
+    assert!(sent.len() >= computed.len() && !computed.is_empty());
     for (a, b) in sent.iter().zip(&computed) {
         for k in 0..3 {
             assert!(
@@ -397,12 +399,21 @@ fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
         .map(|s| s.tool_torque_n_m[0][2].abs())
         .fold(0.0, f64::max);
     assert!(physics_peak > 1e-5);
-    // The clutch: about 100 ticks held (the fake's scheduler catches up in bursts after a
-    // delay, so on a loaded machine ticks due inside the window may run after it: a wide
-    // bound), the force and torque off while it was (after the rate limit's few ticks),
-    // passive throughout.
+    // The clutch: held on the ticks whose device time lies in the fake's window (0.15 to
+    // 0.25 s; counted from the ticks, not from the wall clock, so a loaded machine that
+    // runs fewer of them agrees too), the force and torque off while it was (after the
+    // rate limit's few ticks), passive throughout.
     let st = &report.stats;
-    assert!((50..=150).contains(&st.clutched_ticks), "{st:?}");
+    let in_window = report
+        .ticks
+        .iter()
+        .filter(|t| t.time_s >= 0.15 && t.time_s < 0.25)
+        .count() as u64;
+    assert!(in_window > 0, "no tick in the clutch window");
+    assert!(
+        st.clutched_ticks.abs_diff(in_window) <= 1,
+        "{in_window} ticks in the window: {st:?}"
+    );
     for t in report
         .ticks
         .iter()

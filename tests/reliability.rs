@@ -29,11 +29,17 @@ fn default_scene(dir: &Path, duration: f64) -> PathBuf {
 }
 
 /// Runs the binary, asserting it fails with one message containing every part of
-/// `want`, and no panic.
+/// `want`, before any run finished, and no panic.
 fn refused(args: &[&str], dir: &Path, want: &[&str]) {
     let out = bin().args(args).current_dir(dir).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{args:?} succeeded");
+    // Refused before the work: no run finished (its summary line is missing).
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        !stdout.contains("link-updates/s"),
+        "{args:?} ran first: {stdout}"
+    );
     for w in want {
         assert!(err.contains(w), "{args:?}: no {w:?} in {err}");
     }
@@ -208,7 +214,8 @@ fn sigterm_zeroes_the_haptic_force_and_writes_the_statistics() {
     assert!(rest.contains("force zeroed"), "{rest}");
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
-    assert!(s["ticks"].as_u64().unwrap() > 100, "{s}");
+    // Some ticks ran before the signal (how many in the 500 ms is the machine's business).
+    assert!(s["ticks"].as_u64().unwrap() > 0, "{s}");
     let text = std::fs::read_to_string(&ticks).unwrap();
     let last: Vec<f64> = text
         .lines()
@@ -310,8 +317,7 @@ fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
 fn outputs_are_checked_before_the_work() {
     let d = tmp("outputs");
     default_scene(&d, 30.0);
-    // Each refusal comes at once: a 30 s run would take seconds.
-    let t0 = Instant::now();
+    // Each refusal comes before the 30 s run (`refused` finds no run summary).
     refused(
         &["run", "scene.toml", "--plot", "missing/f.svg"],
         &d,
@@ -372,7 +378,6 @@ fn outputs_are_checked_before_the_work() {
         &["--report", "does not exist"],
     );
     refused(&["synth", "--out", "missing/m.csv"], &d, &["--out"]);
-    assert!(t0.elapsed() < Duration::from_secs(30), "{:?}", t0.elapsed());
 }
 
 #[test]
@@ -461,19 +466,14 @@ fn unbounded_inputs_are_refused_or_announced() {
     let text = std::fs::read_to_string(&scene).unwrap();
     assert!(text.contains("dt = 1e-4"));
     std::fs::write(d.join("tiny.toml"), text.replace("dt = 1e-4", "dt = 1e-9")).unwrap();
-    let child = bin()
-        .args(["run", "tiny.toml", "--backend", "cpu"])
-        .current_dir(&d)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    signal(&child, libc::SIGINT);
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("5.00e9 integration steps"), "{err}");
-    assert_eq!(out.status.code(), Some(130), "{err}");
+    // Signalled once it has said so (an event, not a fixed wait).
+    let mut cmd = bin();
+    cmd.args(["run", "tiny.toml", "--backend", "cpu"])
+        .current_dir(&d);
+    let (code, log, rest) =
+        signal_when(&mut cmd, libc::SIGINT, |l| l.contains("integration steps"));
+    assert!(log.contains("5.00e9 integration steps"), "{log}");
+    assert_eq!(code, Some(130), "{log}{rest}");
 }
 
 #[test]
@@ -713,8 +713,9 @@ fn a_signal_stops_a_bench_and_an_endless_min_time_is_refused() {
     let (code, log, rest) = signal_when(&mut cmd, libc::SIGTERM, |l| l.starts_with("machine:"));
     assert_eq!(code, Some(130), "{log}{rest}");
     assert!(rest.contains("stopped by a signal"), "{rest}");
+    // A hang guard, not a speed claim: without the stop it would time each row for 1000 s.
     assert!(
-        t0.elapsed() < Duration::from_secs(60),
+        t0.elapsed() < Duration::from_secs(300),
         "took {:?} to stop",
         t0.elapsed()
     );

@@ -301,7 +301,6 @@ fn two_outputs_of_one_command_on_one_path_are_refused_naming_both_flags() {
         ),
     ];
     for (args, flags) in cases {
-        let t0 = std::time::Instant::now();
         let o = bin().args(&args).current_dir(&d).output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{args:?} succeeded");
@@ -309,9 +308,10 @@ fn two_outputs_of_one_command_on_one_path_are_refused_naming_both_flags() {
             assert!(err.contains(f), "{args:?}: no {f:?} in {err}");
         }
         assert!(err.contains("are the same file"), "{args:?}: {err}");
+        let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(
-            t0.elapsed().as_secs_f64() < 20.0,
-            "{args:?}: refused only after the work"
+            !stdout.contains("link-updates/s") && !stdout.contains("wrote"),
+            "{args:?}: refused only after the work: {stdout}"
         );
     }
     for f in ["x.svg", "t.csv", "v.json", "r/report.md", "r/fit.svg"] {
@@ -322,7 +322,7 @@ fn two_outputs_of_one_command_on_one_path_are_refused_naming_both_flags() {
 #[test]
 fn an_output_in_a_folder_that_cannot_be_written_is_refused_before_the_run() {
     let d = tmp("unwritable");
-    // 30 s of simulation: a refusal after the run would take far longer than one before.
+    // 30 s of simulation: refused before it, nothing on stdout (the run's first line).
     let scene = default_scene(&d, 30.0);
     let s = scene.to_str().unwrap();
     // /proc takes no new files, for root as for anyone.
@@ -331,7 +331,6 @@ fn an_output_in_a_folder_that_cannot_be_written_is_refused_before_the_run() {
         vec!["run", s, "--out", "/proc/f.csv"],
         vec!["synth", "--scene", s, "--out", "/proc/m.csv"],
     ] {
-        let t0 = std::time::Instant::now();
         let o = bin().args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{args:?} succeeded");
@@ -342,10 +341,6 @@ fn an_output_in_a_folder_that_cannot_be_written_is_refused_before_the_run() {
         assert!(
             String::from_utf8_lossy(&o.stdout).is_empty(),
             "{args:?}: the run started"
-        );
-        assert!(
-            t0.elapsed().as_secs_f64() < 20.0,
-            "{args:?}: refused only after the run"
         );
     }
 }
