@@ -26,8 +26,8 @@ cargo clippy --workspace --all-targets -- -D warnings
 # The criterion benches once each in test mode (a smoke test that they still run).
 cargo test --benches
 # Every unit and integration test; the closing line sums them up.
-# GPU tests without an adapter (outside CI) record themselves as skipped there.
-skipped_list=target/tmp/gpu_skipped.txt
+# Tests that skip a part (no GPU adapter, no Xvfb, outside CI) record themselves there.
+skipped_list=target/tmp/skipped.txt
 rm -f "$skipped_list"
 log=$(mktemp)
 set +e

@@ -1,5 +1,7 @@
 //! The `rheotouch` binary end to end.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -219,15 +221,13 @@ fn no_command_runs_the_default_scene() {
     );
 }
 
+/// Whether there is a GPU adapter; without one the GPU half of the test is skipped and
+/// recorded (a failure in CI).
 fn have_gpu() -> bool {
     match rheotouch::gpu::GpuContext::new() {
         Ok(_) => true,
         Err(e) => {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "CI must have a GPU adapter: {e}"
-            );
-            eprintln!("skipped: the GPU half (no GPU adapter: {e})");
+            common::skip("a GPU adapter", &e.to_string(), true);
             false
         }
     }
@@ -526,10 +526,7 @@ fn xvfb() -> Option<Xvfb> {
         .status()
         .is_ok();
     if !found {
-        if std::env::var_os("CI").is_some() {
-            panic!("CI must have Xvfb (apt-get install xvfb; scripts/test.sh installs it)");
-        }
-        eprintln!("skipping the window smoke test: no Xvfb");
+        common::skip("Xvfb", "apt-get install xvfb", true);
         return None;
     }
     for n in 0..20u32 {

@@ -216,10 +216,8 @@ fn all_runs(strain: f64, gpu: bool) -> Vec<(String, PatchRun)> {
     let mut out = Vec::new();
     for div in RESOLUTIONS {
         let scene = patch_scene(div, [H; 3], strain);
-        for (name, s, mut st) in common::variants(&scene, 10.0) {
-            if gpu || name.starts_with("cpu") {
-                out.push((format!("{div:?} {name}"), patch_run(&s, st.as_mut())));
-            }
+        for (name, s, mut st) in common::variants_on(&scene, 10.0, gpu) {
+            out.push((format!("{div:?} {name}"), patch_run(&s, st.as_mut())));
         }
     }
     out

@@ -3,6 +3,8 @@
 //! overwritten, outputs are checked before the work, arrays longer than their shape and an
 //! output interval longer than the run are refused. `docs/reliability.md` lists each case.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -233,9 +235,12 @@ fn sigterm_zeroes_the_haptic_force_and_writes_the_statistics() {
 
 #[test]
 fn a_full_disk_on_stdout_is_an_error_not_a_panic() {
-    let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
-        eprintln!("skipped: no /dev/full");
-        return;
+    let full = match std::fs::OpenOptions::new().write(true).open("/dev/full") {
+        Ok(f) => f,
+        Err(e) => {
+            common::skip("/dev/full", &e.to_string(), true);
+            return;
+        }
     };
     for args in [&["scene"][..], &["run", "--backend", "cpu"][..]] {
         let out = bin()

@@ -66,27 +66,37 @@ impl SplitMix {
     }
 }
 
-/// The GPU adapter, shared by the tests of one binary. In CI (the `CI` variable set) a
-/// missing adapter fails the test; elsewhere the GPU half of a test is skipped: it says
-/// `skipped` on stderr and adds the test's name to `gpu_skipped.txt` in cargo's test
-/// scratch folder, which `scripts/test.sh` counts as skipped, not passed.
+/// Records that the running test skipped (a part of) itself because `what` is missing
+/// (`why`): prints `skipped: <test>: <what> (<why>)` on stderr and adds the test's name to
+/// `skipped.txt` in cargo's test scratch folder, which `scripts/test.sh` counts as
+/// skipped, not passed. In CI (the `CI` variable set) a thing CI installs (`ci_installs`:
+/// the GPU adapter, Xvfb, `/dev/full`) must be there: the skip is a failure.
+pub fn skip(what: &str, why: &str, ci_installs: bool) {
+    let name = std::thread::current()
+        .name()
+        .unwrap_or("a test")
+        .to_string();
+    if ci_installs && std::env::var_os("CI").is_some() {
+        panic!("CI must have {what} (scripts/test.sh installs it): {why}");
+    }
+    eprintln!("skipped: {name}: {what} ({why})");
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("skipped.txt");
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+    {
+        use std::io::Write;
+        let _ = writeln!(f, "{name}");
+    }
+}
+
+/// The GPU adapter, shared by the tests of one binary. In CI a missing adapter fails the
+/// test; elsewhere the GPU half of a test is skipped and recorded ([`skip`]).
 pub fn gpu() -> Option<std::sync::Arc<rheotouch::gpu::GpuContext>> {
     let ctx = adapter();
     if ctx.is_none() {
-        let name = std::thread::current()
-            .name()
-            .unwrap_or("a GPU test")
-            .to_string();
-        eprintln!("skipped: {name} (no GPU adapter)");
-        let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("gpu_skipped.txt");
-        if let Ok(mut f) = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-        {
-            use std::io::Write;
-            let _ = writeln!(f, "{name}");
-        }
+        skip("a GPU adapter", "none found", true);
     }
     ctx
 }
@@ -116,9 +126,19 @@ pub fn variants(
     scene: &Scene,
     implicit_dt_factor: f64,
 ) -> Vec<(String, Scene, Box<dyn rheotouch::Stepper>)> {
+    variants_on(scene, implicit_dt_factor, true)
+}
+
+/// [`variants`], the GPU ones only when `with_gpu` (a CPU-only test asks for none, and
+/// records no GPU skip).
+pub fn variants_on(
+    scene: &Scene,
+    implicit_dt_factor: f64,
+    with_gpu: bool,
+) -> Vec<(String, Scene, Box<dyn rheotouch::Stepper>)> {
     use rheotouch::scene::IntegratorKind;
     let mut out: Vec<(String, Scene, Box<dyn rheotouch::Stepper>)> = Vec::new();
-    let gpu = gpu();
+    let gpu = if with_gpu { gpu() } else { None };
     for kind in [IntegratorKind::Symplectic, IntegratorKind::Implicit] {
         let mut s = scene.clone();
         s.simulation.integrator = kind;
