@@ -265,6 +265,24 @@ fn set_state_refuses_a_short_state_on_both_backends_alike() {
     let short = vec![[0.0; 3]; n - 1];
     let full = vec![[0.0; 3]; n];
     let ext = vec![0.0; slots];
+    // A state of its own first, so that "nothing changed" can be seen.
+    let d0: Vec<[f64; 3]> = (0..n).map(|i| [1e-4 * i as f64, -5e-5, 2e-5]).collect();
+    let v0: Vec<[f64; 3]> = (0..n).map(|i| [0.0, 1e-3 * i as f64, 0.0]).collect();
+    let same = |a: &[[f64; 3]], b: &[[f64; 3]], tol: f64| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(p, q)| (0..3).all(|k| (p[k] - q[k]).abs() <= tol))
+    };
+    cpu.set_state(&d0, &v0, &ext).unwrap();
+    // What it holds (constrained nodes keep their prescribed motion, not d0).
+    let state =
+        |st: &mut dyn Stepper| (st.displacements_m().unwrap(), st.velocities_m_s().unwrap());
+    let held = state(&mut cpu);
+    assert!(
+        !same(&held.0, &vec![[0.0; 3]; n], 0.0),
+        "the state set is not rest"
+    );
     let e_cpu = cpu.set_state(&short, &full, &ext).unwrap_err().to_string();
     assert!(
         e_cpu.contains(&format!("{} displacements", n - 1)),
@@ -277,12 +295,29 @@ fn set_state_refuses_a_short_state_on_both_backends_alike() {
     assert!(e_ext.contains("Voigt extensions"), "{e_ext}");
     let nan = vec![[f64::NAN, 0.0, 0.0]; n];
     assert!(cpu.set_state(&full, &nan, &ext).is_err());
-    // Nothing changed: the stepper still runs from rest.
-    cpu.advance(10).unwrap();
+    // Nothing changed: bit for bit the state held before the refusals.
+    assert_eq!(state(&mut cpu), held);
     let Some(ctx) = gpu() else { return };
     let mut g = GpuStepper::new(ctx, model).unwrap();
+    g.set_state(&d0, &v0, &ext).unwrap();
+    let held_gpu = state(&mut g);
+    // The GPU holds the same state, to f32 rounding of the positions (u |x|, |x| a few cm).
+    let worst = |a: &[[f64; 3]], b: &[[f64; 3]]| {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max)
+    };
+    let big = |a: &[[f64; 3]]| a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    // One f32 rounding of each position (|x| below the 5 cm lattice's extent) and
+    // velocity: u |x|, u |v|, doubled.
+    let (tol_x, tol_v) = (2.0 * U32 * 0.05, 2.0 * U32 * big(&held.1));
+    let (dx, dv) = (worst(&held_gpu.0, &held.0), worst(&held_gpu.1, &held.1));
+    eprintln!("gpu state against cpu: {dx:e} m (tol {tol_x:e}), {dv:e} m/s (tol {tol_v:e})");
+    assert!(dx <= tol_x && dv <= tol_v);
     let e_gpu = g.set_state(&short, &full, &ext).unwrap_err().to_string();
     assert_eq!(e_cpu, e_gpu);
+    assert_eq!(state(&mut g), held_gpu);
 }
 
 #[test]

@@ -18,6 +18,14 @@ use rheotouch::keyframes::Track;
 use rheotouch::scene::{CouplingKind, HapticSpec};
 use rheotouch::{CpuStepper, Model, Scene};
 
+/// Every test of this binary holds it: one of them sets environment variables for the
+/// fake libHD, which no other thread may read meanwhile (`std::env::set_var`'s safety).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A rigid block (every node fixed) under a point probe of `lambda` N/m and no damping,
 /// 2 mm above the top face's centre, the servo's physics updated every 1 ms.
 fn wall_scene(lambda: f64, coupling: CouplingKind) -> Scene {
@@ -104,6 +112,7 @@ fn energy_at(r: &SessionReport, times: &[f64]) -> Vec<f64> {
 
 #[test]
 fn the_virtual_coupling_is_passive_where_direct_rendering_is_not() {
+    let _g = serial();
     // The probe's penalty is four (and sixteen) times what the device renders stably
     // (1260 N/m), so the servo's local model is capped below it and the 1-2 ms old
     // physics force leads the rendered one out of the wall: direct rendering returns more
@@ -185,6 +194,7 @@ fn tick_at(r: &SessionReport, t: f64) -> rheotouch::haptics::TickRecord {
 
 #[test]
 fn the_clutch_holds_the_tool_and_the_pause_button_toggles_the_force() {
+    let _g = serial();
     // Into the face by 0.3 mm; clutch (button 1) from 0.2 to 0.35 s while the stylus rises
     // 3 mm; after the release it goes down 1 mm, taking the tool 1 mm deeper from where the
     // clutch held it; pause (button 2) pressed at 0.5 s and again at 0.6 s.
@@ -235,6 +245,7 @@ fn the_clutch_holds_the_tool_and_the_pause_button_toggles_the_force() {
 
 #[test]
 fn the_stylus_turns_a_volume_tool_as_its_keyframes_would() {
+    let _g = serial();
     // The prism scene's box pressed 3 mm into the block's +x face, turned 20 degrees about
     // z over 0.3 s by the stylus (a corner digs in: the overlap becomes a wedge, off the
     // axis); against the same turn as orientation keyframes.
@@ -309,10 +320,12 @@ fn the_stylus_turns_a_volume_tool_as_its_keyframes_would() {
 
 #[test]
 fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
+    let _g = serial();
     let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
     let lib = common::fake_libhd("6dof");
     let log = dir.join("calls-6dof.log");
-    // SAFETY (env): these tests run one at a time (SERIAL).
+    // SAFETY (env): every test of this binary holds SERIAL, so no other thread reads the
+    // environment while it is set.
     unsafe {
         std::env::set_var("FAKE_HD_LOG", &log);
         std::env::set_var("FAKE_HD_DOF", "6");
@@ -433,6 +446,7 @@ fn a_six_dof_device_gets_the_torque_and_turns_the_tool() {
 
 #[test]
 fn the_setup_resolves_the_coupling_and_the_buttons() {
+    let _g = serial();
     let mut s = wall_scene(1000.0, CouplingKind::Virtual);
     let touch = DeviceSpecs::phantom_touch();
     let st = HapticSetup::new(&s, &touch).unwrap().settings;
@@ -469,6 +483,7 @@ fn the_setup_resolves_the_coupling_and_the_buttons() {
 
 #[test]
 fn a_repeated_or_wild_orientation_reading_cannot_spin_the_tool() {
+    let _g = serial();
     use rheotouch::haptics::servo::{ForceMsg, MAX_ANGULAR_VELOCITY_RAD_S, PoseMsg, ServoCore};
     use rheotouch::haptics::{DeviceMap, DeviceState, ServoSettings};
     let (pi, po) = std::sync::mpsc::sync_channel::<PoseMsg>(64);

@@ -365,9 +365,8 @@ fn identification_fits_the_bulk_modulus_and_holds_it_when_asked() {
             ..FitOptions::default()
         },
     );
-    if let Ok(p) = plain {
-        assert!(!p.free.contains(&6) && !p.free.contains(&7) && !p.present[6]);
-    }
+    let p = plain.unwrap_or_else(|e| panic!("a fit of a scene without the term: {e}"));
+    assert!(!p.free.contains(&6) && !p.free.contains(&7) && !p.present[6]);
 }
 
 #[test]
