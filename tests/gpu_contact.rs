@@ -141,10 +141,16 @@ fn every_shape_agrees_with_cpu_on_a_deformed_lattice() {
             "{name}: penetration {pa} vs {pb}"
         );
         assert!((fa - fb).length() <= tol_f, "{name}: force {fa} vs {fb}");
+        // The contact point (the overlap's centroid; the point tool's own position): a few
+        // f32 roundings of positions (8 u |x|, |x| < 6 cm), plus, for each voxel the two
+        // sides count differently, at most D / N (D = 2 cm bounds these tools' extents, N
+        // the overlap's voxels). Measured: 0.7 to 3.9e-9 m, no voxel differing.
         let (ca, cb) = (a.tool_point_m[0].unwrap(), b.tool_point_m[0].unwrap());
+        let flipped = ((pa - pb).abs() / voxel).round();
+        let tol_point = 8.0 * 5.96e-8 * 0.06 + flipped * 0.02 / (pa / voxel).max(1.0);
         assert!(
-            (f3(ca) - f3(cb)).length() < 2e-5,
-            "{name}: point {ca:?} vs {cb:?}"
+            (f3(ca) - f3(cb)).length() <= tol_point,
+            "{name}: point {ca:?} vs {cb:?} ({flipped} voxels differ)"
         );
 
         // Per-node reactions, through one step: F_i = m_i (v_i' - v_i) / h on each node.

@@ -185,11 +185,15 @@ fn moduli_converge_under_refinement() {
         .map(|&n| stretch_reaction(n, false))
         .collect();
     eprintln!("stretch reaction (N) at n = 2, 4, 8: moduli {f:?}, per-link k {g:?}");
-    // E * A * strain = 1e4 * 1.6e-3 * 0.01 = 0.16 N; clamped faces stiffen a cube a little
-    // (more so on coarse lattices, where the clamped faces hold a larger share of links).
+    // Bounds from elasticity: the faces are clamped, so the cube is held between uniaxial
+    // stress (free sides: E A strain = 1e4 * 1.6e-3 * 0.01 = 0.16 N; clamping only
+    // stiffens) and uniaxial strain (no lateral motion at all: E (1 - nu) / ((1 + nu)
+    // (1 - 2 nu)) = 1.2 E for nu = 1/4, the Poisson ratio of a central-force lattice:
+    // 0.192 N). Measured 0.2041, 0.1906, 0.1854 N at n = 2, 4, 8 (the coarsest lattice's
+    // clamped faces hold most of its links and it overshoots).
     assert!(
-        (0.14..0.25).contains(&f[2]),
-        "reaction {} N far from E A strain = 0.16 N",
+        (0.16..0.192).contains(&f[2]),
+        "reaction {} N outside uniaxial stress (0.16 N) to uniaxial strain (0.192 N)",
         f[2]
     );
     // Differences shrink at about first order in the spacing (measured ratio 0.45).

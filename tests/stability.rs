@@ -155,6 +155,10 @@ fn steps_at_two_and_ten_times_the_critical_step() {
     let mut st = common::stepper(&reference);
     let fref = plate_force(&record(&reference, &mut st).unwrap());
     let fpeak = peak(&fref);
+    // RMS bounds at about twice the measured errors (2.35 % and 6.47 % of the 1.653 N peak
+    // at 2 and 10 x, CPU and GPU alike); and backward Euler is first order, so 5 times the
+    // step gives at most 5 times the error (measured 2.75 times).
+    let mut rms_at = Vec::new();
     for (factor, tolerance) in [(2.0, 0.05), (10.0, 0.15)] {
         let sym = with(factor * crit, "symplectic");
         assert!(
@@ -183,7 +187,18 @@ fn steps_at_two_and_ten_times_the_critical_step() {
                 factor * crit
             );
             assert!(rms < tolerance * fpeak, "{name}: {rms} N at {factor} x");
+            rms_at.push((name, factor, rms));
         }
+    }
+    for (name, f, rms) in rms_at.iter().filter(|r| r.1 == 10.0) {
+        let (_, _, at_2) = rms_at
+            .iter()
+            .find(|r| r.0 == *name && r.1 == 2.0)
+            .expect("both factors ran");
+        assert!(
+            *rms <= f / 2.0 * at_2,
+            "{name}: error {rms} N at {f} x, more than first order from {at_2} N at 2 x"
+        );
     }
 }
 

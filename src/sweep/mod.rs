@@ -632,8 +632,14 @@ mod tests {
         base.material.link_weights = LinkWeights::Uniform;
         let r = refine(&base, 2.0).unwrap();
         assert_eq!(r.material.link_weights, LinkWeights::Uniform);
-        // The ratio of the surface node counts, 312 / 1242: a little over 1/4.
+        // The ratio of the surface node counts, exactly: 11 x 6 x 8 nodes (10 x 5 x 7
+        // cells) have 528 - 9 x 4 x 6 = 312 on the surface, 21 x 11 x 15 nodes 3465 -
+        // 19 x 9 x 13 = 1242.
+        let surface = |n: [u64; 3]| {
+            n.iter().map(|d| d + 1).product::<u64>() - n.iter().map(|d| d - 1).product::<u64>()
+        };
+        assert_eq!((surface([10, 5, 7]), surface([20, 10, 14])), (312, 1242));
         let ratio = r.tools[0].lambda / base.tools[0].lambda;
-        assert!(ratio > 0.25 && ratio < 0.3, "{ratio}");
+        assert!((ratio - 312.0 / 1242.0).abs() < 1e-12, "{ratio}");
     }
 }
