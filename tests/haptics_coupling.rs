@@ -524,3 +524,80 @@ fn a_repeated_or_wild_orientation_reading_cannot_spin_the_tool() {
     let w = omega(&mut core, 0.002, 2.012);
     assert!((w - MAX_ANGULAR_VELOCITY_RAD_S).abs() < 1e-9, "{w}");
 }
+
+/// The coupling's own passivity, with the passivity controller off. From the device's
+/// port the virtual coupling is a spring K and damper b sampled at the servo period T
+/// (the force held over each period), whose other end is the tool's mass under backward
+/// Euler pressed into the penalty wall. Colgate and Schenkel's condition for a sampled
+/// spring-damper is b > K T / 2; with the coupling's critical damper b = 2 sqrt(K m)
+/// that is a tool mass m > K T^2 / 16. Here K = 1260 N/m (the Touch's renderable
+/// stiffness), T = 1 ms: K T / 2 = 0.63 N*s/m, m > 7.9e-5 kg; the default mass (coupling
+/// frequency rate / 10) is 3.2e-3 kg, 40 times that.
+///
+/// The bound is necessary, not sufficient: the wall's force reaches the tool from the
+/// physics 1-2 ms late, and a delayed stiff wall puts energy in of its own. Measured
+/// (energy into the hand after 3 loops, controller off): at 40 m_crit -2.4e-4 J on the
+/// soft, slow wall (5000 N/m, 0.05 m/s) but +2.2e-4 J after the first loop on the stiff,
+/// fast one (20 000 N/m, 0.15 m/s); at 4 m_crit +3.7e-6 and +7.8e-5 J; at m_crit / 4
+/// +1.4e-4 and +8.7e-4 J; at m_crit / 16 +4.0e-4 and +1.2e-3 J. So this test asserts the
+/// soft wall's passivity inside the bound, the activity below it, and that the
+/// controller is what keeps the port passive there.
+#[test]
+fn the_coupling_is_passive_by_its_damper_inside_the_sampled_bound_and_by_the_controller_outside() {
+    let _g = serial();
+    let (k, t) = (1260.0, 1e-3);
+    let m_crit = k * t * t / 16.0;
+    let default_mass = k / (2.0 * std::f64::consts::PI * 100.0f64).powi(2);
+    assert!(default_mass > 30.0 * m_crit);
+    let run = |mass: f64, control: bool, lambda: f64, speed: f64| {
+        let (track, ends) = press_loops(3, speed);
+        let mut s = wall_scene(lambda, CouplingKind::Virtual);
+        let h = s.haptic.as_mut().unwrap();
+        h.tool_mass = Some(mass);
+        h.passivity_control = Some(control);
+        let r = session(
+            &s,
+            ScriptedDevice::new(track, DeviceSpecs::phantom_touch()),
+            ends[2] + 0.05,
+        );
+        assert_eq!(r.stats.fault, None);
+        let peak = r
+            .ticks
+            .iter()
+            .map(|t| DVec3::from_array(t.force_n).length())
+            .fold(0.0, f64::max);
+        assert!(peak > 0.3, "the wall was felt: {peak} N");
+        (energy_at(&r, &ends), peak, r.stats.clone())
+    };
+    // Inside the bound, the soft wall: passive by the damper alone, the controller idle.
+    let (w, peak, st) = run(default_mass, false, 5000.0, 0.05);
+    assert!(w.iter().all(|e| *e <= 1e-12 * peak), "{w:?} J");
+    assert_eq!(st.passivity_ticks, 0, "the controller was off");
+    for (lambda, speed) in [(5000.0, 0.05), (20000.0, 0.15)] {
+        // Below the bound (a quarter of the damper it needs): active without the
+        // controller; with it, passive at every loop's end, by what it took out.
+        let light = m_crit / 16.0;
+        let (off, _, st_off) = run(light, false, lambda, speed);
+        assert_eq!(st_off.passivity_ticks, 0);
+        assert!(
+            off[2] > 1e-5,
+            "below the bound the coupling is active: {off:?} J"
+        );
+        let (on, peak, st_on) = run(light, true, lambda, speed);
+        eprintln!(
+            "{lambda} N/m, {speed} m/s, m_crit / 16: off {off:?} J; on {on:?} J, {} ticks, \
+             {:.3e} J taken",
+            st_on.passivity_ticks, st_on.passivity_dissipated_j
+        );
+        assert!(on.iter().all(|e| *e <= 1e-12 * peak), "{on:?} J");
+        assert!(st_on.passivity_ticks > 0, "{st_on:?}");
+        // It took out the same order of energy as the free coupling gave the hand
+        // (measured 0.91 and 0.66 of it: its own corrections change the motion after).
+        let taken = st_on.passivity_dissipated_j;
+        assert!(
+            taken > 0.5 * off[2] && taken < 1.5 * off[2],
+            "took {taken} J where the free coupling gave {} J",
+            off[2]
+        );
+    }
+}

@@ -58,6 +58,9 @@ pub struct ServoSettings {
     pub max_torque_n_m: f64,
     /// The virtual coupling (scene units); `None` renders the contact directly.
     pub coupling: Option<CouplingParams>,
+    /// Whether the virtual coupling's port is watched by the time-domain passivity
+    /// controller (default on; off leaves the coupling's own passivity to its damper).
+    pub passivity_control: bool,
     /// Buttons (bit mask) that clutch while held; 0 for none.
     pub clutch_buttons: u32,
     /// Buttons (bit mask) that toggle the force off and on; 0 for none.
@@ -84,6 +87,7 @@ impl ServoSettings {
             max_local_stiffness_n_per_m,
             max_torque_n_m: 0.0,
             coupling: None,
+            passivity_control: true,
             clutch_buttons: 0,
             pause_buttons: 0,
         }
@@ -359,7 +363,7 @@ impl ServoCore {
         } else {
             self.safe(wanted, state.time_s)
         };
-        let out = if self.tool.is_some() {
+        let out = if self.tool.is_some() && self.settings.passivity_control {
             self.passivity_control(out, DVec3::from_array(state.velocity_m_s), h)
         } else {
             out

@@ -97,6 +97,7 @@ impl HapticSetup {
                 .unwrap_or(specs.max_torque_n_m)
                 .min(specs.max_torque_n_m),
             coupling,
+            passivity_control: h.passivity_control.unwrap_or(true),
             clutch_buttons: if clutch == pause { 0 } else { mask(clutch) },
             pause_buttons: mask(pause),
         };

@@ -481,6 +481,12 @@ pub struct HapticSpec {
     /// between the device and a simulated tool, the hand feels the coupling).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coupling: Option<CouplingKind>,
+    /// Whether the virtual coupling's port is watched by the time-domain passivity
+    /// controller (default true). Off, its passivity rests on the coupling's damper alone:
+    /// with the default tool mass that is far inside the sampled spring-damper's passive
+    /// region (b > K T / 2), with a very light tool (under K T^2 / 16) it is not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub passivity_control: Option<bool>,
     /// The virtual coupling's simulated tool mass, kg (default: the mass that puts the
     /// coupling's natural frequency at a tenth of the servo rate).
     #[serde(default, skip_serializing_if = "Option::is_none")]
