@@ -135,7 +135,7 @@ pub struct BenchRow {
 
 /// Times `stepper` for at least `min_s` seconds (and at least `min_steps` steps) after a
 /// warm-up, waiting for the GPU at the end of each timed block.
-/// [`Error::Interrupted`] at simulated time `time_s` when a stop was requested (a signal):
+/// [`Error::Interrupted`](crate::Error::Interrupted) at simulated time `time_s` when a stop was requested (a signal):
 /// every timing loop looks between its blocks, so a bench stops within one block.
 pub fn check_stop(time_s: f64) -> Result<()> {
     if crate::run::stop_requested() {
