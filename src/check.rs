@@ -54,17 +54,25 @@ impl CheckReport {
 /// The largest difference of any force component between two sample series (tools and
 /// constraints, sample by sample), N.
 pub fn max_force_deviation_n(a: &[Sample], b: &[Sample]) -> f64 {
-    let mut df = 0.0f64;
-    for (x, y) in a.iter().zip(b) {
-        let fx = x.tool_force_n.iter().chain(&x.constraint_force_n);
-        let fy = y.tool_force_n.iter().chain(&y.constraint_force_n);
-        for (p, q) in fx.zip(fy) {
-            for k in 0..3 {
-                df = df.max((p[k] - q[k]).abs());
-            }
-        }
-    }
-    df
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| component_deviation_n(forces_n(x), forces_n(y)))
+        .fold(0.0, f64::max)
+}
+
+/// A sample's forces in the compared order: tools, then constraints, N.
+fn forces_n(s: &Sample) -> impl Iterator<Item = &[f64; 3]> {
+    s.tool_force_n.iter().chain(&s.constraint_force_n)
+}
+
+/// The largest difference of any component between two force lists, N.
+fn component_deviation_n<'a>(
+    a: impl Iterator<Item = &'a [f64; 3]>,
+    b: impl Iterator<Item = &'a [f64; 3]>,
+) -> f64 {
+    a.zip(b)
+        .flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs()))
+        .fold(0.0, f64::max)
 }
 
 /// The largest difference of any coordinate between two position lists, m.
@@ -105,10 +113,9 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
                 scene,
                 &mut cpu,
                 &mut [&mut OnSample(|s: &Sample| {
-                    let forces = s.tool_force_n.iter().chain(&s.constraint_force_n).copied();
                     // The GPU side stopped (its own error): nothing more to compare.
                     let _ = tx.send(Forces {
-                        forces: forces.collect(),
+                        forces: forces_n(s).copied().collect(),
                         max_speed_m_s: s.max_speed_m_s,
                     });
                     Ok(())
@@ -124,12 +131,7 @@ pub fn compare_backends(scene: &Scene, ctx: Arc<GpuContext>) -> Result<CheckRepo
                     return Ok(());
                 };
                 node_speed = node_speed.max(c.max_speed_m_s);
-                let g = s.tool_force_n.iter().chain(&s.constraint_force_n);
-                for (p, q) in c.forces.iter().zip(g) {
-                    for k in 0..3 {
-                        df = df.max((p[k] - q[k]).abs());
-                    }
-                }
+                df = df.max(component_deviation_n(c.forces.iter(), forces_n(s)));
                 Ok(())
             })],
         );

@@ -91,6 +91,14 @@ fn press_loops(loops: usize, speed: f64) -> (Track, Vec<f64>) {
     (Track::new(&rows), ends)
 }
 
+/// The largest force sent to the device, N.
+fn peak_force_n(r: &SessionReport) -> f64 {
+    r.ticks
+        .iter()
+        .map(|t| DVec3::from_array(t.force_n).length())
+        .fold(0.0, f64::max)
+}
+
 /// The energy into the device (J) up to each of `times` (s).
 fn energy_at(r: &SessionReport, times: &[f64]) -> Vec<f64> {
     times
@@ -136,11 +144,7 @@ fn the_virtual_coupling_is_passive_where_direct_rendering_is_not() {
                 end,
             );
             assert_eq!(r.stats.fault, None);
-            let peak = r
-                .ticks
-                .iter()
-                .map(|t| DVec3::from_array(t.force_n).length())
-                .fold(0.0, f64::max);
+            let peak = peak_force_n(&r);
             let w = energy_at(&r, &ends);
             eprintln!(
                 "lambda {lambda} N/m, {speed} m/s, {coupling:?}: energy into the device after each \
@@ -561,11 +565,7 @@ fn the_coupling_is_passive_by_its_damper_inside_the_sampled_bound_and_by_the_con
             ends[2] + 0.05,
         );
         assert_eq!(r.stats.fault, None);
-        let peak = r
-            .ticks
-            .iter()
-            .map(|t| DVec3::from_array(t.force_n).length())
-            .fold(0.0, f64::max);
+        let peak = peak_force_n(&r);
         assert!(peak > 0.3, "the wall was felt: {peak} N");
         (energy_at(&r, &ends), peak, r.stats.clone())
     };

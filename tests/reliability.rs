@@ -9,25 +9,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rheotouch"))
-}
+use common::{bin, default_scene_file as default_scene};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rheotouch-rel-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// The default scene with its duration set, written into `dir`.
-fn default_scene(dir: &Path, duration: f64) -> PathBuf {
-    let out = bin().arg("scene").output().unwrap();
-    let text = String::from_utf8(out.stdout).unwrap();
-    let text = text.replace("duration = 5.0", &format!("duration = {duration}"));
-    let p = dir.join("scene.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    common::scratch("rel", name)
 }
 
 /// Runs the binary, asserting it fails with one message containing every part of

@@ -5,33 +5,30 @@
 //! the flag and the value given, and values far outside what they model get a notice.
 //! `docs/reliability.md` states the rules.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rheotouch"))
-}
+use common::{bin, default_scene_text as default_text};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rheotouch-in-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// The default scene's text with its duration set.
-fn default_text(duration: f64) -> String {
-    let out = bin().arg("scene").output().unwrap();
-    let text = String::from_utf8(out.stdout).unwrap();
-    assert!(text.contains("duration = 5.0"));
-    text.replace("duration = 5.0", &format!("duration = {duration}"))
+    common::scratch("in", name)
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     p
+}
+
+/// Runs the binary in `dir`, asserting it succeeds; returns its stderr.
+fn accepted(args: &[&str], dir: &Path) -> String {
+    let out = bin().args(args).current_dir(dir).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{args:?}: {err}");
+    err
 }
 
 /// Runs the binary in `dir`, asserting it fails with one message containing every part of
@@ -203,8 +200,8 @@ fn a_step_longer_than_the_duration_is_refused_and_a_record_stops_at_it() {
         "every.toml",
         &text.replace("every = 1e-3", "every = 0.3"),
     );
-    let out = bin()
-        .args([
+    let err = accepted(
+        &[
             "run",
             "every.toml",
             "--backend",
@@ -212,12 +209,9 @@ fn a_step_longer_than_the_duration_is_refused_and_a_record_stops_at_it() {
             "--quiet",
             "--out",
             "e.csv",
-        ])
-        .current_dir(&d)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+        ],
+        &d,
+    );
     assert!(
         err.contains(
             "notice: simulation.duration = 0.5 s is not a whole number of output.every = 0.3 s \
@@ -341,21 +335,15 @@ fn values_far_outside_what_they_model_get_a_notice() {
         "lambda = 2000.0\nfriction = 100.0",
     );
     write(&d, "friction.toml", &text);
-    let out = bin()
-        .args(["run", "friction.toml", "--backend", "cpu", "--quiet"])
-        .current_dir(&d)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let err = accepted(&["run", "friction.toml", "--backend", "cpu", "--quiet"], &d);
     assert!(
         err.contains("notice: tool[0] (plate_left).friction = 100: real contacts"),
         "{err}"
     );
     // A sweep flag that changes nothing for the scene given.
     write(&d, "short.toml", &default_text(0.05));
-    let out = bin()
-        .args([
+    let err = accepted(
+        &[
             "sweep",
             "short.toml",
             "--integrator",
@@ -372,12 +360,9 @@ fn values_far_outside_what_they_model_get_a_notice() {
             "1",
             "--out",
             "sw",
-        ])
-        .current_dir(&d)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+        ],
+        &d,
+    );
     assert!(
         err.contains("notice: --voxel: short has no volume tool"),
         "{err}"

@@ -4,28 +4,15 @@
 //! one whole file, two outputs of one command on one path and an output in a folder that
 //! cannot be written are refused before the work. `docs/reliability.md` states the rules.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rheotouch"))
-}
+use common::{bin, default_scene_file as default_scene};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rheotouch-out-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// The default scene with its duration set, written into `dir`.
-fn default_scene(dir: &Path, duration: f64) -> PathBuf {
-    let out = bin().arg("scene").output().unwrap();
-    let text = String::from_utf8(out.stdout).unwrap();
-    let text = text.replace("duration = 5.0", &format!("duration = {duration}"));
-    let p = dir.join("scene.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    common::scratch("out", name)
 }
 
 /// Runs `cmd` with every file it writes limited to `limit` bytes (writes past it fail

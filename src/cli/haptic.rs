@@ -69,12 +69,12 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
     if let Some(r) = args.rate {
         scene.haptic.get_or_insert_with(Default::default).rate = Some(r);
         // The flag's error names the flag and the value given, not the scene key.
-        if let Err(rheotouch::Error::Invalid { field, message }) = scene.validate()
-            && field == "haptic.rate"
-        {
-            anyhow::bail!("--rate {r}: {message}");
+        match scene.validate() {
+            Err(rheotouch::Error::Invalid { field, message }) if field == "haptic.rate" => {
+                anyhow::bail!("--rate {r}: {message}")
+            }
+            other => other?,
         }
-        scene.validate()?;
     }
     if let Some(d) = args.duration
         && !(d > 0.0 && d.is_finite())

@@ -58,19 +58,22 @@ impl Scene {
                     .iter()
                     .map(|f| ("floor.friction".to_string(), f.friction.as_ref())),
             );
-        let (every, key) = match self.output.every {
-            Some(e) => (e, "output.every"),
-            None => (self.simulation.dt, "simulation.dt"),
-        };
-        let n = self.simulation.duration / every;
-        if (n - n.round()).abs() > 1e-6 * n.max(1.0) {
+        // Where `sample_count` had to stop short of the duration.
+        let (every, duration) = (self.sample_interval_s(), self.simulation.duration);
+        let last = self.sample_count() as f64 * every;
+        if duration - last > 1e-6 * duration {
+            let key = if self.output.every.is_some() {
+                "output.every"
+            } else {
+                "simulation.dt"
+            };
             out.push(format!(
                 "simulation.duration = {} s is not a whole number of {key} = {} s ({} of \
                  them): the record stops at the last whole one, t = {} s",
-                num(self.simulation.duration),
+                num(duration),
                 num(every),
-                num(n),
-                num(self.sample_count() as f64 * every)
+                num(duration / every),
+                num(last)
             ));
         }
         for (key, f) in frictions {

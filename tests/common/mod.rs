@@ -3,6 +3,34 @@
 
 use rheotouch::{CpuStepper, Model, Scene};
 
+/// The `rheotouch` binary of this build.
+pub fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_rheotouch"))
+}
+
+/// A fresh, empty scratch folder for test `name` of the test binary `tag`.
+pub fn scratch(tag: &str, name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rheotouch-{tag}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The default scene's text, as `rheotouch scene` prints it, with its duration set (s).
+pub fn default_scene_text(duration_s: f64) -> String {
+    let out = bin().arg("scene").output().unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("duration = 5.0"));
+    text.replace("duration = 5.0", &format!("duration = {duration_s}"))
+}
+
+/// [`default_scene_text`] written to `dir/scene.toml`; returns its path.
+pub fn default_scene_file(dir: &std::path::Path, duration_s: f64) -> std::path::PathBuf {
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, default_scene_text(duration_s)).unwrap();
+    p
+}
+
 /// Edge of the block of [`block_scene`], m.
 pub const SIDE: f64 = 0.04;
 
