@@ -297,6 +297,13 @@ fn a_flag_error_names_the_flag_and_the_value_given() {
         &["synth --noise", "NaN N"],
     );
     assert!(!err.contains("invalid scene"), "{err}");
+    for c in ["--compliance=-1e-4", "--compliance=nan", "--compliance=2"] {
+        refused(
+            &["synth", "--out", "m.csv", c],
+            &d,
+            &["synth --compliance", "m/N"],
+        );
+    }
     let err = refused(
         &["bench", "--dispatch", "--refine", "0"],
         &d,

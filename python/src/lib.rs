@@ -486,9 +486,11 @@ fn run<'py>(py: Python<'py>, scene: &PyScene, backend: &str) -> PyResult<Bound<'
 }
 
 /// A synthetic measurement of `scene`: `time_s`, `force_n` (the force on the first tool
-/// against its normal, with Gaussian noise of `noise` N) and `displacement_m`.
+/// against its normal, with Gaussian noise of `noise` N) and `displacement_m`; with
+/// `compliance` (m/N) the tools give way by that times their force, as on a compliant
+/// testing machine, while `displacement_m` records their commanded path.
 #[pyfunction]
-#[pyo3(signature = (scene, noise = 0.0, rate = 100.0, seed = 1, until = None))]
+#[pyo3(signature = (scene, noise = 0.0, rate = 100.0, seed = 1, until = None, compliance = 0.0))]
 fn synth<'py>(
     py: Python<'py>,
     scene: &PyScene,
@@ -496,6 +498,7 @@ fn synth<'py>(
     rate: f64,
     seed: u64,
     until: Option<f64>,
+    compliance: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = scene.inner.clone();
     let m = py
@@ -508,6 +511,7 @@ fn synth<'py>(
                     seed,
                     tool: 0,
                     until_s: until,
+                    compliance_m_per_n: compliance,
                 },
             )
         })
@@ -537,9 +541,10 @@ fn param_index(what: &str, n: &str) -> PyResult<usize> {
 /// a measured force waveform (`time_s` s, `force_n` N, the force on the first tool against
 /// its normal); `fix` holds parameters (e.g. `["mass"]`). Returns the fitted scene and a
 /// report dict (values, relative one-sigma errors, correlations, flags with reasons, the
-/// error per phase against the noise floor, the Markdown report).
+/// error per phase against the noise floor, the Markdown report); `compliance` (m/N)
+/// simulates the testing machine's compliance in series with the tools.
 #[pyfunction]
-#[pyo3(signature = (time_s, force_n, scene = None, fix = Vec::new(), method = "levenberg-marquardt", starts = 8, profile = Vec::new()))]
+#[pyo3(signature = (time_s, force_n, scene = None, fix = Vec::new(), method = "levenberg-marquardt", starts = 8, profile = Vec::new(), compliance = 0.0))]
 #[allow(clippy::too_many_arguments)]
 fn identify<'py>(
     py: Python<'py>,
@@ -550,6 +555,7 @@ fn identify<'py>(
     method: &str,
     starts: usize,
     profile: Vec<String>,
+    compliance: f64,
 ) -> PyResult<(PyScene, Bound<'py, PyDict>)> {
     if time_s.len() != force_n.len() || time_s.len() < 2 {
         return Err(PyValueError::new_err(format!(
@@ -612,6 +618,7 @@ fn identify<'py>(
                     flagged: false,
                     params: profiled,
                 },
+                compliance_m_per_n: compliance,
                 ..fit::FitOptions::default()
             };
             let t0 = std::time::Instant::now();
@@ -636,9 +643,18 @@ fn identify<'py>(
         "sigma_relative",
         named(&f.log_sigma.map(|s| s.exp() - 1.0))?,
     )?;
+    // One entry per flagged parameter: its reasons joined where it has several.
     let flags = PyDict::new(py);
-    for fl in &f.flags {
-        flags.set_item(PARAM_NAMES[fl.param], &fl.reason)?;
+    for (i, name) in PARAM_NAMES.iter().enumerate() {
+        let reasons: Vec<&str> = f
+            .flags
+            .iter()
+            .filter(|fl| fl.param == i)
+            .map(|fl| fl.reason.as_str())
+            .collect();
+        if !reasons.is_empty() {
+            flags.set_item(name, reasons.join(" "))?;
+        }
     }
     d.set_item("flags", flags)?;
     let corr = Array2::from_shape_fn((6, 6), |(i, j)| f.correlation[i][j]);

@@ -161,6 +161,35 @@ def test_identify_recovers_a_small_synthetic_case():
         rheotouch.identify([0.0, 0.0, 1.0], [0.0, 1.0, 2.0])
 
 
+def test_a_compliant_machine_is_fitted_when_its_compliance_is_given():
+    # Stiff plates on a machine of 2e-4 m/N (5000 N/m against the plates' 12 000 N/m):
+    # the crosshead's travel is the same as on a rigid machine, the force is not (where
+    # the crosshead stops, the plates' give lets them on: 1.65 N against 1.86 N at
+    # 1.01 s); a fit that takes the machine as rigid flags lambda for it, one given the
+    # compliance does not.
+    truth = coarse()
+    rigid = rheotouch.synth(truth, rate=100.0, until=3.0)
+    soft = rheotouch.synth(truth, noise=0.01, rate=100.0, seed=3, until=3.0, compliance=2e-4)
+    assert (soft["displacement_m"] == rigid["displacement_m"]).all()
+    assert abs(soft["force_n"] - rigid["force_n"]).max() > 0.1
+    guess = coarse(k=84.0, c1=0.9, c2=30.0)
+    _, plain = rheotouch.identify(soft["time_s"], soft["force_n"], scene=guess, fix=["mass"])
+    assert "machine" in plain["flags"]["lambda"]
+    _, given = rheotouch.identify(
+        soft["time_s"], soft["force_n"], scene=guess, fix=["mass"], compliance=2e-4
+    )
+    assert "machine" not in given["flags"].get("lambda", "")
+    # Rigid: lambda is the pair in series (measured 615 N/m per node); given the
+    # compliance, the contact's own within 3 of its standard errors (measured 2213, one
+    # sigma 9.8 %).
+    assert plain["params"]["lambda"] < 0.5 * 2000.0
+    sigma = given["sigma_relative"]["lambda"]
+    assert sigma < 0.15
+    assert abs(math.log(given["params"]["lambda"] / 2000.0)) <= 3.0 * math.log1p(sigma)
+    with pytest.raises(ValueError, match="compliance"):
+        rheotouch.synth(truth, compliance=-1.0)
+
+
 INTERRUPTED = r"""
 import signal, sys, threading, time
 import rheotouch

@@ -59,6 +59,11 @@ pub struct IdentifyArgs {
     /// c2, mass), e.g. `--fix mass` for a weighed object.
     #[arg(long, value_delimiter = ',')]
     pub fix: Vec<String>,
+    /// The testing machine's compliance, m/N (measured by pressing the plates together
+    /// without a sample), simulated in series with every tool; without it `lambda` takes
+    /// up the machine's give.
+    #[arg(long, default_value_t = 0.0)]
+    pub compliance: f64,
 }
 
 #[derive(Args, Debug)]
@@ -81,6 +86,10 @@ pub struct SynthArgs {
     /// Record until this time, s (default: the scene's duration).
     #[arg(long)]
     pub until: Option<f64>,
+    /// The testing machine's compliance, m/N: each tool stands back from its path by this
+    /// times its force, while `Distance` records the path (a machine's crosshead).
+    #[arg(long, default_value_t = 0.0)]
+    pub compliance: f64,
 }
 
 pub fn identify(args: IdentifyArgs) -> Result<()> {
@@ -170,6 +179,7 @@ pub fn identify(args: IdentifyArgs) -> Result<()> {
         starts: args.starts as usize,
         profile,
         trace: args.trace,
+        compliance_m_per_n: args.compliance,
     };
     let start = std::time::Instant::now();
     let f = rheotouch::identify::identify(&scene, &m, &ph, &opts)?;
@@ -224,6 +234,7 @@ pub fn synth(args: SynthArgs) -> Result<()> {
             seed: args.seed,
             tool: 0,
             until_s: args.until,
+            compliance_m_per_n: args.compliance,
         },
     )?;
     write_csv(&m, &args.out)?;

@@ -48,6 +48,8 @@ pub struct Fit {
     pub params: [f64; NP],
     /// The parameters fitted (the others held), indices into [`PARAM_NAMES`].
     pub free: Vec<usize>,
+    /// The testing machine's compliance the fit simulated, m/N (0: rigid).
+    pub compliance_m_per_n: f64,
     /// Which parameters the scene has (the volume term's only where it gives them).
     pub present: [bool; NP],
     /// One standard error of each parameter's logarithm (a relative uncertainty), from the
@@ -86,9 +88,12 @@ pub struct Fit {
 }
 
 impl Fit {
-    /// Whether parameter `i` is flagged.
+    /// Whether the data flag parameter `i` (its error bar or a correlation; not the
+    /// flag of a `lambda` in series with the machine, which the data cannot see).
     pub fn flagged(&self, i: usize) -> bool {
-        self.flags.iter().any(|f| f.param == i)
+        self.flags
+            .iter()
+            .any(|f| f.param == i && f.kind.by_the_data())
     }
 }
 
@@ -122,6 +127,7 @@ pub fn identify(
     opts: &FitOptions,
 ) -> Result<Fit> {
     check_inputs(scene, measured, phases)?;
+    super::compliance::check(opts.compliance_m_per_n, "identify --compliance")?;
     let free: Vec<usize> = (0..NP)
         .filter(|&i| !opts.fixed.contains(&i) && param_present(scene, i))
         .collect();
@@ -146,13 +152,14 @@ pub fn identify(
     }
     let (l, h) = (phases.loading, phases.holding);
     let window = (l.0, h.1);
-    let obj = Objective::new(scene, measured, opts.tool, window);
+    let obj =
+        Objective::new(scene, measured, opts.tool, window).with_compliance(opts.compliance_m_per_n);
     let initial = obj.initial;
     let r_init = match obj.residuals(&initial) {
         Some(r) => r,
         None => {
             // Say why: the simulation's own error.
-            residuals(scene, opts.tool, measured, window.0, window.1)?;
+            residuals(scene, opts.tool, measured, window, opts.compliance_m_per_n)?;
             return Err(Error::invalid(
                 "identify",
                 "the starting scene's simulation gives a non-finite force",
@@ -248,6 +255,8 @@ pub fn identify(
             contact_context(&with_params(scene, &params), opts.tool, window);
         flags = uncertainty::flags(&cov, &j_best, &free, &ctx);
     }
+    // Profiles check what the data determine: a flag for the machine in series is not a
+    // flag of the data's.
     let to_profile: Vec<usize> = (0..NP)
         .filter(|i| free.contains(i) && !interrupted)
         .filter(|i| {
@@ -255,6 +264,15 @@ pub fn identify(
                 || (opts.profile.flagged && flags.iter().any(|f| f.param == *i))
         })
         .collect();
+    if !interrupted
+        && opts.compliance_m_per_n == 0.0
+        && free.contains(&0)
+        && !flags
+            .iter()
+            .any(|f| f.param == 0 && f.kind == uncertainty::FlagKind::Undetermined)
+    {
+        flags.push(uncertainty::machine_flag());
+    }
     let profiles = uncertainty::profiles(
         &obj,
         &free,
@@ -289,6 +307,7 @@ pub fn identify(
         initial,
         params,
         free,
+        compliance_m_per_n: opts.compliance_m_per_n,
         present: std::array::from_fn(|i| param_present(scene, i)),
         log_sigma: cov.log_sigma,
         correlation: cov.correlation,

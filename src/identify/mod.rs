@@ -4,6 +4,7 @@
 //! what the data cannot determine, profiles, a report, and synthetic measurements to try
 //! it without a lab.
 
+pub mod compliance;
 pub mod fit;
 pub mod lm;
 pub mod measured;

@@ -53,6 +53,10 @@ pub struct FitOptions {
     pub profile: ProfileRequest,
     /// Print each iteration (sum of squares, mean error, parameters) to stderr.
     pub trace: bool,
+    /// The testing machine's compliance, m/N, simulated in series with every tool (see
+    /// [`super::compliance`]); 0 for a rigid machine, where `lambda` takes up whatever
+    /// compliance the machine has.
+    pub compliance_m_per_n: f64,
 }
 
 /// Default Levenberg-Marquardt iterations per start.
@@ -71,6 +75,7 @@ impl Default for FitOptions {
             starts: 8,
             profile: ProfileRequest::default(),
             trace: false,
+            compliance_m_per_n: 0.0,
         }
     }
 }

@@ -116,6 +116,21 @@ pub fn simulate(scene: &Scene, tool: usize, until_s: f64) -> Result<(Vec<f64>, V
     Ok((t, f))
 }
 
+/// [`simulate`] on a testing machine of compliance `compliance_m_per_n` (m/N; 0: rigid,
+/// the scene's keyframes as they are): see [`super::compliance`].
+pub fn simulate_on(
+    scene: &Scene,
+    tool: usize,
+    until_s: f64,
+    compliance_m_per_n: f64,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    if compliance_m_per_n == 0.0 {
+        simulate(scene, tool, until_s)
+    } else {
+        super::compliance::trace(scene, tool, compliance_m_per_n, until_s)
+    }
+}
+
 /// The deepest penetration measure of `tool` until `until_s` (m for the `nodes` and
 /// `distance` penalties, m^3 for `volume`).
 pub fn max_penetration(scene: &Scene, tool: usize, until_s: f64) -> Result<f64> {
@@ -158,9 +173,16 @@ fn trace(scene: &Scene, tool: usize, until_s: f64) -> Result<(Vec<f64>, Vec<f64>
     Ok((t, f, pen))
 }
 
-/// Residuals `simulated - measured` at the measured samples inside `[t0, t1]`, N.
-pub fn residuals(scene: &Scene, tool: usize, m: &Measured, t0: f64, t1: f64) -> Result<Vec<f64>> {
-    let (ts, fs) = simulate(scene, tool, t1)?;
+/// Residuals `simulated - measured` at the measured samples inside `[t0, t1]`, N, the
+/// scene on a machine of compliance `compliance_m_per_n` (m/N; 0: rigid).
+pub fn residuals(
+    scene: &Scene,
+    tool: usize,
+    m: &Measured,
+    (t0, t1): (f64, f64),
+    compliance_m_per_n: f64,
+) -> Result<Vec<f64>> {
+    let (ts, fs) = simulate_on(scene, tool, t1, compliance_m_per_n)?;
     Ok(m.time_s
         .iter()
         .zip(&m.force_n)
@@ -262,6 +284,8 @@ pub struct Objective<'a> {
     pub tool: usize,
     /// Fit window, s.
     pub window: (f64, f64),
+    /// The testing machine's compliance the simulations include, m/N (0: rigid).
+    pub compliance_m_per_n: f64,
     /// Starting parameters (the bounds are [`BOUND_FACTOR`] either way of them).
     pub initial: [f64; NP],
     /// Simulations run so far.
@@ -282,11 +306,20 @@ impl<'a> Objective<'a> {
             measured,
             tool,
             window,
+            compliance_m_per_n: 0.0,
             initial: read_params(scene),
             evaluations: AtomicU64::new(0),
             bar: ProgressBar::hidden(),
             best_ssr: Mutex::new(f64::INFINITY),
             memo: Mutex::new(None),
+        }
+    }
+
+    /// The same on a machine of compliance `compliance_m_per_n`, m/N.
+    pub fn with_compliance(self, compliance_m_per_n: f64) -> Self {
+        Objective {
+            compliance_m_per_n,
+            ..self
         }
     }
 
@@ -329,8 +362,8 @@ impl<'a> Objective<'a> {
             &with_params(self.scene, p),
             self.tool,
             self.measured,
-            self.window.0,
-            self.window.1,
+            self.window,
+            self.compliance_m_per_n,
         )
         .ok()?;
         self.bar.inc(1);

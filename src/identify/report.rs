@@ -4,8 +4,9 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::fit::{Fit, PARAM_NAMES, simulate, with_params};
+use super::fit::{Fit, PARAM_NAMES, with_params};
 use super::measured::Measured;
+use super::problem::simulate_on;
 use super::uncertainty::{FlagKind, MAX_CORRELATION, MAX_RELATIVE_SIGMA, relative};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
@@ -46,6 +47,7 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
             Some(f) => match f.kind {
                 FlagKind::Undetermined => "**not determined**".to_string(),
                 FlagKind::Correlated(o) => format!("**correlated with {}**", PARAM_NAMES[o]),
+                FlagKind::InSeriesWithMachine => "**in series with the machine**".to_string(),
             },
             None if fit.free.contains(&i) && relative(fit.log_sigma[i]) > WEAK_SIGMA => {
                 "weak (one sigma over 10 %)".to_string()
@@ -67,7 +69,7 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
             "\n**Interrupted by a signal**: these are the best parameters found so far, not \
              converged; the uncertainties were not computed. Run again to finish the fit."
         );
-    } else if fit.flags.is_empty() {
+    } else if !fit.flags.iter().any(|f| f.kind.by_the_data()) {
         let _ = writeln!(
             s,
             "\nEvery fitted parameter is determined by the data (relative one sigma at most \
@@ -82,9 +84,12 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
              values:\n",
             100.0 * MAX_RELATIVE_SIGMA
         );
-        for f in &fit.flags {
+        for f in fit.flags.iter().filter(|f| f.kind.by_the_data()) {
             let _ = writeln!(s, "- {}", f.reason);
         }
+    }
+    for f in fit.flags.iter().filter(|f| !f.kind.by_the_data()) {
+        let _ = writeln!(s, "\n**What the data cannot tell apart**: {}.", f.reason);
     }
     if fit.free.len() > 1 {
         let _ = writeln!(s, "\nCorrelations of the fitted log-parameters:\n");
@@ -151,6 +156,14 @@ pub fn markdown(fit: &Fit, source: &str, wall_s: f64) -> String {
          against its measurement.",
         fit.noise_sigma_n
     );
+    if fit.compliance_m_per_n > 0.0 {
+        let _ = writeln!(
+            s,
+            "\nThe testing machine's compliance, {:.3e} m/N, was simulated in series with \
+             every tool (`--compliance`): `lambda` is the contact's own.",
+            fit.compliance_m_per_n
+        );
+    }
     let _ = writeln!(
         s,
         "\nOptimiser: {}; {}. {} simulations in {wall_s:.1} s (CPU backend). Uncertainties \
@@ -229,8 +242,9 @@ pub fn write(
         return Ok(());
     }
     let end = *m.time_s.last().unwrap_or(&0.0);
-    let (t0, f0) = simulate(scene, tool, end)?;
-    let (t1, f1) = simulate(&with_params(scene, &fit.params), tool, end)?;
+    let c = fit.compliance_m_per_n;
+    let (t0, f0) = simulate_on(scene, tool, end, c)?;
+    let (t1, f1) = simulate_on(&with_params(scene, &fit.params), tool, end, c)?;
     let series = vec![
         (
             "measured".to_string(),

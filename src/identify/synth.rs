@@ -24,6 +24,10 @@ pub struct SynthOptions {
     pub tool: usize,
     /// Record until this time, s (default: the scene's duration).
     pub until_s: Option<f64>,
+    /// The testing machine's compliance, m/N: each tool stands back from its keyframed
+    /// path by this times its force, while the distance column records the path (the
+    /// crosshead). 0 for a rigid machine (see [`super::compliance`]).
+    pub compliance_m_per_n: f64,
 }
 
 impl Default for SynthOptions {
@@ -34,6 +38,7 @@ impl Default for SynthOptions {
             seed: 1,
             tool: 0,
             until_s: None,
+            compliance_m_per_n: 0.0,
         }
     }
 }
@@ -90,6 +95,7 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
             ),
         });
     }
+    super::compliance::check(o.compliance_m_per_n, "synth --compliance")?;
     let until = o.until_s.unwrap_or(scene.simulation.duration);
     if !(until > 0.0 && until.is_finite()) {
         return Err(Error::BadOption {
@@ -109,7 +115,17 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
             ),
         });
     }
-    let (ts, fs) = simulate(scene, o.tool, until)?;
+    if o.tool >= scene.tools.len() {
+        return Err(Error::invalid(
+            "tool",
+            format!("the scene has no tool {} to record", o.tool),
+        ));
+    }
+    let (ts, fs) = if o.compliance_m_per_n == 0.0 {
+        simulate(scene, o.tool, until)?
+    } else {
+        super::compliance::trace(scene, o.tool, o.compliance_m_per_n, until)?
+    };
     let tool = &scene.tools[o.tool];
     let normal = tool.push_direction().unwrap_or([1.0, 0.0, 0.0]);
     let l = 1.0;

@@ -118,6 +118,35 @@ pub enum FlagKind {
     Undetermined,
     /// Its correlation with this parameter is over [`MAX_CORRELATION`].
     Correlated(usize),
+    /// Determined by the data, but as part of a combination the fitted model cannot
+    /// take apart: the penalty's stiffness in series with the testing machine's
+    /// compliance, which no measurement of force against crosshead travel separates.
+    InSeriesWithMachine,
+}
+
+impl FlagKind {
+    /// Whether the data flag it (its error bar or a correlation), rather than the fitted
+    /// model's structure.
+    pub fn by_the_data(self) -> bool {
+        !matches!(self, FlagKind::InSeriesWithMachine)
+    }
+}
+
+/// The flag on a determined `lambda` where the fit assumed a rigid machine: the data fix
+/// the stiffness of the contact and the machine in series, not the contact's.
+pub fn machine_flag() -> Flag {
+    Flag {
+        param: 0,
+        kind: FlagKind::InSeriesWithMachine,
+        reason: "lambda: the data determine the stiffness between the crosshead and the \
+                 object, the contact in series with the testing machine (frame, load cell, \
+                 fixtures), and the fit took the machine as rigid: a machine compliance C \
+                 shows as a softer contact (for plates, lambda / (1 + C S lambda) with S the \
+                 pressed face's cells); give the machine's compliance (--compliance, in m/N, \
+                 measured by pressing the plates together without a sample) to fit the \
+                 contact's own, or read lambda as the pair's"
+            .into(),
+    }
 }
 
 /// A parameter the data cannot determine, with the reason.
