@@ -95,25 +95,50 @@ def test_values_by_key_path_round_trip_and_change_the_physics():
     assert abs(stiff[-1]) > abs(soft[-1])
 
 
+WATCHED = r"""
+import _thread, sys, threading
+import rheotouch
+
+s = rheotouch.Scene.default()
+s["simulation.duration"] = 1e6
+sim = rheotouch.Simulation(s, backend="cpu")
+seen = []
+
+
+def watch():
+    # Python code that runs while the main thread is inside advance (its simulated time
+    # has moved, and the call would run for days): possible only with the GIL released.
+    while True:
+        t = sim.t
+        if t > 0.0:
+            seen.append(t)
+            _thread.interrupt_main()
+            return
+
+
+threading.Thread(target=watch, daemon=True).start()
+try:
+    sim.advance(1e6)
+except KeyboardInterrupt:
+    assert seen and seen[0] > 0.0 and sim.t >= seen[0], (seen, sim.t)
+    print("watched", seen[0], sim.t, flush=True)
+    sys.exit(0)
+sys.exit(1)
+"""
+
+
 def test_stepping_releases_the_gil():
-    sim = rheotouch.Simulation(rheotouch.Scene.default(), backend="cpu")
-    count = [0]
-    stop = threading.Event()
+    import sys
 
-    def spin():
-        while not stop.is_set():
-            count[0] += 1
-
-    t = threading.Thread(target=spin)
-    t.start()
-    before = count[0]
-    sim.advance(1.0)
-    during = count[0] - before
-    stop.set()
-    t.join()
-    assert sim.t == pytest.approx(1.0)
-    # With the GIL held for the whole advance, the other thread could not count at all.
-    assert during > 1000, during
+    # Another thread reads the simulated time while advance(1e6 s) runs, and stops the
+    # call from there. With the GIL held for the whole call, that thread could not run,
+    # and the call would not return for days: the timeout is the failure, not a bound on
+    # speed.
+    p = subprocess.run(
+        [sys.executable, "-c", WATCHED], capture_output=True, text=True, timeout=300
+    )
+    assert p.returncode == 0, (p.stdout, p.stderr)
+    assert p.stdout.startswith("watched"), (p.stdout, p.stderr)
 
 
 def test_a_simulation_steps_and_a_tool_is_driven_from_python():
