@@ -172,7 +172,8 @@ struct StepInfo {
 // Per step: per plate its position (m) and velocity (m/s) at the step's start; then per
 // constraint its displacement (m) and velocity (m/s) at the step's end; then per distance
 // or volume tool its position (m), velocity (m/s) and orientation quaternion (xyzw) at the
-// step's start; then (implicit integrator) per plate its position (m) at the step's end.
+// step's start; then (implicit integrator) per plate its position (m) at the step's end,
+// and per contact tool its velocity (m/s) over the step.
 @group(1) @binding(0) var<storage, read> kin: array<vec4<f32>>;
 // One StepInfo per step, bound at a dynamic offset.
 @group(1) @binding(1) var<uniform> step_info: StepInfo;

@@ -19,7 +19,7 @@ const ENTRY_WINDOW: i32 = 16;
 // Fixed-point unit of a voxel's trilinear weights (the node sums are 64-bit).
 const WEIGHT_ONE: f32 = 16777216.0;
 // vec4s of `cout` per contact tool, u32s of `cacc` per tool header.
-const COUT_STRIDE: u32 = 10u;
+const COUT_STRIDE: u32 = 12u;
 const CACC_HEADER: u32 = 32u;
 // The `cout` slot of a contact tool's torque; sample slots per contact tool (force and
 // penetration, point, torque).
@@ -48,8 +48,9 @@ struct ContactTool {
 // largest x, y, z, 3-5 the largest -x, -y, -z (0: empty); then per contact tool a header of
 // CACC_HEADER words (volume, all 64-bit lo/hi pairs of occupancy-weighted sums in
 // OCC_ONE units: +0 count, +2 + 4a / +4 + 4a the positive / negative boundary normal along
-// axis a, +14 + 2a the index along axis a; distance: face + 1 or 0, the four corner
-// nodes); then per volume tool 64-bit weight sums per node (lo, hi).
+// axis a, +14 + 2a the index along axis a; +20 the voxels partly inside, a plain count;
+// distance: face + 1 or 0, the four corner nodes); then per volume tool 64-bit weight
+// sums per node (lo, hi).
 @group(1) @binding(6) var<storage, read_write> cacc: array<atomic<u32>>;
 // Per contact tool, COUT_STRIDE vec4s: 0 force on the object (N) and penetration (m or
 // m^3); 1 contact point or centroid (m) and 1 when in contact; 2 force per overlapping
@@ -57,7 +58,10 @@ struct ContactTool {
 // 4 corner weights (distance); 5 previous point (m) and 1 when set (distance); friction:
 // 6 the material point held, in rest coordinates (m), and 1 while held; 7 the tool's point
 // held there, in the tool's frame (m), and the tangential stiffness last used (N/m);
-// 8 the friction on the object (N) and the normal force (N).
+// 8 the friction on the object (N) and the normal force (N); the normal penalty
+// linearised for the implicit system: 10 the unit direction of the normal force on the
+// object and 1 while in contact, 11 its stiffness along it (N/m: lambda, or lambda times
+// the overlap's footprint), its damping mu (N*s/m) and the tool's speed along it (m/s).
 @group(1) @binding(7) var<storage, read_write> cout: array<vec4<f32>>;
 
 fn cells() -> vec3<u32> {
@@ -84,6 +88,12 @@ fn tool_header(j: u32) -> u32 {
 // Pose of contact tool j at this step: position (m), velocity (m/s), quaternion (xyzw).
 fn tool_kin(j: u32, part: u32) -> vec4<f32> {
     return kin[si.kin_base + params.contact_kin_base + 3u * j + part];
+}
+
+// Contact tool j's velocity over the step (the chord to its pose at the step's end, m/s;
+// the implicit integrator's kinematics only).
+fn tool_next_velocity(j: u32) -> vec3<f32> {
+    return kin[si.kin_base + params.plates_end_kin_base + params.plate_count + j].xyz;
 }
 
 fn corner_of(c: vec3<u32>, k: u32) -> u32 {
@@ -412,6 +422,68 @@ fn contact_tools_force(i: u32, clear: bool) -> vec3<f32> {
         }
     }
     return f;
+}
+
+// The distance and volume tools' normal penalties linearised on node i for the implicit
+// system (the twin of ToolTerm in src/cpu/kernels/contact_force.rs): each tool's stiffness
+// k and damping c along its force's direction d, shared out as its force is (a volume
+// tool's voxel weights over its voxel count, a distance tool's bilinear weights). `f` is
+// the force's predicted change over the step for the node's velocity v (N), `m` the
+// node's block h (h k + c) d d^T of the system (kg).
+struct ToolLinear {
+    f: vec3<f32>,
+    m: mat3x3<f32>,
+}
+
+fn contact_tools_linear(i: u32, v: vec3<f32>) -> ToolLinear {
+    var out = ToolLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
+    let h = params.h_s;
+    for (var j = 0u; j < params.contact_tools; j++) {
+        let o = COUT_STRIDE * j;
+        let d = cout[o + 10u];
+        if (d.w <= 0.0) {
+            continue;
+        }
+        var s = 0.0;
+        if (ctools[j].info.x == CONTACT_VOLUME) {
+            let at = ctools[j].dims.w + 2u * i;
+            let lo = atomicLoad(&cacc[at]);
+            let hi = atomicLoad(&cacc[at + 1u]);
+            if ((lo | hi) != 0u) {
+                s = (f32(hi) * 4294967296.0 + f32(lo)) / WEIGHT_ONE / cout[o + 2u].w;
+            }
+        } else {
+            let hd = tool_header(j);
+            let w = cout[o + 4u];
+            for (var k = 0u; k < 4u; k++) {
+                if (atomicLoad(&cacc[hd + 1u + k]) == i) {
+                    s += w[k];
+                }
+            }
+        }
+        if (s == 0.0) {
+            continue;
+        }
+        let kc = cout[o + 11u];
+        let dir = d.xyz;
+        out.f += (h * s * kc.x * (kc.z - dot(v, dir))) * dir;
+        let w = h * s * (h * kc.x + kc.y);
+        out.m += mat3x3<f32>(w * dir.x * dir, w * dir.y * dir, w * dir.z * dir);
+    }
+    return out;
+}
+
+// Clears node i's volume-tool weight sums (after the implicit step, which reads them in
+// its right-hand side and every product).
+fn clear_tool_weights(i: u32) {
+    for (var j = 0u; j < params.contact_tools; j++) {
+        let t = ctools[j];
+        if (t.info.x == CONTACT_VOLUME) {
+            let at = t.dims.w + 2u * i;
+            atomicStore(&cacc[at], 0u);
+            atomicStore(&cacc[at + 1u], 0u);
+        }
+    }
 }
 
 // An f32 as a u32 in the same order (a larger float, a larger u32), so that atomicMax

@@ -12,6 +12,8 @@ fn store_none(j: u32) {
     cout[o + 6u] = vec4<f32>(0.0);
     cout[o + 8u] = vec4<f32>(0.0);
     cout[o + COUT_TORQUE] = vec4<f32>(0.0);
+    cout[o + 10u] = vec4<f32>(0.0);
+    cout[o + 11u] = vec4<f32>(0.0);
 }
 
 // A local map dX/dr with a determinant at or below this is singular (a collapsed cell).
@@ -137,6 +139,21 @@ fn nearest_side_inward(p: vec3<f32>) -> vec3<f32> {
     return n;
 }
 
+// Contact tool j's speed along `dir` over the coming step (m/s) for the implicit system;
+// 0 for the symplectic integrator, which does not read it.
+fn next_speed(j: u32, dir: vec3<f32>) -> f32 {
+    if (params.implicit_on == 0u) {
+        return 0.0;
+    }
+    return dot(tool_next_velocity(j), dir);
+}
+
+// The overlap's footprint dV / d depth (m^2): the larger of the boundary's vector area
+// inside the object and the voxels on the occupancy ramp, times a voxel's face.
+fn footprint_m2(boundary: f32, partial: f32, voxel: f32) -> f32 {
+    return max(boundary, partial) * voxel * voxel;
+}
+
 fn finalize_volume(j: u32) {
     let t = ctools[j];
     let h = tool_header(j);
@@ -185,10 +202,14 @@ fn finalize_volume(j: u32) {
     cout[o] = vec4<f32>(force, volume);
     cout[o + 1u] = vec4<f32>(centroid, 1.0);
     cout[o + 2u] = vec4<f32>(force / n, n);
+    // dV / d depth: the footprint (footprint_m2 in src/cpu/kernels/contact_force.rs).
+    let area = footprint_m2(length(b), f32(atomicLoad(&cacc[h + 20u])), t.coeffs.z);
+    cout[o + 10u] = vec4<f32>(dir, 1.0);
+    cout[o + 11u] = vec4<f32>(t.coeffs.x * area, t.coeffs.y, next_speed(j, dir), 0.0);
     // The torque on the tool about its centre: every voxel's equal share of -force at its
     // offset, summed (the centroid's offset crossed with the force on the tool).
     cout[o + COUT_TORQUE] = vec4<f32>(cross(quat_rotate(q, local), -force), 0.0);
-    for (var k = 0u; k < 20u; k++) {
+    for (var k = 0u; k < 21u; k++) {
         atomicStore(&cacc[h + k], 0u);
     }
 }
@@ -362,6 +383,8 @@ fn distance_update(j: u32) {
     cout[o] = vec4<f32>(force, depth);
     cout[o + 1u] = vec4<f32>(surface, 1.0);
     cout[o + 4u] = w;
+    cout[o + 10u] = vec4<f32>(-nrm, 1.0);
+    cout[o + 11u] = vec4<f32>(t.coeffs.x, t.coeffs.y, next_speed(j, -nrm), 0.0);
     // A point takes no torque.
     cout[o + COUT_TORQUE] = vec4<f32>(0.0);
 }

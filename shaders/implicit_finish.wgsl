@@ -7,6 +7,9 @@ fn implicit_finish_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (i >= params.node_count) {
         return;
     }
+    if (params.contact_tools != 0u) {
+        clear_tool_weights(i);
+    }
     let info = node_info[i];
     let u = disp[i];
     if (info.y != 0u) {

@@ -9,13 +9,18 @@ fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     if (i >= params.node_count) {
         return;
     }
-    var tools_f = vec3<f32>(0.0);
-    if (params.contact_tools != 0u) {
-        tools_f = contact_tools_force(i, true);
-    }
     let info = node_info[i];
     let u = disp[i];
     let v = vel[i].xyz;
+    // The tools' force at the step's start and its linearised change (the weights stay
+    // for the products; implicit_finish clears them).
+    var tools_f = vec3<f32>(0.0);
+    var tools_m = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    if (params.contact_tools != 0u) {
+        let lin = contact_tools_linear(i, v);
+        tools_f = contact_tools_force(i, false) + lin.f;
+        tools_m = lin.m;
+    }
     let h = params.h_s;
     if (info.y != 0u) {
         let k = constraint_kin(info.y);
@@ -57,6 +62,7 @@ fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
         }
     }
     f += tools_f;
+    diag += vec3<f32>(tools_m[0].x, tools_m[1].y, tools_m[2].z);
     if (params.volume_on != 0u) {
         // The pressure at the step's end, linearised: p - h bulk (dV/dt) / V0.
         let g = grid_of(i);

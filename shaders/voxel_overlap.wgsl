@@ -53,6 +53,9 @@ fn voxel_overlap_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     }
     let h = tool_header(j);
     add_u64(h, q);
+    if (q < u32(OCC_ONE)) {
+        atomicAdd(&cacc[h + 20u], 1u);
+    }
     let b = vec3<i32>(vec3<u32>(rec.w & 3u, (rec.w >> 2u) & 3u, (rec.w >> 4u) & 3u)) - vec3<i32>(1);
     for (var a = 0u; a < 3u; a++) {
         if (b[a] > 0) {

@@ -495,3 +495,50 @@ fn check_on_a_one_node_lattice_passes_its_own_tolerance() {
     assert!(r.position_tol_m > 10.0 * floor, "{r:?}");
     assert!(r.pass(), "{r:?}");
 }
+
+#[test]
+fn a_stiff_press_linearised_in_the_implicit_step_agrees_with_cpu() {
+    // The sphere of tests/implicit_contact.rs (lambda 1e9 N/m^3, 0.5 mm voxels) pressed
+    // into the real-time lattice, implicit at 1 ms, the first 0.3 s of loading: the tool's
+    // penalty in the system on both backends.
+    let Some(ctx) = gpu() else { return };
+    let s = scene(
+        r#"
+        [object]
+        size = [0.10, 0.05, 0.07]
+        divisions = [10, 5, 7]
+        mass = 0.510
+        [material]
+        young = 10800.0
+        eta1 = 54.0
+        eta2 = 8100.0
+        [[constraint]]
+        name = "base"
+        nodes = "-z"
+        kind = "fixed"
+        [[tool]]
+        name = "ball"
+        shape = { kind = "sphere", radius = 0.005 }
+        keyframes = [[0.0, 0.05, 0.025, 0.075], [0.3, 0.05, 0.025, 0.072]]
+        penalty = "volume"
+        voxel = 0.0005
+        lambda = 1.0e9
+        mu = 0.5
+        [simulation]
+        dt = 1e-3
+        duration = 0.3
+        integrator = "implicit"
+        tolerance = 1e-6
+        "#,
+    );
+    let (dp, df, peak, samples) = compare(&ctx, &s, 300, 10, None, None);
+    eprintln!(
+        "stiff sphere, implicit: max |dx| {dp:.3e} m, max |dF| {df:.3e} N of peak {peak:.3e} N \
+         over {samples} samples"
+    );
+    assert!(peak > 0.3, "no press: {peak} N");
+    // The footprint's stiffness (lambda times about 20 voxel faces, 5e3 N/m at the peak)
+    // turns the positions' f32 differences (measured 3.8e-8 m) into force differences:
+    // measured 1.8e-4 N, 3.9e-4 of the peak, on lavapipe; the bound is 2.5 times that.
+    assert!(df <= 1e-3 * peak, "forces differ by {df:e} N of {peak:e} N");
+}

@@ -93,6 +93,22 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("node_pos", "NodeField::pos"),
     ("quat_rotate", "glam's DQuat * DVec3"),
     ("tool_header", "indexes the contact accumulator"),
+    (
+        "contact_tools_linear",
+        "contact_force.rs's ToolTerm per tool and node, merged per node by CpuStepper::tool_terms (implicit_rhs.rs) into a sparse list the products read",
+    ),
+    (
+        "tool_next_velocity",
+        "indexes the per-step kinematics buffer (the CPU asks kinematics::contact_pose at the step's end)",
+    ),
+    (
+        "next_speed",
+        "contact_force.rs's next_vel, the chord velocity over the coming step, along the force",
+    ),
+    (
+        "clear_tool_weights",
+        "the CPU takes each node's weight as it spreads the force (contact_force.rs)",
+    ),
     ("tool_kin", "indexes the per-step kinematics buffer"),
     ("corner_of", "Grid::cell_corners"),
     ("grid_of", "Lattice::grid_index"),

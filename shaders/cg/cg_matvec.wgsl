@@ -34,6 +34,9 @@ fn cg_matvec_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
         if (params.volume_on != 0u) {
             y += cell_apply(grid_of(i), pp);
         }
+        if (params.contact_tools != 0u) {
+            y += contact_tools_linear(i, vel[i].xyz).m * pi;
+        }
         cg_vec[sec_ap() + i] = vec4<f32>(y, 0.0);
         if (info.y == 0u) {
             part = dot(pi, y);

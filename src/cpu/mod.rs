@@ -193,6 +193,9 @@ struct CpuContact {
     extra_touched: Vec<u32>,
     /// Per node, the sum of the current volume tool's voxel weights.
     node_w: Vec<f64>,
+    /// The tools' normal penalties linearised on the nodes they push (the implicit
+    /// system's terms; filled for the implicit integrator only).
+    terms: Vec<kernels::contact_force::ToolTerm>,
     touched: Vec<u32>,
     /// A box holding every node after the last step, m: the volume tools skip voxels
     /// outside it (grown by half a voxel) without a walk.

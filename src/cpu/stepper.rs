@@ -383,6 +383,7 @@ impl CpuContact {
             extra: Planes3::zeros(n),
             extra_touched: Vec::new(),
             node_w: vec![0.0; n],
+            terms: Vec::new(),
             touched: Vec::new(),
             object_bounds: Bounds::of(model.lattice.rest_m.iter().copied()),
             constraint_rest: model

@@ -189,7 +189,7 @@ const _: () = assert!(std::mem::size_of::<GpuParams>() == 13 * 16 + 3 * 13 * 16 
 pub const CACC_HEADER: u32 = 32;
 
 /// vec4s of the contact results buffer per tool (`COUT_STRIDE` in `contact_common.wgsl`).
-pub const COUT_STRIDE: usize = 10;
+pub const COUT_STRIDE: usize = 12;
 
 /// The `cout` slot of a contact tool's torque (`COUT_TORQUE` in `contact_common.wgsl`).
 pub const COUT_TORQUE: u32 = 9;

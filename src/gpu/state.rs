@@ -431,13 +431,14 @@ fn bind_group(
 
 /// `vec4`s of kinematics per step: per plate position and velocity, per constraint
 /// displacement and velocity, per contact tool position, velocity and rotation, then (for
-/// the implicit integrator) per plate its position at the step's end.
+/// the implicit integrator) per plate its position at the step's end and per contact
+/// tool its velocity over the step.
 pub fn kin_stride(model: &Model) -> usize {
     let (nt, nc) = (model.plates.len(), model.constraints.len());
     let plates_next = 2 * (nt + nc) + 3 * model.contact_tools.len();
     (plates_next
         + if model.integrator.is_implicit() {
-            nt
+            nt + model.contact_tools.len()
         } else {
             0
         })

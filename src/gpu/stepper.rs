@@ -266,6 +266,13 @@ impl GpuStepper {
                         self.kin_host.push(v4(next));
                     }
                 }
+                // Each contact tool's velocity over the step (the chord to its end).
+                for (k, slot) in m.tool_slots.iter().enumerate() {
+                    if let ToolSlot::Contact(i) = *slot {
+                        let next = kinematics::contact_pose(m, self.tool_override[k], i, t + h);
+                        self.kin_host.push(v4(next.velocity_m_s.to_array()));
+                    }
+                }
             }
             while self.kin_host.len() < (j + 1) * stride {
                 self.kin_host.push([0.0; 4]);

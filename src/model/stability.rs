@@ -15,9 +15,10 @@
 //!
 //! Friction on a plane adds a tangential spring (`lambda`) and damper (`mu`) orthogonal to
 //! its normal penalty: the same bound. So does a distance or volume tool's friction (its
-//! tangential spring is as stiff as its normal penalty, spread over the same nodes). With the implicit integrator the links, plates'
-//! and floor's normal penalty and volume term are in the implicit system and set no limit;
-//! friction and the distance and volume tools stay explicit, so only they count.
+//! tangential spring is as stiff as its normal penalty, spread over the same nodes). With
+//! the implicit integrator the links, every normal penalty (plates, the floor, distance and
+//! volume tools) and the volume term are in the implicit system and set no limit; friction
+//! stays explicit, so only it counts.
 
 use super::Model;
 
@@ -73,6 +74,10 @@ pub fn critical_step_s(model: &Model) -> f64 {
         (s[0] * s[1]).max(s[1] * s[2]).max(s[0] * s[2])
     };
     for t in &model.contact_tools {
+        // Implicit: only a tool's friction (its tangential spring and damper) is explicit.
+        if implicit && t.friction.is_none() {
+            continue;
+        }
         tool_k += match t.kind {
             super::ContactKind::Distance => t.lambda,
             super::ContactKind::Volume(_) => t.lambda * face,
@@ -153,12 +158,13 @@ pub fn guard(model: &Model, dt_s: f64) -> Option<String> {
             model
                 .contact_tools
                 .iter()
-                .map(|t| format!("tool {}", t.name)),
+                .filter(|t| t.friction.is_some())
+                .map(|t| format!("tool {}'s friction", t.name)),
         );
         format!(
             "{} stay explicit with it: lower their lambda or mu, or",
             if explicit.is_empty() {
-                "the distance and volume tools".to_string()
+                "friction".to_string()
             } else {
                 explicit.join(", ")
             }

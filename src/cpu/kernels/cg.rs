@@ -348,8 +348,8 @@ mod tests {
         let (mut e64, mut e32) = (st.ext.clone(), st.ext.clone());
         st.implicit_links(&mut im, &mut e64, false);
         st.implicit_links(&mut im32, &mut e32, false);
-        st.implicit_rhs(&mut im);
-        st.implicit_rhs(&mut im32);
+        st.implicit_rhs(&mut im, &[]);
+        st.implicit_rhs(&mut im32, &[]);
         let unit = f32::EPSILON as f64 / 2.0;
         // The diagonal: per component the mass plus a sum of non-negative link terms
         // (`a g_e^2 + b >= h c w g_e^2 / len^2`), so it rounds relatively.

@@ -48,6 +48,65 @@ use crate::contact::shape::ToolVoxels;
 use crate::cpu::{CpuField, CpuStepper};
 use crate::model::{ContactKind, Friction, Grid};
 
+/// A tool's normal penalty on one node, linearised for the implicit system: the node's
+/// share `s` of the tool's force (bilinear for a distance tool, the voxels' trilinear
+/// weights for a volume tool; the shares sum to 1) times the tool's stiffness and damping
+/// along the force's direction. The stiffness is the penalty's own derivative with
+/// respect to the tool's depth along `dir` (`lambda` for a distance tool, `lambda A` for
+/// a volume tool, `A` the overlap's projected area, `dV/d depth`), lumped onto the nodes
+/// by their shares: the rigid-translation mode is exact, the block per node is symmetric
+/// and positive semi-definite (so the solve stays conjugate gradients), and a node moving
+/// alone meets at least its true stiffness (its own `dV/dx` is at most its share of `A`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ToolTerm {
+    /// The node.
+    pub node: u32,
+    /// Unit direction of the tool's normal force on the object.
+    pub dir: [f64; 3],
+    /// The node's share of the penalty's stiffness, N/m.
+    pub k_n_per_m: f64,
+    /// The node's share of the penalty's damping, N*s/m.
+    pub c_n_s_per_m: f64,
+    /// The tool's velocity along `dir` over the coming step (the chord to its pose at the
+    /// step's end), m/s.
+    pub tool_speed_m_s: f64,
+}
+
+impl ToolTerm {
+    /// The term's force change over a step of `h_s` s in which the node keeps velocity
+    /// `vel` (m/s): the depth grows by `h (tool_speed - vel . dir)`, N.
+    pub fn predicted_change_n(&self, vel: [f64; 3], h_s: f64) -> [f64; 3] {
+        let d = self.dir;
+        let closing = self.tool_speed_m_s - (vel[0] * d[0] + vel[1] * d[1] + vel[2] * d[2]);
+        let f = h_s * self.k_n_per_m * closing;
+        [f * d[0], f * d[1], f * d[2]]
+    }
+
+    /// Its block of the system `h (h k + c) dir dir^T`, kg (xx, yy, zz, xy, xz, yz).
+    pub fn block_kg(&self, h_s: f64) -> [f64; 6] {
+        let w = h_s * (h_s * self.k_n_per_m + self.c_n_s_per_m);
+        let d = self.dir;
+        [
+            w * d[0] * d[0],
+            w * d[1] * d[1],
+            w * d[2] * d[2],
+            w * d[0] * d[1],
+            w * d[0] * d[2],
+            w * d[1] * d[2],
+        ]
+    }
+}
+
+/// The overlap's growth per depth `dV/d depth` (m^2), its footprint: the larger of the
+/// tool boundary's vector area inside the object (right once the overlap is a voxel
+/// deep or more, where the ramp's voxels may all sit at an occupancy of exactly 0 or 1)
+/// and the voxels on the occupancy ramp (right while the overlap is thinner than a voxel,
+/// where the boundary's occupancy-weighted area is a fraction of it), times a voxel's
+/// face.
+pub fn footprint_m2(sums: &VolumeSums, voxel_m: f64) -> f64 {
+    DVec3::from_array(sums.boundary).length().max(sums.partial) * voxel_m * voxel_m
+}
+
 /// Face hand-overs per evaluation at most.
 pub const MAX_HANDOVER: u32 = 8;
 /// Faces per side and direction searched for the entry crossing at most.
@@ -515,11 +574,32 @@ impl CpuStepper {
         if self.model.contact_tools.is_empty() {
             return;
         }
+        let linearise = self.implicit.is_some();
+        // The tools' velocities over the coming step (the chord to their pose at its end):
+        // the depth's growth the implicit system predicts. The pose's own velocity is the
+        // last step's, which at a keyframe's corner (or the first step) is another.
+        let t_next = crate::stepper::Stepper::time_s(self) + self.model.h_s;
+        let next_vel: Vec<DVec3> = if linearise {
+            (0..self.model.contact_tools.len())
+                .map(|j| {
+                    let live = self
+                        .model
+                        .tool_slots
+                        .iter()
+                        .position(|s| *s == crate::model::ToolSlot::Contact(j))
+                        .and_then(|k| self.tool_override[k]);
+                    crate::kinematics::contact_pose(&self.model, live, j, t_next).velocity_m_s
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let c = &mut self.contact;
         for &n in &c.extra_touched {
             c.extra.set(n as usize, [0.0; 3]);
         }
         c.extra_touched.clear();
+        c.terms.clear();
         let Some(grid) = self.model.grid else {
             return;
         };
@@ -560,6 +640,19 @@ impl CpuStepper {
                     for k in 0..4 {
                         c.add_extra(hit.corners[k], hit.weights[k] * f);
                     }
+                    if linearise {
+                        let dir = -hit.normal;
+                        for k in 0..4 {
+                            let s = hit.weights[k];
+                            c.terms.push(ToolTerm {
+                                node: hit.corners[k] as u32,
+                                dir: dir.to_array(),
+                                k_n_per_m: s * tool.lambda,
+                                c_n_s_per_m: s * tool.mu,
+                                tool_speed_m_s: next_vel[j].dot(dir),
+                            });
+                        }
+                    }
                     c.results[j] = ContactResult {
                         force_on_object_n: f,
                         penetration: hit.depth_m,
@@ -596,10 +689,21 @@ impl CpuStepper {
                         tool.friction,
                     );
                     let touched = std::mem::take(&mut c.touched);
+                    let area = footprint_m2(&sums, vox.voxel_m);
                     for &n in &touched {
                         let w = std::mem::take(&mut c.node_w[n as usize]);
                         if let Some(h) = &hit {
                             c.add_extra(n as usize, w * h.per_voxel_n);
+                            if linearise {
+                                let s = w / sums.count;
+                                c.terms.push(ToolTerm {
+                                    node: n,
+                                    dir: h.direction.to_array(),
+                                    k_n_per_m: s * tool.lambda * area,
+                                    c_n_s_per_m: s * tool.mu,
+                                    tool_speed_m_s: next_vel[j].dot(h.direction),
+                                });
+                            }
                         }
                     }
                     c.touched = touched;

@@ -25,12 +25,14 @@
 //!   positive semi-definite `h (bulk_viscosity + h bulk) / V0 dV/dx dV/dx^T` per cell in
 //!   the system (the term with the gradient's own derivative is left out, as the links'
 //!   compressive geometric stiffness is).
-//! - Friction of plates and the floor: explicit, at the step's start (its stiffness is the
-//!   plane's `lambda`, which the critical-step estimate then counts).
-//! - Distance and volume tools and gravity: explicit (their step limit is what
-//!   [`crate::model::stability`] still reports).
+//! - Distance and volume tools on the nodes they push: their force at the step's start plus
+//!   its predicted change, with `h (h k + c) d d^T` per node in the system
+//!   ([`super::contact_force::ToolTerm`]: each node's share of the penalty's stiffness and
+//!   damping along the force's direction `d`).
+//! - Friction of plates, the floor and tools: explicit, at the step's start (its stiffness
+//!   is the penalty's, which the critical-step estimate then counts); gravity: explicit.
 //!
-//! So `(M + h C + h^2 K_g + h B + V) dv = h F*`, symmetric positive definite, solved by
+//! So `(M + h C + h^2 K_g + h B + V + T) dv = h F*`, symmetric positive definite, solved by
 //! conjugate gradients with a Jacobi (diagonal) preconditioner, matrix-free: each product
 //! visits every node's links from both ends, as the GPU does. Constrained nodes take their
 //! prescribed velocity change and drop out of the solve (projected CG). The solve stops at
@@ -227,7 +229,8 @@ impl CpuStepper {
         self.implicit_links(&mut im, &mut ext, self.implicit_advance);
         self.ext = ext;
         self.implicit_advance = false;
-        self.implicit_rhs(&mut im);
+        let tools = self.tool_terms();
+        self.implicit_rhs(&mut im, &tools);
         self.cg_solve(&mut im);
         self.implicit_finish(&im);
         for &(k, a) in &im.anchor_updates {

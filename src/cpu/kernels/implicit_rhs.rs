@@ -20,7 +20,7 @@ impl CpuStepper {
     /// change varies smoothly from step to step; the previous one alone leaves a residual
     /// about 100 times larger once the motion is steady). Like the shader, every node's
     /// values are computed in one place, in pieces of nodes that run in parallel.
-    pub(crate) fn implicit_rhs(&self, im: &mut Implicit) {
+    pub(crate) fn implicit_rhs(&self, im: &mut Implicit, tools: &[(u32, Vec3, [f64; 6])]) {
         let m = &self.model;
         let lat = &m.lattice;
         let (n, f) = (lat.node_count(), lat.slots_per_node());
@@ -67,7 +67,7 @@ impl CpuStepper {
             (scale(acc, h), None, diag)
         };
         // The plate and floor contacts (in node order: the surface's) and their blocks.
-        let (contact_f, blocks) = (&contact_f[..], &im.blocks[..]);
+        let (contact_f, blocks, tools_ref) = (&contact_f[..], &im.blocks[..], tools);
         let constraint = &m.node_constraint;
         let fill = |i0: usize, out: RhsPiece| {
             let RhsPiece {
@@ -98,6 +98,17 @@ impl CpuStepper {
             let lo = contact_f.partition_point(|&(s, _)| (s as usize) < i0);
             let hi = contact_f.partition_point(|&(s, _)| (s as usize) < i0 + len);
             for (&(s, fc), &(_, blk)) in contact_f[lo..hi].iter().zip(&blocks[lo..hi]) {
+                let (i, k) = (s as usize, s as usize - i0);
+                if constraint[i] == 0 {
+                    bs[k] = add(bs[k], scale(fc, h));
+                    for (d, b) in ds[k].iter_mut().zip(blk) {
+                        *d += b;
+                    }
+                }
+            }
+            let lo = tools_ref.partition_point(|t| (t.0 as usize) < i0);
+            let hi = tools_ref.partition_point(|t| (t.0 as usize) < i0 + len);
+            for &(s, fc, blk) in &tools_ref[lo..hi] {
                 let (i, k) = (s as usize, s as usize - i0);
                 if constraint[i] == 0 {
                     bs[k] = add(bs[k], scale(fc, h));
@@ -139,6 +150,36 @@ impl CpuStepper {
         } else {
             pieces.for_each(|(k, out)| fill(k * piece, out));
         }
+        im.blocks.extend(tools.iter().map(|&(s, _, blk)| (s, blk)));
+    }
+
+    /// The distance and volume tools' linearised penalties ([`ToolTerm`](super::contact_force::ToolTerm)s) per node, in
+    /// node order, a node pushed by several tools summed: the force's predicted change
+    /// over the step (N; the force at the step's start is in `contact.extra`) and the
+    /// block of the system (kg).
+    pub(crate) fn tool_terms(&self) -> Vec<(u32, Vec3, [f64; 6])> {
+        let h = self.model.h_s;
+        let mut out: Vec<(u32, Vec3, [f64; 6])> = self
+            .contact
+            .terms
+            .iter()
+            .map(|t| {
+                let v = self.vel.get(t.node as usize);
+                (t.node, t.predicted_change_n(v, h), t.block_kg(h))
+            })
+            .collect();
+        out.sort_by_key(|t| t.0);
+        out.dedup_by(|b, a| {
+            if a.0 != b.0 {
+                return false;
+            }
+            a.1 = add(a.1, b.1);
+            for (x, y) in a.2.iter_mut().zip(b.2) {
+                *x += y;
+            }
+            true
+        });
+        out
     }
 }
 
@@ -293,4 +334,110 @@ struct PlaneOut {
     blocks: Vec<(u32, [f64; 6])>,
     forces: Vec<(u32, Vec3)>,
     anchors: Vec<(usize, crate::cpu::kernels::common::Anchor)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DVec3;
+
+    use crate::cpu::CpuStepper;
+    use crate::model::Model;
+    use crate::scene::Scene;
+
+    /// A 4 x 4 x 4 cm block on 4 x 4 x 4 cells, at rest, with one tool held `depth` m
+    /// into the middle of its top face (implicit at 1 ms); `half` m from the tool's
+    /// reference point to its lowest point.
+    fn pressed(tool: &str, half: f64, depth: f64) -> CpuStepper {
+        let z = 0.04 + half - depth;
+        let text = format!(
+            r#"
+            [object]
+            size = [0.04, 0.04, 0.04]
+            divisions = [4, 4, 4]
+            mass = 0.05
+            [material]
+            young = 20000.0
+            eta1 = 50.0
+            eta2 = 5000.0
+            [[tool]]
+            name = "t"
+            {tool}
+            keyframes = [[0.0, 0.0205, 0.0195, {z}], [1.0, 0.0205, 0.0195, {z}]]
+            [simulation]
+            dt = 1e-3
+            duration = 0.01
+            integrator = "implicit"
+            "#
+        );
+        let s = Scene::from_toml_str(&text, "test").unwrap();
+        let mut st = CpuStepper::new(Model::from_scene(&s).unwrap());
+        st.tool_kinematics();
+        st
+    }
+
+    const VOLUME: &str = r#"shape = { kind = "box", size = [0.01, 0.01, 0.01] }
+        penalty = "volume"
+        voxel = 0.001
+        lambda = 1.0e8
+        mu = 0.5"#;
+    const DISTANCE: &str = r#"shape = { kind = "point" }
+        penalty = "distance"
+        lambda = 1000.0
+        mu = 0.5"#;
+
+    /// The tool's normal force on the object along `dir`, N, with the tool moved by `dz`
+    /// m along `dir` (deeper for `dz > 0`).
+    fn force_along(st: &mut CpuStepper, dir: DVec3, dz: f64) -> f64 {
+        let saved = st.contact.poses[0];
+        st.contact.poses[0].position_m += dz * dir;
+        st.contact_force();
+        let f = st.contact.results[0].force_on_object_n.dot(dir);
+        st.contact.poses[0] = saved;
+        f
+    }
+
+    #[test]
+    fn a_tools_linearised_penalty_is_its_force_derivative_on_a_rigid_press_and_psd() {
+        // A box 1.3 and 0.3 voxels into the undeformed top face (its face voxels on the
+        // occupancy ramp, none at exactly 0 or 1; at 0.3 the boundary's occupancy-weighted
+        // area is 0.3 of the footprint), and a point 2 mm in. On a flat face the
+        // penalty's derivative with respect to the tool's depth is exactly lambda times
+        // the footprint (100 voxel faces) or lambda, and the lumped terms must sum to it.
+        for (tool, half, depth, k_total) in [
+            (VOLUME, 0.005, 1.3e-3, 1.0e8 * 1e-4),
+            (VOLUME, 0.005, 0.3e-3, 1.0e8 * 1e-4),
+            (DISTANCE, 0.0, 2e-3, 1000.0),
+        ] {
+            let mut st = pressed(tool, half, depth);
+            st.contact_force();
+            let terms = st.contact.terms.clone();
+            assert!(!terms.is_empty(), "{tool}: no contact");
+            let dir = DVec3::from_array(terms[0].dir);
+            assert!((dir - DVec3::new(0.0, 0.0, -1.0)).length() < 1e-12, "{dir}");
+            let k: f64 = terms.iter().map(|t| t.k_n_per_m).sum();
+            let c: f64 = terms.iter().map(|t| t.c_n_s_per_m).sum();
+            let dz = 1e-7;
+            let fd = (force_along(&mut st, dir, dz) - force_along(&mut st, dir, -dz)) / (2.0 * dz);
+            assert!(
+                (k / fd - 1.0).abs() < 1e-6 && (k / k_total - 1.0).abs() < 1e-9,
+                "{tool}: terms {k} N/m, finite difference {fd} N/m, expected {k_total}"
+            );
+            assert!((c / 0.5 - 1.0).abs() < 1e-12, "the shares sum to one: {c}");
+            // Every node's block of the system is symmetric (stored so) and positive
+            // semi-definite: its leading minors are not negative.
+            let h = 1e-3;
+            for (_, _, b) in st.tool_terms() {
+                let m1 = b[0];
+                let m2 = b[0] * b[1] - b[3] * b[3];
+                let m3 = b[0] * (b[1] * b[2] - b[5] * b[5]) - b[3] * (b[3] * b[2] - b[5] * b[4])
+                    + b[4] * (b[3] * b[5] - b[1] * b[4]);
+                let scale = (b[0] + b[1] + b[2]).max(1e-300);
+                assert!(
+                    m1 >= 0.0 && m2 >= -1e-12 * scale * scale && m3 >= -1e-12 * scale.powi(3),
+                    "{b:?}"
+                );
+                assert!(b[0] + b[1] + b[2] <= h * (h * k_total + 0.5) * (1.0 + 1e-12));
+            }
+        }
+    }
 }

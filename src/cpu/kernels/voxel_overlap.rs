@@ -43,6 +43,10 @@ pub struct VolumeSums {
     pub boundary: [f64; 3],
     /// Sum of their grid indices.
     pub index: [f64; 3],
+    /// Voxels partly inside (occupancy under 1): each one's occupancy grows by `1 /
+    /// voxel` per metre the tool goes deeper across the face, so this times the voxel's
+    /// face area is the overlap's growth per depth `dV/d depth`, m^2 (its footprint).
+    pub partial: f64,
 }
 
 /// World bounding box of a tool with local half extents `half` at `pose`.
@@ -113,6 +117,9 @@ pub fn voxel_overlap(
                 continue;
             }
             sums.count += occ;
+            if occ < 1.0 {
+                sums.partial += 1.0;
+            }
             for a in 0..3 {
                 sums.boundary[a] += occ * vox.boundary[a] as f64;
                 sums.index[a] += occ * vox.idx[a] as f64;
@@ -137,6 +144,7 @@ pub fn voxel_overlap(
     let mut sums = VolumeSums::default();
     for (s, spread) in parts {
         sums.count += s.count;
+        sums.partial += s.partial;
         for a in 0..3 {
             sums.boundary[a] += s.boundary[a];
             sums.index[a] += s.index[a];
