@@ -335,14 +335,17 @@ fn plane_friction(normal: vec3<f32>, point: vec3<f32>, plane_vel: vec3<f32>, pos
     if (fn_mag > 0.0) {
         limit = coef * fn_mag;
     }
+    // w 2 while sticking (the implicit system's tangential block), 1 while sliding.
+    var w = 2.0;
     if (mag > limit) {
         f = f * (limit / mag);
         a = rel;
         if (k_t > 0.0) {
             a = rel + f / k_t;
         }
+        w = 1.0;
     }
-    return Friction(f, vec4<f32>(a, 1.0));
+    return Friction(f, vec4<f32>(a, w));
 }
 
 struct Contact {

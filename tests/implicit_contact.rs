@@ -122,3 +122,37 @@ fn a_stiff_sphere_on_the_real_time_lattice_holds_still_and_follows_the_explicit_
 fn a_stiff_sphere_on_a_lattice_twice_as_fine_holds_still_and_follows_the_explicit_run() {
     check([20, 10, 14], 1e9);
 }
+
+#[test]
+fn sticky_plates_at_1_ms_follow_their_three_substep_run_without_substeps() {
+    // scenes/dough.toml (sticky plates, 2000 N/m per node, the volume term at 100 times
+    // the links' modulus), implicit at 1 ms, through the loading and into the hold: a
+    // sticking node's anchor spring in the system keeps the step stable where its
+    // explicit spring set a critical step of 0.49 ms (the scene needed 3 substeps).
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/dough.toml")).unwrap();
+    let mut s = Scene::from_toml_str(&text, "dough").unwrap();
+    s.simulation.dt = 1e-3;
+    s.simulation.duration = 1.5;
+    s.simulation.integrator = rheotouch::scene::IntegratorKind::Implicit;
+    let model = Model::from_scene(&s).unwrap();
+    assert_eq!(stability::guard(&model, 1e-3), None);
+    let left = |s: &Scene| -> Vec<f64> {
+        let mut st = CpuStepper::new(Model::from_scene(s).unwrap());
+        let (samples, _) = record_samples(s, &mut st).unwrap();
+        samples.iter().map(|x| x.tool_force_n[0][0].abs()).collect()
+    };
+    let f = left(&s);
+    let mut fine = s.clone();
+    fine.simulation.substeps = rheotouch::scene::Substeps::Count(3);
+    let r = left(&fine);
+    let peak = r.iter().copied().fold(0.0, f64::max);
+    let rms = (f.iter().zip(&r).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / f.len() as f64).sqrt()
+        / peak;
+    eprintln!(
+        "dough at 1 ms: {:.3} % RMS off 3 substeps, peak {peak:.3} N",
+        100.0 * rms
+    );
+    assert!(peak > 30.0, "the plates press: {peak} N");
+    assert!(rms <= 0.02, "{:.3} % RMS", 100.0 * rms);
+}

@@ -17,8 +17,10 @@
 //! its normal penalty: the same bound. So does a distance or volume tool's friction (its
 //! tangential spring is as stiff as its normal penalty, spread over the same nodes). With
 //! the implicit integrator the links, every normal penalty (plates, the floor, distance and
-//! volume tools) and the volume term are in the implicit system and set no limit; friction
-//! stays explicit, so only it counts.
+//! volume tools), the volume term and the plates' and floor's friction (a sticking node's
+//! anchor spring and damper; a sliding node's cone force has no stiffness) are in the
+//! implicit system and set no limit; a distance or volume tool's friction stays explicit,
+//! so only it counts.
 
 use super::Model;
 
@@ -35,23 +37,10 @@ pub fn critical_step_s(model: &Model) -> f64 {
         (p.k * share * share, p.damping_n_s_per_m())
     };
     let f = lat.slots_per_node();
-    // Plates and the floor as (share bits, lambda N/m, mu N*s/m), each scaled per node.
-    // With the implicit integrator only their friction (explicit there) counts: a tangential
-    // spring lambda and damper mu, orthogonal to the normal penalty, so never both at once.
+    // Plates and the floor as (share bits, lambda N/m, mu N*s/m), each scaled per node:
+    // nothing with the implicit integrator, whose system holds their penalty and friction.
     let planes: Vec<(u32, f64, f64)> = if implicit {
-        model
-            .plates
-            .iter()
-            .filter(|pl| pl.friction.is_some())
-            .map(|pl| (pl.share_bits, pl.lambda, pl.mu))
-            .chain(
-                model
-                    .floor
-                    .iter()
-                    .filter(|fl| fl.friction.is_some())
-                    .map(|fl| (fl.share_bits, fl.lambda, fl.mu)),
-            )
-            .collect()
+        Vec::new()
     } else {
         model
             .plates
@@ -145,26 +134,16 @@ pub fn guard(model: &Model, dt_s: f64) -> Option<String> {
     let substeps = (dt_s / (0.9 * critical)).ceil();
     let remedy = if model.integrator.is_implicit() {
         // Name what stays explicit with this integrator: what sets its limit.
-        let mut explicit: Vec<String> = model
-            .plates
+        let explicit: Vec<String> = model
+            .contact_tools
             .iter()
-            .filter(|p| p.friction.is_some())
-            .map(|p| format!("{}'s friction", p.name))
+            .filter(|t| t.friction.is_some())
+            .map(|t| format!("tool {}'s friction", t.name))
             .collect();
-        if model.floor.as_ref().is_some_and(|f| f.friction.is_some()) {
-            explicit.push("the floor's friction".into());
-        }
-        explicit.extend(
-            model
-                .contact_tools
-                .iter()
-                .filter(|t| t.friction.is_some())
-                .map(|t| format!("tool {}'s friction", t.name)),
-        );
         format!(
             "{} stay explicit with it: lower their lambda or mu, or",
             if explicit.is_empty() {
-                "friction".to_string()
+                "the tools' friction".to_string()
             } else {
                 explicit.join(", ")
             }

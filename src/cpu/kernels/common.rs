@@ -47,7 +47,7 @@ pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 }
 
 /// A friction anchor: xyz the node's tangential offset from the plane's point where it
-/// sticks (m), w 1 while the node is in contact (0: no anchor).
+/// sticks (m), w 2 while the node sticks, 1 while it slides (0: no contact, no anchor).
 pub(crate) type Anchor = [f64; 4];
 
 /// Friction of a plane on a node (the [`crate::model::Friction`] model): the plane's unit
@@ -56,8 +56,8 @@ pub(crate) type Anchor = [f64; 4];
 /// the tangential spring `k_t` (N/m) and damper `c_t` (N*s/m), Coulomb's `coefficient`
 /// (infinite: stick), and the node's `anchor`. Returns the tangential force on the node
 /// (N) and the anchor for the next step: set where the node touches down, kept while the
-/// force is inside the cone, moved with the node so that the spring gives the limit when
-/// it slides, cleared when contact ends.
+/// force is inside the cone (w 2: sticking), moved with the node so that the spring gives
+/// the limit when it slides (w 1), cleared when contact ends.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub(crate) fn plane_friction(
@@ -113,8 +113,11 @@ pub(crate) fn plane_friction(
         };
         return (f, [a[0], a[1], a[2], 1.0]);
     }
-    (f, [a[0], a[1], a[2], 1.0])
+    (f, [a[0], a[1], a[2], STICKING])
 }
+
+/// An anchor's `w` while its node sticks.
+pub(crate) const STICKING: f64 = 2.0;
 
 /// Calls `f(cell index, k, cell)` for each cell that has node `i` (grid point `g`) as its
 /// corner `k`, in ascending `k`: the fixed gather order.

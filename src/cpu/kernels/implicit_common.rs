@@ -29,8 +29,11 @@
 //!   its predicted change, with `h (h k + c) d d^T` per node in the system
 //!   ([`super::contact_force::ToolTerm`]: each node's share of the penalty's stiffness and
 //!   damping along the force's direction `d`).
-//! - Friction of plates, the floor and tools: explicit, at the step's start (its stiffness
-//!   is the penalty's, which the critical-step estimate then counts); gravity: explicit.
+//! - Friction of plates and the floor: at the step's start, and for a sticking node its
+//!   anchor spring and damper in the system (`h (h k_t + c_t) (I - n n^T)`, the spring's
+//!   growth over the step in the right-hand side: [`friction_linear`]); a sliding node's
+//!   cone force explicit. A distance or volume tool's friction and gravity: explicit (the
+//!   tool's friction is what the critical-step estimate still counts).
 //!
 //! So `(M + h C + h^2 K_g + h B + V + T) dv = h F*`, symmetric positive definite, solved by
 //! conjugate gradients with a Jacobi (diagonal) preconditioner, matrix-free: each product
@@ -276,6 +279,47 @@ pub(crate) fn plane_penalty_predicted(
     let depth = now + h_s * closing;
     let mag = lambda * depth + mu * closing;
     (now > 0.0 || depth > 0.0).then(|| [normal[0] * mag, normal[1] * mag, normal[2] * mag])
+}
+
+/// A sticking node's friction over a step of `h_s` s (the twin of `friction_linear` in
+/// implicit_common.wgsl): the anchor spring `k_t` (N/m) and damper `c_t` (N*s/m) hold
+/// the node to where it touched down, so the spring's force grows over the step by `-h
+/// k_t v_t` (`v_t` the node's velocity relative to the plane moving from `point` to
+/// `point_next`, tangential to `normal`), and its derivative with respect to the node's
+/// velocity change is `-(h k_t + c_t) (I - n n^T)`. Returns that change (N) and the block
+/// `h (h k_t + c_t) (I - n n^T)` (kg; xx, yy, zz, xy, xz, yz) where `anchor` (the one the
+/// step's start wrote) says the node sticks; `None` for a sliding node (its cone force
+/// stays explicit) or one out of contact.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn friction_linear(
+    normal: [f64; 3],
+    point: [f64; 3],
+    point_next: [f64; 3],
+    node_vel: [f64; 3],
+    k_t: f64,
+    c_t: f64,
+    h_s: f64,
+    anchor: super::common::Anchor,
+) -> Option<([f64; 3], [f64; 6])> {
+    if anchor[3] != super::common::STICKING {
+        return None;
+    }
+    let n = normal;
+    let rel = sub(node_vel, scale(sub(point_next, point), 1.0 / h_s));
+    let d = dot(rel, n);
+    let vt = sub(rel, scale(n, d));
+    let w = h_s * (h_s * k_t + c_t);
+    Some((
+        scale(vt, -h_s * k_t),
+        [
+            w * (1.0 - n[0] * n[0]),
+            w * (1.0 - n[1] * n[1]),
+            w * (1.0 - n[2] * n[2]),
+            -w * n[0] * n[1],
+            -w * n[0] * n[2],
+            -w * n[1] * n[2],
+        ],
+    ))
 }
 
 /// `sum_m dV/dx_m . v_m` over the corners of cell `c` (index `ci`), m^3/s for `v` in m/s:

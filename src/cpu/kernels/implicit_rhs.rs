@@ -7,8 +7,8 @@ use rayon::prelude::*;
 use super::cg_planes::{gather_diagonal, gather_forces};
 use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
-use super::implicit_common::plane_penalty_predicted;
 use super::implicit_common::{Implicit, SysCoeffs, piece_len, scale, sub};
+use super::implicit_common::{friction_linear, plane_penalty_predicted};
 use crate::cpu::{CpuStepper, PAR_MIN, Vec3, add};
 use crate::model::weights::share;
 use crate::stepper::Stepper;
@@ -267,14 +267,31 @@ impl CpuStepper {
                     let w = share(mask, p.bits);
                     let (lambda, mu) = (p.lambda * w, p.mu * w);
                     if p.friction {
-                        // Friction is explicit: the node kernel's, at the step's start
-                        // (`NodeCtx::plane_contact`, as the GPU's implicit_rhs calls it),
-                        // with the anchor moved on for the next step.
+                        // Friction at the step's start (`NodeCtx::plane_contact`, as the
+                        // GPU's implicit_rhs calls it), the anchor moved on for the next
+                        // step; a sticking node's anchor spring and damper in the system
+                        // (`friction_linear`), a sliding node's cone force explicit.
                         let k = i * m.plane_count() + p.t;
                         let (_, ft, _, next_anchor) =
                             ctx.plane_contact(p.t, mask, pos, v, self.anchors[k]);
                         fsum = add(fsum, ft);
                         any |= ft != [0.0; 3];
+                        if let Some((df, fb)) = friction_linear(
+                            p.normal,
+                            p.point,
+                            p.next,
+                            v,
+                            lambda,
+                            mu,
+                            h,
+                            next_anchor,
+                        ) {
+                            fsum = add(fsum, df);
+                            for (b, x) in blk.iter_mut().zip(fb) {
+                                *b += x;
+                            }
+                            any = true;
+                        }
                         out.anchors.push((k, next_anchor));
                     }
                     let Some(fp) =
