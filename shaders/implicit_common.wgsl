@@ -100,11 +100,14 @@ struct PlateLinear {
     m: mat3x3<f32>,
 }
 
-// Plates and floor on a surface node with mask `mask` at `pos` (m) moving at `v` (m/s),
-// linearised over the step (plane_penalty_predicted in src/contact), each times the
-// node's share of its face: a node is in contact when it is now or is predicted to be at
-// the step's end.
-fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
+// Plates and floor on surface node i with mask `mask` at `pos` (m) moving at `v` (m/s),
+// linearised over the step (plane_penalty_predicted in src/cpu/kernels/implicit_common.rs),
+// each times the node's share of its face: a node is in contact when it is now or is
+// predicted to be at the step's end. Where the plane has friction and the anchor the
+// step's start wrote says the node sticks (w 2), its anchor spring's growth -h k_t v_t and
+// the block h (h k_t + c_t) (I - n n^T) too (friction_linear there), k_t and c_t the
+// plane's lambda and mu times the node's share.
+fn plate_linear(i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
     var out = PlateLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
     let h = params.h_s;
     let base = si.kin_base;
@@ -115,12 +118,14 @@ fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
         var next: vec3<f32>;
         var lambda: f32;
         var mu: f32;
+        var coef: f32;
         if (t < np) {
             let p = params.plates[t];
             n = p.normal_lambda.xyz;
             let w = share(mask, p.share_bits);
             lambda = p.normal_lambda.w * w;
             mu = p.mu * w;
+            coef = p.friction;
             point = kin[base + 2u * t].xyz;
             next = kin[base + params.plates_end_kin_base + t].xyz;
         } else {
@@ -131,66 +136,24 @@ fn plate_linear(mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear {
             let w = share(mask, params.floor_share_bits);
             lambda = params.floor_lambda_n_m * w;
             mu = params.floor_mu_n_s_m * w;
+            coef = params.floor_friction;
             point = params.floor_point_m;
             next = point;
         }
+        let nn = mat3x3<f32>(n * n.x, n * n.y, n * n.z);
         let now = dot(point - pos, n);
         let closing = dot(next - point, n) / h - dot(v, n);
         let depth = now + h * closing;
         if (now > 0.0 || depth > 0.0) {
             out.f += n * (lambda * depth + mu * closing);
-            out.m += mat3x3<f32>(n * n.x, n * n.y, n * n.z) * (h * (lambda * h + mu));
+            out.m += nn * (h * (lambda * h + mu));
         }
-    }
-    return out;
-}
-
-// The sticking nodes' friction over the step on node i (friction_linear in
-// src/cpu/kernels/implicit_common.rs, summed over the planes with friction): where the
-// anchor the step's start wrote says the node sticks (w 2), the anchor spring's growth
-// -h k_t v_t (N) and the block h (h k_t + c_t) (I - n n^T) (kg), k_t and c_t the plane's
-// lambda and mu times the node's share.
-fn friction_linear(i: u32, mask: u32, v: vec3<f32>) -> PlateLinear {
-    var out = PlateLinear(vec3<f32>(0.0), mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
-    let h = params.h_s;
-    let base = si.kin_base;
-    let np = params.plate_count;
-    for (var t = 0u; t < np + params.floor_on; t++) {
-        var n: vec3<f32>;
-        var point: vec3<f32>;
-        var next: vec3<f32>;
-        var k_t: f32;
-        var c_t: f32;
-        if (t < np) {
-            let p = params.plates[t];
-            if (p.friction < 0.0) {
-                continue;
-            }
-            n = p.normal_lambda.xyz;
-            let w = share(mask, p.share_bits);
-            k_t = p.normal_lambda.w * w;
-            c_t = p.mu * w;
-            point = kin[base + 2u * t].xyz;
-            next = kin[base + params.plates_end_kin_base + t].xyz;
-        } else {
-            if (params.floor_friction < 0.0) {
-                continue;
-            }
-            n = params.floor_normal;
-            let w = share(mask, params.floor_share_bits);
-            k_t = params.floor_lambda_n_m * w;
-            c_t = params.floor_mu_n_s_m * w;
-            point = params.floor_point_m;
-            next = point;
+        if (coef >= 0.0 && anchor[i * params.anchor_planes + t].w == 2.0) {
+            let rel = v - (next - point) / h;
+            out.f += -h * lambda * (rel - dot(rel, n) * n);
+            let eye = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
+            out.m += (eye - nn) * (h * (h * lambda + mu));
         }
-        if (anchor[i * params.anchor_planes + t].w != 2.0) {
-            continue;
-        }
-        let rel = v - (next - point) / h;
-        let vt = rel - dot(rel, n) * n;
-        out.f += -h * k_t * vt;
-        let eye = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
-        out.m += (eye - mat3x3<f32>(n * n.x, n * n.y, n * n.z)) * (h * (h * k_t + c_t));
     }
     return out;
 }

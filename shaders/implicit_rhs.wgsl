@@ -51,19 +51,17 @@ fn implicit_rhs_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
         }
     }
     if ((info.x & SURFACE_BIT) != 0u && (params.plate_count != 0u || params.floor_on != 0u)) {
-        let pl = plate_linear(info.x, rest_position(i) + u.xyz, v);
-        f += pl.f;
-        diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
         if (params.friction_on != 0u) {
-            // Friction at the step's start, the anchors moved on; a sticking node's anchor
-            // spring and damper in the system, a sliding node's cone force explicit.
+            // Friction at the step's start, the anchors moved on (plate_linear reads them:
+            // a sticking node's anchor spring and damper go in the system; a sliding
+            // node's cone force stays explicit).
             for (var t = 0u; t < params.plate_count + params.floor_on; t++) {
                 f += plane_contact(t, i, info.x, rest_position(i) + u.xyz, v, true).fric;
             }
-            let fl = friction_linear(i, info.x, v);
-            f += fl.f;
-            diag += vec3<f32>(fl.m[0].x, fl.m[1].y, fl.m[2].z);
         }
+        let pl = plate_linear(i, info.x, rest_position(i) + u.xyz, v);
+        f += pl.f;
+        diag += vec3<f32>(pl.m[0].x, pl.m[1].y, pl.m[2].z);
     }
     f += tools_f;
     diag += vec3<f32>(tools_m[0].x, tools_m[1].y, tools_m[2].z);

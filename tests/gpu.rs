@@ -502,34 +502,10 @@ fn a_stiff_press_linearised_in_the_implicit_step_agrees_with_cpu() {
     // into the real-time lattice, implicit at 1 ms, the first 0.3 s of loading: the tool's
     // penalty in the system on both backends.
     let Some(ctx) = gpu() else { return };
-    let s = scene(
-        r#"
-        [object]
-        size = [0.10, 0.05, 0.07]
-        divisions = [10, 5, 7]
-        mass = 0.510
-        [material]
-        young = 10800.0
-        eta1 = 54.0
-        eta2 = 8100.0
-        [[constraint]]
-        name = "base"
-        nodes = "-z"
-        kind = "fixed"
-        [[tool]]
-        name = "ball"
-        shape = { kind = "sphere", radius = 0.005 }
-        keyframes = [[0.0, 0.05, 0.025, 0.075], [0.3, 0.05, 0.025, 0.072]]
-        penalty = "volume"
-        voxel = 0.0005
-        lambda = 1.0e9
-        mu = 0.5
-        [simulation]
-        dt = 1e-3
-        duration = 0.3
-        integrator = "implicit"
-        tolerance = 1e-6
-        "#,
+    let s = common::sphere_press(
+        [10, 5, 7],
+        1e9,
+        "dt = 1e-3\nduration = 0.3\nintegrator = \"implicit\"\ntolerance = 1e-6",
     );
     let (dp, df, peak, samples) = compare(&ctx, &s, 300, 10, None, None);
     eprintln!(

@@ -10,6 +10,8 @@
 //! estimated critical step of the symplectic integrator (or less: a whole number of
 //! steps per millisecond).
 
+mod common;
+
 use rheotouch::model::stability;
 use rheotouch::{CpuStepper, Model, Scene, record_samples};
 
@@ -19,42 +21,11 @@ fn sphere(divisions: [u64; 3], lambda: f64, integrator: &str, dt: f64) -> Scene 
     } else {
         ""
     };
-    Scene::from_toml_str(
-        &format!(
-            r#"
-            [object]
-            size = [0.10, 0.05, 0.07]
-            divisions = [{}, {}, {}]
-            mass = 0.510
-            [material]
-            young = 10800.0
-            eta1 = 54.0
-            eta2 = 8100.0
-            [[constraint]]
-            name = "base"
-            nodes = "-z"
-            kind = "fixed"
-            [[tool]]
-            name = "ball"
-            shape = {{ kind = "sphere", radius = 0.005 }}
-            keyframes = [[0.0, 0.05, 0.025, 0.075], [0.3, 0.05, 0.025, 0.072], [0.6, 0.05, 0.025, 0.072]]
-            penalty = "volume"
-            voxel = 0.0005
-            lambda = {lambda}
-            mu = 0.5
-            [simulation]
-            dt = {dt}
-            duration = 0.6
-            integrator = "{integrator}"
-            {solve}
-            [output]
-            every = 1e-3
-            "#,
-            divisions[0], divisions[1], divisions[2]
-        ),
-        "sphere",
+    common::sphere_press(
+        divisions,
+        lambda,
+        &format!("dt = {dt}\nduration = 0.6\nintegrator = \"{integrator}\"\n{solve}"),
     )
-    .unwrap()
 }
 
 /// The sphere's force magnitude at every millisecond, N.

@@ -2,44 +2,19 @@
 //! top face at a stiffness whose overlap is a few voxels' worth is reported as
 //! under-resolved, with remedies that meet the rule; a softer one is not.
 
+mod common;
+
 use rheotouch::contact::resolution::{MIN_OVERLAP_VOXELS, under_resolved};
 use rheotouch::{CpuStepper, Model, Scene, record_samples};
 
 /// The default block (the paper's moduli, `-z` face held, 10 x 5 x 7 cells) and a 5 mm
 /// sphere at 0.5 mm voxels pressed 3 mm into the middle of its top face over 0.3 s.
 fn sphere_scene(lambda_n_m3: f64) -> Scene {
-    let text = format!(
-        r#"
-[object]
-size = [0.10, 0.05, 0.07]
-divisions = [10, 5, 7]
-mass = 0.510
-neighbours = "full"
-[material]
-young = 10800.0
-eta1 = 54.0
-eta2 = 8100.0
-[[constraint]]
-name = "base"
-nodes = "-z"
-kind = "fixed"
-[[tool]]
-name = "sphere"
-shape = {{ kind = "sphere", radius = 0.005 }}
-keyframes = [[0.0, 0.05, 0.025, 0.075], [0.3, 0.05, 0.025, 0.072]]
-penalty = "volume"
-voxel = 0.0005
-lambda = {lambda_n_m3}
-mu = 0.5
-[simulation]
-dt = 1e-4
-duration = 0.3
-substeps = "auto"
-[output]
-every = 1e-3
-"#
-    );
-    Scene::from_toml_str(&text, "sphere").unwrap()
+    common::sphere_press(
+        [10, 5, 7],
+        lambda_n_m3,
+        "dt = 1e-4\nduration = 0.3\nsubsteps = \"auto\"",
+    )
 }
 
 #[test]

@@ -152,7 +152,7 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("write_partial", "workgroup reduction: fixed_sum"),
     (
         "plate_linear",
-        "per plane: plane_penalty_predicted, summed in implicit_rhs",
+        "per plane: plane_penalty_predicted and friction_linear, summed in implicit_rhs",
     ),
     ("combine", "the CPU sums each slot in order as it goes"),
     (

@@ -29,10 +29,7 @@ fn cg_matvec_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
             }
         }
         if ((info.x & SURFACE_BIT) != 0u && (params.plate_count != 0u || params.floor_on != 0u)) {
-            y += plate_linear(info.x, rest_position(i) + u.xyz, vel[i].xyz).m * pi;
-            if (params.friction_on != 0u) {
-                y += friction_linear(i, info.x, vel[i].xyz).m * pi;
-            }
+            y += plate_linear(i, info.x, rest_position(i) + u.xyz, vel[i].xyz).m * pi;
         }
         if (params.volume_on != 0u) {
             y += cell_apply(grid_of(i), pp);

@@ -185,6 +185,9 @@ impl NodeField for CpuField<'_> {
 struct CpuContact {
     /// Pose of each contact tool at the current time.
     poses: Vec<ToolPose>,
+    /// Each contact tool's velocity over the coming step (the chord to its pose at the
+    /// step's end), m/s: the implicit system's prediction of its depth (implicit only).
+    next_vel: Vec<DVec3>,
     proxies: Vec<DistanceProxy>,
     vstates: Vec<VolumeState>,
     results: Vec<ContactResult>,

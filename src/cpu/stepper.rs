@@ -254,6 +254,11 @@ impl CpuStepper {
                 }
                 ToolSlot::Contact(i) => {
                     self.contact.poses[i] = kinematics::contact_pose(&self.model, live, i, t);
+                    if self.implicit.is_some() {
+                        let h = self.model.h_s;
+                        self.contact.next_vel[i] =
+                            kinematics::contact_pose(&self.model, live, i, t + h).velocity_m_s;
+                    }
                 }
             }
         }
@@ -377,6 +382,7 @@ impl CpuContact {
                 .iter()
                 .map(|t| t.pose_at(0.0, model.h_s))
                 .collect(),
+            next_vel: vec![DVec3::ZERO; nt],
             proxies: vec![DistanceProxy::default(); nt],
             vstates: vec![VolumeState::default(); nt],
             results: vec![ContactResult::default(); nt],

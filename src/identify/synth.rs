@@ -115,12 +115,6 @@ pub fn synthesize(scene: &Scene, o: &SynthOptions) -> Result<Measured> {
             ),
         });
     }
-    if o.tool >= scene.tools.len() {
-        return Err(Error::invalid(
-            "tool",
-            format!("the scene has no tool {} to record", o.tool),
-        ));
-    }
     let (ts, fs) = if o.compliance_m_per_n == 0.0 {
         simulate(scene, o.tool, until)?
     } else {

@@ -67,6 +67,42 @@ pub fn scene(toml: &str) -> Scene {
     Scene::from_toml_str(toml, "test").unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// A 5 mm sphere (0.5 mm voxels, `lambda` N/m^3, `mu` 0.5 N*s/m) pressed 3 mm over 0.3 s
+/// into the middle of the top face of the default block (the paper's moduli, the `-z`
+/// face held) on `divisions` intervals, then held until 0.6 s; `simulation` is the
+/// `[simulation]` table's body, and samples come every millisecond.
+pub fn sphere_press(divisions: [u64; 3], lambda: f64, simulation: &str) -> Scene {
+    scene(&format!(
+        r#"
+        [object]
+        size = [0.10, 0.05, 0.07]
+        divisions = [{}, {}, {}]
+        mass = 0.510
+        [material]
+        young = 10800.0
+        eta1 = 54.0
+        eta2 = 8100.0
+        [[constraint]]
+        name = "base"
+        nodes = "-z"
+        kind = "fixed"
+        [[tool]]
+        name = "sphere"
+        shape = {{ kind = "sphere", radius = 0.005 }}
+        keyframes = [[0.0, 0.05, 0.025, 0.075], [0.3, 0.05, 0.025, 0.072], [0.6, 0.05, 0.025, 0.072]]
+        penalty = "volume"
+        voxel = 0.0005
+        lambda = {lambda}
+        mu = 0.5
+        [simulation]
+        {simulation}
+        [output]
+        every = 1e-3
+        "#,
+        divisions[0], divisions[1], divisions[2]
+    ))
+}
+
 /// A stepper for a scene.
 pub fn stepper(scene: &Scene) -> CpuStepper {
     CpuStepper::new(Model::from_scene(scene).unwrap_or_else(|e| panic!("{e}")))

@@ -85,15 +85,7 @@ impl ToolTerm {
     /// Its block of the system `h (h k + c) dir dir^T`, kg (xx, yy, zz, xy, xz, yz).
     pub fn block_kg(&self, h_s: f64) -> [f64; 6] {
         let w = h_s * (h_s * self.k_n_per_m + self.c_n_s_per_m);
-        let d = self.dir;
-        [
-            w * d[0] * d[0],
-            w * d[1] * d[1],
-            w * d[2] * d[2],
-            w * d[0] * d[1],
-            w * d[0] * d[2],
-            w * d[1] * d[2],
-        ]
+        super::implicit_common::outer_block(self.dir, w)
     }
 }
 
@@ -574,26 +566,10 @@ impl CpuStepper {
         if self.model.contact_tools.is_empty() {
             return;
         }
-        let linearise = self.implicit.is_some();
-        // The tools' velocities over the coming step (the chord to their pose at its end):
-        // the depth's growth the implicit system predicts. The pose's own velocity is the
+        // The implicit system predicts the depth's growth from the tools' velocities over
+        // the coming step (`next_vel`, set with the poses): the pose's own velocity is the
         // last step's, which at a keyframe's corner (or the first step) is another.
-        let t_next = crate::stepper::Stepper::time_s(self) + self.model.h_s;
-        let next_vel: Vec<DVec3> = if linearise {
-            (0..self.model.contact_tools.len())
-                .map(|j| {
-                    let live = self
-                        .model
-                        .tool_slots
-                        .iter()
-                        .position(|s| *s == crate::model::ToolSlot::Contact(j))
-                        .and_then(|k| self.tool_override[k]);
-                    crate::kinematics::contact_pose(&self.model, live, j, t_next).velocity_m_s
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
+        let linearise = self.implicit.is_some();
         let c = &mut self.contact;
         for &n in &c.extra_touched {
             c.extra.set(n as usize, [0.0; 3]);
@@ -649,7 +625,7 @@ impl CpuStepper {
                                 dir: dir.to_array(),
                                 k_n_per_m: s * tool.lambda,
                                 c_n_s_per_m: s * tool.mu,
-                                tool_speed_m_s: next_vel[j].dot(dir),
+                                tool_speed_m_s: c.next_vel[j].dot(dir),
                             });
                         }
                     }
@@ -701,7 +677,7 @@ impl CpuStepper {
                                     dir: h.direction.to_array(),
                                     k_n_per_m: s * tool.lambda * area,
                                     c_n_s_per_m: s * tool.mu,
-                                    tool_speed_m_s: next_vel[j].dot(h.direction),
+                                    tool_speed_m_s: c.next_vel[j].dot(h.direction),
                                 });
                             }
                         }

@@ -281,8 +281,22 @@ pub(crate) fn plane_penalty_predicted(
     (now > 0.0 || depth > 0.0).then(|| [normal[0] * mag, normal[1] * mag, normal[2] * mag])
 }
 
-/// A sticking node's friction over a step of `h_s` s (the twin of `friction_linear` in
-/// implicit_common.wgsl): the anchor spring `k_t` (N/m) and damper `c_t` (N*s/m) hold
+/// `w d d^T` as a symmetric block (xx, yy, zz, xy, xz, yz): the form every contact block
+/// of the system takes, kg for `w` in kg and a unit `d`.
+#[inline]
+pub(crate) fn outer_block(d: [f64; 3], w: f64) -> [f64; 6] {
+    [
+        w * (d[0] * d[0]),
+        w * (d[1] * d[1]),
+        w * (d[2] * d[2]),
+        w * (d[0] * d[1]),
+        w * (d[0] * d[2]),
+        w * (d[1] * d[2]),
+    ]
+}
+
+/// A sticking node's friction over a step of `h_s` s (one plane of `plate_linear`'s
+/// friction part in implicit_common.wgsl): the anchor spring `k_t` (N/m) and damper `c_t` (N*s/m) hold
 /// the node to where it touched down, so the spring's force grows over the step by `-h
 /// k_t v_t` (`v_t` the node's velocity relative to the plane moving from `point` to
 /// `point_next`, tangential to `normal`), and its derivative with respect to the node's
@@ -309,16 +323,11 @@ pub(crate) fn friction_linear(
     let d = dot(rel, n);
     let vt = sub(rel, scale(n, d));
     let w = h_s * (h_s * k_t + c_t);
+    // w (I - n n^T).
+    let nn = outer_block(n, -w);
     Some((
         scale(vt, -h_s * k_t),
-        [
-            w * (1.0 - n[0] * n[0]),
-            w * (1.0 - n[1] * n[1]),
-            w * (1.0 - n[2] * n[2]),
-            -w * n[0] * n[1],
-            -w * n[0] * n[2],
-            -w * n[1] * n[2],
-        ],
+        [w + nn[0], w + nn[1], w + nn[2], nn[3], nn[4], nn[5]],
     ))
 }
 

@@ -8,7 +8,7 @@ use super::cg_planes::{gather_diagonal, gather_forces};
 use super::common::for_cells_of;
 use super::implicit_common::cell_rate;
 use super::implicit_common::{Implicit, SysCoeffs, piece_len, scale, sub};
-use super::implicit_common::{friction_linear, plane_penalty_predicted};
+use super::implicit_common::{friction_linear, outer_block, plane_penalty_predicted};
 use crate::cpu::{CpuStepper, PAR_MIN, Vec3, add};
 use crate::model::weights::share;
 use crate::stepper::Stepper;
@@ -300,18 +300,9 @@ impl CpuStepper {
                         continue;
                     };
                     fsum = add(fsum, fp);
-                    let w = h * (lambda * h + mu);
-                    let nrm = p.normal;
-                    let nn = [
-                        nrm[0] * nrm[0],
-                        nrm[1] * nrm[1],
-                        nrm[2] * nrm[2],
-                        nrm[0] * nrm[1],
-                        nrm[0] * nrm[2],
-                        nrm[1] * nrm[2],
-                    ];
+                    let nn = outer_block(p.normal, h * (lambda * h + mu));
                     for (b, x) in blk.iter_mut().zip(nn) {
-                        *b += w * x;
+                        *b += x;
                     }
                     any = true;
                 }
