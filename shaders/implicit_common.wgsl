@@ -5,8 +5,11 @@
 // (M + h C + h^2 K_g + h B) dv = h F* is solved by Jacobi-preconditioned conjugate
 // gradients, matrix-free, with every dot product reduced per workgroup and then by one
 // workgroup in a fixed order (deterministic). The solve's scalars stay on the GPU; once it
-// has converged (or met a non-positive curvature) the remaining iterations' kernels exit
-// at once, so a step costs a fixed number of dispatches and no readback.
+// has converged (or met a non-positive curvature) the remaining iterations are not run:
+// where the adapter has indirect execution each iteration's kernels are dispatched
+// indirectly with workgroup counts the previous iteration's cg_gate wrote (zero once the
+// solve has finished; cg_open writes the first iteration's), elsewhere every iteration is
+// dispatched and its kernels exit at once. Either way a step needs no readback.
 
 // Sections (vec4 each): per link slot JAC (unit direction a -> b in xyz, geometric
 // stiffness max(T, 0) / len in w, N/m); then per node X (dv, m/s), R (residual, kg*m/s;
@@ -15,7 +18,9 @@
 // dv, m/s: the start extrapolates the last two).
 @group(2) @binding(0) var<storage, read_write> cg_vec: array<vec4<f32>>;
 // [0]: rz, alpha, beta, goal (tolerance^2 times the reference residual^2); [1]: rr, done
-// (1 or 0), iterations, unused; from [2]: one partial sum per node workgroup.
+// (1 or 0), iterations this step and over all steps; [2]: the gated solve's iterations launched this step and
+// over all steps, and the node kernels' workgroups in x and y (written by the host); from
+// [3]: one partial sum per node workgroup.
 @group(2) @binding(1) var<storage, read_write> cg_scal: array<vec4<f32>>;
 
 fn sec_x() -> u32 {
@@ -71,7 +76,7 @@ fn wg_sum(lid: u32, v: vec4<f32>) -> vec4<f32> {
 fn partials_sum(lid: u32) -> vec4<f32> {
     var acc = vec4<f32>(0.0);
     for (var e = lid; e < params.node_groups; e += WG) {
-        acc += cg_scal[2u + e];
+        acc += cg_scal[3u + e];
     }
     return wg_sum(lid, acc);
 }
@@ -80,7 +85,7 @@ fn partials_sum(lid: u32) -> vec4<f32> {
 fn write_partial(lid: u32, wid: vec3<u32>, nwg: vec3<u32>, v: vec4<f32>) {
     let s = wg_sum(lid, v);
     if (lid == 0u) {
-        cg_scal[2u + wid.y * nwg.x + wid.x] = s;
+        cg_scal[3u + wid.y * nwg.x + wid.x] = s;
     }
 }
 
@@ -186,4 +191,13 @@ fn cell_apply(g: vec3<u32>, base: u32) -> vec3<f32> {
         }
     }
     return out;
+}
+
+// Indirect dispatch arguments of one iteration: the node kernels' workgroups (x, y, 1),
+// then the scalar kernels' (1, 1, 1); all zero when `live` is false.
+fn cg_args(live: bool) -> array<u32, 6> {
+    if (!live) {
+        return array<u32, 6>(0u, 0u, 0u, 0u, 0u, 0u);
+    }
+    return array<u32, 6>(u32(cg_scal[2].z), u32(cg_scal[2].w), 1u, 1u, 1u, 1u);
 }

@@ -2,12 +2,12 @@
 // geometric stiffness for the system, and its tension predicted for the step's end
 // (rate held, Voigt extension on its exact update) with the direction turned by the ends'
 // relative velocity, as the force on end a. Mirrors implicit_links in src/cpu/kernels/implicit_links.rs.
-// Thread 0 also resets the solve's flags.
+// Thread 0 also resets the solve's flags (keeping its count of iterations over all steps).
 
 fn implicit_links_kernel(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) {
     let s = linear_id(wid, nwg, lid);
     if (s == 0u) {
-        cg_scal[1] = vec4<f32>(0.0);
+        cg_scal[1] = vec4<f32>(0.0, 0.0, 0.0, cg_scal[1].w);
     }
     let nf = params.slots_per_node;
     if (s >= params.node_count * nf) {

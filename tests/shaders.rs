@@ -68,6 +68,10 @@ const COMMONS: [&str; 3] = ["common", "contact_common", "implicit_common"];
 const GPU_ONLY: &[(&str, &str)] = &[
     ("linear_id", "a thread's index from its workgroup ids"),
     (
+        "cg_args",
+        "an iteration's indirect dispatch arguments (the CPU's solve loop runs while cg_gate gives a beta)",
+    ),
+    (
         "fused_step",
         "a fused kernel's step info per step of its batch (the CPU steps one by one)",
     ),

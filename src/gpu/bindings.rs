@@ -174,4 +174,6 @@ pub struct Layouts {
     pub reduce: (BindGroupSpec, wgpu::BindGroupLayout),
     /// Group 2 of the implicit kernels: the solver's vectors (when the adapter has them).
     pub implicit: Option<(BindGroupSpec, wgpu::BindGroupLayout)>,
+    /// Group 3 of the gated solve's `cg_open` and `cg_gate` (when the adapter runs it).
+    pub gated: Option<[(BindGroupSpec, wgpu::BindGroupLayout); 2]>,
 }

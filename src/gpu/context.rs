@@ -62,6 +62,12 @@ impl GpuContext {
             None => wgpu::InstanceDescriptor::new_without_display_handle(),
         };
         desc.backends = backends;
+        // wgpu's check of indirect dispatch arguments runs a compute dispatch of its own
+        // before every indirect one; the only indirect arguments here are the gated
+        // solve's, which its kernels copy from the host's own dispatch sizes (checked
+        // against the adapter's limits) or zero.
+        desc.flags
+            .remove(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL);
         let instance = wgpu::Instance::new(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(backends));
         let wanted = std::env::var("WGPU_ADAPTER_NAME")

@@ -27,7 +27,9 @@ pub use context::GpuContext;
 pub use limits::{check_fits, check_scene};
 pub use pipelines::GpuPipelines;
 pub use state::GpuState;
-pub use stepper::{GPU_BYTES_PER_NODE, GPU_BYTES_PER_SLOT, GpuStepper, MAX_BATCH};
+pub use stepper::{
+    GPU_BYTES_PER_NODE, GPU_BYTES_PER_SLOT, GpuStepper, MAX_BATCH, SolverIterations,
+};
 
 /// A stepper's state on a GPU device, for a consumer on the same device (the renderer
 /// reads the displacements in place instead of a copy through the host).

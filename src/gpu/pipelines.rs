@@ -59,6 +59,22 @@ impl ComputeKernel {
     }
 }
 
+impl ComputeKernel {
+    /// Records this kernel dispatched with the workgroup counts at `offset` bytes in
+    /// `args` (written on the GPU) and counts the dispatch in `state`.
+    pub fn dispatch_indirect(
+        &self,
+        state: &GpuState,
+        pass: &mut wgpu::ComputePass<'_>,
+        args: &wgpu::Buffer,
+        offset: u64,
+    ) {
+        pass.set_pipeline(&self.pipeline);
+        pass.dispatch_workgroups_indirect(args, offset);
+        state.dispatches.set(state.dispatches.get() + 1);
+    }
+}
+
 /// The uniform bound at a dynamic offset (one [`super::layout::GpuStepInfo`] per step).
 const DYNAMIC: &[&str] = &["step_info"];
 
@@ -101,6 +117,21 @@ pub struct ImplicitPipelines {
     pub(super) beta: ComputeKernel,
     pub(super) direction: ComputeKernel,
     pub(super) finish: ComputeKernel,
+    /// The gated solve's kernels (`None` on an adapter without indirect execution, or
+    /// that cannot bind their buffers: every iteration is then dispatched).
+    pub(super) gated: Option<GatedPipelines>,
+}
+
+/// The gated solve ([`shaders::CG_OPEN`], [`shaders::CG_GATE`]): each iteration's kernels
+/// dispatched indirectly with the workgroup counts the iteration before it wrote, zero
+/// once the solve has finished.
+#[derive(Debug)]
+pub struct GatedPipelines {
+    pub(super) open: ComputeKernel,
+    pub(super) gate: ComputeKernel,
+    /// Group 3 of `cg_open` (both parities' argument buffers) and of `cg_gate` (one).
+    pub(super) open_layout: (BindGroupSpec, wgpu::BindGroupLayout),
+    pub(super) gate_layout: (BindGroupSpec, wgpu::BindGroupLayout),
 }
 
 /// The bindings every kernel of `kernels` declares, merged by group (naga reflection of
@@ -116,13 +147,19 @@ pub fn reflect_kernels(kernels: &[Kernel]) -> Result<bindings::GroupSpecs> {
     bindings::merge(all).map_err(Error::Gpu)
 }
 
-/// The lattice kernels (groups 0 and 1; the implicit ones add group 2).
+/// The lattice kernels (groups 0 and 1; the implicit ones add group 2; the gated solve's
+/// two, each with a group 3 of its own, are not among them).
 pub fn lattice_kernels() -> Vec<Kernel> {
     shaders::ALL
         .iter()
         .copied()
-        .filter(|k| k.uses_common)
+        .filter(|k| k.uses_common && !is_gate(k))
         .collect()
+}
+
+/// Whether `k` is one of the gated solve's kernels (group 3 bound).
+fn is_gate(k: &Kernel) -> bool {
+    [shaders::CG_OPEN.name, shaders::CG_GATE.name].contains(&k.name)
 }
 
 impl GpuPipelines {
@@ -193,7 +230,16 @@ impl GpuPipelines {
             beta: build(&shaders::CG_BETA, pl, Dispatch::One),
             direction: build(&shaders::CG_DIRECTION, pl, Dispatch::Nodes),
             finish: build(&shaders::IMPLICIT_FINISH, pl, Dispatch::Nodes),
+            gated: None,
         });
+        let mut implicit = implicit;
+        if let (Some(ip), Some(il)) = (implicit.as_mut(), implicit_layout.as_ref()) {
+            ip.gated = build_gated(ctx, [&lattice.1, &step.1, &il.1], have - implicit_need)?;
+        }
+        let gated_layouts = implicit
+            .as_ref()
+            .and_then(|ip| ip.gated.as_ref())
+            .map(|g| [g.open_layout.clone(), g.gate_layout.clone()]);
         let p = GpuPipelines {
             implicit,
             links: build(&shaders::LINKS, &lattice_pl, Dispatch::Slots),
@@ -213,6 +259,7 @@ impl GpuPipelines {
                 step,
                 reduce,
                 implicit: implicit_layout,
+                gated: gated_layouts,
             },
             implicit_storage_buffers: implicit_need,
         };
@@ -324,7 +371,10 @@ impl GpuPipelines {
             Phase::Implicit { .. } => {
                 if let (Some(ip), Some(cg)) = (&self.implicit, &state.cg) {
                     pass.set_bind_group(2, &cg.bind_group, &[]);
-                    ip.encode_step(state, cg.max_iterations, pass);
+                    match (&ip.gated, &cg.gated, state.gated) {
+                        (Some(gp), Some(ga), true) => ip.encode_gated(gp, ga, state, cg, pass),
+                        _ => ip.encode_step(state, cg.max_iterations, pass),
+                    }
                 }
             }
             // In the no-commit slot the node kernel only clears the volume tools' node sums.
@@ -374,6 +424,50 @@ impl GpuPipelines {
     }
 }
 
+/// The gated solve's pipelines on `ctx`, when its adapter has indirect execution and
+/// `spare` storage buffers per stage beyond the implicit kernels' (they need two).
+fn build_gated(
+    ctx: &GpuContext,
+    groups: [&wgpu::BindGroupLayout; 3],
+    spare: u32,
+) -> Result<Option<GatedPipelines>> {
+    let indirect = ctx
+        .adapter
+        .get_downlevel_capabilities()
+        .flags
+        .contains(wgpu::DownlevelFlags::INDIRECT_EXECUTION);
+    if !indirect || spare < 2 {
+        return Ok(None);
+    }
+    let d = &ctx.device;
+    let group3 = |k: &Kernel| -> Result<(BindGroupSpec, wgpu::BindGroupLayout)> {
+        let spec = reflect_kernels(&[*k])?
+            .get(&3)
+            .cloned()
+            .ok_or_else(|| Error::Gpu(format!("{} declares no @group(3) bindings", k.name)))?;
+        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(k.name),
+            entries: &spec.layout_entries(DYNAMIC),
+        });
+        Ok((spec, layout))
+    };
+    let open_layout = group3(&shaders::CG_OPEN)?;
+    let gate_layout = group3(&shaders::CG_GATE)?;
+    let pl = |g3: &wgpu::BindGroupLayout| {
+        d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("gated solve kernels"),
+            bind_group_layouts: &[Some(groups[0]), Some(groups[1]), Some(groups[2]), Some(g3)],
+            immediate_size: 0,
+        })
+    };
+    Ok(Some(GatedPipelines {
+        open: ComputeKernel::build(d, &shaders::CG_OPEN, &pl(&open_layout.1), Dispatch::One),
+        gate: ComputeKernel::build(d, &shaders::CG_GATE, &pl(&gate_layout.1), Dispatch::One),
+        open_layout,
+        gate_layout,
+    }))
+}
+
 impl ImplicitPipelines {
     /// The implicit integrator's part of one step (after the links, contact and sample
     /// kernels): predicted forces, the conjugate-gradient solve (every iteration is
@@ -393,6 +487,38 @@ impl ImplicitPipelines {
             ] {
                 k.dispatch(state, pass);
             }
+        }
+        self.finish.dispatch(state, pass);
+    }
+
+    /// The same step with the solve gated: every iteration's kernels dispatched
+    /// indirectly from the arguments `cg_open` (for the first) or the iteration before
+    /// (its `cg_gate`) wrote, so that after convergence no workgroup is launched. Each
+    /// iteration is matvec, alpha, update and gate (with beta), then direction.
+    fn encode_gated(
+        &self,
+        gp: &GatedPipelines,
+        args: &super::state::GatedArgs,
+        state: &GpuState,
+        cg: &super::state::CgState,
+        pass: &mut wgpu::ComputePass<'_>,
+    ) {
+        self.links.dispatch(state, pass);
+        for k in [&self.rhs, &self.matvec, &self.start] {
+            k.dispatch(state, pass);
+        }
+        pass.set_bind_group(3, &args.open_bg, &[]);
+        gp.open.dispatch(state, pass);
+        for k in 0..cg.max_iterations as usize {
+            let src = args.buffers[k % 2].raw();
+            let nodes = (k / 2 * 6 * 4) as u64;
+            let one = nodes + 12;
+            self.matvec.dispatch_indirect(state, pass, src, nodes);
+            self.alpha.dispatch_indirect(state, pass, src, one);
+            self.update.dispatch_indirect(state, pass, src, nodes);
+            pass.set_bind_group(3, &args.gate_bg[(k + 1) % 2], &[]);
+            gp.gate.dispatch_indirect(state, pass, src, one);
+            self.direction.dispatch_indirect(state, pass, src, nodes);
         }
         self.finish.dispatch(state, pass);
     }

@@ -44,7 +44,7 @@ impl Kernel {
             src.push('\n');
         }
         src.push_str(self.source);
-        if self.parts.is_empty() {
+        if !self.source.contains("fn main(") {
             src.push_str(&self.entry_point());
         }
         src
@@ -215,6 +215,26 @@ pub const CG_BETA: Kernel = Kernel {
     implicit: true,
     parts: &[],
 };
+/// Implicit integrator, gated solve: [`CG_BEGIN`], then every iteration's indirect
+/// dispatch arguments (group 3: the even and the odd iterations' buffers).
+pub const CG_OPEN: Kernel = Kernel {
+    name: "cg_open",
+    path: "cg/cg_open.wgsl",
+    source: include_str!("../../shaders/cg/cg_open.wgsl"),
+    uses_common: true,
+    implicit: true,
+    parts: &[CG_BEGIN],
+};
+/// Implicit integrator, gated solve: [`CG_BETA`], then the next iteration's indirect
+/// dispatch arguments (group 3: the buffer of the next iteration's parity).
+pub const CG_GATE: Kernel = Kernel {
+    name: "cg_gate",
+    path: "cg/cg_gate.wgsl",
+    source: include_str!("../../shaders/cg/cg_gate.wgsl"),
+    uses_common: true,
+    implicit: true,
+    parts: &[CG_BETA],
+};
 /// Implicit integrator: the next search direction, per node.
 pub const CG_DIRECTION: Kernel = Kernel {
     name: "cg_direction",
@@ -268,7 +288,7 @@ pub const FUSED_IMPLICIT: Kernel = Kernel {
 };
 
 /// Every kernel.
-pub const ALL: [Kernel; 20] = [
+pub const ALL: [Kernel; 22] = [
     LINKS,
     CELLS,
     NODES,
@@ -286,6 +306,8 @@ pub const ALL: [Kernel; 20] = [
     CG_UPDATE,
     CG_BETA,
     CG_DIRECTION,
+    CG_OPEN,
+    CG_GATE,
     IMPLICIT_FINISH,
     FUSED,
     FUSED_IMPLICIT,

@@ -55,6 +55,21 @@ pub struct CgState {
     pub(super) scalars: GpuBuffer<[f32; 4]>,
     pub(super) bind_group: wgpu::BindGroup,
     pub(super) max_iterations: u32,
+    /// The gated solve's argument buffers (when the adapter runs it).
+    pub(super) gated: Option<GatedArgs>,
+}
+
+/// The gated solve's indirect dispatch arguments: per iteration six words (the node
+/// kernels' workgroups, then the scalar kernels'), the even iterations' in one buffer and
+/// the odd ones' in the other, so that the kernel writing the next iteration's never
+/// binds the buffer its own dispatch reads.
+#[derive(Debug)]
+pub struct GatedArgs {
+    pub(super) buffers: [GpuBuffer<u32>; 2],
+    /// `cg_open`'s group 3: both buffers.
+    pub(super) open_bg: wgpu::BindGroup,
+    /// `cg_gate`'s group 3 writing the even (0) or the odd (1) iterations' buffer.
+    pub(super) gate_bg: [wgpu::BindGroup; 2],
 }
 
 /// One scene's GPU buffers and bind groups.
@@ -100,6 +115,10 @@ pub struct GpuState {
     /// Batches run as one dispatch of a fused kernel ([`super::fused`]; the stepper
     /// decides).
     pub(super) fused: bool,
+    /// The implicit solve is gated where the adapter runs it (off: every iteration is
+    /// dispatched and exits at once after convergence, as on adapters without indirect
+    /// execution).
+    pub(super) gated: bool,
     /// Whether the scene has constraints (their reactions read the step's link forces).
     pub(super) has_constraints: bool,
     /// Dispatches recorded for this state so far.
@@ -135,10 +154,13 @@ impl GpuState {
         .iter()
         .sum::<u64>()
             + self.ring.memory_bytes()
-            + self
-                .cg
-                .as_ref()
-                .map_or(0, |c| c.vectors.size_bytes() + c.scalars.size_bytes())
+            + self.cg.as_ref().map_or(0, |c| {
+                c.vectors.size_bytes()
+                    + c.scalars.size_bytes()
+                    + c.gated.as_ref().map_or(0, |g| {
+                        g.buffers.iter().map(GpuBuffer::size_bytes).sum::<u64>()
+                    })
+            })
     }
 
     /// Workgroups `(x, y)` for a kernel over `over`.
@@ -327,15 +349,20 @@ impl GpuState {
         )?;
         let ring = ReadbackRing::new(d, sample_out.size_bytes(), RING);
         let cg = match &layouts.implicit {
-            Some(layout) if model.integrator.is_implicit() => {
-                Some(CgState::new(d, layout, model, plan.health_partials)?)
-            }
+            Some(layout) if model.integrator.is_implicit() => Some(CgState::new(
+                ctx,
+                layout,
+                layouts.gated.as_ref(),
+                model,
+                plan.node_groups,
+            )?),
             _ => None,
         };
         Ok(GpuState {
             params_host: params,
             ctools_host: tables.tools.clone(),
             cg,
+            gated: true,
             fused: false,
             has_constraints: !model.constraints.is_empty(),
             dispatches: std::cell::Cell::new(0),
@@ -376,11 +403,14 @@ impl GpuState {
 
 impl CgState {
     fn new(
-        d: &wgpu::Device,
+        ctx: &GpuContext,
         layout: &(BindGroupSpec, wgpu::BindGroupLayout),
+        gated: Option<&[(BindGroupSpec, wgpu::BindGroupLayout); 2]>,
         model: &Model,
-        health_partials: usize,
+        node_groups: (u32, u32),
     ) -> Result<CgState> {
+        let d = &ctx.device;
+        let partials = node_groups.0 as usize * node_groups.1.max(1) as usize;
         let lat = &model.lattice;
         let (n, f) = (lat.node_count(), lat.slots_per_node());
         let vectors = GpuBuffer::zeroed(
@@ -393,9 +423,51 @@ impl CgState {
         let scalars = GpuBuffer::zeroed(
             d,
             "implicit solver: scalars and partial sums",
-            2 + health_partials,
-            U::STORAGE,
+            3 + partials,
+            // COPY_DST: the node kernels' workgroups; COPY_SRC: the iteration counts.
+            U::STORAGE | U::COPY_DST | U::COPY_SRC,
         );
+        let (gx, gy) = (node_groups.0 as f32, node_groups.1.max(1) as f32);
+        scalars.write(&ctx.queue, 2, &[[0.0, 0.0, gx, gy]]);
+        let max_iterations = model.integrator.max_iterations;
+        let gated = match gated {
+            Some([open, gate]) => {
+                let words = 6 * (max_iterations as usize / 2 + 1);
+                let buf = |parity: &str| {
+                    GpuBuffer::<u32>::zeroed(
+                        d,
+                        &format!("implicit solver: the {parity} iterations' dispatch arguments"),
+                        words,
+                        U::STORAGE | U::INDIRECT,
+                    )
+                };
+                let buffers = [buf("even"), buf("odd")];
+                let open_bg = bind_group(
+                    d,
+                    "cg_open arguments",
+                    open,
+                    vec![
+                        ("cg_args_even", buffers[0].raw().as_entire_binding()),
+                        ("cg_args_odd", buffers[1].raw().as_entire_binding()),
+                    ],
+                )?;
+                let gate = |b: &GpuBuffer<u32>| {
+                    bind_group(
+                        d,
+                        "cg_gate arguments",
+                        gate,
+                        vec![("cg_args_next", b.raw().as_entire_binding())],
+                    )
+                };
+                let gate_bg = [gate(&buffers[0])?, gate(&buffers[1])?];
+                Some(GatedArgs {
+                    buffers,
+                    open_bg,
+                    gate_bg,
+                })
+            }
+            None => None,
+        };
         let bind_group = bind_group(
             d,
             "implicit solver",
@@ -409,7 +481,8 @@ impl CgState {
             vectors,
             scalars,
             bind_group,
-            max_iterations: model.integrator.max_iterations,
+            max_iterations,
+            gated,
         })
     }
 }

@@ -23,6 +23,15 @@ use crate::kinematics;
 use crate::model::{Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
+/// Conjugate-gradient iterations over a run ([`GpuStepper::solver_iterations`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SolverIterations {
+    /// Iterations that updated the solution.
+    pub used: u64,
+    /// Iterations the gated solve launched (zero when it is not gated).
+    pub launched: u64,
+}
+
 /// Steps per submission at most; longer advances are split.
 pub const MAX_BATCH: usize = 512;
 /// Bytes of GPU state per node: displacement and inverse mass (16), velocity (16), neighbour
@@ -390,6 +399,47 @@ impl GpuStepper {
             self.per_phase_batch
         };
         Ok(())
+    }
+
+    /// Whether the implicit solve is gated: each iteration dispatched indirectly with the
+    /// workgroups the iteration before it set, none once the solve has finished
+    /// (`shaders/cg/cg_gate.wgsl`). Off on adapters without indirect execution, where
+    /// every iteration up to `max_iterations` is dispatched and exits at once.
+    pub fn gated(&self) -> bool {
+        self.state.gated && self.state.cg.as_ref().is_some_and(|c| c.gated.is_some())
+    }
+
+    /// Gates the implicit solve or dispatches every iteration (the comparison path);
+    /// waits for queued work first. Gating is refused where the adapter cannot run it.
+    pub fn set_gated(&mut self, on: bool) -> Result<()> {
+        if on && self.state.cg.as_ref().is_none_or(|c| c.gated.is_none()) {
+            return Err(Error::Gpu(format!(
+                "the adapter {} cannot gate the implicit solve (it needs indirect execution \
+                 and an implicit scene)",
+                self.ctx.info.name
+            )));
+        }
+        self.finish()?;
+        self.state.gated = on;
+        Ok(())
+    }
+
+    /// The conjugate-gradient iterations of the implicit solve over all steps so far:
+    /// those that updated the solution, and (gated) those launched, the first of which
+    /// ended the solve where it met a non-positive curvature. Waits for queued work and
+    /// reads the solver's scalars back (exact to 2^24 iterations): for tests and benches,
+    /// not a hot loop. `None` for an explicit scene.
+    pub fn solver_iterations(&mut self) -> Result<Option<SolverIterations>> {
+        self.finish()?;
+        let Some(cg) = &self.state.cg else {
+            return Ok(None);
+        };
+        let bytes = super::readback::read_buffer(&self.ctx, cg.scalars.raw(), 3 * 16)?;
+        let v: &[[f32; 4]] = bytemuck::cast_slice(&bytes);
+        Ok(Some(SolverIterations {
+            used: v[1][3] as u64,
+            launched: v[2][1] as u64,
+        }))
     }
 
     /// Compute dispatches recorded so far (every kernel launch, those that exit at once

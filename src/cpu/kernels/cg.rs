@@ -80,9 +80,9 @@ impl CpuStepper {
     }
 
     /// Preconditioned conjugate gradients on the free nodes, kernel by kernel as the GPU
-    /// runs them: [`Self::cg_start`], [`Self::cg_begin`], then per iteration
-    /// [`Self::cg_matvec`], [`cg_alpha`], [`cg_update`], [`cg_beta`] and
-    /// [`cg_direction`].
+    /// runs them: [`Self::cg_start`], [`Self::cg_open`] (with [`Self::cg_begin`]), then
+    /// per iteration while the last gate let it run [`Self::cg_matvec`], [`cg_alpha`],
+    /// [`cg_update`], [`cg_gate`] (with [`cg_beta`]) and [`cg_direction`].
     pub(crate) fn cg_solve(&self, im: &mut Implicit) {
         let n = self.model.lattice.node_count();
         // The dot products in parallel only where they are long: one costs about a
@@ -94,16 +94,16 @@ impl CpuStepper {
         // `implicit_rhs`'s, as on the GPU.
         let mut ps = std::mem::take(&mut im.planes);
         self.cg_start(im, &mut ps, &mut ap);
-        let mut sc = self.cg_begin(im, par);
+        let (mut sc, live) = self.cg_open(im, par);
         let mut iterations = 0u32;
-        while sc.rr > sc.goal && iterations < cap {
+        while live && iterations < cap {
             self.cg_matvec(&mut ps, &im.blocks, &im.p, &mut ap);
             let Some(alpha) = cg_alpha(im, &ap, sc.rz, par) else {
                 break;
             };
             let rz_new = cg_update(im, &ap, alpha, &mut sc, par);
             iterations += 1;
-            let Some(beta) = cg_beta(&mut sc, rz_new) else {
+            let Some(beta) = cg_gate(&mut sc, rz_new) else {
                 break;
             };
             cg_direction(im, beta);
@@ -138,6 +138,14 @@ impl CpuStepper {
             im.z[i] = precondition(im.inv_diag[i], im.r[i]);
             im.p[i] = im.z[i];
         }
+    }
+
+    /// `cg_open.wgsl`: [`Self::cg_begin`]'s scalars and whether the first iteration runs
+    /// (the starting guess does not meet the goal).
+    fn cg_open(&self, im: &Implicit, par: bool) -> (CgScalars, bool) {
+        let sc = self.cg_begin(im, par);
+        let live = sc.rr > sc.goal;
+        (sc, live)
     }
 
     /// `cg_begin.wgsl`: `r.z`, `r.r` and the goal, tolerance^2 times the larger of `b.b`
@@ -214,6 +222,12 @@ fn cg_beta(sc: &mut CgScalars, rz_new: f64) -> Option<f64> {
     let beta = rz_new / sc.rz;
     sc.rz = rz_new;
     Some(beta)
+}
+
+/// `cg_gate.wgsl`: [`cg_beta`]; the next iteration runs where it gives a beta (the GPU
+/// writes that iteration's workgroups, or zero).
+fn cg_gate(sc: &mut CgScalars, rz_new: f64) -> Option<f64> {
+    cg_beta(sc, rz_new)
 }
 
 /// `cg_direction.wgsl`: the next search direction `p = z + beta p`.
