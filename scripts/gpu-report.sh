@@ -10,7 +10,10 @@
 #   6. bench --contact        the contact report, the volume penalty's cost ratio
 #   7. bench --dispatch       the default scene on the CPU and on the GPU's per-phase
 #                             and fused kernels, both integrators: wall time and
-#                             dispatches per simulated second (refine 1 and 2)
+#                             dispatches per simulated second (refine 1 and 2); then the
+#                             implicit solve gated against every iteration dispatched
+#                             (20x10x14, 40x20x28, 64x64x64 at tolerances 1e-3 and
+#                             1e-6): iterations, dispatches, bytes and ms per step
 # and writes <out>/report.md and <out>/report.json (plus each step's raw output). A step
 # that fails is reported as failed with its exit status and the last lines of its output;
 # the others still run.
@@ -57,7 +60,7 @@ if [ "$small" = 1 ]; then
     session_s=1
     scene_s=0.2
     min_time=0.2
-    dispatch_refine=(--refine 1)
+    dispatch_refine=(--refine 1 --lattice 4x2x3 --tolerance 1e-3)
 else
     divisions=(31,31,31 63,63,63 127,127,127)
     sweep_grid=(--refine=1,2,3 --dt=0.0001,0.001 --integrator=symplectic,implicit)
@@ -121,7 +124,7 @@ step sweep 300 "$bin" sweep "$out/scenes/default.toml" "${sweep_args[@]}"
 step haptic 120 "$bin" haptic "$out/scenes/haptic.toml" --device scripted --backend gpu \
     --duration "$session_s" --stats "$out/haptic.json"
 step contact 240 "$bin" bench --contact --json --backend both --min-time "$min_time"
-step dispatch 240 "$bin" bench --dispatch --json --min-time "$min_time" "${dispatch_refine[@]}"
+step dispatch 300 "$bin" bench --dispatch --json --min-time "$min_time" "${dispatch_refine[@]}"
 
 python3 - "$out" "$small" <<'EOF'
 import json, os, sys
@@ -224,14 +227,27 @@ else:
 md += ["", "## Dispatches: per-phase against fused kernels", "",
        "| divisions | integrator | dt s | path | s per sim s | dispatches per sim s | vs cpu |",
        "|---|---|---|---|---|---|---|"]
-dispatch = lines("dispatch")
+dispatch = [r for r in lines("dispatch") if "tolerance" not in r]
+solve = [r for r in lines("dispatch") if "tolerance" in r]
 report["dispatch"] = dispatch
+report["solve"] = solve
 for r in dispatch:
     d = "x".join(str(x) for x in r["divisions"])
     per = "-" if r["dispatches_per_sim_s"] is None else f"{r['dispatches_per_sim_s']:.0f}"
     vs = "-" if r["vs_cpu"] is None else f"{r['vs_cpu']:.2f}x"
     md.append(f"| {d} | {r['integrator']} | {r['dt_s']:g} | {r['path']} | {r['wall_s_per_sim_s']:.3f} | {per} | {vs} |")
 if not dispatch:
+    md.append(why("dispatch"))
+md += ["", "## Implicit solve on the per-phase path: gated against every iteration dispatched", "",
+       "| divisions | tolerance | path | steps | iterations/step | dispatches recorded | launched | vector passes/iteration | solve MB/step | ms/step |",
+       "|---|---|---|---|---|---|---|---|---|---|"]
+for r in solve:
+    d = "x".join(str(x) for x in r["divisions"])
+    ms = "-" if r["wall_s_per_step"] is None else f"{1e3 * r['wall_s_per_step']:.2f}"
+    md.append(f"| {d} | {r['tolerance']:g} | {r['path']} | {r['steps']} | {r['iterations_per_step']:.2f} | "
+              f"{r['dispatches_recorded_per_step']:.0f} | {r['dispatches_launched_per_step']:.1f} | "
+              f"{r['vector_passes_per_iteration']} | {r['solve_bytes_per_step'] / 1e6:.2f} | {ms} |")
+if not solve:
     md.append(why("dispatch"))
 open(os.path.join(out, "report.md"), "w").write("\n".join(md) + "\n")
 json.dump(report, open(os.path.join(out, "report.json"), "w"), indent=1)

@@ -2,10 +2,9 @@
 // conjugate-gradient iteration included, for lattices so small that dispatch latency sets
 // a step's time (src/gpu/fused.rs decides). Per step, with a storage barrier after each
 // phase: links and cells (unless a sampled batch's first step ran them), implicit_links,
-// implicit_rhs, cg_matvec, cg_start, cg_begin, then per iteration cg_matvec, cg_alpha,
-// cg_update, cg_beta, cg_direction until the solve has finished (the loop ends there:
-// the per-phase path dispatches every iteration, whose kernels then exit at once), and
-// implicit_finish. Each phase runs the per-phase kernels' own functions over the
+// implicit_rhs, cg_matvec, cg_start, cg_begin, then per iteration cg_search, cg_alpha,
+// cg_update and cg_beta until the solve has finished (the loop ends there, as the
+// per-phase path's gated iterations do), and implicit_finish. Each phase runs the per-phase kernels' own functions over the
 // workgroups they would have, in order, so the partial sums are the same ones, summed in
 // the same order: the results are those of the per-phase kernels. Mirrors fused_implicit
 // in src/cpu/kernels/fused_implicit.rs.
@@ -53,7 +52,7 @@ fn main(@builtin(local_invocation_index) lid: u32) {
                 break;
             }
             for (var g = 0u; g < ng; g++) {
-                cg_matvec_kernel(vec3<u32>(g, 0u, 0u), all, lid);
+                cg_search_kernel(vec3<u32>(g, 0u, 0u), all, lid);
             }
             storageBarrier();
             cg_alpha_kernel(vec3<u32>(0u), one, lid);
@@ -63,10 +62,6 @@ fn main(@builtin(local_invocation_index) lid: u32) {
             }
             storageBarrier();
             cg_beta_kernel(vec3<u32>(0u), one, lid);
-            storageBarrier();
-            for (var g = 0u; g < ng; g++) {
-                cg_direction_kernel(vec3<u32>(g, 0u, 0u), all, lid);
-            }
             storageBarrier();
         }
         for (var g = 0u; g < ng; g++) {

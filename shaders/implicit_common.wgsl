@@ -13,9 +13,13 @@
 
 // Sections (vec4 each): per link slot JAC (unit direction a -> b in xyz, geometric
 // stiffness max(T, 0) / len in w, N/m); then per node X (dv, m/s), R (residual, kg*m/s;
-// the right-hand side h F* before cg_start), P (search direction), AP (A P), DI
-// (inverse diagonal in xyz, 1/kg; zero on constrained nodes) and XP (the previous step's
-// dv, m/s: the start extrapolates the last two).
+// the right-hand side h F* before cg_start), P (the even iterations' search direction,
+// m/s; the start's guess for its product before them), AP (A P, kg*m/s), DI (inverse
+// diagonal in xyz, 1/kg; zero on constrained nodes), XP (the previous step's dv, m/s: the
+// start extrapolates the last two), Z (D^-1 R, m/s; zero on constrained nodes) and Q (the
+// odd iterations' search direction, m/s). An iteration forms its search direction from Z
+// and the last one (cg_search) into the section of its parity, so that the last one stays
+// readable by the neighbours that form the new one at the same time.
 @group(2) @binding(0) var<storage, read_write> cg_vec: array<vec4<f32>>;
 // [0]: rz, alpha, beta, goal (tolerance^2 times the reference residual^2); [1]: rr, done
 // (1 or 0), iterations this step and over all steps; [2]: the gated solve's iterations launched this step and
@@ -40,6 +44,43 @@ fn sec_di() -> u32 {
 }
 fn sec_xp() -> u32 {
     return sec_x() + 5u * params.node_count;
+}
+fn sec_z() -> u32 {
+    return sec_x() + 6u * params.node_count;
+}
+fn sec_q() -> u32 {
+    return sec_x() + 7u * params.node_count;
+}
+
+// The section holding iteration k's search direction (k from cg_scal[1].z).
+fn sec_search(k: u32) -> u32 {
+    return select(sec_p(), sec_q(), (k & 1u) == 1u);
+}
+
+// A vector for the system's product: cg_vec[base + n], or with base SEARCH the current
+// iteration's search direction formed at n (search_at).
+const SEARCH: u32 = 0xfffffffeu;
+// The last search direction's section (NONE at the first iteration) and beta, set by
+// cg_search for search_at.
+const NONE: u32 = 0xffffffffu;
+var<private> search_last: u32;
+var<private> search_beta: f32;
+
+// The current iteration's search direction at node n: Z + beta P_last, or Z at the first
+// iteration (zero on constrained nodes, where Z and every earlier direction are zero).
+fn search_at(n: u32) -> vec3<f32> {
+    let z = cg_vec[sec_z() + n].xyz;
+    if (search_last == NONE) {
+        return z;
+    }
+    return z + search_beta * cg_vec[search_last + n].xyz;
+}
+
+fn vec_at(base: u32, n: u32) -> vec3<f32> {
+    if (base == SEARCH) {
+        return search_at(n);
+    }
+    return cg_vec[base + n].xyz;
 }
 
 var<workgroup> cg_red: array<vec4<f32>, 64>;
@@ -164,16 +205,16 @@ fn plate_linear(i: u32, mask: u32, pos: vec3<f32>, v: vec3<f32>) -> PlateLinear 
 }
 
 // sum_m dV/dx_m . v_m over the corners of cell c (index ci), the velocities read from
-// `vel` when base is 0xffffffff, else from cg_vec[base + node] (m^3/s).
+// `vel` when base is NONE, else from vec_at(base, node) (m^3/s).
 fn cell_rate(ci: u32, c: vec3<u32>, base: u32) -> f32 {
     var s = 0.0;
     for (var m = 0u; m < 8u; m++) {
         let n = corner_of(c, m);
         var v: vec3<f32>;
-        if (base == 0xffffffffu) {
+        if (base == NONE) {
             v = vel[n].xyz;
         } else {
-            v = cg_vec[base + n].xyz;
+            v = vec_at(base, n);
         }
         s += dot(cell_corner[ci * 8u + m].xyz, v);
     }

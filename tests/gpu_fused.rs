@@ -152,9 +152,11 @@ fn fused_implicit_equals_per_phase_and_takes_one_dispatch_per_batch() {
     }
     // One output row per step at 1 ms: links, the sample's kernels, the fused kernel.
     assert_eq!(fused[..4], [5, 5, 5, 5]);
-    // Per step: links, implicit_links, implicit_rhs, cg_matvec, cg_start, cg_begin,
-    // 5 per iteration up to the cap (100) and implicit_finish.
-    let per_step = 1 + 5 + 5 * 100 + 1;
+    // Per step: links, implicit_links, implicit_rhs, cg_matvec, cg_start, cg_begin (or
+    // cg_open), 4 per iteration up to the cap (100: cg_search, cg_alpha, cg_update and
+    // cg_beta or cg_gate; gated ones launch no workgroup after convergence) and
+    // implicit_finish.
+    let per_step = 1 + 5 + 4 * 100 + 1;
     assert_eq!(per_phase[0], per_step + 3);
 }
 

@@ -85,7 +85,7 @@ fn the_device_report_runs_end_to_end() {
     assert!(h["ticks"].as_u64().unwrap() > 0, "{h}");
     // Per integrator the CPU, the per-phase and the fused kernels; the fused ones take
     // one dispatch per batch (and the sample's), the per-phase ones two per explicit
-    // step and 5 per solver iteration up to the cap.
+    // step and 4 per solver iteration up to the cap.
     let d = json["dispatch"].as_array().unwrap();
     assert_eq!(d.len(), 6, "{json}");
     for pair in d.chunks(3) {
@@ -96,5 +96,33 @@ fn the_device_report_runs_end_to_end() {
         assert!(rate(&pair[2]) * 4.0 <= rate(&pair[1]), "{pair:?}");
         assert!(md.contains(pair[2]["integrator"].as_str().unwrap()), "{md}");
     }
+    // The solve table: gated, every iteration, and the model of the path before. The
+    // gated path launches the fixed phases and 4 dispatches per iteration it ran (at most
+    // one more than it used per step); the others launch everything they record.
+    let s = json["solve"].as_array().unwrap();
+    assert_eq!(s.len(), 3, "{json}");
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap();
+    assert_eq!(s[0]["path"], "gated");
+    assert_eq!(s[1]["path"], "every iteration");
+    assert_eq!(s[2]["path"], "before (model)");
+    let (gated, all, before) = (&s[0], &s[1], &s[2]);
+    let iterations = f(gated, "iterations_per_step");
+    assert!(iterations > 0.0, "{gated}");
+    assert_eq!(iterations, f(all, "iterations_per_step"), "{s:?}");
+    let fixed = f(gated, "dispatches_recorded_per_step") - 4.0 * 100.0;
+    assert!(
+        f(gated, "dispatches_launched_per_step") <= fixed + 4.0 * (iterations + 1.0),
+        "{gated}"
+    );
+    assert_eq!(
+        f(all, "dispatches_launched_per_step"),
+        f(all, "dispatches_recorded_per_step")
+    );
+    assert_eq!(
+        f(before, "dispatches_recorded_per_step"),
+        fixed + 5.0 * 100.0
+    );
+    assert!(f(before, "solve_bytes_per_step") > f(gated, "solve_bytes_per_step"));
+    assert!(md.contains("| 4x2x3 | 0.001 | gated |"), "{md}");
     let _ = std::fs::remove_dir_all(&dir);
 }

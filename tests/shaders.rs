@@ -68,6 +68,18 @@ const COMMONS: [&str; 3] = ["common", "contact_common", "implicit_common"];
 const GPU_ONLY: &[(&str, &str)] = &[
     ("linear_id", "a thread's index from its workgroup ids"),
     (
+        "search_at",
+        "cg.rs's cg_direction, formed per node where the GPU's product reads it",
+    ),
+    (
+        "vec_at",
+        "the product's input vector (the CPU passes a slice)",
+    ),
+    (
+        "system_product",
+        "cg.rs's cg_matvec (the GPU's two product kernels share it)",
+    ),
+    (
         "cg_args",
         "an iteration's indirect dispatch arguments (the CPU's solve loop runs while cg_gate gives a beta)",
     ),
@@ -146,6 +158,12 @@ const GPU_ONLY: &[(&str, &str)] = &[
     ("sec_ap", "offsets into the solver's vector buffer"),
     ("sec_di", "offsets into the solver's vector buffer"),
     ("sec_xp", "offsets into the solver's vector buffer"),
+    ("sec_z", "offsets into the solver's vector buffer"),
+    ("sec_q", "offsets into the solver's vector buffer"),
+    (
+        "sec_search",
+        "the offset of an iteration's search direction (the CPU keeps one in place)",
+    ),
     (
         "friction_coef",
         "reads a tool's coefficient from its table's bits (the CPU has ContactTool::friction)",

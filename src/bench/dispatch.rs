@@ -49,7 +49,7 @@ pub fn dispatch_scene(integrator: IntegratorKind, dt_s: f64, refine: f64) -> Res
 const WARM_S: f64 = 0.02;
 
 /// Steps `st` through the warm-up ([`WARM_S`]) and waits for it.
-fn warm_up(st: &mut dyn Stepper) -> Result<()> {
+pub(crate) fn warm_up(st: &mut dyn Stepper) -> Result<()> {
     st.advance((WARM_S / st.step_s()).round() as u64)?;
     st.finish()
 }

@@ -9,6 +9,7 @@ pub mod copy;
 pub mod dispatch;
 pub mod implicit;
 pub mod pacing;
+pub mod solve;
 
 use std::time::Instant;
 

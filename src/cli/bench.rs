@@ -45,7 +45,9 @@ pub struct BenchArgs {
     pub pacing: bool,
     /// Instead of step throughput: the default scene, symplectic at 0.1 ms and implicit
     /// at 1 ms, on the CPU and on the GPU's per-phase and fused kernels: wall time per
-    /// simulated second and dispatches per simulated second.
+    /// simulated second and dispatches per simulated second; then (with a GPU) the
+    /// implicit solve per lattice (--lattice) and tolerance (--tolerance) gated and with
+    /// every iteration dispatched: iterations, dispatches and the solve's bytes per step.
     #[arg(long, conflicts_with_all = ["contact", "implicit", "copy", "pacing"])]
     pub dispatch: bool,
     /// With --pacing: seconds per loop and round.
@@ -61,11 +63,15 @@ pub struct BenchArgs {
     /// (repeatable; default 1 with --dispatch, 1, 2 and 4 with --implicit).
     #[arg(long, value_name = "F")]
     pub refine: Vec<f64>,
+    /// With --dispatch: a lattice of the solve table, NXxNYxNZ intervals (repeatable;
+    /// default 20x10x14, 40x20x28 and 64x64x64).
+    #[arg(long, value_name = "NXxNYxNZ", value_parser = parse_lattice)]
+    pub lattice: Vec<[u64; 3]>,
     /// With --contact: how many times the reference refines the default lattice per axis.
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub reference_refine: u64,
     /// With --implicit: the solve's relative tolerance (repeatable: one row each; default
-    /// the scene's, 1e-6). Given, the CPU rows also report the force's deviation from a
+    /// the scene's, 1e-6). With --dispatch: the solve table's (default 1e-3 and 1e-6). Given, the CPU rows also report the force's deviation from a
     /// solve to 1e-10 (two more runs per row, up to the timed window's end).
     #[arg(long, value_name = "T")]
     pub tolerance: Vec<f64>,
@@ -410,7 +416,22 @@ fn pacing_report(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// `bench --dispatch`: see [`rheotouch::bench::dispatch`].
+/// `NXxNYxNZ` as intervals per axis.
+fn parse_lattice(s: &str) -> std::result::Result<[u64; 3], String> {
+    let v: Vec<u64> = s
+        .split(['x', 'X'])
+        .map(|p| p.trim().parse::<u64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| format!("{s:?} is not NXxNYxNZ (whole numbers): {e}"))?;
+    match v[..] {
+        [x, y, z] if x > 0 && y > 0 && z > 0 => Ok([x, y, z]),
+        _ => Err(format!(
+            "{s:?} is not NXxNYxNZ: three positive interval counts, e.g. 20x10x14"
+        )),
+    }
+}
+
+/// `bench --dispatch`: see [`rheotouch::bench::dispatch`] and [`rheotouch::bench::solve`].
 fn dispatch_report(args: &BenchArgs) -> Result<()> {
     let ctx = match args.backend {
         BenchBackend::Cpu => None,
@@ -450,5 +471,65 @@ fn dispatch_report(args: &BenchArgs) -> Result<()> {
             );
         }
     }
+    if let Some(ctx) = &ctx {
+        solve_report(args, ctx)?;
+    }
     Ok(())
+}
+
+/// The solve table of `bench --dispatch` ([`rheotouch::bench::solve`]).
+fn solve_report(args: &BenchArgs, ctx: &std::sync::Arc<rheotouch::GpuContext>) -> Result<()> {
+    use rheotouch::bench::solve;
+    let lattices = if args.lattice.is_empty() {
+        solve::DEFAULT_LATTICES.to_vec()
+    } else {
+        args.lattice.clone()
+    };
+    let tolerances = if args.tolerance.is_empty() {
+        solve::DEFAULT_TOLERANCES.to_vec()
+    } else {
+        args.tolerance.clone()
+    };
+    if !args.json {
+        outln!();
+        outln!(
+            "implicit solve at 1 ms, GPU per-phase path ({}):",
+            ctx.describe()
+        );
+        outln!(
+            "{:>10} {:>6} {:<16} {:>5} {:>8} {:>9} {:>9} {:>7} {:>11} {:>9}",
+            "divisions",
+            "tol",
+            "path",
+            "steps",
+            "iter/st",
+            "recorded",
+            "launched",
+            "passes",
+            "solve MB/st",
+            "ms/step"
+        );
+    }
+    solve::solve_rows(ctx, args.min_time, &lattices, &tolerances, |r| {
+        if args.json {
+            outln!("{}", serde_json::to_string(&r)?);
+        } else {
+            let d = r.divisions;
+            outln!(
+                "{:>10} {:>6.0e} {:<16} {:>5} {:>8.2} {:>9.1} {:>9.1} {:>7} {:>11.2} {:>9}",
+                format!("{}x{}x{}", d[0], d[1], d[2]),
+                r.tolerance,
+                r.path,
+                r.steps,
+                r.iterations_per_step,
+                r.dispatches_recorded_per_step,
+                r.dispatches_launched_per_step,
+                r.vector_passes_per_iteration,
+                r.solve_bytes_per_step / 1e6,
+                r.wall_s_per_step
+                    .map_or("-".to_string(), |w| format!("{:.1}", w * 1e3))
+            );
+        }
+        Ok::<(), anyhow::Error>(())
+    })
 }

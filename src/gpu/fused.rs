@@ -23,9 +23,10 @@
 //! - On a GPU, one workgroup runs on one compute unit: a phase costs about one memory
 //!   round trip per [`FUSED_THREADS`] (explicit) or 64 (implicit) elements, against a few
 //!   microseconds per dispatch. The explicit kernel is fused up to [`GPU_EXPLICIT_PASSES`]
-//!   workgroup passes per step; the implicit one, whose per-phase path also dispatches
-//!   every iteration up to the cap (they exit at once after convergence, but each still
-//!   costs a dispatch), while the node count fits [`GPU_IMPLICIT_NODE_GROUPS`] workgroups.
+//!   workgroup passes per step; the implicit one, whose per-phase path records every
+//!   iteration up to the cap (gated ones launch no workgroups after convergence, but
+//!   each is still a recorded dispatch), while the node count fits
+//!   [`GPU_IMPLICIT_NODE_GROUPS`] workgroups.
 //!   These are estimates from that reasoning, not measurements on a real GPU;
 //!   `scripts/gpu-report.sh` measures both paths on the default scene. A GPU's watchdog
 //!   (Windows resets a device whose work runs past 2 s) bounds a dispatch too: a fused

@@ -103,7 +103,7 @@ pub fn check_model(ctx: &GpuContext, model: &Model) -> Result<()> {
     debug_assert!(lat.slots_per_node() <= MAX_OFFSETS);
     if model.integrator.is_implicit() {
         let n = lat.node_count() as u64;
-        let bytes = (n * lat.slots_per_node() as u64 + 6 * n) * 16;
+        let bytes = (n * lat.slots_per_node() as u64 + 8 * n) * 16;
         if bytes > binding {
             return Err(Error::TooLargeForGpu {
                 adapter: ctx.info.name.clone(),

@@ -115,7 +115,7 @@ pub struct ImplicitPipelines {
     pub(super) alpha: ComputeKernel,
     pub(super) update: ComputeKernel,
     pub(super) beta: ComputeKernel,
-    pub(super) direction: ComputeKernel,
+    pub(super) search: ComputeKernel,
     pub(super) finish: ComputeKernel,
     /// The gated solve's kernels (`None` on an adapter without indirect execution, or
     /// that cannot bind their buffers: every iteration is then dispatched).
@@ -228,7 +228,7 @@ impl GpuPipelines {
             alpha: build(&shaders::CG_ALPHA, pl, Dispatch::One),
             update: build(&shaders::CG_UPDATE, pl, Dispatch::Nodes),
             beta: build(&shaders::CG_BETA, pl, Dispatch::One),
-            direction: build(&shaders::CG_DIRECTION, pl, Dispatch::Nodes),
+            search: build(&shaders::CG_SEARCH, pl, Dispatch::Nodes),
             finish: build(&shaders::IMPLICIT_FINISH, pl, Dispatch::Nodes),
             gated: None,
         });
@@ -471,20 +471,14 @@ fn build_gated(
 impl ImplicitPipelines {
     /// The implicit integrator's part of one step (after the links, contact and sample
     /// kernels): predicted forces, the conjugate-gradient solve (every iteration is
-    /// encoded; those after convergence exit at once) and the update.
+    /// dispatched; those after convergence exit at once) and the update.
     fn encode_step(&self, state: &GpuState, max_iterations: u32, pass: &mut wgpu::ComputePass<'_>) {
         self.links.dispatch(state, pass);
         for k in [&self.rhs, &self.matvec, &self.start, &self.begin] {
             k.dispatch(state, pass);
         }
         for _ in 0..max_iterations {
-            for k in [
-                &self.matvec,
-                &self.alpha,
-                &self.update,
-                &self.beta,
-                &self.direction,
-            ] {
+            for k in [&self.search, &self.alpha, &self.update, &self.beta] {
                 k.dispatch(state, pass);
             }
         }
@@ -494,7 +488,7 @@ impl ImplicitPipelines {
     /// The same step with the solve gated: every iteration's kernels dispatched
     /// indirectly from the arguments `cg_open` (for the first) or the iteration before
     /// (its `cg_gate`) wrote, so that after convergence no workgroup is launched. Each
-    /// iteration is matvec, alpha, update and gate (with beta), then direction.
+    /// iteration is search (direction and product), alpha, update and gate (with beta).
     fn encode_gated(
         &self,
         gp: &GatedPipelines,
@@ -513,12 +507,11 @@ impl ImplicitPipelines {
             let src = args.buffers[k % 2].raw();
             let nodes = (k / 2 * 6 * 4) as u64;
             let one = nodes + 12;
-            self.matvec.dispatch_indirect(state, pass, src, nodes);
+            self.search.dispatch_indirect(state, pass, src, nodes);
             self.alpha.dispatch_indirect(state, pass, src, one);
             self.update.dispatch_indirect(state, pass, src, nodes);
             pass.set_bind_group(3, &args.gate_bg[(k + 1) % 2], &[]);
             gp.gate.dispatch_indirect(state, pass, src, one);
-            self.direction.dispatch_indirect(state, pass, src, nodes);
         }
         self.finish.dispatch(state, pass);
     }

@@ -235,14 +235,14 @@ pub const CG_GATE: Kernel = Kernel {
     implicit: true,
     parts: &[CG_BETA],
 };
-/// Implicit integrator: the next search direction, per node.
-pub const CG_DIRECTION: Kernel = Kernel {
-    name: "cg_direction",
-    path: "cg/cg_direction.wgsl",
-    source: include_str!("../../shaders/cg/cg_direction.wgsl"),
+/// Implicit integrator: each iteration's search direction and its product, per node.
+pub const CG_SEARCH: Kernel = Kernel {
+    name: "cg_search",
+    path: "cg/cg_search.wgsl",
+    source: include_str!("../../shaders/cg/cg_search.wgsl"),
     uses_common: true,
     implicit: true,
-    parts: &[],
+    parts: &[CG_MATVEC],
 };
 /// Implicit integrator: velocities and positions at the step's end, per node.
 pub const IMPLICIT_FINISH: Kernel = Kernel {
@@ -282,7 +282,7 @@ pub const FUSED_IMPLICIT: Kernel = Kernel {
         CG_ALPHA,
         CG_UPDATE,
         CG_BETA,
-        CG_DIRECTION,
+        CG_SEARCH,
         IMPLICIT_FINISH,
     ],
 };
@@ -305,7 +305,7 @@ pub const ALL: [Kernel; 22] = [
     CG_ALPHA,
     CG_UPDATE,
     CG_BETA,
-    CG_DIRECTION,
+    CG_SEARCH,
     CG_OPEN,
     CG_GATE,
     IMPLICIT_FINISH,

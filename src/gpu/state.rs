@@ -416,7 +416,7 @@ impl CgState {
         let vectors = GpuBuffer::zeroed(
             d,
             "implicit solver: link data and node vectors",
-            n * f + 6 * n,
+            n * f + 8 * n,
             // COPY_DST: set_state clears the warm start.
             U::STORAGE | U::COPY_DST,
         );

@@ -24,7 +24,7 @@ use crate::model::{Model, ToolSlot};
 use crate::stepper::{HealthLimits, Sample, Stepper, ToolState};
 
 /// Conjugate-gradient iterations over a run ([`GpuStepper::solver_iterations`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SolverIterations {
     /// Iterations that updated the solution.
     pub used: u64,
@@ -101,7 +101,7 @@ impl GpuStepper {
             )));
         }
         let batch = if model.integrator.is_implicit() {
-            let per_step = 5 * model.integrator.max_iterations as usize + 12;
+            let per_step = 4 * model.integrator.max_iterations as usize + 12;
             (IMPLICIT_DISPATCHES_PER_BATCH / per_step).clamp(1, MAX_BATCH)
         } else {
             MAX_BATCH

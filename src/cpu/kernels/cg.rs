@@ -81,8 +81,9 @@ impl CpuStepper {
 
     /// Preconditioned conjugate gradients on the free nodes, kernel by kernel as the GPU
     /// runs them: [`Self::cg_start`], [`Self::cg_open`] (with [`Self::cg_begin`]), then
-    /// per iteration while the last gate let it run [`Self::cg_matvec`], [`cg_alpha`],
-    /// [`cg_update`], [`cg_gate`] (with [`cg_beta`]) and [`cg_direction`].
+    /// per iteration while the last gate let it run [`Self::cg_search`] (the direction and
+    /// [`Self::cg_matvec`]), [`cg_alpha`], [`cg_update`] and [`cg_gate`] (with
+    /// [`cg_beta`]).
     pub(crate) fn cg_solve(&self, im: &mut Implicit) {
         let n = self.model.lattice.node_count();
         // The dot products in parallel only where they are long: one costs about a
@@ -96,17 +97,18 @@ impl CpuStepper {
         self.cg_start(im, &mut ps, &mut ap);
         let (mut sc, live) = self.cg_open(im, par);
         let mut iterations = 0u32;
+        let mut beta = None;
         while live && iterations < cap {
-            self.cg_matvec(&mut ps, &im.blocks, &im.p, &mut ap);
+            self.cg_search(&mut ps, im, beta, &mut ap);
             let Some(alpha) = cg_alpha(im, &ap, sc.rz, par) else {
                 break;
             };
             let rz_new = cg_update(im, &ap, alpha, &mut sc, par);
             iterations += 1;
-            let Some(beta) = cg_gate(&mut sc, rz_new) else {
+            let Some(b) = cg_gate(&mut sc, rz_new) else {
                 break;
             };
-            cg_direction(im, beta);
+            beta = Some(b);
         }
         im.ap = ap;
         im.planes = ps;
@@ -138,6 +140,21 @@ impl CpuStepper {
             im.z[i] = precondition(im.inv_diag[i], im.r[i]);
             im.p[i] = im.z[i];
         }
+    }
+
+    /// `cg_search.wgsl`: the iteration's search direction `p = z + beta p` (`p = z`, as
+    /// `cg_start` left it, at the first iteration: `beta` is `None`) and `ap = A p`.
+    fn cg_search(
+        &self,
+        ps: &mut PlaneSystem,
+        im: &mut Implicit,
+        beta: Option<f64>,
+        ap: &mut [Vec3],
+    ) {
+        if let Some(b) = beta {
+            cg_direction(im, b);
+        }
+        self.cg_matvec(ps, &im.blocks, &im.p, ap);
     }
 
     /// `cg_open.wgsl`: [`Self::cg_begin`]'s scalars and whether the first iteration runs
@@ -230,7 +247,8 @@ fn cg_gate(sc: &mut CgScalars, rz_new: f64) -> Option<f64> {
     cg_beta(sc, rz_new)
 }
 
-/// `cg_direction.wgsl`: the next search direction `p = z + beta p`.
+/// [`CpuStepper::cg_search`]'s direction: `p = z + beta p` (the GPU forms it per node as
+/// the product reads it, `search_at`).
 fn cg_direction(im: &mut Implicit, beta: f64) {
     cg_vectors::direction(&mut im.p, &im.z, beta);
 }
