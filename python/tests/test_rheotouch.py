@@ -96,8 +96,12 @@ def test_values_by_key_path_round_trip_and_change_the_physics():
 
 
 WATCHED = r"""
-import _thread, sys, threading
+import _thread, signal, sys, threading
 import rheotouch
+
+# A shell's background job starts with SIGINT ignored, and Python then installs no handler
+# (interrupt_main does nothing): put Python's own back.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 s = rheotouch.Scene.default()
 s["simulation.duration"] = 1e6
@@ -218,6 +222,9 @@ def test_a_compliant_machine_is_fitted_when_its_compliance_is_given():
 INTERRUPTED = r"""
 import signal, sys, threading, time
 import rheotouch
+
+# A shell's background job starts with SIGINT ignored: put Python's own handler back.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 s = rheotouch.Scene.default()
 s["simulation.duration"] = 1e6
