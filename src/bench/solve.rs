@@ -116,11 +116,10 @@ pub fn solve_rows<E: From<crate::Error>>(
             for gated in [true, false] {
                 let mut st = GpuStepper::new(ctx.clone(), model.clone())?;
                 st.set_fused(FusedMode::Off)?;
-                if gated && st.set_gated(true).is_err() {
-                    eprintln!("{divisions:?}: the adapter cannot gate the solve");
+                if let Err(e) = st.set_gated(gated) {
+                    eprintln!("{divisions:?}: {e}");
                     continue;
                 }
-                st.set_gated(gated)?;
                 super::dispatch::warm_up(&mut st)?;
                 let d0 = st.dispatches();
                 let i0 = st.solver_iterations()?.unwrap_or_default();

@@ -12,6 +12,7 @@
 
 pub mod bindings;
 mod buffer;
+mod cg_state;
 pub mod context;
 pub mod fused;
 pub mod layout;
