@@ -64,6 +64,11 @@ impl Track {
         ]
     }
 
+    /// The keys' times, s.
+    pub fn key_times_s(&self) -> &[f64] {
+        &self.times_s
+    }
+
     /// Time of the last key, s.
     pub fn end_time_s(&self) -> f64 {
         *self.times_s.last().expect("track is never empty")
@@ -107,6 +112,11 @@ impl OrientationTrack {
             times_s: vec![0.0],
             values: vec![glam::DQuat::IDENTITY],
         }
+    }
+
+    /// The keys' times, s.
+    pub fn key_times_s(&self) -> &[f64] {
+        &self.times_s
     }
 
     /// The orientation at `t_s` (s).

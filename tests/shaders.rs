@@ -346,7 +346,9 @@ fn a_broken_shader_is_reported_with_its_line() {
 
 #[test]
 fn render_shaders_validate_and_their_frame_matches_the_host() {
-    use rheotouch::view::render::{FrameUniform, LINES_WGSL, SURFACE_WGSL};
+    use rheotouch::view::render::{
+        FrameUniform, LINES_WGSL, SOLID_WGSL, SURFACE_WGSL, ToolUniform,
+    };
     let mut files: Vec<String> =
         std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/render"))
             .unwrap()
@@ -355,12 +357,17 @@ fn render_shaders_validate_and_their_frame_matches_the_host() {
     files.sort();
     assert_eq!(
         files,
-        ["common.wgsl", "lines.wgsl", "surface.wgsl"],
+        ["common.wgsl", "lines.wgsl", "solid.wgsl", "surface.wgsl"],
         "a render shader is not validated"
     );
     for (name, src, entries) in [
         ("surface", SURFACE_WGSL, &["vs_main", "fs_main"][..]),
         ("lines", LINES_WGSL, &["vs_link", "vs_free", "fs_main"][..]),
+        (
+            "solid",
+            SOLID_WGSL,
+            &["vs_solid", "fs_main", "fs_ghost"][..],
+        ),
     ] {
         let module = naga::front::wgsl::parse_str(src)
             .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
@@ -379,6 +386,11 @@ fn render_shaders_validate_and_their_frame_matches_the_host() {
         assert_eq!(
             struct_span(&module, "Frame"),
             Some(std::mem::size_of::<FrameUniform>() as u32),
+            "{name}"
+        );
+        assert_eq!(
+            struct_span(&module, "Tool"),
+            Some(std::mem::size_of::<ToolUniform>() as u32),
             "{name}"
         );
     }

@@ -174,6 +174,14 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
         st.clamp_events,
         st.rate_limit_events
     );
+    if report.skipped_s > 0.0 {
+        outln!(
+            "physics behind real time: it skipped {:.3} s of device time to keep up (simulated \
+             time ran at {:.0} % of real time; [haptic] on_lag = \"stop\" ends the session instead)",
+            report.skipped_s,
+            100.0 * (1.0 - report.skipped_s / st.duration_s.max(1e-9)).max(0.0)
+        );
+    }
     outln!(
         "energy into the device {:.3e} J; clutch held {} ticks, force paused {} ticks",
         st.energy_into_device_j,

@@ -254,6 +254,21 @@ pub fn parse_size(s: &str) -> Result<(u32, u32)> {
     ))
 }
 
+/// A colour map by name, refused where the scene lacks what it shows.
+pub fn parse_colour(
+    s: &str,
+    model: &rheotouch::Model,
+) -> Result<rheotouch::view::colour::ColourMap> {
+    use rheotouch::view::colour::ColourMap;
+    let names: Vec<&str> = ColourMap::ALL.iter().map(|m| m.name()).collect();
+    let map = ColourMap::parse(s)
+        .ok_or_else(|| anyhow::anyhow!("--colour {s:?}: expected one of {}", names.join(", ")))?;
+    if !map.available(model) {
+        anyhow::bail!("--colour pressure: the scene has no volume term ([material] bulk)");
+    }
+    Ok(map)
+}
+
 pub fn parse_divisions(s: &str) -> Result<[u64; 3]> {
     let v: Vec<u64> = s
         .split(',')

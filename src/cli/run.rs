@@ -43,6 +43,15 @@ pub struct RunArgs {
     /// Draw the links as a wireframe in the frames.
     #[arg(long)]
     pub wireframe: bool,
+    /// The frames' camera: azimuth and elevation in degrees and optionally the distance
+    /// in m (azimuth 0: the eye on the -y side, 90: on the +x side). Default: looking at
+    /// the side the first distance or volume tool acts on.
+    #[arg(long, value_name = "AZ,EL[,DIST]")]
+    pub camera: Option<String>,
+    /// What colours the object in the frames: displacement magnitude (m), penetration
+    /// depth into a tool (m), the volume term's pressure (Pa), or plain.
+    #[arg(long, value_name = "MAP", default_value = "displacement")]
+    pub colour: String,
     /// Draw the viewer's panel into the frames: scene, time, backend, the first tool's
     /// force and its plot (N against s), the material and penalty with units.
     #[arg(long)]
@@ -119,6 +128,12 @@ pub fn run(args: RunArgs) -> Result<()> {
             let (w, h) = parse_size(&args.frame_size)?;
             let mut fw = rheotouch::view::FrameWriter::new(stepper.as_ref(), dir, w, h)?;
             fw.options.wireframe = args.wireframe;
+            fw.options.colour = super::parse_colour(&args.colour, stepper.model())?;
+            if let Some(c) = &args.camera {
+                let angles = rheotouch::view::camera::CameraAngles::parse(c)
+                    .map_err(|e| anyhow::anyhow!("--camera {e}"))?;
+                fw.camera = angles.apply(fw.camera);
+            }
             if args.overlay {
                 fw.enable_overlay(&name, stepper.as_ref());
             }

@@ -47,6 +47,15 @@ pub struct ViewArgs {
     /// Window size in logical pixels, WxH.
     #[arg(long, default_value = "1280x800")]
     pub size: String,
+    /// The camera: azimuth and elevation in degrees and optionally the distance in m
+    /// (azimuth 0: the eye on the -y side, 90: on the +x side). Default: looking at the
+    /// side the driven tool acts on (`R` returns there).
+    #[arg(long, value_name = "AZ,EL[,DIST]")]
+    pub camera: Option<String>,
+    /// What colours the object: displacement (m), penetration (m), pressure (Pa; scenes
+    /// with a volume term) or plain (`C` cycles them).
+    #[arg(long, value_name = "MAP", default_value = "displacement")]
+    pub colour: String,
     /// Write the frame rate and loop rates as JSON here when the window closes.
     #[arg(long, value_name = "FILE.json")]
     pub stats: Option<PathBuf>,
@@ -62,6 +71,13 @@ pub fn view(args: ViewArgs) -> Result<()> {
     }
     let (scene, _) = load_scene(&args.scene)?;
     let size = parse_size(&args.size)?;
+    let camera = args
+        .camera
+        .as_deref()
+        .map(rheotouch::view::camera::CameraAngles::parse)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--camera {e}"))?;
+    let colour = super::parse_colour(&args.colour, &rheotouch::Model::from_scene(&scene)?)?;
     let device = match args.device {
         ViewDeviceArg::Mouse => ViewerDevice::Mouse,
         ViewDeviceArg::Scripted => ViewerDevice::Scripted,
@@ -74,6 +90,8 @@ pub fn view(args: ViewArgs) -> Result<()> {
         frames_limit: args.frames_limit,
         csv_path: args.csv.clone(),
         size,
+        camera,
+        colour,
     })?;
     outln!(
         "view: {} frames in {:.1} s ({:.1} fps) on {}; physics {} at {:.0} samples/s, servo {:.0} Hz{}",

@@ -32,6 +32,9 @@ pub struct HapticSetup {
     pub map: DeviceMap,
     /// Servo settings.
     pub settings: ServoSettings,
+    /// Whether the physics drops its backlog when it falls behind (`[haptic] on_lag =
+    /// "slow"`, the default) rather than let the servo loop fault at `max_lag`.
+    pub slow_down: bool,
 }
 
 impl HapticSetup {
@@ -105,6 +108,7 @@ impl HapticSetup {
             tool,
             map,
             settings,
+            slow_down: h.on_lag != Some(crate::scene::LagPolicy::Stop),
         })
     }
 }
@@ -177,12 +181,20 @@ pub struct SessionControl {
     pub samples: AtomicU64,
     /// The newest pose-to-force lag seen by the physics thread, s (as f64 bits).
     pub lag_bits: AtomicU64,
+    /// Device time the physics skipped to keep up so far, s (as f64 bits; see
+    /// [`HapticSetup::slow_down`]).
+    pub skipped_bits: AtomicU64,
 }
 
 impl SessionControl {
     /// The newest pose-to-force lag, s.
     pub fn lag_s(&self) -> f64 {
         f64::from_bits(self.lag_bits.load(Ordering::Relaxed))
+    }
+
+    /// Device time the physics skipped so far, s.
+    pub fn skipped_s(&self) -> f64 {
+        f64::from_bits(self.skipped_bits.load(Ordering::Relaxed))
     }
 }
 
@@ -200,6 +212,9 @@ pub struct SessionReport {
     /// chunk's start, s; how far past, s)` (when recording). There the tool moved on along
     /// the last pose's velocity, as the module docs say.
     pub extrapolated: Vec<(f64, f64)>,
+    /// Device time the physics skipped to keep up, s (0 when it kept real time; see
+    /// [`HapticSetup::slow_down`]).
+    pub skipped_s: f64,
 }
 
 /// Runs a session until `stop` is set, `duration_s` of device time has passed or a fault
@@ -298,6 +313,12 @@ fn session(
     let pstop = physics_stop.clone();
     let pcontrol = control.clone();
     let pclock = clock.clone();
+    // Dropping the backlog at half the servo's limit keeps the servo's check for a
+    // physics that stalls outright (no new force at all) as it is.
+    let catch_up_s = setup
+        .slow_down
+        .then_some(0.5 * setup.settings.max_lag_s)
+        .filter(|_| sim.is_none());
     let physics = std::thread::Builder::new()
         .name("rheotouch physics".into())
         .spawn(move || {
@@ -313,6 +334,7 @@ fn session(
                 1.0 / rate,
                 &pstop,
                 pcontrol.as_deref(),
+                catch_up_s,
             );
             pclock.close();
             (samples, stepper)
@@ -355,7 +377,7 @@ fn session(
         .join()
         .map_err(|_| Error::Device("the servo thread panicked".into()))?;
     physics_stop.store(true, Ordering::Relaxed);
-    let ((physics, extrapolated), stepper) = physics
+    let ((physics, extrapolated, skipped_s), stepper) = physics
         .join()
         .map_err(|_| Error::Device("the physics thread panicked".into()))?;
     served?;
@@ -365,6 +387,7 @@ fn session(
             ticks: core.log,
             physics,
             extrapolated,
+            skipped_s,
         },
         stepper,
     ))
@@ -411,7 +434,11 @@ fn send_fault(forces: &mut triple_buffer::Input<ForceMsg>, seq: &mut u64, e: &cr
 }
 
 /// The physics side (module docs). Returns every sample it took and the chunks it
-/// extrapolated (see [`SessionReport::extrapolated`]), when recording.
+/// extrapolated (see [`SessionReport::extrapolated`]), when recording, and the device
+/// time it skipped (s): with `catch_up_s`, whenever it is more than that behind real time
+/// it moves its mapping from device to simulated time on, so that it is one chunk behind
+/// and the tool takes the device's newest pose (simulated time then runs slower than real
+/// time; the servo loop sees fresh forces).
 #[allow(clippy::too_many_arguments)]
 fn physics_loop(
     stepper: &mut dyn Stepper,
@@ -425,11 +452,14 @@ fn physics_loop(
     servo_period_s: f64,
     stop: &AtomicBool,
     control: Option<&SessionControl>,
-) -> (Vec<Sample>, Vec<(f64, f64)>) {
+    catch_up_s: Option<f64>,
+) -> (Vec<Sample>, Vec<(f64, f64)>, f64) {
     let mut samples = Vec::new();
     let mut extrapolated = Vec::new();
-    // The stepper's time when the session started: device times are counted from then.
-    let offset = stepper.time_s();
+    // Simulated time less device time: the stepper's time when the session started,
+    // less the device time skipped since.
+    let mut offset = stepper.time_s();
+    let mut skipped_s = 0.0;
     let mut next_copy = offset;
     let mut in_flight: VecDeque<(u64, PoseMsg)> = VecDeque::new();
     let mut history: VecDeque<PoseMsg> = VecDeque::new();
@@ -457,7 +487,19 @@ fn physics_loop(
         if let Some(p) = history.back() {
             target = target.min(offset + p.time_s + ToolState::MAX_EXTRAPOLATION_S);
         }
-        let behind = target - stepper.time_s();
+        let mut behind = target - stepper.time_s();
+        if let Some(limit) = catch_up_s
+            && !history.is_empty()
+            && behind > limit.max(2.0 * chunk_s)
+        {
+            let skip = behind - chunk_s;
+            offset -= skip;
+            skipped_s += skip;
+            behind = chunk_s;
+            if let Some(c) = control {
+                c.skipped_bits.store(skipped_s.to_bits(), Ordering::Relaxed);
+            }
+        }
         if history.is_empty() || behind < chunk_s {
             // Ahead of the device, or before its first pose (the tool's motion is not
             // known yet): wait.
@@ -553,5 +595,5 @@ fn physics_loop(
     if record {
         samples.extend(stepper.poll_samples().unwrap_or_default());
     }
-    (samples, extrapolated)
+    (samples, extrapolated, skipped_s)
 }

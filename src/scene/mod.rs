@@ -503,6 +503,23 @@ pub struct HapticSpec {
     /// The button that toggles the force off and on (default 2; 0 for none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pause_button: Option<u32>,
+    /// What a session does when the physics falls behind real time: `"slow"` (default:
+    /// it drops the backlog, so simulated time runs slower than real time, the tool
+    /// jumps to the device's newest pose, and the skipped time is counted and shown) or
+    /// `"stop"` (the hard limit: more than `max_lag` behind zeroes the force and ends the
+    /// session).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub on_lag: Option<LagPolicy>,
+}
+
+/// `[haptic] on_lag`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LagPolicy {
+    /// Drop the backlog and go on (simulated time slower than real time).
+    Slow,
+    /// Fault and end the session.
+    Stop,
 }
 
 /// `[haptic] coupling`.

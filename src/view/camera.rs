@@ -110,6 +110,57 @@ impl Camera {
     }
 }
 
+/// A camera's direction and distance as a person gives them (`--camera AZ,EL[,DIST]`):
+/// azimuth about the world z axis in degrees (0: the eye on the -y side, 90: on the +x
+/// side), elevation in degrees (positive: from above), distance from the target, m
+/// (default: the framing's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraAngles {
+    /// Azimuth, degrees.
+    pub azimuth_deg: f64,
+    /// Elevation, degrees (-85 to 85).
+    pub elevation_deg: f64,
+    /// Distance from the target, m.
+    pub distance_m: Option<f64>,
+}
+
+impl CameraAngles {
+    /// Parses `AZ,EL` or `AZ,EL,DIST` (degrees, degrees, m).
+    pub fn parse(s: &str) -> Result<CameraAngles, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("{s:?}: expected AZIMUTH,ELEVATION[,DISTANCE] (deg, deg, m)"))?;
+        if !(2..=3).contains(&v.len()) || v.iter().any(|x| !x.is_finite()) {
+            return Err(format!(
+                "{s:?}: expected two or three finite numbers: AZIMUTH,ELEVATION[,DISTANCE] (deg, deg, m)"
+            ));
+        }
+        if v[1].abs() > 85.0 {
+            return Err(format!("elevation {} deg: must be within -85 to 85", v[1]));
+        }
+        if v.len() == 3 && v[2] <= 0.0 {
+            return Err(format!("distance {} m: must be positive", v[2]));
+        }
+        Ok(CameraAngles {
+            azimuth_deg: v[0],
+            elevation_deg: v[1],
+            distance_m: v.get(2).copied(),
+        })
+    }
+
+    /// `camera` turned and moved to these angles (its target and field of view kept).
+    pub fn apply(&self, camera: Camera) -> Camera {
+        Camera {
+            yaw: self.azimuth_deg.to_radians(),
+            pitch: self.elevation_deg.to_radians(),
+            distance_m: self.distance_m.unwrap_or(camera.distance_m),
+            ..camera
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,6 +185,20 @@ mod tests {
                 .project(p, 640, 480)
                 .unwrap();
             assert!((0.0..640.0).contains(&x) && (0.0..480.0).contains(&y));
+        }
+    }
+
+    #[test]
+    fn camera_angles_put_the_eye_where_they_say() {
+        let c = CameraAngles::parse("90, 0")
+            .unwrap()
+            .apply(Camera::framing([0.1; 3]));
+        assert!((c.back() - DVec3::X).length() < 1e-12);
+        let c = CameraAngles::parse("0,30,0.5").unwrap().apply(c);
+        assert!((c.back().z - 0.5).abs() < 1e-12 && c.back().y < 0.0);
+        assert_eq!(c.distance_m, 0.5);
+        for bad in ["1", "1,2,3,4", "a,b", "0,90", "0,0,-1", "nan,0"] {
+            assert!(CameraAngles::parse(bad).is_err(), "{bad}");
         }
     }
 

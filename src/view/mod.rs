@@ -3,9 +3,13 @@
 //! ([`window::run_viewer`], `rheotouch view`).
 
 pub mod camera;
+pub mod colour;
+pub mod framing;
 pub mod offscreen;
 pub mod panel;
 pub mod render;
+pub mod scene_view;
+pub mod solids;
 pub mod window;
 
 use std::path::{Path, PathBuf};
@@ -17,11 +21,12 @@ use crate::model::Model;
 use crate::run::RunObserver;
 use crate::stepper::{Sample, Stepper};
 use camera::Camera;
+use colour::ArrowScale;
 use offscreen::Offscreen;
 use render::{Displacements, DrawOptions, Renderer, SceneView, overlay_at};
 
-/// Default arrow length per newton, m/N.
-pub const ARROW_M_PER_N: f64 = 0.005;
+/// Width of the panel drawn into frames and the window (`--overlay`), pixels.
+pub const PANEL_PX: u32 = 300;
 
 /// Renders frames of a run offscreen and writes them as numbered PNG files.
 pub struct FrameWriter {
@@ -38,12 +43,15 @@ pub struct FrameWriter {
     pub written: u32,
     uploads: bool,
     overlay: Option<FrameOverlay>,
+    /// Draws the legend and the arrows' labels (and the panel, with an overlay).
+    painter: panel::OverlayPainter,
+    /// The force arrows' scale.
+    pub arrows: ArrowScale,
     missing: Vec<char>,
 }
 
 /// The panel drawn into headless frames (`run --frames --overlay`).
 struct FrameOverlay {
-    painter: panel::OverlayPainter,
     panel: panel::RunPanel,
     /// The scene tool whose force is plotted.
     tool: usize,
@@ -89,9 +97,12 @@ impl FrameWriter {
         let view = SceneView::new(&renderer, &ctx.device, model, disp)?;
         let offscreen = Offscreen::new(&ctx.device, width, height)?;
         ctx.take_error()?;
+        let extent = render::box_size_m(model).into_iter().fold(0.0, f64::max);
         Ok(FrameWriter {
-            camera: Camera::framing(render::box_size_m(model)),
+            camera: framing::default_camera(model, None),
             options: DrawOptions::default(),
+            painter: panel::OverlayPainter::new(&ctx.device, render::OFFSCREEN_FORMAT),
+            arrows: ArrowScale::new(extent),
             ctx,
             renderer,
             view,
@@ -126,7 +137,6 @@ impl FrameWriter {
             params.push((format!("{} mu", names[tool]), live.mu, "N*s/m".to_string()));
         }
         self.overlay = Some(FrameOverlay {
-            painter: panel::OverlayPainter::new(&self.ctx.device, render::OFFSCREEN_FORMAT),
             panel: panel::RunPanel {
                 scene: scene_name.to_string(),
                 time_s: 0.0,
@@ -134,6 +144,7 @@ impl FrameWriter {
                 tool: names.get(tool).map_or("-".to_string(), |n| n.to_string()),
                 record: Vec::new(),
                 params,
+                annotations: Default::default(),
             },
             tool,
         });
@@ -142,6 +153,10 @@ impl FrameWriter {
     /// Adds a sample's force on the plotted tool to the overlay's record (no overlay: no
     /// effect). Only the plot's window is kept.
     pub fn note_sample(&mut self, s: &Sample) {
+        for f in &s.tool_force_n {
+            self.arrows
+                .note((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+        }
         if let Some(o) = &mut self.overlay {
             let f = s.tool_force_n.get(o.tool).copied().unwrap_or([0.0; 3]);
             let r = &mut o.panel.record;
@@ -169,42 +184,83 @@ impl FrameWriter {
             let disp = stepper.displacements_m()?;
             self.view.upload_displacements(&self.ctx.queue, &disp)?;
         }
+        if let Some(s) = sample {
+            for f in &s.tool_force_n {
+                self.arrows
+                    .note((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+            }
+        }
         let model: &Model = stepper.model();
-        let overlay = overlay_at(model, stepper.time_s(), sample, &[], ARROW_M_PER_N);
+        let overlay = overlay_at(model, stepper.time_s(), sample, &[], self.arrows.m_per_n());
+        let [w, h] = [self.offscreen.width, self.offscreen.height];
+        let view_w = self.view_width();
+        self.view.viewport = Some([0.0, 0.0, view_w as f32, h as f32]);
         self.view.update(
+            &self.ctx.device,
             &self.ctx.queue,
             &self.camera,
-            self.offscreen.aspect(),
+            view_w as f64 / h as f64,
             &overlay,
             self.options,
         );
-        let size = [self.offscreen.width, self.offscreen.height];
+        let map = self.options.colour;
+        let notes = colour::annotations(
+            map,
+            self.view.range(map),
+            if self.options.tools {
+                &overlay.arrows
+            } else {
+                &[]
+            },
+            &self.arrows,
+            &self.camera,
+            [view_w, h],
+        );
         let (device, queue) = (&self.ctx.device, &self.ctx.queue);
         let time_s = stepper.time_s();
         let mut missing = Vec::new();
         let missing_ref = &mut missing;
-        let mut paint = self.overlay.as_mut().map(|o| {
+        let painter = &mut self.painter;
+        let mut frame_panel = self.overlay.as_mut().map(|o| {
             o.panel.time_s = time_s;
-            move |enc: &mut wgpu::CommandEncoder, view: &wgpu::TextureView| {
-                let panel = &o.panel;
-                let (extra, m) = o.painter.paint(device, queue, enc, view, size, |ui| {
-                    panel::run_panel(ui, panel)
-                });
-                *missing_ref = m;
-                extra
-            }
+            o.panel.annotations = notes.clone();
+            &o.panel
         });
+        let mut paint = move |enc: &mut wgpu::CommandEncoder, view: &wgpu::TextureView| {
+            let (extra, m) =
+                painter.paint(device, queue, enc, view, [w, h], |ui| {
+                    match frame_panel.as_mut() {
+                        Some(p) => {
+                            panel::run_panel(ui, p);
+                            p.annotations.paint(ui, false);
+                        }
+                        None => notes.paint(ui, true),
+                    }
+                });
+            *missing_ref = m;
+            extra
+        };
         let rgba = self.offscreen.render(
             device,
             queue,
             &self.renderer,
             &self.view,
             self.options,
-            paint.as_mut().map(|p| p as offscreen::OverlayPass<'_>),
+            Some(&mut paint as offscreen::OverlayPass<'_>),
         )?;
         self.missing = missing;
         self.ctx.take_error()?;
         Ok(rgba)
+    }
+
+    /// Width of the 3D view, pixels: the frame less the panel where one is drawn.
+    pub fn view_width(&self) -> u32 {
+        let w = self.offscreen.width;
+        if self.overlay.is_some() && w > 2 * PANEL_PX {
+            w - PANEL_PX
+        } else {
+            w
+        }
     }
 
     /// Renders and writes the next numbered frame (`frame_00000.png`, ...); returns its

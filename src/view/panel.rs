@@ -125,6 +125,8 @@ pub struct RunPanel {
     pub record: Vec<(f64, f64)>,
     /// Parameter lines: name, value and unit.
     pub params: Vec<(String, f64, String)>,
+    /// The colour map's legend and the arrows' scale and labels.
+    pub annotations: super::colour::Annotations,
 }
 
 /// Seconds of the force plot's window.
@@ -142,6 +144,8 @@ pub fn run_panel(ui: &mut egui::Ui, p: &RunPanel) {
             let f = p.record.last().map_or(0.0, |x| x.1);
             ui.label(format!("{} force |F| = {f:.3} N", p.tool));
             force_plot(ui, &p.record, p.time_s, PLOT_WINDOW_S);
+            ui.separator();
+            p.annotations.legend(ui);
             ui.separator();
             ui.label("material and penalty");
             for (name, v, unit) in &p.params {
@@ -304,6 +308,12 @@ mod tests {
                 ("c1".into(), 0.2, "N*s/m".into()),
                 ("lambda".into(), 2e6, "N/m^3".into()),
             ],
+            annotations: super::super::colour::Annotations {
+                map: super::super::colour::ColourMap::Displacement,
+                range: [0.0, 0.005],
+                arrow_scale: "force arrow: 40.0 mm = 0.500 N".into(),
+                labels: vec![([100.0, 100.0], "0.417 N".into())],
+            },
         }
     }
 
@@ -312,7 +322,11 @@ mod tests {
             screen_rect: Some(egui::Rect::from_min_size(Pos2::ZERO, vec2(800.0, 600.0))),
             ..Default::default()
         };
-        let mut out = ctx.run_ui(input, |ui| run_panel(ui, &panel()));
+        let mut out = ctx.run_ui(input, |ui| {
+            let p = panel();
+            run_panel(ui, &p);
+            p.annotations.paint(ui, false);
+        });
         out.textures_delta.clear();
         out
     }
@@ -329,6 +343,10 @@ mod tests {
             "N/m^3",
             "N*s/m",
             "t = 1.250 s",
+            "displacement |u| (m)",
+            "5.0e-3",
+            "force arrow: 40.0 mm = 0.500 N",
+            "0.417 N",
         ] {
             assert!(
                 texts.iter().any(|t| t.contains(want)),

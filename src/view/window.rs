@@ -4,9 +4,9 @@
 //! device) on its own threads: the servo loop and the physics never wait for the display.
 //!
 //! Controls: left drag moves the tool in the view plane (mouse device), Shift + wheel
-//! moves it in depth; right drag orbits, middle drag pans, the wheel zooms; R resets the
-//! camera, Space pauses or resumes, S steps one output sample while paused, W toggles the
-//! wireframe.
+//! moves it in depth; right drag orbits, middle drag pans, the wheel zooms; R returns the
+//! camera to the side the tools act on, C cycles the colour map, Space pauses or resumes,
+//! S steps one output sample while paused, W toggles the wireframe.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -67,6 +67,10 @@ pub struct ViewerOptions {
     pub csv_path: PathBuf,
     /// Window size, logical pixels.
     pub size: (u32, u32),
+    /// The camera's angles (default: looking at the side the driven tool acts on).
+    pub camera: Option<super::camera::CameraAngles>,
+    /// What colours the object.
+    pub colour: super::colour::ColourMap,
 }
 
 /// What a viewer session measured.
@@ -156,7 +160,12 @@ struct App {
     view: Option<SceneView>,
     egui: egui::Context,
     camera: Camera,
+    /// The camera `R` returns to: looking at the side the tools act on.
+    home: Camera,
     options: DrawOptions,
+    arrows: crate::view::colour::ArrowScale,
+    /// The panel's width in the last frame, points.
+    panel_points: f32,
     session: Session,
     control: Arc<SessionControl>,
     mouse: Option<MouseHandle>,
@@ -189,10 +198,20 @@ impl App {
             };
             MouseDevice::new(setup.map, DVec3::from_array(start)).1
         });
+        let contact = crate::view::framing::default_camera(&model, Some(setup.tool));
+        let home = opts.camera.map_or(contact, |a| a.apply(contact));
+        let options = DrawOptions {
+            colour: opts.colour,
+            ..DrawOptions::default()
+        };
+        let extent = box_size_m(&model).into_iter().fold(0.0, f64::max);
         let mut app = App {
-            camera: Camera::framing(box_size_m(&model)),
+            camera: home,
+            home,
+            arrows: crate::view::colour::ArrowScale::new(extent),
+            panel_points: 0.0,
             egui: egui::Context::default(),
-            options: DrawOptions::default(),
+            options,
             session: Session::Gone,
             control: Arc::new(SessionControl::default()),
             live,
@@ -498,6 +517,12 @@ impl App {
         self.session = Session::Paused(st);
         r?;
         self.ctx.take_error()?;
+        // One frame before the session starts: the render pipelines, egui's and the font
+        // atlas are built (on lavapipe, its shaders compiled) now, not on the cores the
+        // first 100 ms of physics need.
+        self.redraw()?;
+        self.frames = 0;
+        self.opened = Instant::now();
         self.resume();
         Ok(())
     }
@@ -536,12 +561,17 @@ impl App {
         let t = latest.as_ref().map_or(0.0, |s| s.time_s);
         let mut positions = vec![None; self.model.tool_count()];
         positions[self.setup.tool] = self.control.tool_position.lock().ok().and_then(|p| *p);
+        if let Some(s) = &latest {
+            for f in &s.tool_force_n {
+                self.arrows.note(DVec3::from_array(*f).length());
+            }
+        }
         let overlay = overlay_at(
             &self.model,
             t,
             latest.as_ref(),
             &positions,
-            super::ARROW_M_PER_N,
+            self.arrows.m_per_n(),
         );
 
         let mut actions = Vec::new();
@@ -550,7 +580,31 @@ impl App {
         };
         let raw = gfx.egui_state.take_egui_input(&gfx.window);
         let egui_ctx = self.egui.clone();
-        let out = egui_ctx.run_ui(raw, |ui| self.ui(ui, &mut actions));
+        let [vw, vh] = self.view_px(&gfx);
+        let map = self.options.colour;
+        let range = self.view.as_ref().map_or([0.0, 1.0], |v| v.range(map));
+        let arrows = if self.options.tools {
+            &overlay.arrows[..]
+        } else {
+            &[]
+        };
+        let mut notes = crate::view::colour::annotations(
+            map,
+            range,
+            arrows,
+            &self.arrows,
+            &self.camera,
+            [vw, vh],
+        );
+        // Labels in points, as egui lays out.
+        let ppp = gfx.window.scale_factor() as f32;
+        for l in &mut notes.labels {
+            l.0 = [l.0[0] / ppp, l.0[1] / ppp];
+        }
+        let out = egui_ctx.run_ui(raw, |ui| {
+            self.ui(ui, &mut actions, &notes);
+            notes.paint(ui, false);
+        });
         for c in crate::view::panel::missing_glyphs(&egui_ctx, &out.shapes) {
             if !self.missing_glyphs.contains(&c) {
                 self.missing_glyphs.push(c);
@@ -565,6 +619,14 @@ impl App {
         }
         self.frames += 1;
         result
+    }
+
+    /// The 3D view's size in pixels: the window less the panel.
+    fn view_px(&self, gfx: &Gfx) -> [u32; 2] {
+        let ppp = gfx.window.scale_factor() as f32;
+        let panel = (self.panel_points * ppp).round() as u32;
+        let w = gfx.config.width;
+        [if w > 2 * panel { w - panel } else { w }, gfx.config.height]
     }
 
     fn on_pointer(&mut self, x: f64, y: f64) {
@@ -651,7 +713,10 @@ impl ApplicationHandler for App {
                 match event.logical_key.as_ref() {
                     Key::Named(NamedKey::Space) => self.act(Action::TogglePause),
                     Key::Character(c) if c.eq_ignore_ascii_case("r") => {
-                        self.camera = Camera::framing(box_size_m(&self.model));
+                        self.camera = self.home;
+                    }
+                    Key::Character(c) if c.eq_ignore_ascii_case("c") => {
+                        self.options.colour = self.options.colour.next(&self.model);
                     }
                     Key::Character(c) if c.eq_ignore_ascii_case("s") => self.act(Action::Step),
                     Key::Character(c) if c.eq_ignore_ascii_case("w") => {

@@ -39,11 +39,14 @@ impl App {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("viewer frame"),
             });
+        let [vw, vh] = self.view_px(gfx);
         if let Some(view) = &mut self.view {
+            view.viewport = Some([0.0, 0.0, vw as f32, vh as f32]);
             view.update(
+                &self.ctx.device,
                 &self.ctx.queue,
                 &self.camera,
-                w as f64 / h.max(1) as f64,
+                vw as f64 / vh.max(1) as f64,
                 overlay,
                 self.options,
             );

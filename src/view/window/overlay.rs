@@ -5,9 +5,14 @@ use super::*;
 
 impl App {
     /// The overlay panel.
-    pub(super) fn ui(&mut self, ui: &mut egui::Ui, actions: &mut Vec<Action>) {
+    pub(super) fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        actions: &mut Vec<Action>,
+        notes: &crate::view::colour::Annotations,
+    ) {
         let wall = self.opened.elapsed().as_secs_f64().max(1e-9);
-        egui::Panel::right("rheotouch panel").default_size(300.0).show(ui, |ui| {
+        let shown = egui::Panel::right("rheotouch panel").default_size(300.0).show(ui, |ui| {
             ui.heading("rheotouch");
             let running = matches!(self.session, Session::Running { .. });
             let latest = self.control.latest.lock().ok().and_then(|l| l.clone());
@@ -46,6 +51,16 @@ impl App {
                 self.control.lag_s()
             ));
             ui.label(format!("frame rate {:.1} Hz", self.frames as f64 / wall));
+            let skipped = self.control.skipped_s();
+            if skipped > 0.0 {
+                ui.colored_label(
+                    egui::Color32::from_rgb(230, 150, 40),
+                    format!(
+                        "physics behind real time: {skipped:.2} s skipped ({:.0} % of real time)",
+                        100.0 * (1.0 - skipped / wall).max(0.0)
+                    ),
+                );
+            }
             ui.separator();
             ui.label("material and penalty (live)");
             let mut changed = false;
@@ -85,6 +100,19 @@ impl App {
                 }
             });
             ui.horizontal(|ui| {
+                ui.label("colour");
+                egui::ComboBox::from_id_salt("colour map")
+                    .selected_text(self.options.colour.name())
+                    .show_ui(ui, |ui| {
+                        for m in crate::view::colour::ColourMap::ALL {
+                            if m.available(&self.model) {
+                                ui.selectable_value(&mut self.options.colour, m, m.name());
+                            }
+                        }
+                    });
+            });
+            notes.legend(ui);
+            ui.horizontal(|ui| {
                 ui.checkbox(&mut self.options.wireframe, "wireframe");
                 ui.checkbox(&mut self.options.highlight, "contact");
                 ui.checkbox(&mut self.options.tools, "tools");
@@ -97,8 +125,9 @@ impl App {
             }
             ui.label(&self.message);
             ui.separator();
-            ui.small("left drag: move tool | shift+wheel: tool depth | right drag: orbit | middle drag: pan | wheel: zoom | R: reset view | space: pause | S: step | W: wireframe");
+            ui.small("left drag: move tool | shift+wheel: tool depth | right drag: orbit | middle drag: pan | wheel: zoom | R: view the contact | C: colour map | space: pause | S: step | W: wireframe");
         });
+        self.panel_points = shown.response.rect.width();
     }
 
     pub(super) fn act(&mut self, a: Action) {
