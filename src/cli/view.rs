@@ -56,6 +56,10 @@ pub struct ViewArgs {
     /// with a volume term) or plain (`C` cycles them).
     #[arg(long, value_name = "MAP", default_value = "displacement")]
     pub colour: String,
+    /// Frames per second at most; between frames the window's thread sleeps and leaves the
+    /// cores to the physics (0: draw as fast as possible).
+    #[arg(long, value_name = "HZ", default_value_t = 30.0)]
+    pub max_fps: f64,
     /// Write the frame rate and loop rates as JSON here when the window closes.
     #[arg(long, value_name = "FILE.json")]
     pub stats: Option<PathBuf>,
@@ -71,6 +75,12 @@ pub fn view(args: ViewArgs) -> Result<()> {
     }
     let (scene, _) = load_scene(&args.scene)?;
     let size = parse_size(&args.size)?;
+    if !(args.max_fps >= 0.0 && args.max_fps.is_finite()) {
+        anyhow::bail!(
+            "--max-fps {}: must be a finite number of frames per second, 0 or more",
+            args.max_fps
+        );
+    }
     let camera = args
         .camera
         .as_deref()
@@ -92,6 +102,7 @@ pub fn view(args: ViewArgs) -> Result<()> {
         size,
         camera,
         colour,
+        max_fps: args.max_fps,
     })?;
     outln!(
         "view: {} frames in {:.1} s ({:.1} fps) on {}; physics {} at {:.0} samples/s, servo {:.0} Hz{}",
@@ -108,6 +119,12 @@ pub fn view(args: ViewArgs) -> Result<()> {
             .map(|f| format!("; stopped: {f}"))
             .unwrap_or_default()
     );
+    if report.skipped_s > 0.0 {
+        outln!(
+            "view: the physics fell behind real time and skipped {:.3} s of device time to keep up",
+            report.skipped_s
+        );
+    }
     if let Some(p) = &args.stats {
         rheotouch::output::atomic::write(p, serde_json::to_string_pretty(&report)?.as_bytes())?;
     }

@@ -181,8 +181,8 @@ pub struct SessionControl {
     pub samples: AtomicU64,
     /// The newest pose-to-force lag seen by the physics thread, s (as f64 bits).
     pub lag_bits: AtomicU64,
-    /// Device time the physics skipped to keep up so far, s (as f64 bits; see
-    /// [`HapticSetup::slow_down`]).
+    /// Device time the physics skipped to keep up, s, over every session that shared this
+    /// control (as f64 bits; see [`HapticSetup::slow_down`]).
     pub skipped_bits: AtomicU64,
 }
 
@@ -497,7 +497,8 @@ fn physics_loop(
             skipped_s += skip;
             behind = chunk_s;
             if let Some(c) = control {
-                c.skipped_bits.store(skipped_s.to_bits(), Ordering::Relaxed);
+                let total = c.skipped_s() + skip;
+                c.skipped_bits.store(total.to_bits(), Ordering::Relaxed);
             }
         }
         if history.is_empty() || behind < chunk_s {

@@ -183,7 +183,7 @@ impl Annotations {
     }
 
     /// The arrow labels, over everything (the foreground layer); with `legend_box`, the
-    /// legend in a box at the bottom left of the view.
+    /// legend in a box at the top left of the view.
     pub fn paint(&self, ui: &mut egui::Ui, legend_box: bool) {
         let painter = ui.ctx().layer_painter(egui::LayerId::new(
             egui::Order::Foreground,
@@ -198,10 +198,13 @@ impl Annotations {
             painter.galley(rect.min, galley, Color32::BLACK);
         }
         if legend_box && (self.map != ColourMap::Plain || !self.arrow_scale.is_empty()) {
+            // Top left: a corner fixed by its own position needs no size from an earlier
+            // pass, and no fade-in, so a single headless frame draws it whole.
             let screen = ui.ctx().content_rect();
             egui::Area::new(egui::Id::unique("rheotouch legend"))
-                .pivot(egui::Align2::LEFT_BOTTOM)
-                .fixed_pos(pos2(screen.left() + 8.0, screen.bottom() - 8.0))
+                .fixed_pos(pos2(screen.left() + 8.0, screen.top() + 8.0))
+                .fade_in(false)
+                .interactable(false)
                 .show(ui.ctx(), |ui| {
                     egui::Frame::popup(ui.style()).show(ui, |ui| self.legend(ui));
                 });

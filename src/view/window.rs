@@ -71,6 +71,8 @@ pub struct ViewerOptions {
     pub camera: Option<super::camera::CameraAngles>,
     /// What colours the object.
     pub colour: super::colour::ColourMap,
+    /// Frames per second at most (0: as fast as the window takes them).
+    pub max_fps: f64,
 }
 
 /// What a viewer session measured.
@@ -92,6 +94,12 @@ pub struct ViewerReport {
     pub adapter: String,
     /// A fault that ended a session, if any.
     pub fault: Option<String>,
+    /// Wall time of the first frame, drawn before the session starts (render pipelines,
+    /// egui's and the font atlas built; on lavapipe, shaders compiled), s.
+    pub first_frame_s: f64,
+    /// Device time the physics skipped to keep up with real time, s (`[haptic] on_lag =
+    /// "slow"`; 0 when it kept up).
+    pub skipped_s: f64,
     /// Characters the overlay showed without a glyph in the loaded fonts (drawn as empty
     /// boxes), over every frame.
     pub missing_glyphs: Vec<char>,
@@ -180,7 +188,24 @@ struct App {
     fault: Option<String>,
     error: Option<Error>,
     uses_upload: bool,
+    first_frame_s: f64,
+    /// When the next frame is due (paced by `max_fps`).
+    next_frame: Instant,
+    pacing: Pacing,
 }
+
+/// The frame rate the window allows itself now.
+struct Pacing {
+    /// Frames per second now, Hz.
+    fps: f64,
+    /// The physics' skipped time when the rate last changed, s.
+    skipped_s: f64,
+    /// When it last changed.
+    since: Instant,
+}
+
+/// The lowest frame rate the window drops to for the physics' sake, Hz.
+const MIN_FPS: f64 = 5.0;
 
 impl App {
     fn new(opts: ViewerOptions, ctx: Arc<GpuContext>) -> Result<App> {
@@ -226,6 +251,13 @@ impl App {
             fault: None,
             error: None,
             uses_upload: !opts.gpu_physics,
+            first_frame_s: 0.0,
+            next_frame: Instant::now(),
+            pacing: Pacing {
+                fps: opts.max_fps,
+                skipped_s: 0.0,
+                since: Instant::now(),
+            },
             gfx: None,
             view: None,
             setup,
@@ -455,6 +487,8 @@ impl App {
             backend,
             adapter: self.ctx.describe(),
             fault: self.fault.take(),
+            first_frame_s: self.first_frame_s,
+            skipped_s: self.control.skipped_s(),
             missing_glyphs: self.missing_glyphs.clone(),
         })
     }
@@ -520,7 +554,9 @@ impl App {
         // One frame before the session starts: the render pipelines, egui's and the font
         // atlas are built (on lavapipe, its shaders compiled) now, not on the cores the
         // first 100 ms of physics need.
+        let t0 = Instant::now();
         self.redraw()?;
+        self.first_frame_s = t0.elapsed().as_secs_f64();
         self.frames = 0;
         self.opened = Instant::now();
         self.resume();
@@ -737,9 +773,32 @@ impl ApplicationHandler for App {
         }
     }
 
-    fn about_to_wait(&mut self, _el: &ActiveEventLoop) {
-        if let Some(g) = &self.gfx {
+    fn about_to_wait(&mut self, el: &ActiveEventLoop) {
+        let Some(g) = &self.gfx else { return };
+        if self.opts.max_fps <= 0.0 {
+            el.set_control_flow(ControlFlow::Poll);
             g.window.request_redraw();
+            return;
         }
+        // Paced: a frame every 1 / fps s; between them the thread sleeps, and the cores
+        // (a software rasteriser's too) are the physics'. The physics comes first: when it
+        // had to skip time the rate drops by 30 % (to 5 Hz at least), and after 2 s
+        // without a skip it rises by 25 % (to max_fps at most).
+        let now = Instant::now();
+        let skipped = self.control.skipped_s();
+        if skipped > self.pacing.skipped_s {
+            self.pacing.skipped_s = skipped;
+            self.pacing.fps = (0.7 * self.pacing.fps).max(MIN_FPS.min(self.opts.max_fps));
+            self.pacing.since = now;
+        } else if now.duration_since(self.pacing.since).as_secs_f64() > 2.0 {
+            self.pacing.fps = (1.25 * self.pacing.fps).min(self.opts.max_fps);
+            self.pacing.since = now;
+        }
+        let period = std::time::Duration::from_secs_f64(1.0 / self.pacing.fps.max(1e-3));
+        if now >= self.next_frame {
+            g.window.request_redraw();
+            self.next_frame = (self.next_frame + period).max(now);
+        }
+        el.set_control_flow(ControlFlow::WaitUntil(self.next_frame));
     }
 }

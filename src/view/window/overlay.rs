@@ -50,7 +50,12 @@ impl App {
                 samples / wall,
                 self.control.lag_s()
             ));
-            ui.label(format!("frame rate {:.1} Hz", self.frames as f64 / wall));
+            let capped = if self.opts.max_fps > 0.0 && self.pacing.fps < self.opts.max_fps {
+                format!(" (at most {:.1} Hz while the physics catches up)", self.pacing.fps)
+            } else {
+                String::new()
+            };
+            ui.label(format!("frame rate {:.1} Hz{capped}", self.frames as f64 / wall));
             let skipped = self.control.skipped_s();
             if skipped > 0.0 {
                 ui.colored_label(
