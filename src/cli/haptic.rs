@@ -14,6 +14,11 @@ pub enum DeviceArg {
     Scripted,
     /// A PHANToM / Geomagic Touch through OpenHaptics (libHD.so, loaded at run time).
     Openhaptics,
+    /// A Force Dimension omega, sigma, delta, lambda or a Novint Falcon through the Force
+    /// Dimension SDK (libdhd.so, loaded at run time).
+    Forcedimension,
+    /// A Haply Inverse3 through the Haply Inverse Service (WebSocket).
+    Haply,
 }
 
 #[derive(Args, Debug)]
@@ -43,6 +48,16 @@ pub struct HapticArgs {
     /// OpenHaptics: the HD library to load (default libHD.so, or RHEOTOUCH_LIBHD).
     #[arg(long, value_name = "PATH")]
     pub libhd: Option<String>,
+    /// Force Dimension: the DHD library to load (default libdhd.so, or RHEOTOUCH_LIBDHD).
+    #[arg(long, value_name = "PATH")]
+    pub libdhd: Option<String>,
+    /// Force Dimension: the device to open, 0 to 7 (default: the first found).
+    #[arg(long, value_name = "N")]
+    pub device_id: Option<u8>,
+    /// Haply: the Inverse Service's WebSocket address (default ws://localhost:10001, or
+    /// RHEOTOUCH_HAPLY_URL).
+    #[arg(long, value_name = "URL")]
+    pub haply_url: Option<String>,
     /// Where the physics runs.
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     pub backend: Backend,
@@ -53,7 +68,8 @@ pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::Atomi
 
 pub fn haptic(args: HapticArgs) -> Result<()> {
     use rheotouch::haptics::{
-        DeviceSpecs, HapticDevice, HapticSetup, OpenHapticsDevice, ScriptedDevice, run_session,
+        DeviceSpecs, ForceDimensionDevice, HaplyDevice, HapticDevice, HapticSetup,
+        OpenHapticsDevice, ScriptedDevice, run_session,
     };
     use std::sync::atomic::{AtomicBool, Ordering};
     let inputs: Vec<&std::path::Path> = args.scene.iter().map(|p| p.as_path()).collect();
@@ -89,6 +105,14 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
             d.close()?;
             Box::new(d)
         }
+        DeviceArg::Forcedimension => {
+            let mut d = ForceDimensionDevice::new(args.libdhd.clone(), args.device_id)?;
+            // Open now to learn the system type and its specs.
+            d.open()?;
+            d.close()?;
+            Box::new(d)
+        }
+        DeviceArg::Haply => Box::new(HaplyDevice::new(args.haply_url.clone())),
         DeviceArg::Scripted => Box::new(ScriptedDevice::new(
             rheotouch::keyframes::Track::constant([0.0; 3]),
             DeviceSpecs::phantom_touch(),
@@ -104,7 +128,7 @@ pub fn haptic(args: HapticArgs) -> Result<()> {
     }
     let duration = args.duration.or(match args.device {
         DeviceArg::Scripted => Some(scene.simulation.duration),
-        DeviceArg::Openhaptics => None,
+        _ => None,
     });
     let stepper = make_stepper(args.backend, &scene)?;
     outln!("scene: {name}");

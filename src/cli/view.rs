@@ -15,6 +15,10 @@ pub enum ViewDeviceArg {
     Scripted,
     /// A PHANToM / Geomagic Touch through OpenHaptics (libHD.so, loaded at run time).
     Openhaptics,
+    /// A Force Dimension device or a Novint Falcon through libdhd (loaded at run time).
+    Forcedimension,
+    /// A Haply Inverse3 through the Haply Inverse Service (WebSocket).
+    Haply,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,6 +42,16 @@ pub struct ViewArgs {
     /// OpenHaptics: path of libHD (default: RHEOTOUCH_LIBHD or libHD.so).
     #[arg(long)]
     pub libhd: Option<PathBuf>,
+    /// Force Dimension: path of libdhd (default: RHEOTOUCH_LIBDHD or libdhd.so).
+    #[arg(long)]
+    pub libdhd: Option<PathBuf>,
+    /// Force Dimension: the device to open, 0 to 7 (default: the first found).
+    #[arg(long, value_name = "N")]
+    pub device_id: Option<u8>,
+    /// Haply: the Inverse Service's WebSocket address (default ws://localhost:10001, or
+    /// RHEOTOUCH_HAPLY_URL).
+    #[arg(long, value_name = "URL")]
+    pub haply_url: Option<String>,
     /// Close the window after this many frames (smoke tests, frame-rate measurements).
     #[arg(long, value_name = "N")]
     pub frames_limit: Option<u64>,
@@ -92,6 +106,10 @@ pub fn view(args: ViewArgs) -> Result<()> {
         ViewDeviceArg::Mouse => ViewerDevice::Mouse,
         ViewDeviceArg::Scripted => ViewerDevice::Scripted,
         ViewDeviceArg::Openhaptics => ViewerDevice::OpenHaptics(args.libhd.clone()),
+        ViewDeviceArg::Forcedimension => {
+            ViewerDevice::ForceDimension(args.libdhd.clone(), args.device_id)
+        }
+        ViewDeviceArg::Haply => ViewerDevice::Haply(args.haply_url.clone()),
     };
     let report = run_viewer(ViewerOptions {
         scene,

@@ -333,3 +333,21 @@ pub fn fake_libhd(tag: &str) -> std::path::PathBuf {
     assert!(st.success());
     out
 }
+
+/// Builds the fake Force Dimension library (`tests/data/fake_dhd.c`) with gcc, one copy
+/// per `tag` (each copy has its own state; its log goes where `FAKE_DHD_LOG` says).
+pub fn fake_libdhd(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("rheotouch-fakedhd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join(format!("libdhd-{tag}.so"));
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fake_dhd.c");
+    let st = std::process::Command::new("gcc")
+        .args(["-shared", "-fPIC", "-O2", "-o"])
+        .arg(&out)
+        .arg(src)
+        .arg("-lm")
+        .status()
+        .expect("gcc (the test suite builds a fake libdhd with it)");
+    assert!(st.success());
+    out
+}
