@@ -111,7 +111,7 @@ fn the_default_camera_looks_at_the_face_the_tool_presses() {
 /// whose corners moved by a quarter of the colour map's range or more (there the
 /// displacement colour is far from the rest colour: the ramp's green channel goes from
 /// 0.0002 to 0.106, linear), as the camera projects them, and without the tools 90 % of
-/// those pixels change. (The wire-box renderer changed 0.19 % of the view here.)
+/// those pixels change.
 #[test]
 fn prism_frames_show_the_press_where_the_physics_put_it() {
     if common::gpu().is_none() {
