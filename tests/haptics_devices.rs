@@ -27,8 +27,24 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn cpu(scene: &Scene) -> Box<dyn Stepper> {
-    Box::new(CpuStepper::new(Model::from_scene(scene).unwrap()))
+/// A real-time session of `duration_s` on the CPU stepper, recording its ticks where
+/// `record`.
+fn session(
+    scene: &Scene,
+    device: Box<dyn HapticDevice>,
+    setup: &HapticSetup,
+    duration_s: f64,
+    record: bool,
+) -> rheotouch::Result<SessionReport> {
+    let stepper: Box<dyn Stepper> = Box::new(CpuStepper::new(Model::from_scene(scene).unwrap()));
+    run_session(
+        stepper,
+        device,
+        setup,
+        Some(duration_s),
+        Arc::new(AtomicBool::new(false)),
+        record,
+    )
 }
 
 /// The default scene, the device driving plate_left at twice its motion, 1 N at most,
@@ -130,15 +146,7 @@ fn force_dimension_binding_against_a_fake_libdhd() {
     let log = dir.join("omega.log");
     unsafe { std::env::set_var("FAKE_DHD_LOG", &log) };
     let dev = ForceDimensionDevice::new(Some(lib.display().to_string()), None).unwrap();
-    let report = run_session(
-        cpu(&scene),
-        Box::new(dev),
-        &setup,
-        Some(0.6),
-        Arc::new(AtomicBool::new(false)),
-        true,
-    )
-    .unwrap();
+    let report = session(&scene, Box::new(dev), &setup, 0.6, true).unwrap();
     assert_eq!(report.stats.fault, None, "{:?}", report.stats);
     let text = std::fs::read_to_string(&log).unwrap();
     let order: Vec<&str> = text
@@ -178,15 +186,7 @@ fn force_dimension_binding_against_a_fake_libdhd() {
     unsafe { std::env::set_var("FAKE_DHD_LOG", &log7) };
     let setup7 = HapticSetup::new(&scene, &specs7).unwrap();
     let dev = ForceDimensionDevice::new(Some(lib.display().to_string()), Some(0)).unwrap();
-    let r = run_session(
-        cpu(&scene),
-        Box::new(dev),
-        &setup7,
-        Some(0.3),
-        Arc::new(AtomicBool::new(false)),
-        true,
-    )
-    .unwrap();
+    let r = session(&scene, Box::new(dev), &setup7, 0.3, true).unwrap();
     assert_eq!(r.stats.fault, None);
     let text = std::fs::read_to_string(&log7).unwrap();
     let wrenches = log_forces(&text, "wrench ");
@@ -206,15 +206,7 @@ fn force_dimension_binding_against_a_fake_libdhd() {
     let log_lost = dir.join("lost.log");
     unsafe { std::env::set_var("FAKE_DHD_LOG", &log_lost) };
     let dev = ForceDimensionDevice::new(Some(lib.display().to_string()), None).unwrap();
-    let r = run_session(
-        cpu(&scene),
-        Box::new(dev),
-        &setup,
-        Some(2.0),
-        Arc::new(AtomicBool::new(false)),
-        false,
-    )
-    .unwrap();
+    let r = session(&scene, Box::new(dev), &setup, 2.0, false).unwrap();
     unsafe { std::env::remove_var("FAKE_DHD_FAIL") };
     let fault = r.stats.fault.clone().unwrap_or_default();
     assert!(
@@ -340,12 +332,11 @@ fn haply_inverse3_against_a_mock_inverse_service() {
     assert_eq!(specs.max_torque_n_m, 0.0);
     let scene = scene();
     let setup = HapticSetup::new(&scene, &specs).unwrap();
-    let report = run_session(
-        cpu(&scene),
+    let report = session(
+        &scene,
         Box::new(HaplyDevice::new(Some(url.clone()))),
         &setup,
-        Some(0.6),
-        Arc::new(AtomicBool::new(false)),
+        0.6,
         true,
     )
     .unwrap();
@@ -380,12 +371,11 @@ fn haply_inverse3_against_a_mock_inverse_service() {
     // A slower service (100 Hz) still drives the session.
     let slow = Arc::new(Mock::default());
     let slow_url = mock_service(slow.clone(), Duration::from_millis(10));
-    let r = run_session(
-        cpu(&scene),
+    let r = session(
+        &scene,
         Box::new(HaplyDevice::new(Some(slow_url))),
         &setup,
-        Some(0.3),
-        Arc::new(AtomicBool::new(false)),
+        0.3,
         true,
     )
     .unwrap();
@@ -400,12 +390,11 @@ fn haply_inverse3_against_a_mock_inverse_service() {
     });
     let drop_url = mock_service(dropping.clone(), Duration::from_millis(1));
     let began = Instant::now();
-    let r = run_session(
-        cpu(&scene),
+    let r = session(
+        &scene,
         Box::new(HaplyDevice::new(Some(drop_url.clone()))),
         &setup,
-        Some(3.0),
-        Arc::new(AtomicBool::new(false)),
+        3.0,
         false,
     );
     // The servo loop faults on the failed read; the zero force it then writes fails too

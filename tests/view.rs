@@ -14,20 +14,10 @@ use rheotouch::{CpuStepper, Model, Stepper};
 const W: u32 = 320;
 const H: u32 = 240;
 
-fn srgb(c: f64) -> f64 {
-    let c = c.clamp(0.0, 1.0);
-    255.0
-        * if c <= 0.003_130_8 {
-            12.92 * c
-        } else {
-            1.055 * c.powf(1.0 / 2.4) - 0.055
-        }
-}
-
 /// Whether pixel (x, y) differs from the background (the object, a tool or an arrow).
 fn drawn(rgba: &[u8], x: usize, y: usize) -> bool {
     let i = 4 * (y * W as usize + x);
-    (0..3).any(|c| (rgba[i + c] as f64 - srgb(BACKGROUND[c])).abs() > 12.0)
+    (0..3).any(|c| (rgba[i + c] as f64 - common::srgb(BACKGROUND[c])).abs() > 12.0)
 }
 
 /// The bounding box (x0, y0, x1, y1) of the drawn pixels.

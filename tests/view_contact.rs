@@ -13,16 +13,6 @@ use rheotouch::view::framing::{approach, default_camera};
 use rheotouch::view::render::{BACKGROUND, LatticeMesh, box_size_m};
 use rheotouch::{CpuStepper, Model, Stepper};
 
-fn srgb(c: f64) -> f64 {
-    let c = c.clamp(0.0, 1.0);
-    255.0
-        * if c <= 0.003_130_8 {
-            12.92 * c
-        } else {
-            1.055 * c.powf(1.0 / 2.4) - 0.055
-        }
-}
-
 fn pixel(img: &[u8], w: u32, x: u32, y: u32) -> [f64; 3] {
     let k = 4 * (y * w + x) as usize;
     [img[k] as f64, img[k + 1] as f64, img[k + 2] as f64]
@@ -238,7 +228,7 @@ fn a_sphere_tool_renders_round() {
         ..Camera::framing([0.01; 3])
     };
     let img = fw.render(&mut st, None).unwrap();
-    let bg = BACKGROUND.map(srgb);
+    let bg = BACKGROUND.map(common::srgb);
     let mut area = 0usize;
     let (mut x0, mut x1, mut y0, mut y1) = (w, 0, h, 0);
     for y in 0..h {

@@ -161,3 +161,36 @@ pub trait HapticDevice: Send {
         }
     }
 }
+
+/// Loads a vendor's shared library at run time (libloading): `install` says what to do
+/// when it is missing, after the loader's own reason.
+pub(crate) fn load_library(path: &str, what: &str, install: &str) -> Result<libloading::Library> {
+    // SAFETY: loading a shared library runs its initialisers; a vendor's are the
+    // vendor's, the test suite's fakes have none.
+    unsafe { libloading::Library::new(path) }.map_err(|e| {
+        // libloading's message is "dlopen failed"; the loader's reason is its source.
+        let reason = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
+        crate::error::Error::Device(format!(
+            "cannot load the {what} library {path:?} ({reason}); {install}"
+        ))
+    })
+}
+
+/// The entry point `name` (NUL-terminated) of `lib`, loaded from `path`, as `T`.
+///
+/// # Safety
+/// `T` must be the symbol's true signature.
+pub(crate) unsafe fn symbol<T: Copy>(
+    lib: &libloading::Library,
+    name: &[u8],
+    path: &str,
+    what: &str,
+) -> Result<T> {
+    // SAFETY: the caller vouches for the signature.
+    unsafe { lib.get::<T>(name) }.map(|s| *s).map_err(|e| {
+        crate::error::Error::Device(format!(
+            "{path:?} has no {}: not {what} ({e})",
+            String::from_utf8_lossy(&name[..name.len().saturating_sub(1)])
+        ))
+    })
+}

@@ -44,25 +44,17 @@ struct DhdApi {
 
 impl DhdApi {
     fn load(path: &str) -> Result<DhdApi> {
-        // SAFETY: loading a shared library runs its initialisers; libdhd's are the
-        // vendor's, the test suite's fake has none.
-        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| {
-            let reason = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
-            Error::Device(format!(
-                "cannot load the Force Dimension library {path:?} ({reason}); install the \
-                 Force Dimension SDK (libdhd.so) and give --libdhd PATH or set \
-                 RHEOTOUCH_LIBDHD, or use --device scripted"
-            ))
-        })?;
+        let lib = super::device::load_library(
+            path,
+            "Force Dimension",
+            "install the Force Dimension SDK (libdhd.so) and give --libdhd PATH or set RHEOTOUCH_LIBDHD, or use --device scripted",
+        )?;
         macro_rules! sym {
             ($name:literal) => {
                 // SAFETY: the symbol has the signature of the Force Dimension DHD API.
-                *unsafe { lib.get($name) }.map_err(|e| {
-                    Error::Device(format!(
-                        "{path:?} has no {}: not a Force Dimension DHD library ({e})",
-                        String::from_utf8_lossy(&$name[..$name.len() - 1])
-                    ))
-                })?
+                unsafe {
+                    super::device::symbol(&lib, $name, path, "a Force Dimension DHD library")
+                }?
             };
         }
         Ok(DhdApi {

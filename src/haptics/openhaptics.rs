@@ -69,25 +69,15 @@ struct HdApi {
 
 impl HdApi {
     fn load(path: &str) -> Result<HdApi> {
-        // SAFETY: loading a shared library runs its initialisers; libHD's are the
-        // vendor's, the test suite's fake has none.
-        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| {
-            // libloading's message is "dlopen failed"; the loader's reason is its source.
-            let reason = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
-            Error::Device(format!(
-                "cannot load the OpenHaptics library {path:?} ({reason}); install OpenHaptics \
-                 (libHD.so) or set RHEOTOUCH_LIBHD to its path, or use --device scripted"
-            ))
-        })?;
+        let lib = super::device::load_library(
+            path,
+            "OpenHaptics",
+            "install OpenHaptics (libHD.so) or set RHEOTOUCH_LIBHD to its path, or use --device scripted",
+        )?;
         macro_rules! sym {
             ($name:literal) => {
                 // SAFETY: the symbol has the signature of the OpenHaptics HD API.
-                *unsafe { lib.get($name) }.map_err(|e| {
-                    Error::Device(format!(
-                        "{path:?} has no {}: not an OpenHaptics HD library ({e})",
-                        String::from_utf8_lossy(&$name[..$name.len() - 1])
-                    ))
-                })?
+                unsafe { super::device::symbol(&lib, $name, path, "an OpenHaptics HD library") }?
             };
         }
         Ok(HdApi {

@@ -316,38 +316,50 @@ pub fn grip_scene(kind: &str, friction: &str, integrator: &str, dt: f64, press: 
     ))
 }
 
-/// Builds the fake OpenHaptics library (`tests/data/fake_hd.c`) with gcc, one copy per
-/// `tag` (its log goes where `FAKE_HD_LOG` says when it is called).
-pub fn fake_libhd(tag: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("rheotouch-fakehd-{}", std::process::id()));
+/// Builds a fake vendor library from `tests/data/{source}` with gcc as
+/// `lib{name}-{tag}.so`, one copy per `tag` (each copy has its own state).
+fn fake_library(source: &str, name: &str, tag: &str, libs: &[&str]) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "rheotouch-fake{}-{}",
+        name.to_lowercase(),
+        std::process::id()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
-    let out = dir.join(format!("libHD-{tag}.so"));
-    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fake_hd.c");
+    let out = dir.join(format!("lib{name}-{tag}.so"));
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(source);
     let st = std::process::Command::new("gcc")
         .args(["-shared", "-fPIC", "-O2", "-o"])
         .arg(&out)
         .arg(src)
-        .args(["-lpthread", "-lm"])
+        .args(libs)
         .status()
-        .expect("gcc (the test suite builds a fake libHD with it)");
+        .unwrap_or_else(|e| panic!("gcc (the test suite builds a fake lib{name} with it): {e}"));
     assert!(st.success());
     out
 }
 
-/// Builds the fake Force Dimension library (`tests/data/fake_dhd.c`) with gcc, one copy
-/// per `tag` (each copy has its own state; its log goes where `FAKE_DHD_LOG` says).
+/// Builds the fake OpenHaptics library (`tests/data/fake_hd.c`), one copy per `tag` (its
+/// log goes where `FAKE_HD_LOG` says when it is called).
+pub fn fake_libhd(tag: &str) -> std::path::PathBuf {
+    fake_library("fake_hd.c", "HD", tag, &["-lpthread", "-lm"])
+}
+
+/// Builds the fake Force Dimension library (`tests/data/fake_dhd.c`), one copy per `tag`
+/// (its log goes where `FAKE_DHD_LOG` says).
 pub fn fake_libdhd(tag: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("rheotouch-fakedhd-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let out = dir.join(format!("libdhd-{tag}.so"));
-    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fake_dhd.c");
-    let st = std::process::Command::new("gcc")
-        .args(["-shared", "-fPIC", "-O2", "-o"])
-        .arg(&out)
-        .arg(src)
-        .arg("-lm")
-        .status()
-        .expect("gcc (the test suite builds a fake libdhd with it)");
-    assert!(st.success());
-    out
+    fake_library("fake_dhd.c", "dhd", tag, &["-lm"])
+}
+
+/// The sRGB encoding (0 to 255) of a linear colour channel, as the renderer's sRGB
+/// target stores it.
+pub fn srgb(c: f64) -> f64 {
+    let c = c.clamp(0.0, 1.0);
+    255.0
+        * if c <= 0.003_130_8 {
+            12.92 * c
+        } else {
+            1.055 * c.powf(1.0 / 2.4) - 0.055
+        }
 }
